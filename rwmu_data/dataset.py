@@ -1,0 +1,184 @@
+"""LeRobot v3 datasets: writing episodes through lerobot's own API, reading columns back fast.
+
+A dataset version on disk::
+
+    v1/
+    ├── meta/                 lerobot: info.json, stats.json, tasks.parquet, episodes/
+    ├── data/chunk-000/       lerobot: file-000.parquet (frames)
+    └── rwmu/
+        ├── episodes.jsonl    one line per episode: domain, tier, source, sync report
+        └── lineage.json      sources, profile, tool version, parameters, seed, content hash
+
+lerobot and Hugging Face ``datasets`` read ``meta/`` and ``data/`` unchanged; ``rwmu/`` is ours.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+
+from rwmu_data.profile import Profile
+
+log = logging.getLogger(__name__)
+
+DONE_KEY = "next.done"
+EPISODES_FILE = "rwmu/episodes.jsonl"
+LEROBOT_DEFAULT_KEYS = ("timestamp", "frame_index", "episode_index", "index", "task_index")
+
+
+@dataclass
+class Episode:
+    """One episode's frames. ``data``: feature key -> (T, D) float32, and ``next.done`` (T,) bool."""
+
+    data: dict[str, np.ndarray]
+    meta: dict = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return len(self.data[DONE_KEY])
+
+
+def lerobot_features(profile: Profile) -> dict:
+    """The ``features`` dict for ``LeRobotDataset.create``, with every dimension named."""
+    feats = {key: {"dtype": "float32", "shape": (f.dim,), "names": f.names} for key, f in profile.features.items()}
+    feats[DONE_KEY] = {"dtype": "bool", "shape": (1,), "names": None}
+    return feats
+
+
+def write_lerobot(root: Path, profile: Profile, episodes, repo_id: str, fast: bool = True) -> int:
+    """Write episodes as a new LeRobot dataset at ``root`` (which must not exist). Returns frames written.
+
+    Uses ``save_episode(episode_data=...)``, lerobot's documented pre-built-episode path: one
+    call per episode with whole arrays instead of one ``add_frame`` per frame (which, without
+    images, spends most of its time in per-frame validation).
+
+    ``fast``: skip lerobot's per-row image-embedding pass (``embed_images``, a row-by-row
+    ``datasets.map``), which is an identity for state-only features and took 5x the rest of the
+    write (bench/bench_data.py). A test checks that both paths write identical parquet.
+    """
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    with _no_image_embedding(fast), _quiet_datasets():
+        return _write(root, profile, episodes, repo_id, LeRobotDataset)
+
+
+def _write(root: Path, profile: Profile, episodes, repo_id: str, LeRobotDataset) -> int:
+    ds = LeRobotDataset.create(repo_id=repo_id, fps=profile.fps, features=lerobot_features(profile), root=root,
+                               robot_type=profile.robot_type, use_videos=False)
+    keys = list(profile.features)
+    meta_lines = []
+    frames = 0
+    try:
+        for i, ep in enumerate(episodes):
+            n = len(ep)
+            buf = {"size": n, "task": [profile.task] * n, "episode_index": i,
+                   "frame_index": np.arange(n, dtype=np.int64),
+                   "timestamp": (np.arange(n, dtype=np.float64) / profile.fps).astype(np.float32),
+                   "index": None, "task_index": None}
+            for k in keys:
+                buf[k] = np.ascontiguousarray(ep.data[k], dtype=np.float32)
+            buf[DONE_KEY] = np.asarray(ep.data[DONE_KEY], dtype=bool)
+            ds.save_episode(episode_data=buf)
+            meta_lines.append(json.dumps({"episode_index": i, "length": n, **ep.meta}, sort_keys=True))
+            frames += n
+    finally:
+        ds.finalize()
+    (root / "rwmu").mkdir(exist_ok=True)
+    (root / EPISODES_FILE).write_text("\n".join(meta_lines) + ("\n" if meta_lines else ""))
+    return frames
+
+
+@dataclass
+class Frames:
+    """All frames of a dataset as contiguous arrays, plus per-episode metadata.
+
+    ``columns``: feature key -> (N, D) float32, ``next.done`` (N,) bool, ``episode_index`` (N,) int64,
+    ``frame_index`` (N,) int64, in dataset order.
+    """
+
+    columns: dict[str, np.ndarray]
+    episodes: list[dict]
+
+    def __len__(self) -> int:
+        return len(self.columns["episode_index"])
+
+    def episode_bounds(self) -> np.ndarray:
+        """Start and end (exclusive) row of each episode. Shape: (num_episodes, 2)."""
+        ep = self.columns["episode_index"]
+        starts = np.flatnonzero(np.r_[True, ep[1:] != ep[:-1]])
+        return np.stack([starts, np.r_[starts[1:], len(ep)]], axis=1)
+
+    def episode(self, i: int) -> Episode:
+        lo, hi = self.episode_bounds()[i]
+        data = {k: v[lo:hi] for k, v in self.columns.items() if k not in ("episode_index", "frame_index")}
+        return Episode(data=data, meta={k: v for k, v in self.episodes[i].items()
+                                        if k not in ("episode_index", "length")})
+
+
+def read_frames(root: Path, keys: list[str] | None = None) -> Frames:
+    """Read a dataset's frame columns with pyarrow (no per-item Python), sorted by global index."""
+    root = Path(root)
+    info = json.loads((root / "meta" / "info.json").read_text())
+    feats = [k for k, f in info["features"].items() if f["dtype"] == "float32" and k not in LEROBOT_DEFAULT_KEYS]
+    if keys is not None:
+        feats = [k for k in feats if k in keys]
+    files = sorted((root / "data").rglob("*.parquet"))
+    cols = feats + [DONE_KEY, "episode_index", "frame_index", "index"]
+    table = pq.ParquetDataset(files).read(columns=cols) if files else None
+    out: dict[str, np.ndarray] = {}
+    if table is None or table.num_rows == 0:
+        for k in feats:
+            out[k] = np.zeros((0, info["features"][k]["shape"][0]), dtype=np.float32)
+        out[DONE_KEY] = np.zeros(0, dtype=bool)
+        out["episode_index"] = out["frame_index"] = np.zeros(0, dtype=np.int64)
+        return Frames(columns=out, episodes=read_episode_meta(root))
+    order = np.argsort(table.column("index").to_numpy(), kind="stable")
+    for k in feats:
+        col = table.column(k).combine_chunks()
+        dim = info["features"][k]["shape"][0]
+        out[k] = col.values.to_numpy(zero_copy_only=False).reshape(-1, dim).astype(np.float32, copy=False)[order]
+    out[DONE_KEY] = table.column(DONE_KEY).to_numpy(zero_copy_only=False).astype(bool)[order]
+    out["episode_index"] = table.column("episode_index").to_numpy().astype(np.int64)[order]
+    out["frame_index"] = table.column("frame_index").to_numpy().astype(np.int64)[order]
+    return Frames(columns=out, episodes=read_episode_meta(root))
+
+
+@contextmanager
+def _no_image_embedding(enabled: bool):
+    """Replace lerobot's ``embed_images`` with an identity while writing a dataset without images."""
+    if not enabled:
+        yield
+        return
+    from lerobot.datasets import dataset_writer
+
+    original = dataset_writer.embed_images
+    dataset_writer.embed_images = lambda dataset: dataset
+    try:
+        yield
+    finally:
+        dataset_writer.embed_images = original
+
+
+@contextmanager
+def _quiet_datasets():
+    import datasets
+
+    was = datasets.is_progress_bar_enabled()
+    datasets.disable_progress_bars()
+    try:
+        yield
+    finally:
+        if was:
+            datasets.enable_progress_bars()
+
+
+def read_episode_meta(root: Path) -> list[dict]:
+    path = Path(root) / EPISODES_FILE
+    if not path.exists():
+        return []
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]

@@ -1,0 +1,287 @@
+"""MCAP log -> frames on the profile's grid -> episodes.
+
+One file is read once, front to back. Each profile stream is collected, sorted and de-duplicated
+on its timeline, cut into segments (``/episode`` markers and time gaps), resampled onto an exact
+``1/fps`` grid per segment, and every maximal run of frames where all streams are fresh becomes an
+episode. Nothing is filled in: a frame a stream cannot serve is dropped, and counted.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from rwmu_data.dataset import Episode
+from rwmu_data.errors import IngestError
+from rwmu_data.mcap_io import ChannelDecoders, McapLog
+from rwmu_data.profile import Profile
+from rwmu_data.resample import SortReport, any_within, frame_grid, latest, next_after, runs, sort_dedup
+from rwmu_data.streams import field_values, make_buffers
+
+log = logging.getLogger(__name__)
+
+MARKER_TOPIC = "/episode"
+
+
+@dataclass(kw_only=True)
+class IngestConfig:
+    """How logs become episodes."""
+
+    timeline: Literal["header", "log"] = "header"
+    """Header stamps where a message has a header (log_time otherwise), or log_time everywhere."""
+    gap_s: float = 0.5
+    """A silence longer than this on every stream starts a new episode."""
+    min_frames: int = 50
+    """Episodes shorter than this are dropped (and counted). 40 = one M=32 + N=8 training window."""
+    marker_topic: str = MARKER_TOPIC
+
+    def __post_init__(self):
+        if self.timeline not in ("header", "log"):
+            raise IngestError(f"`timeline` must be 'header' or 'log', got {self.timeline!r}")
+        if self.gap_s <= 0:
+            raise IngestError(f"`gap_s` must be > 0, got {self.gap_s}")
+        if self.min_frames < 1:
+            raise IngestError(f"`min_frames` must be >= 1, got {self.min_frames}")
+
+
+@dataclass
+class FileReport:
+    """What happened to one log file."""
+
+    file: str
+    sha256: str
+    messages: dict[str, int] = field(default_factory=dict)
+    skipped_channels: dict[str, str] = field(default_factory=dict)
+    rejected: dict[str, dict[str, int]] = field(default_factory=dict)
+    sorting: dict[str, dict[str, int]] = field(default_factory=dict)
+    timeline: dict[str, str] = field(default_factory=dict)
+    truncation: str | None = None
+    segments: int = 0
+    episodes: int = 0
+    frames: int = 0
+    dropped_short_episodes: int = 0
+    dropped_frames: dict[str, int] = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+def sha256_file(path: str | Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def read_log(path: str | Path, profile: Profile, config: IngestConfig | None = None) -> tuple[list[Episode], FileReport]:
+    """Turn one MCAP file into episodes of the profile's features.
+
+    Raises:
+        IngestError: not an MCAP file, or a profile topic is absent or unusable (the message names it).
+    """
+    config = config or IngestConfig()
+    path = Path(path)
+    mlog = McapLog(path)
+    report = FileReport(file=path.name, sha256=sha256_file(path))
+    buffers = make_buffers(profile)
+    by_topic = {s.topic: buffers[name] for name, s in profile.streams.items()}
+    wanted = set(by_topic) | {config.marker_topic}
+    decoders = ChannelDecoders()
+    routes: dict[int, tuple] = {}
+    markers: list[tuple[int, str]] = []
+    counts: dict[str, int] = {}
+    decode_errors: dict[str, int] = {}
+
+    for channel, message in mlog.messages(topics=wanted):
+        route = routes.get(channel.id)
+        if route is None:
+            decoder = decoders.get(channel, mlog.schema_of(channel))
+            if decoder is None:
+                report.skipped_channels[channel.topic] = decoders.errors[channel.id]
+                log.warning("%s: skipping channel %s: %s", path, channel.topic, decoders.errors[channel.id])
+            route = routes[channel.id] = (decoder, by_topic.get(channel.topic), channel.topic)
+        decoder, buffer, topic = route
+        if decoder is None:
+            continue
+        counts[topic] = counts.get(topic, 0) + 1
+        try:
+            msg = decoder(message.data)
+        except Exception as e:  # noqa: BLE001 - a corrupt message must not stop the file
+            key = f"{topic}: {type(e).__name__}"
+            if key not in decode_errors:
+                log.warning("%s: cannot decode a message on %s: %s", path, topic, e)
+            decode_errors[key] = decode_errors.get(key, 0) + 1
+            continue
+        if buffer is None:
+            data = msg["data"] if isinstance(msg, dict) else msg.data
+            markers.append((message.log_time, str(data).strip().lower()))
+        else:
+            buffer.add(msg, message.log_time, config.timeline)
+
+    report.messages = counts
+    if mlog.truncation is not None:
+        report.truncation = mlog.truncation.describe()
+    if decode_errors:
+        report.rejected["decode"] = decode_errors
+
+    missing = [f"{s.topic} ({s.kind}, stream {s.name})" for s in profile.streams.values()
+               if not buffers[s.name].rows]
+    if missing:
+        present = sorted({c.topic for c in mlog.channels.values()})
+        why = [f"{by_topic[t].stream.topic}: {r}" for t, r in report.skipped_channels.items() if t in by_topic]
+        why += [f"{b.stream.topic}: every message rejected ({next(iter(b.rejected))})"
+                for b in buffers.values() if b.rejected and not b.rows]
+        raise IngestError(f"{path}: profile {profile.name!r} needs {len(missing)} topic(s) the file does not provide: "
+                          f"{', '.join(missing)}; the file has {present or 'no channels'}"
+                          + (f"; {'; '.join(why)}" if why else "")
+                          + ". Fix: record those topics, or map them with a profile topic override.")
+
+    streams = {}
+    for name, buf in buffers.items():
+        stamps, raw = buf.arrays()
+        stamps, raw, srt = sort_dedup(stamps, raw)
+        streams[name] = (stamps, raw)
+        report.sorting[name] = {"out_of_order": srt.out_of_order, "duplicates": srt.duplicates}
+        report.timeline[name] = "+".join(sorted(buf.timeline_used))
+        if buf.rejected:
+            report.rejected[name] = dict(buf.rejected)
+
+    episodes: list[Episode] = []
+    for a, b, outcome in _segments(streams, markers, round(config.gap_s * 1e9)):
+        report.segments += 1
+        episodes += _segment_episodes(profile, streams, a, b, outcome, config, report)
+    report.episodes = len(episodes)
+    report.frames = sum(len(e) for e in episodes)
+    for ep in episodes:
+        ep.meta["source"] = {"file": path.name, "sha256": report.sha256}
+    return episodes, report
+
+
+def _segments(streams: dict, markers: list[tuple[int, str]], gap_ns: int) -> list[tuple[int, int, str]]:
+    """Time spans ``[a, b]`` with an outcome ("end", "failure" or "unknown")."""
+    t_min = min(int(s[0]) for s, _ in streams.values())
+    t_max = max(int(s[-1]) for s, _ in streams.values())
+    spans: list[tuple[int, int, str]] = []
+    if markers:
+        open_at: int | None = None
+        for t, text in sorted(markers):
+            if text.startswith("start"):
+                if open_at is not None:
+                    spans.append((open_at, t, "unknown"))
+                open_at = t
+            elif text.startswith(("end", "fail", "stop", "timeout")):
+                start = open_at if open_at is not None else (spans[-1][1] if spans else t_min)
+                spans.append((start, t, "failure" if text.startswith("fail") else "end"))
+                open_at = None
+        if open_at is not None:
+            spans.append((open_at, t_max, "unknown"))
+    else:
+        spans = [(t_min, t_max, "unknown")]
+
+    # Split each span at silences on all streams at once.
+    all_t = np.unique(np.concatenate([s for s, _ in streams.values()]))
+    out = []
+    for a, b, outcome in spans:
+        t = all_t[(all_t >= a) & (all_t <= b)]
+        if not len(t):
+            continue
+        cuts = np.flatnonzero(np.diff(t) > gap_ns)
+        starts = [a] + [int(t[i + 1]) for i in cuts]
+        ends = [int(t[i]) for i in cuts] + [b]
+        for j, (s, e) in enumerate(zip(starts, ends)):
+            out.append((s, e, outcome if j == len(starts) - 1 else "unknown"))
+    return out
+
+
+def _segment_episodes(profile: Profile, streams: dict, a: int, b: int, outcome: str, config: IngestConfig,
+                      report: FileReport) -> list[Episode]:
+    period = profile.period_ns
+    sel = {}
+    for name, (stamps, raw) in streams.items():
+        m = (stamps >= a) & (stamps <= b)
+        if not m.any():
+            report.dropped_frames[f"no {name} samples in segment"] = (
+                report.dropped_frames.get(f"no {name} samples in segment", 0) + 1)
+            return []
+        sel[name] = (stamps[m], raw[m])
+    # The grid starts once every as-of stream has spoken. With an action stream ("next"), its phase
+    # follows the control loop: frames sit `anchor_lead` before the actions that answer them.
+    t0 = max(int(s[0]) for name, (s, _) in sel.items() if profile.streams[name].method != "next")
+    anchors = [s for name, (s, _) in sel.items() if profile.streams[name].method == "next"]
+    if anchors:
+        lead = profile.anchor_lead_ns
+        after = anchors[0][anchors[0] - lead >= t0]
+        if not len(after):
+            return []
+        t0 = int(after[0]) - lead
+    t_end = min(int(s[-1]) for s, _ in sel.values())
+    grid = frame_grid(t0, t_end, period)
+    if not len(grid):
+        return []
+
+    valid = np.ones(len(grid), dtype=bool)
+    rows: dict[str, np.ndarray] = {}
+    ages: dict[str, np.ndarray] = {}
+    for name, (stamps, raw) in sel.items():
+        st = profile.streams[name]
+        if st.method == "latest":
+            rows[name], ok, age = latest(stamps, raw, grid, st.max_age_ns)
+        elif st.method == "next":
+            rows[name], ok, age = next_after(stamps, raw, grid, st.max_age_ns)
+        else:  # "any": contact flags; forces (the second half of the row) as latest
+            k = len(st.names)
+            flags, ok, age = any_within(stamps, raw[:, :k], grid, period, st.max_age_ns)
+            forces, _, _ = latest(stamps, raw[:, k:], grid, st.max_age_ns)
+            rows[name] = np.concatenate([flags, forces], axis=1)
+        bad = ~ok & valid
+        if bad.any():
+            key = f"{name} stale (> {st.max_age_s * 1e3:g} ms)"
+            report.dropped_frames[key] = report.dropped_frames.get(key, 0) + int(bad.sum())
+        valid &= ok
+        ages[name] = age
+
+    features = {key: np.concatenate([field_values(profile.streams[s.stream], profile.joints, rows[s.stream], s)
+                                     for s in feat.segments], axis=1).astype(np.float32)
+                for key, feat in profile.features.items()}
+
+    episodes = []
+    spans = runs(valid)
+    for i, (lo, hi) in enumerate(spans):
+        if hi - lo < config.min_frames:
+            report.dropped_short_episodes += 1
+            key = f"episode shorter than {config.min_frames} frames"
+            report.dropped_frames[key] = report.dropped_frames.get(key, 0) + (hi - lo)
+            continue
+        done = np.zeros(hi - lo, dtype=bool)
+        # A failure is this episode's if the episode reaches the end of the segment.
+        failed = outcome == "failure" and i == len(spans) - 1 and hi == len(grid)
+        done[-1] = failed
+        staleness = {name: _percentiles(ages[name][lo:hi]) for name in sel}
+        episodes.append(Episode(
+            data={**{k: v[lo:hi] for k, v in features.items()}, "next.done": done},
+            meta={"t0_ns": int(grid[lo]), "outcome": "failure" if failed else
+                  ("end" if outcome == "end" and hi == len(grid) else "cut"),
+                  "sync": {"grid_frames": int(len(grid)), "match_rate": round(float(valid.mean()), 4),
+                           "staleness_ms": staleness}}))
+    return episodes
+
+
+def _percentiles(age_ns: np.ndarray) -> dict[str, float]:
+    ms = np.abs(age_ns.astype(np.float64)) / 1e6
+    p50, p95 = np.percentile(ms, [50, 95])
+    return {"p50": round(float(p50), 3), "p95": round(float(p95), 3), "max": round(float(ms.max()), 3)}
+
+
+def merge_sorting(reports: list[FileReport]) -> SortReport:
+    out = SortReport(out_of_order=0, duplicates=0)
+    for r in reports:
+        for s in r.sorting.values():
+            out.out_of_order += s["out_of_order"]
+            out.duplicates += s["duplicates"]
+    return out

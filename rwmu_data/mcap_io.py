@@ -1,0 +1,152 @@
+"""Reading MCAP files front to back, with per-channel decoders and recovery of truncated recordings.
+
+We always read sequentially (``mcap.stream_reader.StreamReader``) rather than through the summary
+section: it costs nothing for complete files and it is the only way to read a recording that
+crashed before writing its footer, where every complete chunk is still good.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from mcap.exceptions import EndOfFile, InvalidMagic, McapError
+from mcap.records import Channel, Footer, Message, Schema
+from mcap.stream_reader import StreamReader
+from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoderFactory
+from mcap_ros2.decoder import DecoderFactory as Ros2DecoderFactory
+
+from rwmu_data.errors import IngestError
+
+log = logging.getLogger(__name__)
+
+Decoder = Callable[[bytes], Any]
+
+
+class JsonDecoderFactory:
+    """Decodes ``json`` message encoding (schema-less or with a jsonschema) into dicts."""
+
+    def decoder_for(self, message_encoding: str, schema: Schema | None) -> Decoder | None:
+        if message_encoding != "json":
+            return None
+        return json.loads
+
+
+def decoder_factories() -> list:
+    """Fresh decoder factories: they cache decoders by schema id, which is only unique within one file."""
+    return [Ros2DecoderFactory(), ProtobufDecoderFactory(), JsonDecoderFactory()]
+
+
+@dataclass
+class ChannelDecoders:
+    """Builds one decoder per channel, once; remembers why a channel cannot be decoded."""
+
+    factories: list = field(default_factory=decoder_factories)
+    decoders: dict[int, Decoder | None] = field(default_factory=dict)
+    errors: dict[int, str] = field(default_factory=dict)
+
+    def get(self, channel: Channel, schema: Schema | None) -> Decoder | None:
+        if channel.id in self.decoders:
+            return self.decoders[channel.id]
+        decoder, error = None, None
+        for factory in self.factories:
+            try:
+                decoder = factory.decoder_for(channel.message_encoding, schema)
+            except Exception as e:  # noqa: BLE001 - third-party schema parsers raise anything
+                error = f"{type(e).__name__}: {e}".strip().splitlines()[0][:200]
+                break
+            if decoder is not None:
+                break
+        if decoder is None and error is None:
+            schema_enc = schema.encoding if schema is not None else "none"
+            error = f"no decoder for message encoding {channel.message_encoding!r} (schema encoding {schema_enc!r})"
+        self.decoders[channel.id] = decoder
+        if error:
+            self.errors[channel.id] = error
+        return decoder
+
+
+@dataclass
+class Truncation:
+    """What was lost from a recording that has no footer."""
+
+    file_bytes: int
+    good_bytes: int
+    reason: str
+
+    @property
+    def lost_bytes(self) -> int:
+        return self.file_bytes - self.good_bytes
+
+    def describe(self) -> str:
+        pct = 100.0 * self.lost_bytes / max(self.file_bytes, 1)
+        return (f"truncated recording ({self.reason}): recovered everything up to byte {self.good_bytes:,}, "
+                f"lost the last {self.lost_bytes:,} bytes ({pct:.1f}% of the file)")
+
+
+class McapLog:
+    """One MCAP file, read front to back.
+
+    Iterate :meth:`messages` once; afterwards ``channels``, ``schemas`` and ``truncation``
+    describe what was read.
+
+    Raises:
+        IngestError: the file is missing or is not MCAP.
+    """
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+        if not self.path.is_file():
+            raise IngestError(f"{self.path}: no such file")
+        with open(self.path, "rb") as f:
+            magic = f.read(8)
+        if magic != b"\x89MCAP0\r\n":
+            raise IngestError(f"{self.path}: not an MCAP file (it starts with {magic[:8]!r}, "
+                              "MCAP files start with b'\\x89MCAP0\\r\\n')")
+        self.channels: dict[int, Channel] = {}
+        self.schemas: dict[int, Schema] = {}
+        self.truncation: Truncation | None = None
+
+    def messages(self, topics: set[str] | None = None) -> Iterator[tuple[Channel, Message]]:
+        """Yield ``(channel, message)`` in file order, for ``topics`` only if given."""
+        size = os.path.getsize(self.path)
+        with open(self.path, "rb") as f:
+            reader = StreamReader(f, record_size_limit=size + 1)
+            wanted: dict[int, bool] = {}
+            good = 0
+            footer = False
+            try:
+                for record in reader.records:
+                    if isinstance(record, Message):
+                        keep = wanted.get(record.channel_id)
+                        if keep is None:
+                            ch = self.channels.get(record.channel_id)
+                            if ch is None:
+                                raise McapError(f"message on unknown channel id {record.channel_id}")
+                            keep = wanted[record.channel_id] = topics is None or ch.topic in topics
+                        if keep:
+                            yield self.channels[record.channel_id], record
+                    elif isinstance(record, Channel):
+                        self.channels[record.id] = record
+                    elif isinstance(record, Schema):
+                        self.schemas[record.id] = record
+                    elif isinstance(record, Footer):
+                        footer = True
+                    good = f.tell()
+            except (EndOfFile, McapError, InvalidMagic, ValueError, EOFError) as e:
+                # A crash leaves a partial record (usually a chunk) at the end; all before it is good.
+                reason = "no footer" if isinstance(e, EndOfFile) else f"{type(e).__name__}: {e}"
+                self.truncation = Truncation(file_bytes=size, good_bytes=good, reason=reason)
+                log.warning("%s: %s", self.path, self.truncation.describe())
+                return
+            if not footer:
+                self.truncation = Truncation(file_bytes=size, good_bytes=good, reason="no footer")
+                log.warning("%s: %s", self.path, self.truncation.describe())
+
+    def schema_of(self, channel: Channel) -> Schema | None:
+        return self.schemas.get(channel.schema_id) if channel.schema_id else None

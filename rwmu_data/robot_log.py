@@ -1,0 +1,122 @@
+"""Writing robot logs: ROS 2 topics into MCAP, the way a recorder on a robot does.
+
+The simulated robots, the demo and the tests all log through :class:`RobotLogWriter`, so every
+dataset, simulated or "real", takes the one ingest path.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+from mcap.writer import CompressionType
+from mcap_ros2.writer import Writer
+
+from rwmu_data.ros_msgs import full_name, msgdef
+
+
+def stamp(t_ns: int) -> dict:
+    """A ``builtin_interfaces/Time`` from integer nanoseconds."""
+    return {"sec": int(t_ns // 1_000_000_000), "nanosec": int(t_ns % 1_000_000_000)}
+
+
+def _vec(v: Sequence[float]) -> dict:
+    return {"x": float(v[0]), "y": float(v[1]), "z": float(v[2])}
+
+
+def _quat(q_xyzw: Sequence[float]) -> dict:
+    return {"x": float(q_xyzw[0]), "y": float(q_xyzw[1]), "z": float(q_xyzw[2]), "w": float(q_xyzw[3])}
+
+
+def _floats(v) -> list[float]:
+    # The mcap-ros2 serializer rejects numpy arrays; it wants plain lists.
+    return [float(x) for x in v]
+
+
+class RobotLogWriter:
+    """Writes ROS 2 messages into one MCAP file.
+
+    Every method takes ``stamp_ns`` (the publisher's header stamp) and ``log_ns`` (when the
+    recorder received the message); messages without a header only use ``log_ns``.
+
+    Args:
+        path: the ``.mcap`` file to write (its folder must exist).
+        chunk_size: bytes per chunk; a crash loses at most the chunk being written.
+    """
+
+    def __init__(self, path: str | Path, chunk_size: int = 1024 * 1024, compression: str = "zstd"):
+        self.path = Path(path)
+        self._file = open(self.path, "wb")
+        comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}[compression]
+        self._writer = Writer(self._file, chunk_size=chunk_size, compression=comp)
+        self._schemas: dict[str, object] = {}
+        self.count = 0
+
+    def _schema(self, short: str):
+        if short not in self._schemas:
+            self._schemas[short] = self._writer.register_msgdef(full_name(short), msgdef(short))
+        return self._schemas[short]
+
+    def write(self, topic: str, datatype: str, msg: dict, log_ns: int) -> None:
+        """Write any known message type given as a dict."""
+        self._writer.write_message(topic, self._schema(datatype), msg, log_time=int(log_ns), publish_time=int(log_ns))
+        self.count += 1
+
+    def joint_state(self, topic: str, stamp_ns: int, log_ns: int, names: Sequence[str], position, velocity,
+                    effort, frame_id: str = "") -> None:
+        self.write(topic, "sensor_msgs/JointState", {
+            "header": {"stamp": stamp(stamp_ns), "frame_id": frame_id}, "name": list(names),
+            "position": _floats(position), "velocity": _floats(velocity), "effort": _floats(effort)}, log_ns)
+
+    def imu(self, topic: str, stamp_ns: int, log_ns: int, orientation_xyzw, angular_velocity_b,
+            linear_acceleration_b, frame_id: str = "base") -> None:
+        self.write(topic, "sensor_msgs/Imu", {
+            "header": {"stamp": stamp(stamp_ns), "frame_id": frame_id}, "orientation": _quat(orientation_xyzw),
+            "orientation_covariance": [0.0] * 9, "angular_velocity": _vec(angular_velocity_b),
+            "angular_velocity_covariance": [0.0] * 9, "linear_acceleration": _vec(linear_acceleration_b),
+            "linear_acceleration_covariance": [0.0] * 9}, log_ns)
+
+    def odometry(self, topic: str, stamp_ns: int, log_ns: int, position_w, orientation_xyzw, linear_velocity_b,
+                 angular_velocity_b, frame_id: str = "odom", child_frame_id: str = "base") -> None:
+        """Odometry with the twist in the child (body) frame, as ROS defines it."""
+        self.write(topic, "nav_msgs/Odometry", {
+            "header": {"stamp": stamp(stamp_ns), "frame_id": frame_id}, "child_frame_id": child_frame_id,
+            "pose": {"pose": {"position": _vec(position_w), "orientation": _quat(orientation_xyzw)},
+                     "covariance": [0.0] * 36},
+            "twist": {"twist": {"linear": _vec(linear_velocity_b), "angular": _vec(angular_velocity_b)},
+                      "covariance": [0.0] * 36}}, log_ns)
+
+    def contacts(self, topic: str, stamp_ns: int, log_ns: int, names: Sequence[str], in_contact,
+                 normal_force=None) -> None:
+        force = _floats(normal_force) if normal_force is not None else [0.0] * len(names)
+        self.write(topic, "rwmu_msgs/ContactState", {
+            "header": {"stamp": stamp(stamp_ns), "frame_id": ""}, "name": list(names),
+            "in_contact": [bool(c) for c in in_contact], "normal_force": force}, log_ns)
+
+    def twist(self, topic: str, stamp_ns: int, log_ns: int, linear, angular) -> None:
+        self.write(topic, "geometry_msgs/TwistStamped", {
+            "header": {"stamp": stamp(stamp_ns), "frame_id": "base"},
+            "twist": {"linear": _vec(linear), "angular": _vec(angular)}}, log_ns)
+
+    def pose(self, topic: str, stamp_ns: int, log_ns: int, position, orientation_xyzw, frame_id: str = "world"):
+        self.write(topic, "geometry_msgs/PoseStamped", {
+            "header": {"stamp": stamp(stamp_ns), "frame_id": frame_id},
+            "pose": {"position": _vec(position), "orientation": _quat(orientation_xyzw)}}, log_ns)
+
+    def array(self, topic: str, log_ns: int, data) -> None:
+        self.write(topic, "std_msgs/Float64MultiArray",
+                   {"layout": {"dim": [], "data_offset": 0}, "data": _floats(data)}, log_ns)
+
+    def marker(self, log_ns: int, text: str, topic: str = "/episode") -> None:
+        """An episode marker: ``start``, ``end`` (time-out) or ``failure`` (ends with a termination)."""
+        self.write(topic, "std_msgs/String", {"data": text}, log_ns)
+
+    def close(self) -> None:
+        self._writer.finish()
+        self._file.close()
+
+    def __enter__(self) -> RobotLogWriter:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

@@ -1,0 +1,185 @@
+"""Per-stream extraction: decoded messages -> time-stamped rows -> the fields a profile asks for.
+
+Each stream kind turns one decoded message into one row of *raw* floats (cheap, in Python, per
+message); derived fields such as projected gravity are computed afterwards on whole arrays.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from rwmu_data.profile import Profile, Segment, Stream
+
+Timeline = str  # "header" | "log"
+
+
+class _Attr(dict):
+    """Attribute access over decoded JSON, so one extractor serves CDR, protobuf and JSON."""
+
+    def __getattr__(self, name):
+        try:
+            v = self[name]
+        except KeyError:
+            raise AttributeError(name) from None
+        return _Attr(v) if isinstance(v, dict) else v
+
+
+def header_stamp_ns(msg) -> int | None:
+    """Header stamp in ns, or None when the message has no header."""
+    header = getattr(msg, "header", None)
+    if header is None:
+        return None
+    st = header.stamp
+    sec = getattr(st, "sec", None)
+    nsec = getattr(st, "nanosec", None)
+    if nsec is None:
+        nsec = getattr(st, "nsec", 0)
+    return int(sec) * 1_000_000_000 + int(nsec)
+
+
+def projected_gravity(q_xyzw: np.ndarray) -> np.ndarray:
+    """Gravity direction (0, 0, -1) in the body frame, for body-to-world quaternions. Shape: (n, 4) -> (n, 3)."""
+    x, y, z, w = (q_xyzw[:, i] for i in range(4))
+    # Third row of R(q), negated: R^T @ (0, 0, -1) = -(R[2, :]).
+    return -np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=1)
+
+
+def canonical_quat(q_xyzw: np.ndarray) -> np.ndarray:
+    """Flip quaternions to w >= 0 so each rotation has one representation."""
+    return np.where(q_xyzw[:, 3:4] < 0, -q_xyzw, q_xyzw)
+
+
+class RejectedMessage(Exception):
+    """A message that cannot fill its stream (a joint missing, a short array); counted, not fatal."""
+
+
+@dataclass
+class StreamBuffer:
+    """Collects one stream's rows from a file, then hands out the fields segments ask for."""
+
+    stream: Stream
+    joints: tuple[str, ...]
+    array_len: int = 0
+    """For array streams: how many leading elements the profile's segments need."""
+    stamps: list[int] = field(default_factory=list)
+    rows: list[list[float]] = field(default_factory=list)
+    rejected: dict[str, int] = field(default_factory=dict)
+    timeline_used: set[str] = field(default_factory=set)
+    _index_cache: dict[tuple, list[int]] = field(default_factory=dict)
+
+    def add(self, msg, log_ns: int, timeline: Timeline) -> None:
+        if isinstance(msg, dict):
+            msg = _Attr(msg)
+        try:
+            row = self._row(msg)
+        except RejectedMessage as e:
+            self.rejected[str(e)] = self.rejected.get(str(e), 0) + 1
+            return
+        except (AttributeError, TypeError, IndexError, KeyError) as e:
+            key = f"malformed {self.stream.kind} message ({type(e).__name__}: {e})"
+            self.rejected[key] = self.rejected.get(key, 0) + 1
+            return
+        t = header_stamp_ns(msg) if timeline == "header" else None
+        self.timeline_used.add("header" if t is not None else "log")
+        self.stamps.append(t if t is not None else log_ns)
+        self.rows.append(row)
+
+    def _names_index(self, names, wanted: tuple[str, ...]) -> list[int]:
+        key = tuple(names)
+        idx = self._index_cache.get(key)
+        if idx is None:
+            pos = {n: i for i, n in enumerate(key)}
+            missing = [w for w in wanted if w not in pos]
+            if missing:
+                raise RejectedMessage(f"message lacks {missing[:3]}{'...' if len(missing) > 3 else ''}")
+            idx = self._index_cache[key] = [pos[w] for w in wanted]
+        return idx
+
+    def _row(self, msg) -> list[float]:
+        kind = self.stream.kind
+        if kind == "joint_state":
+            idx = self._names_index(msg.name, self.joints)
+            p, v, e = msg.position, msg.velocity, msg.effort
+            if len(p) != len(msg.name) or len(v) != len(msg.name) or len(e) != len(msg.name):
+                raise RejectedMessage("position/velocity/effort lengths differ from name")
+            return [p[i] for i in idx] + [v[i] for i in idx] + [e[i] for i in idx]
+        if kind == "imu":
+            q, w, a = msg.orientation, msg.angular_velocity, msg.linear_acceleration
+            return [q.x, q.y, q.z, q.w, w.x, w.y, w.z, a.x, a.y, a.z]
+        if kind == "odometry":
+            p, q = msg.pose.pose.position, msg.pose.pose.orientation
+            v, w = msg.twist.twist.linear, msg.twist.twist.angular
+            return [v.x, v.y, v.z, w.x, w.y, w.z, p.x, p.y, p.z, q.x, q.y, q.z, q.w]
+        if kind == "contact_state":
+            idx = self._names_index(msg.name, self.stream.names)
+            c, f = msg.in_contact, msg.normal_force
+            if len(c) != len(msg.name):
+                raise RejectedMessage("in_contact length differs from name")
+            force = [f[i] for i in idx] if len(f) == len(msg.name) else [0.0] * len(idx)
+            return [float(c[i]) for i in idx] + force
+        if kind == "twist":
+            tw = getattr(msg, "twist", msg)  # TwistStamped or plain Twist
+            v, w = tw.linear, tw.angular
+            return [v.x, v.y, v.z, w.x, w.y, w.z]
+        if kind == "pose":
+            pose = getattr(msg, "pose", msg)  # PoseStamped or plain Pose
+            p, q = pose.position, pose.orientation
+            return [p.x, p.y, p.z, q.x, q.y, q.z, q.w]
+        if kind == "array":
+            data = msg.data
+            if len(data) < self.array_len:
+                raise RejectedMessage(f"array of {len(data)} values, the profile needs {self.array_len}")
+            return list(data[: self.array_len])
+        raise AssertionError(kind)
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """(stamps int64 (n,), raw rows float64 (n, k)) in arrival order."""
+        n = len(self.rows)
+        width = len(self.rows[0]) if n else 0
+        return np.asarray(self.stamps, dtype=np.int64), np.asarray(self.rows, dtype=np.float64).reshape(n, width)
+
+
+def field_values(stream: Stream, joints: tuple[str, ...], raw: np.ndarray, seg: Segment) -> np.ndarray:
+    """Columns of one segment from a stream's raw rows. Shape: (n, k) -> (n, seg.dim)."""
+    kind, name = stream.kind, seg.field
+    if kind == "joint_state":
+        block = {"position": 0, "velocity": 1, "effort": 2}[name] * len(joints)
+        cols = [block + joints.index(i) for i in seg.items]
+        return raw[:, cols]
+    if kind == "imu":
+        if name == "projected_gravity":
+            return projected_gravity(raw[:, 0:4])
+        if name == "orientation":
+            return canonical_quat(raw[:, 0:4])
+        return raw[:, {"angular_velocity": slice(4, 7), "linear_acceleration": slice(7, 10)}[name]]
+    if kind == "odometry":
+        if name == "projected_gravity":
+            return projected_gravity(raw[:, 9:13])
+        if name == "orientation":
+            return canonical_quat(raw[:, 9:13])
+        return raw[:, {"linear_velocity": slice(0, 3), "angular_velocity": slice(3, 6), "position": slice(6, 9)}[name]]
+    if kind == "contact_state":
+        n_names = len(stream.names)
+        block = 0 if name == "in_contact" else n_names
+        return raw[:, [block + stream.names.index(i) for i in seg.items]]
+    if kind == "twist":
+        if name == "planar":
+            return raw[:, [0, 1, 5]]
+        return raw[:, {"linear": slice(0, 3), "angular": slice(3, 6)}[name]]
+    if kind == "pose":
+        return raw[:, 0:3] if name == "position" else canonical_quat(raw[:, 3:7])
+    if kind == "array":
+        return raw[:, seg.offset: seg.offset + seg.dim]
+    raise AssertionError(kind)
+
+
+def make_buffers(profile: Profile) -> dict[str, StreamBuffer]:
+    """One empty buffer per profile stream."""
+    out = {}
+    for name, stream in profile.streams.items():
+        need = max((s.offset + s.dim for f in profile.features.values() for s in f.segments if s.stream == name),
+                   default=0)
+        out[name] = StreamBuffer(stream=stream, joints=profile.joints, array_len=need)
+    return out
