@@ -69,7 +69,8 @@ def write_lerobot(root: Path, profile: Profile, episodes, repo_id: str, fast: bo
 
 def _write(root: Path, profile: Profile, episodes, repo_id: str, LeRobotDataset) -> int:
     ds = LeRobotDataset.create(repo_id=repo_id, fps=profile.fps, features=lerobot_features(profile), root=root,
-                               robot_type=profile.robot_type, use_videos=False)
+                               robot_type=profile.robot_type, use_videos=False,
+                               video_backend="pyav")  # no videos; skips lerobot's noisy torchcodec probe
     keys = list(profile.features)
     meta_lines = []
     frames = 0
@@ -103,15 +104,18 @@ class Frames:
 
     columns: dict[str, np.ndarray]
     episodes: list[dict]
+    _bounds: np.ndarray | None = field(default=None, repr=False)
 
     def __len__(self) -> int:
         return len(self.columns["episode_index"])
 
     def episode_bounds(self) -> np.ndarray:
         """Start and end (exclusive) row of each episode. Shape: (num_episodes, 2)."""
-        ep = self.columns["episode_index"]
-        starts = np.flatnonzero(np.r_[True, ep[1:] != ep[:-1]])
-        return np.stack([starts, np.r_[starts[1:], len(ep)]], axis=1)
+        if self._bounds is None:
+            ep = self.columns["episode_index"]
+            starts = np.flatnonzero(np.r_[True, ep[1:] != ep[:-1]]) if len(ep) else np.zeros(0, dtype=np.int64)
+            self._bounds = np.stack([starts, np.r_[starts[1:], len(ep)].astype(np.int64)], axis=1)
+        return self._bounds
 
     def episode(self, i: int) -> Episode:
         lo, hi = self.episode_bounds()[i]

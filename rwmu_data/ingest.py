@@ -285,3 +285,56 @@ def merge_sorting(reports: list[FileReport]) -> SortReport:
             out.out_of_order += s["out_of_order"]
             out.duplicates += s["duplicates"]
     return out
+
+
+def ingest_logs(files: list[str | Path], profile: Profile, *, domain: str, name: str, catalog,
+                config: IngestConfig | None = None, tier: str | None = None,
+                on_file=None) -> tuple[object, list[FileReport]]:
+    """Ingest log files into a new catalog version ``name@vN``; one file in memory at a time.
+
+    Args:
+        domain: "sim" or "real", recorded per episode.
+        tier: the behaviour tier (random/medium/expert/mixed) if known.
+        on_file: called with each FileReport as soon as its file is read (for progress output).
+
+    Returns:
+        (the new DatasetRef, one FileReport per file).
+
+    Raises:
+        IngestError: a file is unreadable or lacks the profile's topics (nothing is written).
+    """
+    config = config or IngestConfig()
+    if domain not in ("sim", "real"):
+        raise IngestError(f"`domain` must be 'sim' or 'real', got {domain!r}")
+    if not files:
+        raise IngestError("no log files given")
+    paths = [Path(f) for f in files]
+    for p in paths:  # fail before writing anything
+        if not p.is_file():
+            raise IngestError(f"{p}: no such file")
+    reports: list[FileReport] = []
+
+    def episodes():
+        for p in paths:
+            eps, rep = read_log(p, profile, config)
+            reports.append(rep)
+            if on_file is not None:
+                on_file(rep)
+            for ep in eps:
+                ep.meta["domain"] = domain
+                if tier:
+                    ep.meta["tier"] = tier
+                ep.meta["file_report"] = rep.file
+                yield ep
+
+    lineage = {"kind": "ingest", "sources": [], "parameters": {**config.__dict__, "domain": domain, "tier": tier},
+               "seed": None}
+    ref = catalog.create(name, profile, _with_sources(episodes(), lineage, reports), lineage)
+    return ref, reports
+
+
+def _with_sources(episodes, lineage: dict, reports: list[FileReport]):
+    """Pass episodes through; once all are read, fill the lineage's sources from the file reports."""
+    yield from episodes
+    lineage["sources"] = [{"file": r.file, "sha256": r.sha256, "episodes": r.episodes, "frames": r.frames,
+                           "report": r.to_dict()} for r in reports]

@@ -1,0 +1,307 @@
+"""``rwmu-data``: robot logs in, versioned LeRobot datasets out."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from cli.common import add_catalog_arg, fmt_count, run_main
+
+EPILOG = """examples:
+  rwmu-data demo                                   write a demo robot log and ingest it
+  rwmu-data inspect robot.mcap                     what a log holds and whether it decodes
+  rwmu-data ingest mcap logs/*.mcap --profile anymal_d --domain real --name anymal-real
+  rwmu-data list                                   datasets in the catalog
+  rwmu-data info anymal-real@v1                    features, episodes, lineage, stats
+  rwmu-data validate anymal-real@v1                re-hash and check frames and stats
+  rwmu-data mix --sim 800k --real 200k             a sim:real mixture of the latest datasets
+  rwmu-data mix --tier random=250k --tier expert=250k --from anymal-tiers@v1 --name anymal-re
+"""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="rwmu-data", description=__doc__, epilog=EPILOG,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    d = sub.add_parser("demo", help="write a small demo robot log (MCAP) and ingest it into the catalog",
+                       description="Write a synthetic ANYmal-D-like log the way a real robot logs (multi-rate "
+                                   "topics, jitter, drops) and ingest it as a dataset version.")
+    d.add_argument("--out", type=Path, default=Path("rwmu-demo"), help="folder for the demo log (default: %(default)s)")
+    d.add_argument("--name", default="demo-real", help="dataset name (default: %(default)s)")
+    d.add_argument("--duration-s", type=float, default=30.0, help="seconds of log (default: %(default)s)")
+    d.add_argument("--seed", type=int, default=0)
+    add_catalog_arg(d)
+
+    ing = sub.add_parser("ingest", help="turn robot logs into a dataset version")
+    ing_sub = ing.add_subparsers(dest="format", required=True, metavar="FORMAT")
+    m = ing_sub.add_parser("mcap", help="ingest MCAP files (ROS 2 CDR, protobuf or JSON channels)",
+                           description="Decode each file with the schemas it embeds, resample the profile's topics "
+                                       "onto the exact fps grid (as-of, max age) and write one new version.")
+    m.add_argument("files", nargs="+", type=Path, help="MCAP files; each is at least one episode")
+    m.add_argument("--profile", required=True, help="shipped profile name (see `rwmu-data profiles`) or a .toml path")
+    m.add_argument("--domain", required=True, choices=["sim", "real"], help="where the logs come from")
+    m.add_argument("--name", required=True, help="dataset name; a new version name@vN is created")
+    m.add_argument("--tier", choices=["random", "medium", "expert", "mixed"], help="behaviour tier, if known")
+    m.add_argument("--timeline", choices=["header", "log"], default="header",
+                   help="header stamps where messages have headers (default), or log_time everywhere")
+    m.add_argument("--gap-s", type=float, default=0.5, help="a silence longer than this splits episodes (%(default)s)")
+    m.add_argument("--min-frames", type=int, default=50, help="drop shorter episodes (default: %(default)s)")
+    m.add_argument("--topic", action="append", default=[], metavar="STREAM=/TOPIC",
+                   help="override a profile topic, e.g. --topic imu=/sensors/imu (repeatable)")
+    add_catalog_arg(m)
+
+    i = sub.add_parser("inspect", help="list a log's channels, types, counts, rates and whether each decodes")
+    i.add_argument("file", type=Path)
+
+    pr = sub.add_parser("profiles", help="list robot profiles, or show one's layout")
+    pr.add_argument("profile", nargs="?", help="profile name or .toml path to show")
+
+    ls = sub.add_parser("list", help="datasets and versions in the catalog")
+    add_catalog_arg(ls)
+
+    inf = sub.add_parser("info", help="features, episodes, frames per domain/tier, lineage and stats of a version")
+    inf.add_argument("dataset", help="name or name@vN")
+    inf.add_argument("--json", action="store_true", help="print everything as JSON")
+    add_catalog_arg(inf)
+
+    v = sub.add_parser("validate", help="re-hash a version and check its frames and stats (exit 1 if invalid)")
+    v.add_argument("dataset", help="name or name@vN")
+    add_catalog_arg(v)
+
+    mx = sub.add_parser("mix", help="mix datasets to exact transition budgets (whole episodes, seeded)",
+                        description="Take whole episodes in a seeded random order until each budget is met "
+                                    "exactly (the last episode is trimmed if needed). Budgets: 200000, 800k, 1.2M.",
+                        epilog="examples:\n  rwmu-data mix --sim 800k --real 200k\n"
+                               "  rwmu-data mix --sim 800k --real 200k --sim-from anymal-sim@v1 "
+                               "--real-from anymal-real@v1 --name anymal-8-2\n"
+                               "  rwmu-data mix --tier random=250k --tier expert=250k --from anymal-tiers@v1",
+                        formatter_class=argparse.RawDescriptionHelpFormatter)
+    mx.add_argument("--sim", help="frames of sim-domain episodes")
+    mx.add_argument("--real", help="frames of real-domain episodes")
+    mx.add_argument("--sim-from", action="append", default=[], metavar="NAME@vN", help="sources for --sim")
+    mx.add_argument("--real-from", action="append", default=[], metavar="NAME@vN", help="sources for --real")
+    mx.add_argument("--tier", action="append", default=[], metavar="TIER=BUDGET",
+                    help="frames of a behaviour tier, e.g. expert=250k (repeatable)")
+    mx.add_argument("--from", dest="from_", action="append", default=[], metavar="NAME@vN",
+                    help="sources for --tier budgets (and for --sim/--real when no --sim-from/--real-from)")
+    mx.add_argument("--profile", help="when sources are found in the catalog: the profile they must have")
+    mx.add_argument("--name", help="output dataset name (default: PROFILE-mix)")
+    mx.add_argument("--seed", type=int, default=0, help="episode draw order (default: %(default)s)")
+    add_catalog_arg(mx)
+    return p
+
+
+def cmd_demo(args) -> None:
+    from rwmu_data.demo import DemoLogConfig, write_demo_log
+    from rwmu_data.profile import load_profile
+
+    args.out.mkdir(parents=True, exist_ok=True)
+    path = args.out / "demo_real_0.mcap"
+    t = time.perf_counter()
+    write_demo_log(path, "anymal_d", DemoLogConfig(duration_s=args.duration_s, habits="real", seed=args.seed))
+    print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB, {args.duration_s:g} s of a real-like ANYmal D log) "
+          f"in {time.perf_counter() - t:.1f} s")
+    _ingest([path], load_profile("anymal_d"), "real", args.name, args.catalog, None, {})
+
+
+def cmd_ingest(args) -> None:
+    from rwmu_data.errors import ProfileError
+    from rwmu_data.ingest import IngestConfig
+    from rwmu_data.profile import load_profile
+
+    overrides = {}
+    for item in args.topic:
+        if "=" not in item:
+            raise ProfileError(f"--topic {item!r} must be STREAM=/TOPIC, e.g. imu=/sensors/imu")
+        k, v = item.split("=", 1)
+        overrides[k] = v
+    profile = load_profile(args.profile, overrides)
+    config = IngestConfig(timeline=args.timeline, gap_s=args.gap_s, min_frames=args.min_frames)
+    _ingest(args.files, profile, args.domain, args.name, args.catalog, args.tier, config.__dict__)
+
+
+def _ingest(files, profile, domain, name, catalog_root, tier, config: dict) -> None:
+    from rwmu_data.catalog import Catalog
+    from rwmu_data.ingest import IngestConfig, ingest_logs
+
+    catalog = Catalog(catalog_root)
+    t = time.perf_counter()
+
+    def on_file(rep):
+        msgs = sum(rep.messages.values())
+        dropped = sum(rep.dropped_frames.values())
+        line = (f"  {rep.file}: {msgs:,} messages -> {rep.episodes} episode(s), {rep.frames:,} frames"
+                f"{f', {dropped:,} frames dropped' if dropped else ''}"
+                f"{f', {rep.dropped_short_episodes} short episode(s) dropped' if rep.dropped_short_episodes else ''}")
+        print(line)
+        for reason, n in rep.dropped_frames.items():
+            print(f"      dropped {n:,} frames: {reason}")
+        for topic, why in rep.skipped_channels.items():
+            print(f"      skipped channel {topic}: {why}")
+        if rep.truncation:
+            print(f"      {rep.truncation}")
+
+    ref, reports = ingest_logs(files, profile, domain=domain, name=name, catalog=catalog,
+                               config=IngestConfig(**config) if config else None, tier=tier, on_file=on_file)
+    dt = time.perf_counter() - t
+    frames = sum(r.frames for r in reports)
+    msgs = sum(sum(r.messages.values()) for r in reports)
+    print(f"created {ref}: {frames:,} frames at {profile.fps} Hz from {len(reports)} file(s), {msgs:,} messages "
+          f"in {dt:.1f} s")
+    print(f"  at {catalog.path(ref)}")
+    print(f"  next: rwmu-data info {ref}")
+
+
+def cmd_inspect(args) -> None:
+    from rwmu_data.inspect_mcap import format_inspection, inspect_mcap
+
+    print(format_inspection(inspect_mcap(args.file)))
+
+
+def cmd_profiles(args) -> None:
+    from rwmu_data.profile import builtin_profiles, load_profile
+
+    if not args.profile:
+        for name in builtin_profiles():
+            p = load_profile(name)
+            dims = ", ".join(f"{k} {f.dim}" for k, f in p.features.items())
+            print(f"{name:14s} {p.fps} Hz  {dims}")
+        return
+    p = load_profile(args.profile)
+    print(f"{p.name} ({p.path}), {p.fps} Hz, task: {p.task}")
+    print("streams:")
+    for s in p.streams.values():
+        print(f"  {s.name:14s} {s.topic:20s} {s.kind:14s} {s.method:7s} max age {s.max_age_s * 1e3:g} ms")
+    for key, f in p.features.items():
+        print(f"{key} [{f.dim}]:")
+        i = 0
+        for seg in f.segments:
+            print(f"  {i}:{i + seg.dim}  {seg.stream}.{seg.field}: {', '.join(seg.names)}")
+            i += seg.dim
+
+
+def cmd_list(args) -> None:
+    from rwmu_data.catalog import Catalog
+
+    catalog = Catalog(args.catalog)
+    names = catalog.names()
+    if not names:
+        print(f"no datasets in {catalog.root}")
+        return
+    print(f"catalog {catalog.root}")
+    for name in names:
+        for v in catalog.versions(name):
+            lin = catalog.lineage(f"{name}@v{v}")
+            doms = ", ".join(f"{d} {fmt_count(n)}" for d, n in lin.get("frames_by_domain", {}).items())
+            print(f"  {name}@v{v:<3d} {lin['profile']['name']:12s} {lin['kind']:6s} {lin['episodes']:6d} episodes "
+                  f"{fmt_count(lin['frames']):>7s} frames ({doms})  {lin['created']}")
+
+
+def cmd_info(args) -> None:
+    from rwmu_data.catalog import Catalog
+
+    info = Catalog(args.catalog).info(args.dataset)
+    if args.json:
+        print(json.dumps(info, indent=2))
+        return
+    lin = info["lineage"]
+    print(f"{info['ref']}  ({info['path']})")
+    print(f"  profile {lin['profile']['name']}, {info['fps']} Hz, {info['episodes']} episodes, "
+          f"{info['frames']:,} frames, made by {lin['kind']} with rwmu {lin['tool'].get('rwmu')}")
+    print("  frames by domain: " + ", ".join(f"{k} {v:,}" for k, v in info["frames_by_domain"].items()))
+    print("  frames by tier:   " + ", ".join(f"{k} {v:,}" for k, v in info["frames_by_tier"].items()))
+    print(f"  content hash {lin['content_hash']}")
+    if lin["kind"] == "ingest":
+        for s in lin["sources"]:
+            print(f"  source {s['file']}  sha256 {s['sha256'][:16]}...  {s['episodes']} episodes, {s['frames']:,} frames")
+    else:
+        for par in lin["parents"]:
+            print(f"  parent {par['dataset']}  content hash {par['content_hash'][:16]}...")
+        for b in lin["parameters"]["budgets"]:
+            print(f"  budget {b['select']} {b['value']}: {b['frames']:,} frames from {', '.join(b['sources'])}")
+        for t in lin["parameters"]["trimmed"]:
+            print(f"  {t}")
+    print("  features:")
+    for key, f in info["features"].items():
+        st = info["stats"].get(key, {})
+        names = f["names"] or []
+        print(f"    {key} {f['shape']}: {', '.join(names[:4])}{', ...' if len(names) > 4 else ''}")
+        if st:
+            mean, std = st.get("mean", []), st.get("std", [])
+            print(f"      mean {_short(mean)}  std {_short(std)}")
+
+
+def _short(values, n: int = 4) -> str:
+    vals = values if isinstance(values, list) else [values]
+    body = ", ".join(f"{v:.3g}" for v in vals[:n])
+    return f"[{body}{', ...' if len(vals) > n else ''}]"
+
+
+def cmd_validate(args) -> int:
+    from rwmu_data.catalog import Catalog
+
+    catalog = Catalog(args.catalog)
+    ref = catalog.resolve(args.dataset)
+    problems = catalog.validate(ref)
+    if problems:
+        print(f"{ref}: INVALID")
+        for p in problems:
+            print(f"  - {p}")
+        return 1
+    lin = catalog.lineage(ref)
+    print(f"{ref}: valid ({lin['frames']:,} frames, {lin['episodes']} episodes, content hash {lin['content_hash'][:16]})")
+    return 0
+
+
+def cmd_mix(args) -> None:
+    from rwmu_data.catalog import Catalog
+    from rwmu_data.errors import MixError
+    from rwmu_data.mix import Budget, MixConfig, default_sources, mix, parse_budget
+
+    catalog = Catalog(args.catalog)
+    budgets = []
+    for domain in ("sim", "real"):
+        amount = getattr(args, domain)
+        if amount is None:
+            continue
+        sources = getattr(args, f"{domain}_from") or args.from_ or default_sources(catalog, domain, args.profile)
+        budgets.append(Budget(field="domain", value=domain, frames=parse_budget(amount), sources=sources))
+    for item in args.tier:
+        if "=" not in item:
+            raise MixError(f"--tier {item!r} must be TIER=BUDGET, e.g. expert=250k")
+        tier, amount = item.split("=", 1)
+        if not args.from_:
+            raise MixError("--tier budgets need their sources: --from NAME@vN (repeatable)")
+        budgets.append(Budget(field="tier", value=tier, frames=parse_budget(amount), sources=args.from_))
+    if not budgets:
+        raise MixError("give budgets: --sim 800k --real 200k, or --tier expert=250k ... --from NAME@vN")
+    name = args.name
+    if name is None:
+        first = catalog.resolve(budgets[0].sources[0])
+        name = f"{catalog.lineage(first)['profile']['name'].replace('_', '-')}-mix"
+    t = time.perf_counter()
+    result = mix(catalog, MixConfig(name=name, budgets=budgets, seed=args.seed))
+    for b in budgets:
+        print(f"  {b.label}: {result.taken[b.label]:,} frames in {result.episodes[b.label]} episodes "
+              f"from {', '.join(str(catalog.resolve(s)) for s in b.sources)}")
+    for line in result.trimmed:
+        print(f"  {line}")
+    print(f"created {result.ref} in {time.perf_counter() - t:.1f} s at {catalog.path(result.ref)}")
+
+
+COMMANDS = {"demo": cmd_demo, "ingest": cmd_ingest, "inspect": cmd_inspect, "profiles": cmd_profiles,
+            "list": cmd_list, "info": cmd_info, "validate": cmd_validate, "mix": cmd_mix}
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    return run_main(lambda: COMMANDS[args.command](args))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
+

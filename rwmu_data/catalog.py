@@ -1,0 +1,294 @@
+"""The dataset catalog: immutable ``name@vN`` versions of LeRobot datasets, each with its lineage.
+
+On disk::
+
+    $RWMU_CATALOG (default ~/.cache/rwmu/catalog)
+    └── anymal-real/
+        ├── v1/                 a LeRobot dataset (see rwmu_data.dataset), files read-only
+        ├── v2/
+        └── .v3.tmp-<random>/   a version being written; renamed to v3 when complete
+
+A version is never overwritten: it is written to a temporary folder and renamed into place only
+when complete, so a crash leaves no half dataset, and an existing ``vN`` is never touched.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import hashlib
+import json
+import logging
+import os
+import re
+import shutil
+import uuid
+from collections.abc import Iterable
+from dataclasses import dataclass
+from importlib import metadata
+from pathlib import Path
+
+import numpy as np
+
+from rwmu_data.dataset import DONE_KEY, Episode, read_frames, write_lerobot
+from rwmu_data.errors import CatalogError
+from rwmu_data.profile import Profile, parse_profile
+
+log = logging.getLogger(__name__)
+
+CATALOG_ENV = "RWMU_CATALOG"
+LINEAGE_FILE = "rwmu/lineage.json"
+_NAME = re.compile(r"^[a-z0-9][a-z0-9._-]{0,63}$")
+_REF = re.compile(r"^(?P<name>[^@]+?)(?:@v(?P<version>\d+))?$")
+
+
+def default_catalog() -> Path:
+    env = os.environ.get(CATALOG_ENV)
+    if env:
+        return Path(env).expanduser()
+    cache = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(cache) / "rwmu" / "catalog"
+
+
+@dataclass(frozen=True)
+class DatasetRef:
+    """``name@vN``; ``version`` None means the latest."""
+
+    name: str
+    version: int | None = None
+
+    @classmethod
+    def parse(cls, text: str) -> DatasetRef:
+        m = _REF.match(text.strip())
+        if not m:
+            raise CatalogError(f"dataset reference {text!r} must look like 'name' or 'name@v3'")
+        name = m["name"]
+        if not _NAME.match(name):
+            raise CatalogError(f"dataset name {name!r} must be lower-case letters, digits, '.', '_' or '-' "
+                               "(at most 64, starting with a letter or digit)")
+        return cls(name, int(m["version"]) if m["version"] else None)
+
+    def __str__(self) -> str:
+        return self.name if self.version is None else f"{self.name}@v{self.version}"
+
+
+def tool_versions() -> dict[str, str]:
+    out = {}
+    for pkg in ("rwmu", "lerobot", "datasets", "mcap", "mcap-ros2-support", "numpy"):
+        try:
+            out[pkg] = metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            out[pkg] = "unknown"
+    return out
+
+
+def content_hash(root: Path) -> str:
+    """sha256 over every file of a version (path and bytes), except the lineage file that records it."""
+    h = hashlib.sha256()
+    for path in sorted(p for p in Path(root).rglob("*") if p.is_file()):
+        rel = path.relative_to(root).as_posix()
+        if rel == LINEAGE_FILE:
+            continue
+        h.update(rel.encode() + b"\0")
+        with open(path, "rb") as f:
+            for block in iter(lambda: f.read(1 << 20), b""):
+                h.update(block)
+        h.update(b"\0")
+    return h.hexdigest()
+
+
+class Catalog:
+    """A folder of versioned datasets."""
+
+    def __init__(self, root: str | Path | None = None):
+        self.root = Path(root).expanduser() if root is not None else default_catalog()
+
+    def names(self) -> list[str]:
+        if not self.root.is_dir():
+            return []
+        return sorted(p.name for p in self.root.iterdir() if p.is_dir() and self.versions(p.name))
+
+    def versions(self, name: str) -> list[int]:
+        folder = self.root / name
+        if not folder.is_dir():
+            return []
+        return sorted(int(p.name[1:]) for p in folder.iterdir()
+                      if p.is_dir() and re.fullmatch(r"v\d+", p.name) and (p / LINEAGE_FILE).exists())
+
+    def resolve(self, ref: str | DatasetRef) -> DatasetRef:
+        """The concrete ``name@vN`` (latest if no version is given).
+
+        Raises:
+            CatalogError: unknown name or version; the message lists what exists.
+        """
+        ref = DatasetRef.parse(ref) if isinstance(ref, str) else ref
+        versions = self.versions(ref.name)
+        if not versions:
+            raise CatalogError(f"no dataset {ref.name!r} in catalog {self.root}; it has {self.names() or 'none'}. "
+                               f"Create one with `rwmu-data ingest mcap ...` or pass --catalog")
+        if ref.version is None:
+            return DatasetRef(ref.name, versions[-1])
+        if ref.version not in versions:
+            raise CatalogError(f"{ref} does not exist in {self.root}; versions of {ref.name!r}: "
+                               f"{', '.join(f'v{v}' for v in versions)}")
+        return ref
+
+    def path(self, ref: str | DatasetRef) -> Path:
+        ref = self.resolve(ref)
+        return self.root / ref.name / f"v{ref.version}"
+
+    def lineage(self, ref: str | DatasetRef) -> dict:
+        return json.loads((self.path(ref) / LINEAGE_FILE).read_text())
+
+    def profile(self, ref: str | DatasetRef) -> Profile:
+        """The exact profile a version was written with (saved in its lineage)."""
+        lin = self.lineage(ref)
+        return parse_profile(lin["profile"]["toml"], f"lineage of {self.resolve(ref)}")
+
+    def create(self, name: str, profile: Profile, episodes: Iterable[Episode], lineage: dict) -> DatasetRef:
+        """Write a new version of ``name`` and return its reference.
+
+        ``episodes`` may be a generator (e.g. one log file at a time). ``lineage`` holds the
+        caller's sources/parents, parameters and seed; the catalog adds the rest.
+        """
+        if not _NAME.match(name):
+            DatasetRef.parse(name)  # raises with the naming rule
+        folder = self.root / name
+        folder.mkdir(parents=True, exist_ok=True)
+        version = (self.versions(name) or [0])[-1] + 1
+        tmp = folder / f".v{version}.tmp-{uuid.uuid4().hex[:8]}"
+        summary = _Summary()
+        try:
+            frames = write_lerobot(tmp, profile, summary.watch(episodes), repo_id=f"rwmu/{name}")
+            if frames == 0:
+                raise CatalogError(f"nothing to write for {name!r}: no episode survived "
+                                   "(see the report above for dropped frames and episodes)")
+            full = {
+                "name": name, "version": version, "created": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
+                "tool": tool_versions(), "profile": {"name": profile.name, "toml": profile.raw},
+                **lineage,
+                "frames": frames, "episodes": summary.episodes,
+                "frames_by_domain": summary.by("domain"), "frames_by_tier": summary.by("tier"),
+                "content_hash": content_hash(tmp),
+            }
+            (tmp / LINEAGE_FILE).write_text(json.dumps(full, indent=2, sort_keys=True, default=_json_default))
+            final = folder / f"v{version}"
+            while final.exists():  # another writer took this number meanwhile: take the next
+                version += 1
+                final = folder / f"v{version}"
+                full["version"] = version
+                (tmp / LINEAGE_FILE).write_text(json.dumps(full, indent=2, sort_keys=True, default=_json_default))
+            os.rename(tmp, final)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+        _make_read_only(final)
+        return DatasetRef(name, version)
+
+    def info(self, ref: str | DatasetRef) -> dict:
+        """Features, episode and frame counts per domain and tier, lineage and stats of a version."""
+        ref = self.resolve(ref)
+        root = self.path(ref)
+        info = json.loads((root / "meta" / "info.json").read_text())
+        stats = json.loads((root / "meta" / "stats.json").read_text())
+        lin = self.lineage(ref)
+        feats = {k: {"shape": f["shape"], "names": f.get("names")} for k, f in info["features"].items()
+                 if k not in ("timestamp", "frame_index", "episode_index", "index", "task_index")}
+        return {"ref": str(ref), "path": str(root), "fps": info["fps"], "robot_type": info.get("robot_type"),
+                "episodes": info["total_episodes"], "frames": info["total_frames"], "features": feats,
+                "frames_by_domain": lin.get("frames_by_domain", {}), "frames_by_tier": lin.get("frames_by_tier", {}),
+                "lineage": lin, "stats": {k: v for k, v in stats.items() if k in feats}}
+
+    def validate(self, ref: str | DatasetRef) -> list[str]:
+        """Re-hash a version and check its frames and stats. Returns the problems found (empty: valid)."""
+        ref = self.resolve(ref)
+        root = self.path(ref)
+        problems = []
+        lin = self.lineage(ref)
+        actual = content_hash(root)
+        if actual != lin.get("content_hash"):
+            problems.append(f"content hash {actual[:12]} differs from lineage {str(lin.get('content_hash'))[:12]}: "
+                            "files were changed after writing")
+        info = json.loads((root / "meta" / "info.json").read_text())
+        frames = read_frames(root)
+        n = len(frames)
+        if n != info["total_frames"] or n != lin.get("frames"):
+            problems.append(f"{n} frames on disk, info.json says {info['total_frames']}, lineage {lin.get('frames')}")
+        bounds = frames.episode_bounds() if n else np.zeros((0, 2), dtype=int)
+        if len(bounds) != info["total_episodes"] or len(frames.episodes) != len(bounds):
+            problems.append(f"{len(bounds)} episodes in data, info.json says {info['total_episodes']}, "
+                            f"rwmu/episodes.jsonl lists {len(frames.episodes)}")
+        fi = frames.columns["frame_index"]
+        for i, (lo, hi) in enumerate(bounds):
+            if not np.array_equal(fi[lo:hi], np.arange(hi - lo)):
+                problems.append(f"episode {i}: frame_index is not 0..{hi - lo - 1}")
+            if i < len(frames.episodes) and frames.episodes[i].get("length") != hi - lo:
+                problems.append(f"episode {i}: {hi - lo} frames, rwmu/episodes.jsonl says {frames.episodes[i]['length']}")
+            if frames.columns[DONE_KEY][lo:hi - 1].any():
+                problems.append(f"episode {i}: next.done is set before its last frame")
+        stats = json.loads((root / "meta" / "stats.json").read_text())
+        for key, col in frames.columns.items():
+            if col.dtype != np.float32:
+                continue
+            if not np.isfinite(col).all():
+                problems.append(f"{key}: {int((~np.isfinite(col)).sum())} non-finite values")
+            s = stats.get(key)
+            if s is None:
+                problems.append(f"{key}: missing from meta/stats.json")
+                continue
+            for stat, value in (("mean", col.mean(axis=0, dtype=np.float64)), ("min", col.min(axis=0)),
+                                ("max", col.max(axis=0)), ("std", col.std(axis=0, dtype=np.float64))):
+                ref_v = np.asarray(s[stat], dtype=np.float64)
+                # lerobot accumulates in float32: a nearly constant dimension (gravity z) can get std 0.
+                if not np.allclose(value, ref_v, rtol=1e-3, atol=1e-3 if stat == "std" else 1e-4):
+                    worst = int(np.argmax(np.abs(value - ref_v)))
+                    problems.append(f"{key}: stats {stat}[{worst}] is {ref_v[worst]:.6g} in meta/stats.json, "
+                                    f"data gives {value[worst]:.6g}")
+        return problems
+
+    def find(self, profile: str | None = None, domain: str | None = None) -> list[DatasetRef]:
+        """Latest versions whose profile (and, if given, single domain) match."""
+        out = []
+        for name in self.names():
+            ref = self.resolve(name)
+            lin = self.lineage(ref)
+            if profile and lin["profile"]["name"] != profile:
+                continue
+            if domain and set(lin.get("frames_by_domain", {})) != {domain}:
+                continue
+            out.append(ref)
+        return out
+
+
+class _Summary:
+    """Counts episodes and frames per domain and tier as episodes stream past."""
+
+    def __init__(self):
+        self.episodes = 0
+        self.frames: dict[tuple[str, str], int] = {}
+
+    def watch(self, episodes: Iterable[Episode]):
+        for ep in episodes:
+            self.episodes += 1
+            for field in ("domain", "tier"):
+                key = (field, str(ep.meta.get(field) or "unknown"))
+                self.frames[key] = self.frames.get(key, 0) + len(ep)
+            yield ep
+
+    def by(self, field: str) -> dict[str, int]:
+        return {v: n for (f, v), n in sorted(self.frames.items()) if f == field}
+
+
+def _make_read_only(root: Path) -> None:
+    for p in root.rglob("*"):
+        if p.is_file():
+            p.chmod(0o444)
+
+
+def _json_default(o):
+    if isinstance(o, (np.integer,)):
+        return int(o)
+    if isinstance(o, (np.floating,)):
+        return float(o)
+    if isinstance(o, Path):
+        return str(o)
+    raise TypeError(f"cannot write {type(o).__name__} to lineage")
