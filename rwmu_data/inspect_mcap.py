@@ -91,7 +91,8 @@ class McapInspection:
         for c in self.channels:
             if c.topic == topic:
                 return c
-        raise KeyError(f"{self.path}: no channel on topic {topic!r}; topics: {sorted({c.topic for c in self.channels})}")
+        topics = sorted({c.topic for c in self.channels})
+        raise KeyError(f"{self.path}: no channel on topic {topic!r}; topics: {topics}")
 
 
 def _one_line(e: Exception) -> str:
@@ -191,7 +192,8 @@ def format_inspection(insp: McapInspection) -> str:
     right = {3, 4}  # numbers align right
 
     def fmt(row: tuple[str, ...]) -> str:
-        cells = [v.rjust(w) if i in right else v.ljust(w) for i, (v, w) in enumerate(zip(row, widths))]
+        cells = [v.rjust(w) if i in right else v.ljust(w)
+                 for i, (v, w) in enumerate(zip(row[:-1], widths, strict=True))]
         return "  ".join([*cells, row[-1]])
 
     lines += [fmt(head), "  ".join("-" * w for w in [*widths, len(head[-1])]), *map(fmt, rows)]

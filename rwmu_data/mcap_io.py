@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import logging
 import os
+import struct
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -138,9 +139,11 @@ class McapLog:
                     elif isinstance(record, Footer):
                         footer = True
                     good = f.tell()
-            except (EndOfFile, McapError, InvalidMagic, ValueError, EOFError) as e:
+            except (EndOfFile, McapError, InvalidMagic, ValueError, EOFError, struct.error) as e:
                 # A crash leaves a partial record (usually a chunk) at the end; all before it is good.
-                reason = "no footer" if isinstance(e, EndOfFile) else f"{type(e).__name__}: {e}"
+                # mcap returns short reads at EOF, so a cut inside a length field surfaces as struct.error.
+                ended = isinstance(e, (EndOfFile, struct.error))
+                reason = "no footer, file ends inside a record" if ended else f"{type(e).__name__}: {e}"
                 self.truncation = Truncation(file_bytes=size, good_bytes=good, reason=reason)
                 log.warning("%s: %s", self.path, self.truncation.describe())
                 return

@@ -12,7 +12,7 @@ from rwmu_data.inspect_mcap import McapInspection, format_inspection, inspect_mc
 
 # The repo is checked out next to shared/ (here and in CI).
 FIXTURES = Path(__file__).resolve().parents[2] / "shared" / "fixtures" / "mcap"
-FIXTURE_FILES = sorted(p.relative_to(FIXTURES).as_posix() for p in FIXTURES.rglob("*.mcap")) if FIXTURES.is_dir() else []
+FIXTURE_FILES = [p.relative_to(FIXTURES).as_posix() for p in sorted(FIXTURES.rglob("*.mcap"))]  # [] if absent
 
 
 def fixture(rel: str) -> McapInspection:

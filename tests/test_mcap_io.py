@@ -92,9 +92,6 @@ def test_file_of_only_magic_is_truncated_with_no_messages(chunked_log, tmp_path)
     assert got == [] and log.truncation is not None and log.truncation.good_bytes == 0
 
 
-@pytest.mark.xfail(strict=True, raises=struct.error,
-                   reason="mcap_io bug: McapLog.messages() does not catch struct.error, which mcap raises "
-                          "on a short read inside a record's fixed-size fields")
 @pytest.mark.parametrize("where", ["message_index", "record_length", "trailing_magic"])
 def test_truncated_inside_small_record_is_recovered(chunked_log, tmp_path, where):
     spans = record_spans(chunked_log)
