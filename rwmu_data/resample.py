@@ -41,7 +41,7 @@ def latest(stamps: np.ndarray, values: np.ndarray, grid: np.ndarray, max_age_ns:
     """
     idx = np.searchsorted(stamps, grid, side="right") - 1
     has = idx >= 0
-    age = np.where(has, grid - stamps[np.maximum(idx, 0)], -1)
+    age = np.where(has, grid - stamps[np.maximum(idx, 0)], -1) if len(stamps) else np.full(len(grid), -1)
     valid = has & (age <= max_age_ns)
     out = values[np.maximum(idx, 0)] if len(stamps) else np.zeros((len(grid), values.shape[1]))
     out = np.where(valid[:, None], out, 0.0)

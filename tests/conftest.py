@@ -1,0 +1,28 @@
+"""Shared fixtures: every test runs offline, with Hugging Face and LeRobot caches in its own tmp dir."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from rwmu_data.profile import Profile, load_profile
+
+# Third-party MCAP recordings (rosbag2, lichtblick), shared by the workspace; absent in a bare checkout.
+FIXTURES_MCAP = Path(__file__).resolve().parents[2] / "shared" / "fixtures" / "mcap"
+
+
+@pytest.fixture(autouse=True)
+def _offline_hf_home(tmp_path_factory, monkeypatch):
+    """No test reads or writes the user's caches or reaches the Hub."""
+    home = tmp_path_factory.mktemp("hf_home")
+    monkeypatch.setenv("HF_HOME", str(home))
+    monkeypatch.setenv("HF_LEROBOT_HOME", str(home / "lerobot"))
+    monkeypatch.setenv("HF_HUB_OFFLINE", "1")
+    monkeypatch.setenv("HF_DATASETS_OFFLINE", "1")
+
+
+@pytest.fixture(scope="session")
+def anymal() -> Profile:
+    """The shipped ``anymal_d`` profile (frozen; safe to share)."""
+    return load_profile("anymal_d")

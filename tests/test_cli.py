@@ -1,0 +1,90 @@
+"""Every command, end to end on tiny data, as a user types it."""
+
+import pytest
+
+from cli import data, eval as eval_cli, train, viz
+from rwmu_data.demo import DemoLogConfig, write_demo_log
+
+
+@pytest.fixture
+def env(tmp_path, monkeypatch):
+    monkeypatch.setenv("RWMU_CATALOG", str(tmp_path / "catalog"))
+    monkeypatch.setenv("HF_HOME", str(tmp_path / "hf"))
+    monkeypatch.chdir(tmp_path)
+    return tmp_path
+
+
+def run(capsys, *argv):
+    code = data.main(list(argv))
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def test_demo_then_list_info_validate(env, capsys):
+    code, out, _ = run(capsys, "demo", "--duration-s", "4")
+    assert code == 0 and "created demo-real@v1" in out and str(env / "catalog" / "demo-real" / "v1") in out
+    assert (env / "rwmu-demo" / "demo_real_0.mcap").exists()
+    code, out, _ = run(capsys, "list")
+    assert code == 0 and "demo-real@v1" in out
+    code, out, _ = run(capsys, "info", "demo-real")
+    assert code == 0 and "observation.state [45]" in out and "frames by domain: real" in out
+    code, out, _ = run(capsys, "info", "demo-real@v1", "--json")
+    assert code == 0 and '"content_hash"' in out
+    code, out, _ = run(capsys, "validate", "demo-real@v1")
+    assert code == 0 and "valid" in out
+
+
+def test_ingest_and_mix_as_typed(env, capsys):
+    for domain, seed in (("sim", 1), ("real", 2)):
+        write_demo_log(env / f"{domain}.mcap", "anymal_d", DemoLogConfig(duration_s=6, habits=domain, seed=seed))
+        code, out, err = run(capsys, "ingest", "mcap", str(env / f"{domain}.mcap"), "--profile", "anymal_d",
+                             "--domain", domain, "--name", f"anymal-{domain}")
+        assert code == 0, err
+        assert f"created anymal-{domain}@v1" in out
+    # Budgets typed as a user types them; sources found in the catalog (the only sim and real ones).
+    code, out, err = run(capsys, "mix", "--sim", "0.2k", "--real", "100")
+    assert code == 0, err
+    assert "domain sim: 200 frames" in out and "domain real: 100 frames" in out and "created anymal-d-mix@v1" in out
+    assert "trimmed" in out
+    code, out, err = run(capsys, "mix", "--sim", "1M", "--real", "100")
+    assert code == 2 and "asked for 1,000,000 frames of domain sim" in err and "Traceback" not in err
+
+
+def test_inspect_and_profiles(env, capsys):
+    write_demo_log(env / "a.mcap", "anymal_d", DemoLogConfig(duration_s=1))
+    code, out, _ = run(capsys, "inspect", str(env / "a.mcap"))
+    assert code == 0 and "/joint_states" in out and "sensor_msgs/msg/JointState" in out
+    code, out, _ = run(capsys, "profiles")
+    assert code == 0 and "anymal_d" in out and "unitree_g1" in out and "franka_reach" in out
+    code, out, _ = run(capsys, "profiles", "anymal_d")
+    assert code == 0 and "9:21  joint_states.position" in out
+
+
+def test_user_errors_are_one_line(env, capsys):
+    (env / "junk.mcap").write_bytes(b"not an mcap file at all")
+    code, _, err = run(capsys, "ingest", "mcap", str(env / "junk.mcap"), "--profile", "anymal_d", "--domain", "real",
+                       "--name", "x")
+    assert code == 2 and "junk.mcap: not an MCAP file" in err and len(err.strip().splitlines()) == 1
+    code, _, err = run(capsys, "ingest", "mcap", str(env / "junk.mcap"), "--profile", "nope", "--domain", "real",
+                       "--name", "x")
+    assert code == 2 and "unknown profile 'nope'" in err
+    code, _, err = run(capsys, "info", "missing@v1")
+    assert code == 2 and "no dataset 'missing'" in err
+
+
+@pytest.mark.parametrize("module", [train, eval_cli, viz])
+def test_future_commands_answer_help_and_say_not_yet(module, capsys):
+    with pytest.raises(SystemExit) as e:
+        module.main(["--help"])
+    assert e.value.code == 0
+    assert module.main([]) == 2 and "not yet available" in capsys.readouterr().err
+
+
+def test_every_data_command_has_help(capsys):
+    for cmd in ["demo", "ingest", "inspect", "profiles", "list", "info", "validate", "mix"]:
+        with pytest.raises(SystemExit) as e:
+            data.main([cmd, "--help"])
+        assert e.value.code == 0
+    with pytest.raises(SystemExit):
+        data.main(["ingest", "mcap", "--help"])
+    assert "--sim-from" in capsys.readouterr().out
