@@ -38,9 +38,51 @@ class JsonDecoderFactory:
         return json.loads
 
 
+class RosbagsDecoderFactory:
+    """ROS 2 CDR through rosbags' generated deserialisers: about 1.8x mcap-ros2-support's speed here.
+
+    The schema text (``ros2msg``, dependencies appended after ``=====`` lines) is registered in a
+    private type store per factory, so the same type name may differ between files.
+    """
+
+    label = "rosbags"
+
+    def __init__(self):
+        from rosbags.typesys import Stores, get_typestore
+
+        self._store = get_typestore(Stores.EMPTY)
+        self._decoders: dict[int, Decoder] = {}
+
+    def decoder_for(self, message_encoding: str, schema: Schema | None) -> Decoder | None:
+        if message_encoding != "cdr" or schema is None or schema.encoding != "ros2msg":
+            return None
+        if schema.id not in self._decoders:
+            from rosbags.typesys import get_types_from_msg
+
+            name = _ros2_name(schema.name)
+            parts = schema.data.decode().split("=" * 80 + "\n")
+            types = dict(get_types_from_msg(parts[0], name))
+            for part in parts[1:]:
+                head, _, body = part.partition("\n")
+                types.update(get_types_from_msg(body, _ros2_name(head.removeprefix("MSG:").strip())))
+            self._store.register(types)
+            deserialize = self._store.deserialize_cdr
+            self._decoders[schema.id] = lambda data, _n=name: deserialize(data, _n)
+        return self._decoders[schema.id]
+
+
+def _ros2_name(name: str) -> str:
+    """``pkg/Type`` (old-style) -> ``pkg/msg/Type``."""
+    parts = name.split("/")
+    return f"{parts[0]}/msg/{parts[1]}" if len(parts) == 2 else name
+
+
 def decoder_factories() -> list:
-    """Fresh decoder factories: they cache decoders by schema id, which is only unique within one file."""
-    return [Ros2DecoderFactory(), ProtobufDecoderFactory(), JsonDecoderFactory()]
+    """Fresh decoder factories: they cache decoders by schema id, which is only unique within one file.
+
+    rosbags first (fast); mcap-ros2-support takes what rosbags cannot parse.
+    """
+    return [RosbagsDecoderFactory(), Ros2DecoderFactory(), ProtobufDecoderFactory(), JsonDecoderFactory()]
 
 
 @dataclass
@@ -54,15 +96,17 @@ class ChannelDecoders:
     def get(self, channel: Channel, schema: Schema | None) -> Decoder | None:
         if channel.id in self.decoders:
             return self.decoders[channel.id]
-        decoder, error = None, None
+        decoder, failures = None, []
         for factory in self.factories:
             try:
                 decoder = factory.decoder_for(channel.message_encoding, schema)
             except Exception as e:  # noqa: BLE001 - third-party schema parsers raise anything
-                error = f"{type(e).__name__}: {e}".strip().splitlines()[0][:200]
-                break
+                who = getattr(factory, "label", type(factory).__module__.split(".")[0])
+                failures.append(f"{who}: {type(e).__name__}: {' '.join(str(e).split())}"[:160])
+                continue
             if decoder is not None:
                 break
+        error = None if decoder is not None else "; ".join(failures) or None
         if decoder is None and error is None:
             schema_enc = schema.encoding if schema is not None else "none"
             error = f"no decoder for message encoding {channel.message_encoding!r} (schema encoding {schema_enc!r})"

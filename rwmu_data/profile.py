@@ -34,6 +34,7 @@ STREAM_FIELDS: dict[str, dict[str, int | None | str]] = {
 STREAM_METHODS = ("latest", "any", "next")
 # Features a profile may define. `observation.state` and `action` are required.
 FEATURE_KEYS = ("observation.state", "observation.privileged", "observation.command", "action")
+PROFILE_KEYS = ("name", "robot_type", "fps", "task", "joints", "streams", "features", "anchor_lead_s")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -166,12 +167,17 @@ def parse_profile(raw: dict, where: str = "profile") -> Profile:
 
     def need(table: dict, key: str, typ: type | tuple[type, ...], ctx: str):
         if key not in table:
-            raise ProfileError(f"{where}: {ctx} is missing the field `{key}`")
+            raise ProfileError(f"{where}: {ctx or 'the profile'} is missing the field `{key}`")
         value = table[key]
-        if not isinstance(value, typ) or (typ is not bool and isinstance(value, bool) and typ in (int, float)):
+        types = typ if isinstance(typ, tuple) else (typ,)
+        # bool is an int subclass: `max_age_s = true` must not pass as 1.0.
+        if not isinstance(value, types) or (isinstance(value, bool) and bool not in types):
             raise ProfileError(f"{where}: `{ctx}{'.' if ctx else ''}{key}` must be {_typename(typ)}, got {value!r}")
         return value
 
+    unknown = set(raw) - set(PROFILE_KEYS)
+    if unknown:
+        raise ProfileError(f"{where}: unknown top-level fields {sorted(unknown)}; allowed are {list(PROFILE_KEYS)}")
     name = need(raw, "name", str, "")
     fps = need(raw, "fps", int, "")
     if fps <= 0 or 1_000_000_000 % fps:
@@ -184,6 +190,8 @@ def parse_profile(raw: dict, where: str = "profile") -> Profile:
     topics_seen: dict[str, str] = {}
     for sname, st in raw_streams.items():
         ctx = f"streams.{sname}"
+        if not isinstance(st, dict):
+            raise ProfileError(f"{where}: `{ctx}` must be a table, got {st!r}")
         kind = need(st, "kind", str, ctx)
         if kind not in STREAM_FIELDS:
             raise ProfileError(f"{where}: `{ctx}.kind` must be one of {sorted(STREAM_FIELDS)}, got {kind!r}")
@@ -214,6 +222,8 @@ def parse_profile(raw: dict, where: str = "profile") -> Profile:
     for key, ft in raw_features.items():
         if key not in FEATURE_KEYS:
             raise ProfileError(f"{where}: unknown feature `features.{key}`; allowed are {list(FEATURE_KEYS)}")
+        if not isinstance(ft, dict) or set(ft) - {"segments"}:
+            raise ProfileError(f"{where}: `features.\"{key}\"` must be a table with only `segments`, got {ft!r}")
         segs = [_parse_segment(seg, f"features.\"{key}\".segments[{i}]", streams, joints, where)
                 for i, seg in enumerate(need(ft, "segments", list, f"features.\"{key}\""))]
         feature = Feature(key=key, segments=tuple(segs))
@@ -236,6 +246,8 @@ def parse_profile(raw: dict, where: str = "profile") -> Profile:
 
 
 def _parse_segment(seg: dict, ctx: str, streams: dict[str, Stream], joints: tuple[str, ...], where: str) -> Segment:
+    if not isinstance(seg, dict):
+        raise ProfileError(f"{where}: `{ctx}` must be a table like {{ source = \"stream.field\", ... }}, got {seg!r}")
     source = seg.get("source")
     if not isinstance(source, str) or "." not in source:
         raise ProfileError(f"{where}: `{ctx}.source` must be \"stream.field\", got {source!r}")

@@ -104,6 +104,8 @@ class StreamBuffer:
             p, v, e = msg.position, msg.velocity, msg.effort
             if len(p) != len(msg.name) or len(v) != len(msg.name) or len(e) != len(msg.name):
                 raise RejectedMessage("position/velocity/effort lengths differ from name")
+            if isinstance(p, np.ndarray):  # rosbags decodes float arrays to numpy
+                return np.concatenate([p[idx], v[idx], e[idx]])
             return [p[i] for i in idx] + [v[i] for i in idx] + [e[i] for i in idx]
         if kind == "imu":
             q, w, a = msg.orientation, msg.angular_velocity, msg.linear_acceleration
@@ -131,7 +133,7 @@ class StreamBuffer:
             data = msg.data
             if len(data) < self.array_len:
                 raise RejectedMessage(f"array of {len(data)} values, the profile needs {self.array_len}")
-            return list(data[: self.array_len])
+            return data[: self.array_len] if isinstance(data, np.ndarray) else list(data[: self.array_len])
         raise AssertionError(kind)
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray]:

@@ -2,14 +2,9 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import pytest
 
 from rwmu_data.profile import Profile, load_profile
-
-# Third-party MCAP recordings (rosbag2, lichtblick), shared by the workspace; absent in a bare checkout.
-FIXTURES_MCAP = Path(__file__).resolve().parents[2] / "shared" / "fixtures" / "mcap"
 
 
 @pytest.fixture(autouse=True)

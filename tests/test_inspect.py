@@ -77,7 +77,9 @@ def test_wrong_encoding_reason_names_the_encoding():
 def test_service_schema_reason_is_the_srv_separator():
     c = fixture("rosbag2/only_services.mcap").channel("/add_two_ints/_service_event")
     assert c.schema_name == "example_interfaces/srv/AddTwoInts_Event" and "---" in c.decode_error
-    assert "NO: InvalidFieldDefinition" in format_inspection(fixture("rosbag2/only_services.mcap"))
+    # Both ROS 2 decoders were tried, and the reason says why each refused.
+    text = format_inspection(fixture("rosbag2/only_services.mcap"))
+    assert "NO: rosbags: TypesysError" in text and "mcap_ros2: InvalidFieldDefinition: ---" in text
 
 
 def test_fixture_types_and_encodings():
