@@ -60,6 +60,8 @@ class FileReport:
     rejected: dict[str, dict[str, int]] = field(default_factory=dict)
     sorting: dict[str, dict[str, int]] = field(default_factory=dict)
     timeline: dict[str, str] = field(default_factory=dict)
+    clock_offset_ms: dict[str, float] = field(default_factory=dict)
+    """Median log_time - header stamp per header-stamped stream."""
     truncation: str | None = None
     segments: int = 0
     episodes: int = 0
@@ -119,7 +121,11 @@ def read_log(path: str | Path, profile: Profile, config: IngestConfig | None = N
             decode_errors[key] = decode_errors.get(key, 0) + 1
             continue
         if buffer is None:
-            data = msg["data"] if isinstance(msg, dict) else msg.data
+            data = msg.get("data") if isinstance(msg, dict) else getattr(msg, "data", None)
+            if data is None:  # not a std_msgs/String: count it, never crash on it
+                key = f"{topic}: marker without a `data` field"
+                decode_errors[key] = decode_errors.get(key, 0) + 1
+                continue
             markers.append((message.log_time, str(data).strip().lower()))
         else:
             buffer.add(msg, message.log_time, config.timeline)
@@ -149,9 +155,12 @@ def read_log(path: str | Path, profile: Profile, config: IngestConfig | None = N
         streams[name] = (stamps, raw)
         report.sorting[name] = {"out_of_order": srt.out_of_order, "duplicates": srt.duplicates}
         report.timeline[name] = "+".join(sorted(buf.timeline_used))
+        if buf.log_minus_stamp:
+            report.clock_offset_ms[name] = round(float(np.median(buf.log_minus_stamp)) / 1e6, 3)
         if buf.rejected:
             report.rejected[name] = dict(buf.rejected)
 
+    _warn_clock_offset(path, report)
     episodes: list[Episode] = []
     for a, b, outcome in _segments(streams, markers, round(config.gap_s * 1e9)):
         report.segments += 1
@@ -161,6 +170,19 @@ def read_log(path: str | Path, profile: Profile, config: IngestConfig | None = N
     for ep in episodes:
         ep.meta["source"] = {"file": path.name, "sha256": report.sha256}
     return episodes, report
+
+
+def _warn_clock_offset(path: Path, report: FileReport, limit_ms: float = 10.0) -> None:
+    """Header-stamped and log-timed streams share one grid only if the two clocks agree."""
+    if "log" not in report.timeline.values():
+        return
+    far = {k: v for k, v in report.clock_offset_ms.items() if abs(v) > limit_ms}
+    if far:
+        log.warning("%s: header stamps differ from log_time by %s ms (median) while %s use log_time; "
+                    "the robot and recorder clocks disagree, so frames may pair with the wrong action. "
+                    "Sync the clocks, or ingest with --timeline log", path,
+                    ", ".join(f"{k} {v:+.1f}" for k, v in far.items()),
+                    ", ".join(k for k, t in report.timeline.items() if t == "log"))
 
 
 def _segments(streams: dict, markers: list[tuple[int, str]], gap_ns: int) -> list[tuple[int, int, str]]:

@@ -27,7 +27,10 @@ class _Attr(dict):
 
 
 def header_stamp_ns(msg) -> int | None:
-    """Header stamp in ns, or None when the message has no header."""
+    """Header stamp in ns, or None when the message has no header or an unset (zero) stamp.
+
+    Drivers that never fill the stamp leave it at 0; those messages fall back to log_time.
+    """
     header = getattr(msg, "header", None)
     if header is None:
         return None
@@ -36,7 +39,8 @@ def header_stamp_ns(msg) -> int | None:
     nsec = getattr(st, "nanosec", None)
     if nsec is None:
         nsec = getattr(st, "nsec", 0)
-    return int(sec) * 1_000_000_000 + int(nsec)
+    t = int(sec) * 1_000_000_000 + int(nsec)
+    return t if t else None
 
 
 def projected_gravity(q_xyzw: np.ndarray) -> np.ndarray:
@@ -67,23 +71,33 @@ class StreamBuffer:
     rows: list[list[float]] = field(default_factory=list)
     rejected: dict[str, int] = field(default_factory=dict)
     timeline_used: set[str] = field(default_factory=set)
+    log_minus_stamp: list[int] = field(default_factory=list)
+    """log_time - header stamp per message: transport delay plus any clock offset."""
     _index_cache: dict[tuple, list[int]] = field(default_factory=dict)
 
     def add(self, msg, log_ns: int, timeline: Timeline) -> None:
-        if isinstance(msg, dict):
+        untyped = isinstance(msg, dict)
+        if untyped:
             msg = _Attr(msg)
         try:
             row = self._row(msg)
+            if untyped:  # JSON may carry strings or nulls where CDR guarantees numbers: one bad message, not NaN
+                row = [float(x) for x in row]
+            t = header_stamp_ns(msg) if timeline == "header" else None
         except RejectedMessage as e:
             self.rejected[str(e)] = self.rejected.get(str(e), 0) + 1
             return
-        except (AttributeError, TypeError, IndexError, KeyError) as e:
+        except (AttributeError, TypeError, IndexError, KeyError, ValueError) as e:
             key = f"malformed {self.stream.kind} message ({type(e).__name__}: {e})"
             self.rejected[key] = self.rejected.get(key, 0) + 1
             return
-        t = header_stamp_ns(msg) if timeline == "header" else None
-        self.timeline_used.add("header" if t is not None else "log")
-        self.stamps.append(t if t is not None else log_ns)
+        if t is None:
+            self.timeline_used.add("log")
+            self.stamps.append(log_ns)
+        else:
+            self.timeline_used.add("header")
+            self.stamps.append(t)
+            self.log_minus_stamp.append(log_ns - t)
         self.rows.append(row)
 
     def _names_index(self, names, wanted: tuple[str, ...]) -> list[int]:

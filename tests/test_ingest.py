@@ -28,10 +28,9 @@ from numpy.testing import assert_allclose, assert_array_equal
 
 from rwmu_data.errors import IngestError
 from rwmu_data.ingest import IngestConfig, read_log
+from rwmu_data.mcap_io import McapLog
 from rwmu_data.profile import load_profile
 from rwmu_data.robot_log import RobotLogWriter
-
-from rwmu_data.mcap_io import McapLog
 
 NS_PER_MS = 1_000_000
 # Third-party MCAP recordings (rosbag2, lichtblick) shared by the workspace; absent in a bare checkout.
@@ -114,7 +113,7 @@ class Recorder:
 PERIODS_MS = {"joint_states": 2.5, "imu": 2.5, "odometry": 5.0, "contacts": 10.0, "command": 20.0}
 
 
-def regular(rec: Recorder, start_ms: float, end_ms: float, skip=(), drop: Callable[[str, float], bool] = None):
+def regular(rec: Recorder, start_ms: float, end_ms: float, skip=(), drop: Callable[[str, float], bool] | None = None):
     """Every stream at its nominal rate with exact stamps in [start, end]; an action 3 ms after each 20 ms tick."""
     for name, period in PERIODS_MS.items():
         if name in skip:
@@ -536,6 +535,34 @@ def test_json_encoded_command_is_decoded_and_used(tmp_path, anymal, schema, nsec
     assert [len(e) for e in episodes] == [len(e) for e in reference] == [11]
     # Frame 1 uses the command stamped 0: planar (0, 0.25, 0.5); every feature equals the CDR log's.
     assert_array_equal(episodes[0].data["observation.command"][0], np.float32([0, 0.25, 0.5]))
+    for key in reference[0].data:
+        assert_array_equal(episodes[0].data[key], reference[0].data[key])
+
+
+def test_malformed_json_messages_are_counted_not_fatal(tmp_path, anymal):
+    rec = Recorder()
+    regular(rec, 0, 220)
+    base = rec.save(tmp_path / "base.mcap")
+    reference, _ = read_log(base, anymal, IngestConfig(min_frames=5))
+    twist = {"linear": {"x": 0.0, "y": 0.0, "z": 0.0}, "angular": {"x": 0.0, "y": 0.0, "z": 0.0}}
+    bad_commands = [
+        {"header": {"frame_id": "base"}, "twist": twist},  # a header without a stamp
+        {"header": {"stamp": {"sec": 0, "nanosec": 0}}, "twist": {**twist, "linear": {"x": None, "y": 0, "z": 0}}},
+        {"header": {"stamp": {"sec": 0, "nanosec": 0}}, "twist": {**twist, "linear": {"x": "fast", "y": 0, "z": 0}}},
+    ]
+    path = with_foreign_channels(base, tmp_path / "bad_json.mcap", [
+        # A second /cmd_vel publisher (JSON) whose every message is broken, and a JSON marker that is no String.
+        {"topic": "/cmd_vel", "message_encoding": "json", "schema": None,
+         "messages": [(ns(5.0 + k), json.dumps(m).encode()) for k, m in enumerate(bad_commands)]},
+        {"topic": "/episode", "message_encoding": "json", "schema": None,
+         "messages": [(ns(0.0), json.dumps({"event": "start"}).encode())]},
+    ])
+    episodes, report = read_log(path, anymal, IngestConfig(min_frames=5))
+    assert report.rejected["decode"] == {"/episode: marker without a `data` field": 1}
+    assert sum(report.rejected["command"].values()) == 3
+    assert all(k.startswith("malformed twist message") for k in report.rejected["command"])
+    assert report.messages["/cmd_vel"] == 12 + 3
+    # Nothing of the broken messages reached the frames (no NaN, no zero command): same as without them.
     for key in reference[0].data:
         assert_array_equal(episodes[0].data[key], reference[0].data[key])
 

@@ -172,8 +172,8 @@ STATE = 'features."observation.state".segments'
 # (path to change ("|"-separated), new value, the message must contain)
 BAD_PROFILES = [
     # unknown stream kind / method
-    ("streams|imu|kind", "lidar", "`streams.imu.kind` must be one of ['array', 'contact_state', 'imu', 'joint_state', "
-                                  "'odometry', 'pose', 'twist'], got 'lidar'"),
+    ("streams|imu|kind", "lidar", ("`streams.imu.kind` must be one of ['array', 'contact_state', 'imu', 'joint_state', "
+                                  "'odometry', 'pose', 'twist'], got 'lidar'")),
     ("streams|imu|method", "slerp", "`streams.imu.method` must be one of ['latest', 'any', 'next'], got 'slerp'"),
     ("streams|imu|method", "any", "`streams.imu.method` \"any\" only applies to contact_state streams, not 'imu'"),
     # unknown fields, at every level
@@ -191,8 +191,8 @@ BAD_PROFILES = [
     ("features|observation.state|segments|3|select", ["LF_HAA", "TAIL"],
      f"`{STATE}[3].select` names ['TAIL'], which 'joint_states' does not have"),
     ("features|observation.state|segments|1|names", ["base_lin_vel_x_b", "base_lin_vel_y_b", "base_lin_vel_z_b"],
-     "dimension names of `observation.state` has duplicates ['base_lin_vel_x_b', 'base_lin_vel_y_b', "
-     "'base_lin_vel_z_b']"),
+     ("dimension names of `observation.state` has duplicates ['base_lin_vel_x_b', 'base_lin_vel_y_b', "
+     "'base_lin_vel_z_b']")),
     ("joints|1", "LF_HAA", "`joints` has duplicates ['LF_HAA']"),
     # duplicate topic
     ("streams|odometry|topic", "/imu", "topic '/imu' is used by both streams 'imu' and 'odometry'"),
