@@ -23,11 +23,11 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from rwmu_data.catalog import Catalog  # noqa: E402
-from rwmu_data.dataset import DONE_KEY, Episode, write_lerobot  # noqa: E402
-from rwmu_data.demo import DemoLogConfig, write_demo_log  # noqa: E402
-from rwmu_data.ingest import read_log  # noqa: E402
-from rwmu_data.profile import load_profile  # noqa: E402
+from rwmu_data.catalog import Catalog
+from rwmu_data.dataset import DONE_KEY, Episode, write_lerobot
+from rwmu_data.demo import DemoLogConfig, write_demo_log
+from rwmu_data.ingest import read_log
+from rwmu_data.profile import load_profile
 
 
 def raw_decode(path: Path) -> tuple[int, float]:
@@ -77,6 +77,7 @@ def bench_write(tmp: Path, frames: int) -> dict:
         out["save_episode_fast" if fast else "save_episode_lerobot"] = frames / (time.perf_counter() - t)
     # lerobot's per-frame path, on a tenth of the frames.
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
     from rwmu_data.dataset import lerobot_features
 
     n = max(frames // 10, 1000)

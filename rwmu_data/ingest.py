@@ -20,7 +20,7 @@ from rwmu_data.dataset import Episode
 from rwmu_data.errors import IngestError
 from rwmu_data.mcap_io import ChannelDecoders, McapLog
 from rwmu_data.profile import Profile
-from rwmu_data.resample import SortReport, any_within, frame_grid, latest, next_after, runs, sort_dedup
+from rwmu_data.resample import any_within, frame_grid, latest, next_after, runs, sort_dedup
 from rwmu_data.streams import field_values, make_buffers
 
 log = logging.getLogger(__name__)
@@ -289,7 +289,7 @@ def _segment_episodes(profile: Profile, streams: dict, a: int, b: int, outcome: 
             data={**{k: v[lo:hi] for k, v in features.items()}, "next.done": done},
             meta={"t0_ns": int(grid[lo]), "outcome": "failure" if failed else
                   ("end" if outcome == "end" and hi == len(grid) else "cut"),
-                  "sync": {"grid_frames": int(len(grid)), "match_rate": round(float(valid.mean()), 4),
+                  "sync": {"grid_frames": len(grid), "match_rate": round(float(valid.mean()), 4),
                            "staleness_ms": staleness}}))
     return episodes
 
@@ -298,15 +298,6 @@ def _percentiles(age_ns: np.ndarray) -> dict[str, float]:
     ms = np.abs(age_ns.astype(np.float64)) / 1e6
     p50, p95 = np.percentile(ms, [50, 95])
     return {"p50": round(float(p50), 3), "p95": round(float(p95), 3), "max": round(float(ms.max()), 3)}
-
-
-def merge_sorting(reports: list[FileReport]) -> SortReport:
-    out = SortReport(out_of_order=0, duplicates=0)
-    for r in reports:
-        for s in r.sorting.values():
-            out.out_of_order += s["out_of_order"]
-            out.duplicates += s["duplicates"]
-    return out
 
 
 def ingest_logs(files: list[str | Path], profile: Profile, *, domain: str, name: str, catalog,

@@ -2,7 +2,8 @@
 
 import pytest
 
-from cli import data, eval as eval_cli, train, viz
+from cli import data, train, viz
+from cli import eval as eval_cli
 from rwmu_data.demo import DemoLogConfig, write_demo_log
 
 

@@ -1,0 +1,1 @@
+"""Tasks: observation layouts, commands, reward and termination terms, defined once for sim and imagination."""
