@@ -72,4 +72,4 @@ def join_features(profile: Profile, state: RobotState) -> dict[str, torch.Tensor
     return out
 
 
-__all__ = ["RobotState", "split_features", "join_features"]
+__all__ = ["RobotState", "join_features", "split_features"]
