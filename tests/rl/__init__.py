@@ -1,0 +1,1 @@
+"""Tests of rwmu_rl."""

@@ -1,0 +1,237 @@
+"""Data collection: behaviour policies drive the batched robot, and each env's run is logged like a robot's.
+
+One MCAP file per env holds consecutive episodes between ``/episode`` markers (``start``, then ``end``
+on a time-out or ``failure`` on a termination), with a 1 s pause between episodes as a robot's reset
+takes. The physics runs at 400 Hz for the real-like log (every sensor sample is a real physics state)
+and at 200 Hz for sim. Each frame of a log is the state at a control tick; the action answering it is
+published a few ms later, as on a robot.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import torch
+
+from rwmu_data.errors import RwmuError
+from rwmu_data.profile import load_profile
+from rwmu_data.robot_log import RobotLogWriter
+from rwmu_rl.behaviour.ppo import Policy, load_policy
+from rwmu_rl.collect.habits import LogHabits
+from rwmu_rl.envs.batched import QuadrupedEnvConfig, quat_rotate_inverse
+from rwmu_rl.envs.domains import real_domain, sim_domain
+from rwmu_rl.envs.velocity_env import VelocityEnv, VelocityEnvConfig
+from rwmu_rl.robots.quadruped import QuadrupedModel
+
+log = logging.getLogger(__name__)
+
+NS = 1_000_000_000
+Tier = Literal["random", "medium", "expert", "mixed"]
+
+
+class CollectError(RwmuError):
+    """A collection cannot run as configured."""
+
+
+@dataclass(kw_only=True)
+class CollectConfig:
+    task: str = "anymal-velocity"
+    tier: Tier
+    domain: Literal["sim", "real"]
+    transitions: int
+    """Control steps to record, over all envs."""
+    policies: list[str]
+    """Policy checkpoints; one per env episode is drawn uniformly (one for random/medium/expert, several for mixed)."""
+    num_envs: int = 16
+    deterministic: bool = False
+    """Use the policy's mean action; by default actions are sampled as the behaviour policy did."""
+    randomize: bool = False
+    """For sim: heavy domain randomisation instead of nominal dynamics."""
+    seed: int = 0
+    t0_ns: int = 1_700_000_000 * NS
+    habits: LogHabits | None = None
+    """Logging habits; default: clean for sim, robot-like for real."""
+
+    def __post_init__(self):
+        if self.task != "anymal-velocity":
+            raise CollectError(f"`task` must be 'anymal-velocity' (the only task with a MuJoCo robot so far), "
+                               f"got {self.task!r}")
+        if self.tier not in ("random", "medium", "expert", "mixed"):
+            raise CollectError(f"`tier` must be random, medium, expert or mixed, got {self.tier!r}")
+        if self.domain not in ("sim", "real"):
+            raise CollectError(f"`domain` must be 'sim' or 'real', got {self.domain!r}")
+        if self.transitions < 1 or self.num_envs < 1:
+            raise CollectError("`transitions` and `num_envs` must be >= 1")
+        if not self.policies:
+            raise CollectError("give at least one policy checkpoint")
+
+    @property
+    def log_habits(self) -> LogHabits:
+        return self.habits or (LogHabits.robot() if self.domain == "real" else LogHabits.clean())
+
+
+@dataclass
+class CollectReport:
+    files: list[Path]
+    transitions: int
+    episodes: int
+    failures: int
+    messages: int
+    seconds: float
+    returns: list[float] = field(default_factory=list)
+
+
+class _EnvLog:
+    """The events of one env's current episode, written sorted by log time when the episode ends."""
+
+    def __init__(self, writer: RobotLogWriter, t_ns: int):
+        self.writer, self.t_ns, self.events = writer, t_ns, []
+
+    def flush(self) -> int:
+        self.events.sort(key=lambda e: e[0])
+        for _, fn, args in self.events:
+            fn(*args)
+        n = len(self.events)
+        self.events = []
+        return n
+
+
+def collect(config: CollectConfig, out: Path) -> CollectReport:
+    """Run the behaviour policies and write one MCAP log per env under ``out``."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    habits = config.log_habits
+    real = config.domain == "real"
+    robot = QuadrupedModel(timestep_s=0.0025, decimation=8) if real else QuadrupedModel()
+    domain = real_domain() if real else sim_domain(randomize=config.randomize)
+    env = VelocityEnv(VelocityEnvConfig(
+        env=QuadrupedEnvConfig(num_envs=config.num_envs, robot=robot, domain=domain, seed=config.seed,
+                               record_substeps=True),
+        seed=config.seed, safe_commands=real))
+    policies = [load_policy(p) for p in config.policies]
+    for p, path in zip(policies, config.policies):
+        if p.meta.get("obs_dim") != 48 or p.meta.get("action_scale") != env.cfg.action_scale:
+            raise CollectError(f"{path}: policy for obs {p.meta.get('obs_dim')} / action scale "
+                               f"{p.meta.get('action_scale')}, the task needs 48 / {env.cfg.action_scale}")
+    rng = np.random.default_rng(config.seed)
+    which = torch.from_numpy(rng.integers(len(policies), size=config.num_envs))
+    profile = load_profile("anymal_d")
+    topics = {name: s.topic for name, s in profile.streams.items()}
+    contact_names = profile.streams["contacts"].names
+    physics_hz = 1.0 / robot.timestep_s
+    every = {s: habits.every(s, physics_hz) for s in ("joint_states", "imu", "odometry", "contacts")}
+    files = [out / f"{config.domain}_{config.tier}_{i:03d}.mcap" for i in range(config.num_envs)]
+    writers = [RobotLogWriter(f) for f in files]
+    logs = [_EnvLog(w, config.t0_ns) for w in writers]
+    dt_phys_ns = round(robot.timestep_s * NS)
+    dt_ns = dt_phys_ns * robot.decimation
+    rep = CollectReport(files=files, transitions=0, episodes=0, failures=0, messages=0, seconds=0.0)
+    t_start = time.perf_counter()
+
+    def start_episode(i: int) -> None:
+        lg = logs[i]
+        lg.events.append((lg.t_ns - 1_000_000, writers[i].marker, (lg.t_ns - 1_000_000, "start")))
+        st = env.robot.state(noisy=False)
+        pos, quat = env.robot.base_pos_w[i].double().numpy(), env.robot.base_quat_w[i].double().numpy()
+        lin_w = env.robot.base_lin_vel_w[i].double().numpy()
+        sample = {"joint_pos": st.joint_pos[i].double().numpy(), "joint_vel": st.joint_vel[i].double().numpy(),
+                  "joint_torque": st.joint_torque[i].double().numpy(), "base_pos_w": pos, "base_quat_w": quat,
+                  "base_lin_vel_b": quat_rotate_inverse(torch.from_numpy(quat)[None], torch.from_numpy(lin_w)[None])[0].numpy(),
+                  "base_ang_vel_b": st.base_ang_vel_b[i].double().numpy(), "contacts": st.contacts[i].double().numpy()}
+        for stream in every:
+            _sensor(i, stream, np.array([lg.t_ns]), {k: v[None] for k, v in sample.items()})
+
+    noise = domain.noise_std
+
+    def _sensor(i: int, stream: str, t_ns: np.ndarray, s: dict[str, np.ndarray]) -> None:
+        w, lg = writers[i], logs[i]
+        stamps, logt, keep = habits.stamps_and_logs(t_ns, rng)
+        for j in np.flatnonzero(keep):
+            st, lt = int(stamps[j]), int(logt[j])
+            if stream == "joint_states":
+                vel = s["joint_vel"][j] + rng.normal(0, noise.get("joint_vel", 0.0), 12)
+                lg.events.append((lt, w.joint_state, (topics[stream], st, lt, profile.joints, s["joint_pos"][j], vel,
+                                                      s["joint_torque"][j])))
+            elif stream == "imu":
+                q = s["base_quat_w"][j]
+                ang = s["base_ang_vel_b"][j] + rng.normal(0, noise.get("base_ang_vel_b", 0.0), 3)
+                lg.events.append((lt, w.imu, (topics[stream], st, lt, (q[1], q[2], q[3], q[0]), ang, (0.0, 0.0, 9.81))))
+            elif stream == "odometry":
+                q = s["base_quat_w"][j]
+                lin = s["base_lin_vel_b"][j] + rng.normal(0, noise.get("base_lin_vel_b", 0.0), 3)
+                lg.events.append((lt, w.odometry, (topics[stream], st, lt, s["base_pos_w"][j], (q[1], q[2], q[3], q[0]),
+                                                   lin, s["base_ang_vel_b"][j])))
+            else:
+                lg.events.append((lt, w.contacts, (topics[stream], st, lt, contact_names, s["contacts"][j] > 0.5)))
+
+    for i in range(config.num_envs):
+        start_episode(i)
+    global_sub = np.zeros(config.num_envs, dtype=np.int64)  # physics steps since the episode start
+    while rep.transitions < config.transitions:
+        obs = env.get_observations()["policy"]
+        actions = torch.zeros(config.num_envs, 12)
+        for k, pol in enumerate(policies):
+            m = which == k
+            if m.any():
+                actions[m] = _act(pol, obs[m], config.deterministic)
+        targets = env.joint_targets(actions.clamp(-10.0, 10.0)).double().numpy()
+        command = env.command.double().numpy()
+        for i, lg in enumerate(logs):
+            t = lg.t_ns
+            lg.events.append((t, writers[i].twist, (topics["command"], t, t, (command[i, 0], command[i, 1], 0.0),
+                                                     (0.0, 0.0, command[i, 2]))))
+            ta = t + round(habits.action_delay_s * NS)
+            lg.events.append((ta, writers[i].array, (topics["action"], ta, targets[i])))
+        _, reward, dones, _ = env.step(actions)
+        subs = env.last_substeps
+        dec = robot.decimation
+        n = config.num_envs
+        quat = torch.from_numpy(subs["base_quat_w"].reshape(-1, 4))
+        lin_b = quat_rotate_inverse(quat, torch.from_numpy(subs["base_lin_vel_w"].reshape(-1, 3)))
+        subs["base_lin_vel_b"] = lin_b.numpy().reshape(n, dec, 3)
+        for i, lg in enumerate(logs):
+            sub_t = lg.t_ns + dt_phys_ns * np.arange(1, dec + 1)
+            index = global_sub[i] + np.arange(1, dec + 1)
+            for stream, k in every.items():
+                sel = np.flatnonzero(index % k == 0)
+                if stream == "contacts" and len(sel):  # a contact message says "touched since the last one"
+                    c = subs["contacts"][i]
+                    window = np.stack([c[max(0, j - k + 1):j + 1].max(axis=0) for j in sel])
+                    _sensor(i, stream, sub_t[sel], {"contacts": window})
+                elif len(sel):
+                    _sensor(i, stream, sub_t[sel], {key: v[i][sel] for key, v in subs.items()})
+            lg.t_ns += dt_ns
+            global_sub[i] += dec
+        rep.transitions += n
+        finished = dones.nonzero().squeeze(-1).tolist()
+        for i in finished:
+            lg = logs[i]
+            failed = bool(env.last_terminated[i])
+            lg.events.append((lg.t_ns + 1_000_000, writers[i].marker, (lg.t_ns + 1_000_000, "failure" if failed else "end")))
+            rep.messages += lg.flush()
+            rep.episodes += 1
+            rep.failures += failed
+            lg.t_ns += NS  # the robot is reset: one second without data
+            global_sub[i] = 0
+            which[i] = int(rng.integers(len(policies)))
+            start_episode(i)
+    for i, lg in enumerate(logs):  # episodes still running end as time-outs
+        lg.events.append((lg.t_ns + 1_000_000, writers[i].marker, (lg.t_ns + 1_000_000, "end")))
+        rep.messages += lg.flush()
+        rep.episodes += 1
+        writers[i].close()
+    rep.seconds = time.perf_counter() - t_start
+    return rep
+
+
+def _act(policy: Policy, obs: torch.Tensor, deterministic: bool) -> torch.Tensor:
+    from tensordict import TensorDict
+
+    with torch.no_grad():
+        td = TensorDict({"policy": obs}, batch_size=[obs.shape[0]])
+        return policy.actor(td, stochastic_output=not deterministic)

@@ -1,0 +1,15 @@
+"""Batched MuJoCo environments and their dynamics domains ("sim", randomised "sim", fixed "real")."""
+
+from rwmu_rl.envs.batched import EnvError, QuadrupedEnv, QuadrupedEnvConfig, quat_rotate_inverse
+from rwmu_rl.envs.domains import (
+    DomainConfig,
+    DomainError,
+    DomainSample,
+    make_domain,
+    real_domain,
+    sample_domain,
+    sim_domain,
+)
+
+__all__ = ["DomainConfig", "DomainError", "DomainSample", "EnvError", "QuadrupedEnv", "QuadrupedEnvConfig",
+           "make_domain", "quat_rotate_inverse", "real_domain", "sample_domain", "sim_domain"]

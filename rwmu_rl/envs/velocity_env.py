@@ -1,0 +1,135 @@
+"""Quadruped velocity tracking in MuJoCo as an rsl_rl ``VecEnv``: the batched robot plus the task's terms.
+
+The policy acts in joint-offset space: ``targets = default_pose + action_scale * action``; the targets
+(rad) are what the robot applies and what a log records as ``/policy/action``. Observations use the
+noisy sensed state (what a robot's policy sees); rewards and terminations score the true state.
+Resets happen inside :meth:`step`, as rsl_rl expects; time-outs are reported apart from failures.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import torch
+from tensordict import TensorDict
+
+from rwmu_rl.envs.batched import QuadrupedEnv, QuadrupedEnvConfig
+from rwmu_rl.tasks.state import RobotState
+from rwmu_rl.tasks.velocity.commands import (sample_commands, sample_resample_steps, sample_safe_commands,
+                                              update_commands)
+from rwmu_rl.tasks.velocity.config import VelocityTaskConfig
+from rwmu_rl.tasks.velocity.observations import policy_observation
+from rwmu_rl.tasks.velocity.rewards import RewardTimers, compute_rewards
+from rwmu_rl.tasks.velocity.terminations import compute_terminations
+
+
+@dataclass(kw_only=True)
+class VelocityEnvConfig:
+    """The robot batch, the task and how actions map to joint targets."""
+
+    env: QuadrupedEnvConfig = field(default_factory=QuadrupedEnvConfig)
+    task: VelocityTaskConfig = field(default_factory=VelocityTaskConfig.anymal_d)
+    action_scale: float = 0.5
+    """Joint target offset (rad) per unit of policy action (Isaac Lab's ANYmal setting)."""
+    seed: int = 0
+    """Seed of the command generator."""
+    safe_commands: bool = False
+    """Resample commands with the paper's real-robot rule: the integrated motion must stay in the
+    task's safety box (``task.safe_commands``), else a command toward the origin."""
+
+
+class VelocityEnv:
+    """Batched quadruped velocity tracking with rsl_rl's VecEnv interface.
+
+    Attributes follow rsl_rl: ``num_envs``, ``num_actions``, ``max_episode_length``,
+    ``episode_length_buf`` (num_envs,), ``device``, ``cfg``.
+    """
+
+    def __init__(self, config: VelocityEnvConfig):
+        self.cfg = config
+        self.robot = QuadrupedEnv(config.env)
+        self.task = config.task
+        self.num_envs = n = self.robot.num_envs
+        self.num_actions = 12
+        self.device = self.robot.device
+        self.max_episode_length = self.task.episode_length_steps
+        self.episode_length_buf = torch.zeros(n, dtype=torch.long, device=self.device)
+        self.default_pose = torch.tensor(self.robot.robot.config.default_joint_pos, dtype=torch.float32,
+                                         device=self.device)
+        self._gen = torch.Generator(device=self.device).manual_seed(config.seed)
+        cmd = self.task.commands
+        self.command = sample_commands(cmd, n, generator=self._gen, device=self.device)
+        self.command_steps_left = sample_resample_steps(cmd, n, generator=self._gen, device=self.device)
+        self.action = torch.zeros(n, 12, device=self.device)
+        self.prev_action = torch.zeros(n, 12, device=self.device)
+        self.timers = RewardTimers.zeros(n, len(self.task.foot_ids), device=self.device)
+        self.prev_state: RobotState = self.robot.state(noisy=False)
+        self.episode_return = torch.zeros(n, device=self.device)
+        self._obs = self._observe()
+
+    def joint_targets(self, action: torch.Tensor) -> torch.Tensor:
+        """Joint position targets (rad) for policy actions. Shape: (num_envs, 12)."""
+        return self.default_pose + self.cfg.action_scale * action
+
+    def get_observations(self) -> TensorDict:
+        return self._obs
+
+    def _observe(self) -> TensorDict:
+        obs = policy_observation(self.task, self.robot.state(), self.command, self.action)
+        return TensorDict({"policy": obs}, batch_size=[self.num_envs], device=self.device)
+
+    def step(self, actions: torch.Tensor) -> tuple[TensorDict, torch.Tensor, torch.Tensor, dict]:
+        """Apply actions (num_envs, 12), score the step, reset finished envs; rsl_rl's return tuple."""
+        self.prev_action = self.action
+        self.action = actions.detach().clamp(-10.0, 10.0)
+        self.robot.step(self.joint_targets(self.action))
+        if self.robot.config.record_substeps:  # before resets overwrite them
+            self.last_substeps = {k: v.copy() for k, v in self.robot.substeps().items()}
+        self.episode_length_buf += 1
+        state = self.robot.state(noisy=False)
+        reward, terms, self.timers = compute_rewards(self.task, state, self.prev_state, self.command, self.action,
+                                                     self.prev_action, self.timers)
+        terminated, truncated, why = compute_terminations(self.task, state, self.episode_length_buf,
+                                                          base_contact=self.robot.bad_contact)
+        terminated = terminated | self.robot.sim_warning
+        truncated = truncated & ~terminated
+        dones = terminated | truncated
+        self.episode_return += reward
+        extras = {"time_outs": truncated,
+                  "log": {f"reward/{k}": v.mean().item() for k, v in terms.items()}
+                  | {f"termination/{k}": v.float().mean().item() for k, v in why.items()}}
+        self.last_terms, self.last_terminated, self.last_truncated = terms, terminated, truncated
+        self.prev_state = state
+        if dones.any():
+            self._reset(dones)
+        self.command, self.command_steps_left, resampled = update_commands(
+            self.task.commands, self.command, self.command_steps_left, force=dones, generator=self._gen)
+        if self.cfg.safe_commands and resampled.any():
+            self._make_safe(resampled)
+        self._obs = self._observe()
+        return self._obs, reward, dones, extras
+
+    def base_pose_w(self) -> torch.Tensor:
+        """(num_envs, 3) planar base pose x, y (m) and yaw (rad) in the world frame."""
+        pos, q = self.robot.base_pos_w, self.robot.base_quat_w  # quaternion (w, x, y, z)
+        yaw = torch.atan2(2 * (q[:, 0] * q[:, 3] + q[:, 1] * q[:, 2]), 1 - 2 * (q[:, 2] ** 2 + q[:, 3] ** 2))
+        return torch.stack([pos[:, 0], pos[:, 1], yaw], dim=1)
+
+    def _make_safe(self, resampled: torch.Tensor) -> None:
+        ids = resampled.nonzero().squeeze(-1)
+        duration = self.command_steps_left[ids].float() * self.task.dt_s
+        safe, _ = sample_safe_commands(self.task.commands, self.task.safe_commands, self.base_pose_w()[ids],
+                                       duration, generator=self._gen)
+        self.command[ids] = safe
+
+    def _reset(self, mask: torch.Tensor) -> None:
+        ids = mask.nonzero().squeeze(-1)
+        self.robot.reset(ids)
+        self.episode_length_buf[ids] = 0
+        self.action[ids] = 0.0
+        self.prev_action[ids] = 0.0
+        self.timers = self.timers.reset(mask)
+        self.episode_return[ids] = 0.0
+        fresh = self.robot.state(noisy=False)
+        self.prev_state = RobotState(**{k: torch.where(mask[:, None], getattr(fresh, k), v)
+                                        for k, v in vars(self.prev_state).items() if v is not None})
