@@ -112,7 +112,7 @@ def write_demo_log(path: str | Path, profile: Profile | str = "anymal_d", config
             logs = np.maximum.accumulate(stamps + delay)
         else:
             keep = np.ones(len(ticks), dtype=bool)
-            logs = stamps + (1_000_000 if name == "action" else 0)
+            logs = stamps + (3_000_000 if name == "action" else 0)  # actions 3 ms after their frame, as real
             if name == "action":
                 stamps = logs
         for i in np.flatnonzero(keep):

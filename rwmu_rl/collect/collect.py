@@ -27,6 +27,7 @@ from rwmu_rl.envs.batched import QuadrupedEnvConfig, quat_rotate_inverse
 from rwmu_rl.envs.domains import real_domain, sim_domain
 from rwmu_rl.envs.velocity_env import VelocityEnv, VelocityEnvConfig
 from rwmu_rl.robots.quadruped import QuadrupedModel
+from rwmu_rl.tasks.state import join_features
 
 log = logging.getLogger(__name__)
 
@@ -56,6 +57,8 @@ class CollectConfig:
     t0_ns: int = 1_700_000_000 * NS
     habits: LogHabits | None = None
     """Logging habits; default: clean for sim, robot-like for real."""
+    trace: bool = False
+    """Keep the simulator's true state and reward at every control tick in the report (for tests)."""
 
     def __post_init__(self):
         if self.task != "anymal-velocity":
@@ -83,7 +86,8 @@ class CollectReport:
     failures: int
     messages: int
     seconds: float
-    returns: list[float] = field(default_factory=list)
+    trace: list[list[dict]] = field(default_factory=list)
+    """Per env, per control tick: ``t_ns``, true ``state`` (45) and the ``reward`` of the step that follows."""
 
 
 class _EnvLog:
@@ -130,7 +134,13 @@ def collect(config: CollectConfig, out: Path) -> CollectReport:
     logs = [_EnvLog(w, config.t0_ns) for w in writers]
     dt_phys_ns = round(robot.timestep_s * NS)
     dt_ns = dt_phys_ns * robot.decimation
-    rep = CollectReport(files=files, transitions=0, episodes=0, failures=0, messages=0, seconds=0.0)
+    rep = CollectReport(files=files, transitions=0, episodes=0, failures=0, messages=0, seconds=0.0,
+                        trace=[[] for _ in range(config.num_envs)])
+
+    def trace_tick(i: int) -> None:
+        if config.trace:
+            st = join_features(profile, env.robot.state(noisy=False))["observation.state"][i]
+            rep.trace[i].append({"t_ns": logs[i].t_ns, "state": st.double().numpy()})
     t_start = time.perf_counter()
 
     def start_episode(i: int) -> None:
@@ -145,6 +155,7 @@ def collect(config: CollectConfig, out: Path) -> CollectReport:
                   "base_ang_vel_b": st.base_ang_vel_b[i].double().numpy(), "contacts": st.contacts[i].double().numpy()}
         for stream in every:
             _sensor(i, stream, np.array([lg.t_ns]), {k: v[None] for k, v in sample.items()})
+        trace_tick(i)
 
     noise = domain.noise_std
 
@@ -188,6 +199,10 @@ def collect(config: CollectConfig, out: Path) -> CollectReport:
             ta = t + round(habits.action_delay_s * NS)
             lg.events.append((ta, writers[i].array, (topics["action"], ta, targets[i])))
         _, reward, dones, _ = env.step(actions)
+        if config.trace:
+            for i in range(config.num_envs):
+                rep.trace[i][-1]["reward"] = float(reward[i])
+                rep.trace[i][-1]["terms"] = {k: float(v[i]) for k, v in env.last_terms.items()}
         subs = env.last_substeps
         dec = robot.decimation
         n = config.num_envs
@@ -207,6 +222,8 @@ def collect(config: CollectConfig, out: Path) -> CollectReport:
                     _sensor(i, stream, sub_t[sel], {key: v[i][sel] for key, v in subs.items()})
             lg.t_ns += dt_ns
             global_sub[i] += dec
+            if not dones[i]:
+                trace_tick(i)
         rep.transitions += n
         finished = dones.nonzero().squeeze(-1).tolist()
         for i in finished:

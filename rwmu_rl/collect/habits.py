@@ -26,8 +26,9 @@ class LogHabits:
     delay_mean_s: float = 0.0
     """Mean transport delay (exponential), added to the stamp to give log_time."""
     delay_min_s: float = 0.0
-    action_delay_s: float = 0.001
-    """The policy publishes its action this long after the observation it answers."""
+    action_delay_s: float = 0.003
+    """The policy publishes its action this long after the observation it answers. Ingest places each
+    frame ``anchor_lead_s`` (2 ms) before its action, so this must exceed that lead."""
 
     def __post_init__(self):
         for name, hz in self.rates_hz.items():

@@ -166,10 +166,13 @@ class VelocityTaskConfig:
     """Control steps before a time-out (20 s at 50 Hz); a time-out truncates, it does not terminate."""
     weights: RewardWeights = field(default_factory=RewardWeights)
     """Reward term weights (rwm-u.tex Table "Reward weights")."""
-    tracking_sigma_lin_vel: float = 0.25
-    """sigma_{v_xy} of the linear velocity tracking kernel, in m/s (rwm-u.tex)."""
-    tracking_sigma_ang_vel: float = 0.25
-    """sigma_{omega_z} of the yaw-rate tracking kernel, in rad/s (rwm-u.tex)."""
+    tracking_sigma_lin_vel: float = 0.5
+    """sigma_{v_xy} of the tracking kernel exp(-err^2 / sigma^2), in m/s. rwm-u.tex writes sigma = 0.25, which is
+    legged_gym's ``tracking_sigma`` (a divisor of the squared error, i.e. sigma^2 = 0.25); the authors' Isaac Lab
+    code uses std = sqrt(0.25) = 0.5. With 0.25 as a std, a standing robot earns nothing for tracking, and PPO
+    learned to fall at once rather than pay the per-step penalties (our first run, 50 iterations)."""
+    tracking_sigma_ang_vel: float = 0.5
+    """sigma_{omega_z} of the yaw-rate kernel, in rad/s (same reading as above)."""
     feet_air_time_threshold_s: float = 0.5
     """Air time subtracted at each landing: shorter swings are penalised (Isaac Lab ANYmal: 0.5 s)."""
     feet_air_time_min_command: float = 0.1

@@ -71,7 +71,8 @@ def test_presets_match_paper_weight_table():
     assert dict(VelocityTaskConfig.anymal_d().weights.items()) == anymal
     assert dict(VelocityTaskConfig.unitree_g1().weights.items()) == g1
     cfg = VelocityTaskConfig()
-    assert (cfg.tracking_sigma_lin_vel, cfg.tracking_sigma_ang_vel, cfg.dt_s) == (0.25, 0.25, 0.02)
+    # sigma^2 = 0.25 (legged_gym's tracking_sigma, Isaac Lab std sqrt(0.25)), see the config docstring.
+    assert (cfg.tracking_sigma_lin_vel, cfg.tracking_sigma_ang_vel, cfg.dt_s) == (0.5, 0.5, 0.02)
     assert cfg.scale_rewards_by_dt and cfg.episode_length_s == pytest.approx(20.0)
     assert cfg.commands.lin_vel_x_range == cfg.commands.ang_vel_z_range == (-1.0, 1.0)
     assert cfg.commands.standing_share == 0.02 and cfg.commands.resample_interval_steps == (100, 120)
@@ -233,7 +234,7 @@ def test_weights_and_dt_scaling_and_terms_sum_to_total():
     total, terms, _ = compute_rewards(ANYMAL, state, state, command, action, prev_action, timers)
     # Env 0 by hand, each term weight * raw * dt (dt = 0.02):
     expected0 = {
-        "track_lin_vel_xy": 1.0 * math.exp(-1) * 0.02,   # error 0.25 = sigma
+        "track_lin_vel_xy": 1.0 * math.exp(-0.25) * 0.02,  # error 0.25: 0.0625 / 0.5^2 = 0.25
         "track_ang_vel_z": 0.5 * 1.0 * 0.02,             # yaw error 0
         "lin_vel_z": -2.0 * 0.09 * 0.02,
         "ang_vel_xy": -0.05 * 0.05 * 0.02,

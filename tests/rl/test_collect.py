@@ -1,0 +1,93 @@
+"""Collection -> MCAP -> ingest: the dataset holds the simulator's states, and its rewards are the simulator's."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from rwmu_data.ingest import IngestConfig, read_log
+from rwmu_data.mcap_io import McapLog
+from rwmu_data.profile import load_profile
+from rwmu_rl.behaviour.ppo import BehaviourConfig, train_behaviour
+from rwmu_rl.collect.collect import CollectConfig, collect
+from rwmu_rl.tasks.state import split_features
+from rwmu_rl.tasks.velocity.config import VelocityTaskConfig
+from rwmu_rl.tasks.velocity.rewards import RewardTimers, compute_rewards
+
+
+@pytest.fixture(scope="module")
+def policy(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("policy")
+    train_behaviour(BehaviourConfig(num_envs=4, iterations=0), out)  # writes the initial policy only
+    return out / "policy_00000.pt"
+
+
+@pytest.fixture(scope="module")
+def sim_run(policy, tmp_path_factory):
+    out = tmp_path_factory.mktemp("sim")
+    cfg = CollectConfig(tier="random", domain="sim", transitions=2 * 120, policies=[str(policy)], num_envs=2,
+                        deterministic=True, trace=True)
+    return collect(cfg, out)
+
+
+def test_ingested_states_are_the_simulators_states_at_50_hz(sim_run):
+    profile = load_profile("anymal_d")
+    for i, path in enumerate(sim_run.files):
+        episodes, report = read_log(path, profile, IngestConfig(min_frames=40))
+        assert report.dropped_frames == {} and len(episodes) >= 1
+        trace = {t["t_ns"]: t["state"] for t in sim_run.trace[i]}
+        for ep in episodes:
+            # Frames sit 2 ms (anchor lead) before the action, published 3 ms after its tick: t_frame = t_tick + 1 ms.
+            t = ep.meta["t0_ns"] - 1_000_000 + 20_000_000 * np.arange(len(ep))
+            expected = np.stack([trace[int(x)] for x in t]).astype(np.float32)
+            np.testing.assert_array_equal(ep.data["observation.state"], expected)
+
+
+def test_rewards_from_the_ingested_episode_equal_the_simulators(sim_run):
+    profile, task = load_profile("anymal_d"), VelocityTaskConfig.anymal_d()
+    default = torch.tensor(task.default_joint_pos)
+    episodes, _ = read_log(sim_run.files[0], profile, IngestConfig(min_frames=40))
+    trace = {t["t_ns"]: t for t in sim_run.trace[0]}
+    ep = episodes[0]
+    feats = {k: torch.from_numpy(v) for k, v in ep.data.items()}
+    states = split_features(profile, feats)
+    raw = (feats["action"] - default) / 0.5  # the policy's action; the log holds the joint targets
+    timers = RewardTimers.zeros(1, 4)
+    n = len(ep) - 1
+    sim, ours = [], []
+    for k in range(n):
+        s_next = type(states)(**{f: v[k + 1:k + 2] for f, v in vars(states).items() if v is not None})
+        s_now = type(states)(**{f: v[k:k + 1] for f, v in vars(states).items() if v is not None})
+        prev_a = raw[k - 1:k] if k > 0 else torch.zeros(1, 12)
+        total, _, timers = compute_rewards(task, s_next, s_now, feats["observation.command"][k:k + 1], raw[k:k + 1],
+                                           prev_a, timers)
+        ours.append(float(total))
+        sim.append(trace[ep.meta["t0_ns"] - 1_000_000 + 20_000_000 * k]["reward"])
+    np.testing.assert_allclose(ours, sim, rtol=1e-4, atol=1e-7)
+
+
+def test_real_logs_have_robot_habits_and_ingest(policy, tmp_path):
+    rep = collect(CollectConfig(tier="random", domain="real", transitions=2 * 60, policies=[str(policy)], num_envs=2,
+                                deterministic=True), tmp_path)
+    mlog = McapLog(rep.files[0])
+    counts = {}
+    for ch, _ in mlog.messages():
+        counts[ch.topic] = counts.get(ch.topic, 0) + 1
+    # 60 control steps of 20 ms = 1.2 s: joint states and IMU at 400 Hz (480 + the reset sample, 1% dropped),
+    # odometry 200 Hz, contacts 100 Hz, command and action once per step.
+    assert 460 <= counts["/joint_states"] <= 481 and 460 <= counts["/imu"] <= 481
+    assert 230 <= counts["/odometry"] <= 241 and 112 <= counts["/contacts"] <= 121
+    assert counts["/policy/action"] == 60 and counts["/cmd_vel"] == 60
+    episodes, report = read_log(rep.files[0], load_profile("anymal_d"), IngestConfig(min_frames=40))
+    assert len(episodes) == 1 and len(episodes[0]) >= 55
+    assert report.timeline["joint_states"] == "header" and report.timeline["action"] == "log"
+
+
+def test_collect_rejects_bad_configs(policy):
+    from rwmu_rl.collect.collect import CollectError
+
+    with pytest.raises(CollectError, match="tier"):
+        CollectConfig(tier="best", domain="sim", transitions=10, policies=[str(policy)])
+    with pytest.raises(CollectError, match="task"):
+        CollectConfig(task="franka", tier="random", domain="sim", transitions=10, policies=[str(policy)])
