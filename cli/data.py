@@ -54,6 +54,30 @@ def build_parser() -> argparse.ArgumentParser:
                    help="override a profile topic, e.g. --topic imu=/sensors/imu (repeatable)")
     add_catalog_arg(m)
 
+    c = sub.add_parser("collect", help="drive the MuJoCo robot with behaviour policies and log it like a robot (MCAP)",
+                       description="Roll out behaviour policies in the batched MuJoCo quadruped and write one MCAP log "
+                                   "per env with the profile's ROS 2 topics: clean 50 Hz logs for sim, a real robot's "
+                                   "habits for real (400/200/100/50 Hz topics, jittered stamps, drops, the paper's "
+                                   "safety-box commands). With --ingest NAME the logs become a dataset version.",
+                       epilog="examples:\n  rwmu-data collect --tier expert --domain real --transitions 200k "
+                              "--out logs/real --ingest anymal-real\n  rwmu-data collect --tier mixed --domain sim "
+                              "--transitions 800k --out logs/sim --ingest anymal-sim",
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    c.add_argument("--task", default="anymal-velocity", choices=["anymal-velocity"])
+    c.add_argument("--tier", required=True, choices=["random", "medium", "expert", "mixed"])
+    c.add_argument("--domain", required=True, choices=["sim", "real"])
+    c.add_argument("--transitions", required=True, help="control steps to record, e.g. 200k")
+    c.add_argument("--out", required=True, type=Path, help="folder for the MCAP logs")
+    c.add_argument("--policy", action="append", default=[], type=Path, metavar="CKPT",
+                   help="policy checkpoint(s); default: the shipped checkpoints of the tier")
+    c.add_argument("--num-envs", type=int, default=16, help="robots in parallel = log files (default: %(default)s)")
+    c.add_argument("--randomize", action="store_true", help="sim only: heavy domain randomisation")
+    c.add_argument("--deterministic", action="store_true", help="mean actions instead of sampled ones")
+    c.add_argument("--seed", type=int, default=0)
+    c.add_argument("--ingest", metavar="NAME", help="ingest the logs into the catalog as NAME@vN")
+    c.add_argument("--min-frames", type=int, default=40, help="with --ingest: drop shorter episodes (%(default)s)")
+    add_catalog_arg(c)
+
     i = sub.add_parser("inspect", help="list a log's channels, types, counts, rates and whether each decodes")
     i.add_argument("file", type=Path)
 
@@ -154,6 +178,25 @@ def _ingest(files, profile, domain, name, catalog_root, tier, config: dict) -> N
           f"in {dt:.1f} s")
     print(f"  at {catalog.path(ref)}")
     print(f"  next: rwmu-data info {ref}")
+
+
+def cmd_collect(args) -> None:
+    from rwmu_data.ingest import IngestConfig
+    from rwmu_data.mix import parse_budget
+    from rwmu_data.profile import load_profile
+    from rwmu_rl.behaviour.tiers import tier_policies
+    from rwmu_rl.collect.collect import CollectConfig, collect
+
+    policies = [str(p) for p in args.policy] or tier_policies(args.tier)
+    config = CollectConfig(task=args.task, tier=args.tier, domain=args.domain,
+                           transitions=parse_budget(args.transitions), policies=policies, num_envs=args.num_envs,
+                           deterministic=args.deterministic, randomize=args.randomize, seed=args.seed)
+    rep = collect(config, args.out)
+    print(f"recorded {rep.transitions:,} transitions in {rep.episodes} episodes ({rep.failures} failures), "
+          f"{rep.messages:,} messages in {len(rep.files)} files under {args.out} in {rep.seconds:.0f} s")
+    if args.ingest:
+        _ingest(rep.files, load_profile("anymal_d"), args.domain, args.ingest, args.catalog, args.tier,
+                IngestConfig(min_frames=args.min_frames).__dict__)
 
 
 def cmd_inspect(args) -> None:
@@ -293,7 +336,7 @@ def cmd_mix(args) -> None:
     print(f"created {result.ref} in {time.perf_counter() - t:.1f} s at {catalog.path(result.ref)}")
 
 
-COMMANDS = {"demo": cmd_demo, "ingest": cmd_ingest, "inspect": cmd_inspect, "profiles": cmd_profiles,
+COMMANDS = {"demo": cmd_demo, "collect": cmd_collect, "ingest": cmd_ingest, "inspect": cmd_inspect, "profiles": cmd_profiles,
             "list": cmd_list, "info": cmd_info, "validate": cmd_validate, "mix": cmd_mix}
 
 

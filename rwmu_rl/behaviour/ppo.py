@@ -41,7 +41,9 @@ class PPOConfig:
     entropy_coef: float = 0.005
     hidden_dims: tuple[int, ...] = (128, 128, 128)
     activation: str = "elu"
-    init_std: float = 1.0
+    init_std: float = 0.5
+    """Initial action noise std. With 1.0 (Isaac Lab's) our robot thrashed, the penalties outweighed tracking
+    and PPO learned to fall within 0.3 s (two 50-iteration runs); 0.5 starts calmer."""
     obs_normalization: bool = True
     """Running mean/std normalisation of observations (saved with the policy)."""
 

@@ -23,10 +23,8 @@ from rwmu_data.profile import load_profile
 from rwmu_data.robot_log import RobotLogWriter
 from rwmu_rl.behaviour.ppo import Policy, load_policy
 from rwmu_rl.collect.habits import LogHabits
-from rwmu_rl.envs.batched import QuadrupedEnvConfig, quat_rotate_inverse
-from rwmu_rl.envs.domains import real_domain, sim_domain
-from rwmu_rl.envs.velocity_env import VelocityEnv, VelocityEnvConfig
-from rwmu_rl.robots.quadruped import QuadrupedModel
+from rwmu_rl.envs.batched import quat_rotate_inverse
+from rwmu_rl.envs.velocity_env import VelocityEnv, world_config
 from rwmu_rl.tasks.state import join_features
 
 log = logging.getLogger(__name__)
@@ -110,13 +108,9 @@ def collect(config: CollectConfig, out: Path) -> CollectReport:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     habits = config.log_habits
-    real = config.domain == "real"
-    robot = QuadrupedModel(timestep_s=0.0025, decimation=8) if real else QuadrupedModel()
-    domain = real_domain() if real else sim_domain(randomize=config.randomize)
-    env = VelocityEnv(VelocityEnvConfig(
-        env=QuadrupedEnvConfig(num_envs=config.num_envs, robot=robot, domain=domain, seed=config.seed,
-                               record_substeps=True),
-        seed=config.seed, safe_commands=real))
+    env = VelocityEnv(world_config(config.domain, num_envs=config.num_envs, randomize=config.randomize,
+                                   seed=config.seed, record_substeps=True))
+    robot, domain = env.robot.config.robot, env.robot.config.domain
     policies = [load_policy(p) for p in config.policies]
     for p, path in zip(policies, config.policies):
         if p.meta.get("obs_dim") != 48 or p.meta.get("action_scale") != env.cfg.action_scale:

@@ -15,8 +15,12 @@ from tensordict import TensorDict
 
 from rwmu_rl.envs.batched import QuadrupedEnv, QuadrupedEnvConfig
 from rwmu_rl.tasks.state import RobotState
-from rwmu_rl.tasks.velocity.commands import (sample_commands, sample_resample_steps, sample_safe_commands,
-                                              update_commands)
+from rwmu_rl.tasks.velocity.commands import (
+    sample_commands,
+    sample_resample_steps,
+    sample_safe_commands,
+    update_commands,
+)
 from rwmu_rl.tasks.velocity.config import VelocityTaskConfig
 from rwmu_rl.tasks.velocity.observations import policy_observation
 from rwmu_rl.tasks.velocity.rewards import RewardTimers, compute_rewards
@@ -99,6 +103,7 @@ class VelocityEnv:
                   "log": {f"reward/{k}": v.mean().item() for k, v in terms.items()}
                   | {f"termination/{k}": v.float().mean().item() for k, v in why.items()}}
         self.last_terms, self.last_terminated, self.last_truncated = terms, terminated, truncated
+        self.last_state = state  # the true state this step reached (resets below replace prev_state)
         self.prev_state = state
         if dones.any():
             self._reset(dones)
@@ -133,3 +138,24 @@ class VelocityEnv:
         fresh = self.robot.state(noisy=False)
         self.prev_state = RobotState(**{k: torch.where(mask[:, None], getattr(fresh, k), v)
                                         for k, v in vars(self.prev_state).items() if v is not None})
+
+
+def world_config(domain: str, *, num_envs: int, randomize: bool = False, seed: int = 0,
+                 record_substeps: bool = False, safe_commands: bool | None = None) -> VelocityEnvConfig:
+    """The quadruped world of a domain: ``sim`` (200 Hz physics, nominal or randomised) or ``real``.
+
+    ``real`` is the fixed dynamics gap of :func:`rwmu_rl.envs.domains.real_domain`, simulated at 400 Hz
+    (closer to the continuous world, and the rate its 400 Hz sensors are logged at), with the paper's
+    safety-box command sampling unless ``safe_commands`` says otherwise.
+    """
+    from rwmu_rl.envs.domains import real_domain, sim_domain
+    from rwmu_rl.robots.quadruped import QuadrupedModel
+
+    if domain not in ("sim", "real"):
+        raise ValueError(f"`domain` must be 'sim' or 'real', got {domain!r}")
+    real = domain == "real"
+    robot = QuadrupedModel(timestep_s=0.0025, decimation=8) if real else QuadrupedModel()
+    dyn = real_domain() if real else sim_domain(randomize=randomize)
+    return VelocityEnvConfig(
+        env=QuadrupedEnvConfig(num_envs=num_envs, robot=robot, domain=dyn, seed=seed, record_substeps=record_substeps),
+        seed=seed, safe_commands=real if safe_commands is None else safe_commands)

@@ -1,0 +1,55 @@
+"""Policy evaluation and the collect / eval commands on tiny budgets."""
+
+import json
+
+import pytest
+
+from cli import data as data_cli
+from cli import eval as eval_cli
+from rwmu_rl.behaviour.evaluate import evaluate_policy
+from rwmu_rl.behaviour.ppo import BehaviourConfig, load_policy, train_behaviour
+
+
+@pytest.fixture(scope="module")
+def policy(tmp_path_factory):
+    out = tmp_path_factory.mktemp("policy")
+    train_behaviour(BehaviourConfig(num_envs=4, iterations=0), out)
+    return out / "policy_00000.pt"
+
+
+def test_policy_checkpoint_round_trip_is_weights_only(policy):
+    import torch
+
+    p = load_policy(policy)
+    assert p.meta["obs_dim"] == 48 and p(torch.zeros(2, 48)).shape == (2, 12)
+
+
+def test_standing_policy_scores_between_zero_and_one(policy):
+    score = evaluate_policy(policy, "sim", episodes=4, steps=50)
+    # The initial policy's mean action is ~0: the robot stands, earning part of the tracking reward, no failure.
+    assert 0.0 < score.normalized_return_mean < 1.0 and score.failure_rate == 0.0
+    assert score.mean_length_s == pytest.approx(50 * 0.02)
+
+
+def test_eval_cli_prints_and_saves(policy, tmp_path, capsys):
+    out = tmp_path / "score.json"
+    assert eval_cli.main(["policy", "--policy", str(policy), "--episodes", "2", "--domain", "real",
+                          "--out", str(out)]) == 0
+    assert "real: normalized return" in capsys.readouterr().out
+    assert json.loads(out.read_text())["episodes"] == 2
+
+
+def test_collect_cli_with_ingest(policy, tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("RWMU_CATALOG", str(tmp_path / "catalog"))
+    code = data_cli.main(["collect", "--tier", "expert", "--domain", "sim", "--transitions", "120",
+                          "--out", str(tmp_path / "logs"), "--policy", str(policy), "--num-envs", "2",
+                          "--deterministic", "--ingest", "tiny-sim"])
+    out = capsys.readouterr().out
+    assert code == 0 and "recorded 120 transitions" in out and "created tiny-sim@v1" in out
+
+
+def test_collect_without_shipped_tiers_says_what_to_do(tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr("rwmu_rl.behaviour.tiers.shipped_dir", lambda: tmp_path)
+    code = data_cli.main(["collect", "--tier", "expert", "--domain", "sim", "--transitions", "10",
+                          "--out", str(tmp_path / "logs")])
+    assert code == 2 and "tiers.json does not exist" in capsys.readouterr().err
