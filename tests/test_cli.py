@@ -3,7 +3,6 @@
 import pytest
 
 from cli import data, train, viz
-from cli import eval as eval_cli
 from rwmu_data.demo import DemoLogConfig, write_demo_log
 
 
@@ -73,7 +72,7 @@ def test_user_errors_are_one_line(env, capsys):
     assert code == 2 and "no dataset 'missing'" in err
 
 
-@pytest.mark.parametrize("module", [train, eval_cli, viz])
+@pytest.mark.parametrize("module", [train, viz])
 def test_future_commands_answer_help_and_say_not_yet(module, capsys):
     with pytest.raises(SystemExit) as e:
         module.main(["--help"])

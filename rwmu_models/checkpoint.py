@@ -1,0 +1,94 @@
+"""World-model checkpoints: one ``torch.save`` file of tensors and plain data, read with ``weights_only=True``.
+
+A training run's folder::
+
+    OUT/
+    ├── last.pt     model, optimizer, iteration, RNG states: what ``--resume`` continues from
+    ├── best.pt     the same at the best validation loss so far
+    ├── run.json    configs, lineage and the latest metrics, for people (the .pt files hold the same)
+    └── tb/         TensorBoard scalars
+
+Each ``.pt`` holds::
+
+    format            "rwmu-world-model/1"
+    model_config      WorldModelConfig.to_dict()
+    train_config      TrainConfig.to_dict()
+    model             state_dict (weights and normalization buffers)
+    optimizer         Adam state_dict, or None
+    iteration         completed optimizer steps
+    rng               {"sample": ByteTensor, "noise": ByteTensor}: window draws; bootstrap and feedback noise
+    best_val          best validation loss so far
+    metrics           latest validation metrics (str -> float)
+    lineage           dataset name@vN, content hash, episodes of each split, tool versions
+
+Files are written to a temporary name and renamed: a crash never leaves a half checkpoint.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import uuid
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from rwmu_models.config import WorldModelConfig
+from rwmu_models.errors import ModelError
+from rwmu_models.model import WorldModel
+
+FORMAT = "rwmu-world-model/1"
+
+
+def atomic_write_bytes(path: Path, write) -> None:
+    """Call ``write(tmp_path)`` and rename the result onto ``path``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp-{uuid.uuid4().hex[:8]}")
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def save_checkpoint(path: str | Path, payload: dict[str, Any]) -> None:
+    """Write a checkpoint dict (see the module docstring) atomically."""
+    atomic_write_bytes(Path(path), lambda tmp: torch.save({"format": FORMAT, **payload}, tmp))
+
+
+def write_json(path: str | Path, data: dict[str, Any]) -> None:
+    atomic_write_bytes(Path(path), lambda tmp: Path(tmp).write_text(json.dumps(data, indent=2, sort_keys=True)))
+
+
+def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") -> dict[str, Any]:
+    """Read a checkpoint as data (``weights_only=True``: no code runs).
+
+    Raises:
+        ModelError: the file is missing, unreadable, or not an rwmu world-model checkpoint.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ModelError(f"no checkpoint at {path}; train one with `rwmu-train world-model --dataset NAME@vN`")
+    try:
+        ckpt = torch.load(path, map_location=map_location, weights_only=True)
+    except Exception as e:  # noqa: BLE001 - torch raises many types for damaged or foreign files
+        raise ModelError(f"{path} is not a readable checkpoint ({type(e).__name__}: {e}); "
+                         "delete it or point to another file") from None
+    if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:
+        found = ckpt.get("format") if isinstance(ckpt, dict) else type(ckpt).__name__
+        raise ModelError(f"{path} is not an rwmu world-model checkpoint (format {found!r}, expected {FORMAT!r})")
+    return ckpt
+
+
+def load_world_model(path: str | Path, map_location: str | torch.device = "cpu") -> tuple[WorldModel, dict[str, Any]]:
+    """Rebuild the model of a checkpoint, in eval mode.
+
+    Returns:
+        (model, checkpoint dict) — the dict carries ``lineage``, ``train_config``, ``metrics``.
+    """
+    ckpt = load_checkpoint(path, map_location)
+    model = WorldModel(WorldModelConfig.from_dict(ckpt["model_config"]))
+    model.load_state_dict(ckpt["model"])
+    return model.to(map_location).eval(), ckpt

@@ -1,0 +1,416 @@
+"""Autoregressive training of the world model on windows of M history + N forecast frames.
+
+Loss per window and head b (RWM Eq. loss, RWM-U "average over ensemble members")::
+
+    L_b = 1/N sum_k alpha^k L_o(o'^b_{t+k}, o_{t+k})          state, k = 1..N, own fed-back trajectory
+        + w_p * mean_k L_p(p'^b_{t+k}, p_{t+k})                privileged: BCE (0/1 dims), MSE (others)
+        + w_d * mean_k BCE(d'^b_{t+k-1}, done_{t+k-1})         termination, k = 1..N+1
+    L   = mean_b [ sum_i w_bi L_bi / sum_i w_bi ] + PETS log-std bound regularizer
+
+with bootstrap weights w_bi ~ Poisson(1), drawn per head and window each step: the Poisson
+bootstrap (Oza & Russell 2001; the large-batch limit of multinomial resampling counts), which
+needs no gather, keeps every head on the same batch tensor, and costs one draw of (B, batch).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from contextlib import nullcontext
+from dataclasses import dataclass
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch.nn import functional as F
+
+from rwmu_data.dataset import Frames, read_frames
+from rwmu_data.windows import WindowConfig, WindowSampler, split_episodes
+from rwmu_models.checkpoint import load_checkpoint, save_checkpoint, write_json
+from rwmu_models.config import TrainConfig, WorldModelConfig
+from rwmu_models.errors import ModelError
+from rwmu_models.model import ACTION_KEY, DONE_KEY, PRIVILEGED_KEY, STATE_KEY, WorldModel, normalization_stats
+
+log = logging.getLogger(__name__)
+
+# Train-config fields a resumed run may change; every other field must match the checkpoint.
+RESUMABLE_CHANGES = {"iterations", "val_every", "checkpoint_every", "log_every", "device"}
+
+
+def autocast(config: TrainConfig):
+    """The autocast context for the config's resolved precision."""
+    if config.resolved_precision() == "bf16":
+        return torch.autocast(torch.device(config.device).type, dtype=torch.bfloat16)
+    return nullcontext()
+
+
+def _weighted_mean(per_sample: torch.Tensor, weights: torch.Tensor | None) -> torch.Tensor:
+    """(B, batch) losses -> scalar: bootstrap-weighted mean over windows per head, then mean over heads."""
+    if weights is None:
+        return per_sample.mean()
+    return ((per_sample * weights).sum(dim=1) / weights.sum(dim=1).clamp_min(1.0)).mean()
+
+
+def forecast_loss(model: WorldModel, batch: dict[str, torch.Tensor], config: TrainConfig, *,
+                  weights: torch.Tensor | None = None, feedback: str | None = None,
+                  generator: torch.Generator | None = None,
+                  out: dict[str, torch.Tensor] | None = None) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """The training objective on a batch of windows (module docstring).
+
+    Args:
+        model: the world model.
+        batch: ``WindowSampler.sample()`` output: state/action/privileged (batch, M + N, D), next.done (batch, M + N).
+        config: loss, decay, weights, history M.
+        weights: bootstrap weights (B, batch), or None for none.
+        feedback: override of ``config.feedback`` ("mean" for deterministic validation).
+        generator: noise for sample feedback.
+        out: a precomputed ``model.forecast`` of this batch (then ``feedback`` and ``generator`` are unused).
+
+    Returns:
+        (loss, detached metrics): ``state``, ``privileged``, ``termination`` losses and ``mse`` (ensemble-mean
+        forecast vs target, normalized units, mean over steps and dims).
+    """
+    m = config.history
+    states, actions = batch[STATE_KEY], batch[ACTION_KEY]
+    if out is None:
+        out = model.forecast(states, actions, history=m, feedback=feedback or config.feedback, generator=generator)
+    target = model.normalize_state(states[:, m:])  # (b, N, S)
+    n = target.shape[1]
+    step_w = config.decay ** torch.arange(1, n + 1, device=target.device, dtype=target.dtype) / n  # alpha^k / N
+    mean, log_std = out["mean"], out["log_std"]
+    if config.loss == "nll":
+        # -log N(y | mu, sigma) without the constant: (y - mu)^2 / (2 sigma^2) + log sigma
+        elem = 0.5 * (target - mean).square() * torch.exp(-2.0 * log_std) + log_std
+        if config.nll_beta > 0:  # beta-NLL: sg(sigma^(2 beta)) rebalances hard dimensions
+            elem = elem * torch.exp(2.0 * config.nll_beta * log_std).detach()
+    else:
+        elem = (target - out["fed"]).square()  # MSE of what is fed back (a sample under feedback="sample")
+    state_loss = _weighted_mean((elem.mean(dim=-1) * step_w).sum(dim=-1), weights)
+    loss = state_loss
+    metrics = {"state": state_loss.detach()}
+    if model.config.privileged_dim and PRIVILEGED_KEY in batch:
+        p_target = model.normalize_privileged(batch[PRIVILEGED_KEY][:, m:]).expand_as(out["privileged"])
+        logits = out["privileged"]
+        elem = torch.where(model.privileged_binary,
+                           F.binary_cross_entropy_with_logits(logits, p_target, reduction="none"),
+                           (logits - p_target).square())
+        priv_loss = _weighted_mean(elem.mean(dim=(-1, -2)), weights)
+        loss = loss + config.privileged_weight * priv_loss
+        metrics["privileged"] = priv_loss.detach()
+    d_target = batch[DONE_KEY][:, m - 1:].to(out["termination"].dtype).expand_as(out["termination"])
+    term = F.binary_cross_entropy_with_logits(out["termination"], d_target, reduction="none").mean(dim=-1)
+    term_loss = _weighted_mean(term, weights)
+    loss = loss + config.termination_weight * term_loss
+    metrics["termination"] = term_loss.detach()
+    if config.loss == "nll" and config.log_std_bound_weight > 0:
+        loss = loss + config.log_std_bound_weight * (model.max_log_std.sum() - model.min_log_std.sum())
+    metrics["mse"] = (mean.detach().mean(dim=0) - target).square().mean()
+    metrics["loss"] = loss.detach()
+    return loss, metrics
+
+
+class WorldModelTrainer:
+    """Optimizer loop with validation, TensorBoard, atomic best/last checkpoints and exact resume.
+
+    Randomness comes from two generators kept in the checkpoint (window draws; bootstrap weights and
+    feedback noise), so a run resumed from ``last.pt`` continues exactly as the uninterrupted run.
+    """
+
+    def __init__(self, model: WorldModel, train: WindowSampler, val: WindowSampler, config: TrainConfig, *,
+                 out_dir: str | Path | None = None, lineage: dict[str, Any] | None = None):
+        """Set up the optimizer, generators and the fixed validation windows.
+
+        Args:
+            model: a model with normalization set (``set_normalization``).
+            train: sampler over the training episodes, windows of M + N frames.
+            val: sampler over the held-out episodes (same window lengths).
+            config: training config.
+            out_dir: where checkpoints, run.json and TensorBoard go; None: nothing is written.
+            lineage: dataset and split facts recorded in every checkpoint.
+        """
+        if train.config.history != config.history or train.config.forecast != config.forecast:
+            raise ModelError(f"the sampler cuts windows of {train.config.history} + {train.config.forecast} frames "
+                             f"but the config asks for history {config.history} + forecast {config.forecast}")
+        if not bool(model.normalized):
+            raise ModelError("the model has no normalization statistics; call `model.set_normalization(...)` first")
+        self.config = config
+        self.device = torch.device(config.device)
+        self.model = model.to(self.device)
+        self.train_sampler, self.val_sampler = train, val
+        self.optimizer = torch.optim.Adam(model.parameters(), lr=config.lr_at(0), weight_decay=config.weight_decay)
+        self.out_dir = Path(out_dir) if out_dir is not None else None
+        self.lineage = dict(lineage or {})
+        self.iteration = 0
+        self.best_val = math.inf
+        self.metrics: dict[str, float] = {}
+        self.sample_gen = torch.Generator(device=self.device).manual_seed(config.seed)
+        self.noise_gen = torch.Generator(device=self.device).manual_seed(config.seed + 1)
+        val_gen = torch.Generator(device=self.device).manual_seed(config.seed + 2)
+        self.val_batch = val.sample(config.val_windows, generator=val_gen)
+        self._writer = None
+
+    # ------------------------------------------------------------------------------------------ steps
+    def train_step(self) -> dict[str, float]:
+        """One optimizer step on a fresh batch. Returns the batch's losses and the grad norm."""
+        cfg, model = self.config, self.model
+        model.train()
+        batch = self.train_sampler.sample(cfg.batch_size, generator=self.sample_gen)
+        e = model.config.ensemble_size
+        weights = None
+        if cfg.bootstrap and e > 1:
+            rate = torch.ones(e, cfg.batch_size, device=self.device)
+            weights = torch.poisson(rate, generator=self.noise_gen)
+        for group in self.optimizer.param_groups:
+            group["lr"] = cfg.lr_at(self.iteration)
+        with autocast(cfg):
+            loss, metrics = forecast_loss(model, batch, cfg, weights=weights, generator=self.noise_gen)
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        clip = cfg.grad_clip if cfg.grad_clip > 0 else math.inf
+        grad_norm = torch.nn.utils.clip_grad_norm_(model.parameters(), clip)
+        self.optimizer.step()
+        self.iteration += 1
+        out = {k: float(v) for k, v in metrics.items()}
+        out["grad_norm"] = float(grad_norm)
+        out["lr"] = cfg.lr_at(self.iteration - 1)
+        return out
+
+    @torch.no_grad()
+    def validate(self, chunk: int = 1024) -> dict[str, float]:
+        """Loss and metrics on the fixed validation windows (mean feedback, no bootstrap)."""
+        cfg, model = self.config, self.model
+        model.eval()
+        total, count = {}, 0
+        vb = self.val_batch
+        n = len(vb["start"])
+        m = cfg.history
+        abs_err = abs_true = 0.0
+        epistemic = 0.0
+        for lo in range(0, n, chunk):
+            part = {k: v[lo:lo + chunk] for k, v in vb.items()}
+            with autocast(cfg):
+                out = model.forecast(part[STATE_KEY], part[ACTION_KEY], history=m, feedback="mean")
+                _, metrics = forecast_loss(model, part, cfg, out=out)
+            w = len(part["start"])
+            for k, v in metrics.items():
+                total[k] = total.get(k, 0.0) + float(v) * w
+            pred = model.denormalize_state(out["mean"].mean(dim=0))
+            true = part[STATE_KEY][:, m:]
+            abs_err += float((pred - true).abs().sum())
+            abs_true += float(true.abs().sum())
+            epistemic += float(model.epistemic(out["mean"][:, :, -1]).sum())
+            count += w
+        result = {k: v / count for k, v in total.items()}
+        result["rel_l1"] = abs_err / max(abs_true, 1e-12)  # sum |pred - true| / sum |true| over the forecast
+        result["epistemic_last"] = epistemic / count  # mean epistemic uncertainty at the N-th step
+        return result
+
+    # ------------------------------------------------------------------------------------------ loop
+    def run(self, progress: bool = True) -> dict[str, float]:
+        """Train until ``config.iterations``, validating and checkpointing on schedule.
+
+        Returns:
+            The last validation metrics (``loss``, ``mse``, ``rel_l1``, ...).
+        """
+        from tqdm.auto import tqdm
+
+        cfg = self.config
+        bar = tqdm(total=cfg.iterations, initial=self.iteration, disable=not progress, desc="world model",
+                   unit="it", dynamic_ncols=True)
+        t0, done0 = time.perf_counter(), self.iteration
+        try:
+            while self.iteration < cfg.iterations:
+                stats = self.train_step()
+                it = self.iteration
+                if it % cfg.log_every == 0 or it == cfg.iterations:
+                    rate = (it - done0) * cfg.batch_size / max(time.perf_counter() - t0, 1e-9)
+                    self._scalars("train", {**stats, "windows_per_s": rate})
+                bar.set_postfix(loss=f"{stats['loss']:.4f}", mse=f"{stats['mse']:.4f}", refresh=False)
+                bar.update(1)
+                last = it == cfg.iterations
+                if it % cfg.val_every == 0 or last or not self.metrics:
+                    self.metrics = self.validate()
+                    self._scalars("val", self.metrics)
+                    if progress:
+                        bar.write(f"iteration {it}: val loss {self.metrics['loss']:.4f}, "
+                                  f"mse {self.metrics['mse']:.4f}, rel L1 {self.metrics['rel_l1']:.4f}")
+                    if self.metrics["loss"] < self.best_val:
+                        self.best_val = self.metrics["loss"]
+                        self.save("best.pt")
+                if it % cfg.checkpoint_every == 0 or last:
+                    self.save("last.pt")
+        finally:
+            bar.close()
+            if self._writer is not None:
+                self._writer.flush()
+        if not self.metrics:
+            self.metrics = self.validate()
+        return self.metrics
+
+    def _scalars(self, prefix: str, values: dict[str, float]) -> None:
+        if self.out_dir is None:
+            return
+        if self._writer is None:
+            from torch.utils.tensorboard import SummaryWriter
+
+            self._writer = SummaryWriter(str(self.out_dir / "tb"))
+        for k, v in values.items():
+            self._writer.add_scalar(f"{prefix}/{k}", v, self.iteration)
+
+    # ------------------------------------------------------------------------------------------ state
+    def checkpoint_payload(self) -> dict[str, Any]:
+        return {
+            "model_config": self.model.config.to_dict(),
+            "train_config": self.config.to_dict(),
+            "model": {k: v.detach().cpu() for k, v in self.model.state_dict().items()},
+            "optimizer": self.optimizer.state_dict(),
+            "iteration": self.iteration,
+            "rng": {"sample": self.sample_gen.get_state(), "noise": self.noise_gen.get_state()},
+            "best_val": self.best_val,
+            "metrics": dict(self.metrics),
+            "lineage": self.lineage,
+        }
+
+    def save(self, name: str) -> Path | None:
+        """Write ``out_dir/name`` (and ``run.json``) atomically; returns the path, or None without out_dir."""
+        if self.out_dir is None:
+            return None
+        path = self.out_dir / name
+        save_checkpoint(path, self.checkpoint_payload())
+        write_json(self.out_dir / "run.json", {
+            "model_config": self.model.config.to_dict(), "train_config": self.config.to_dict(),
+            "iteration": self.iteration, "best_val": self.best_val, "metrics": self.metrics,
+            "lineage": self.lineage})
+        return path
+
+    def resume(self, path: str | Path) -> None:
+        """Continue from a checkpoint: model, optimizer, iteration, RNG states, best loss.
+
+        Raises:
+            ModelError: the checkpoint was trained with another model or training config, or on other data.
+        """
+        ckpt = load_checkpoint(path, self.device)
+        if ckpt["model_config"] != self.model.config.to_dict():
+            raise ModelError(f"{path} holds a model with config {ckpt['model_config']}, not "
+                             f"{self.model.config.to_dict()}; resume with the same model options")
+        mine, theirs = self.config.to_dict(), ckpt["train_config"]
+        changed = sorted(k for k in mine if k not in RESUMABLE_CHANGES and theirs.get(k) != mine[k])
+        if changed:
+            diff = ", ".join(f"{k}: {theirs.get(k)!r} -> {mine[k]!r}" for k in changed)
+            raise ModelError(f"cannot resume {path} with a different training config ({diff}); only "
+                             f"{sorted(RESUMABLE_CHANGES)} may change. Use the original options or a new --out")
+        for key in ("dataset", "content_hash"):
+            if key in self.lineage and ckpt["lineage"].get(key) != self.lineage[key]:
+                raise ModelError(f"{path} was trained on {key} {ckpt['lineage'].get(key)!r}, not "
+                                 f"{self.lineage[key]!r}; resume on the same dataset version or use a new --out")
+        self.model.load_state_dict(ckpt["model"])
+        self.optimizer.load_state_dict(ckpt["optimizer"])
+        self.iteration = int(ckpt["iteration"])
+        self.sample_gen.set_state(ckpt["rng"]["sample"].cpu())
+        self.noise_gen.set_state(ckpt["rng"]["noise"].cpu())
+        self.best_val = float(ckpt["best_val"])
+        self.metrics = dict(ckpt["metrics"])
+
+
+@dataclass
+class TrainResult:
+    """What a training run left: its folder, checkpoints and last validation metrics."""
+
+    out_dir: Path
+    best: Path
+    last: Path
+    metrics: dict[str, float]
+    iterations: int
+    seconds: float
+
+
+def build_trainer(frames: Frames, model_config: WorldModelConfig | dict[str, Any], config: TrainConfig, *,
+                  out_dir: str | Path | None = None, lineage: dict[str, Any] | None = None) -> WorldModelTrainer:
+    """Split episodes, build samplers, a seeded model normalized on the training episodes, and the trainer.
+
+    Args:
+        frames: the dataset's columns (``read_frames``).
+        model_config: a full config, or overrides (e.g. ``{"ensemble_size": 1}``) of one whose widths are
+            taken from the data.
+        config: training config.
+        out_dir: output folder; None writes nothing.
+        lineage: dataset facts (``dataset``, ``content_hash``, ...) recorded in checkpoints.
+    """
+    cols = frames.columns
+    for key in (STATE_KEY, ACTION_KEY):
+        if key not in cols:
+            raise ModelError(f"the dataset has no {key!r} feature (it has {sorted(cols)}); a world model needs "
+                             f"{STATE_KEY!r} and {ACTION_KEY!r}")
+    if isinstance(model_config, dict):
+        dims = {"state_dim": cols[STATE_KEY].shape[1], "action_dim": cols[ACTION_KEY].shape[1],
+                "privileged_dim": cols[PRIVILEGED_KEY].shape[1] if PRIVILEGED_KEY in cols else 0}
+        model_config = WorldModelConfig(**{**dims, **model_config})
+    ep_ids = cols["episode_index"][frames.episode_bounds()[:, 0]]
+    if len(ep_ids) < 2 or config.val_fraction == 0:
+        log.warning("validating on the training episodes: %d episode(s), val_fraction %s", len(ep_ids),
+                    config.val_fraction)
+        train_ids = val_ids = ep_ids.tolist()
+    else:
+        train_pos, val_pos = split_episodes(len(ep_ids), config.val_fraction, config.seed)
+        train_ids, val_ids = ep_ids[train_pos].tolist(), ep_ids[val_pos].tolist()
+    keys = tuple(k for k in (STATE_KEY, ACTION_KEY, PRIVILEGED_KEY) if k in cols and
+                 (k != PRIVILEGED_KEY or model_config.privileged_dim))
+    wcfg = WindowConfig(history=config.history, forecast=config.forecast, batch_size=config.batch_size,
+                        seed=config.seed, device=config.device, keys=keys)
+    train = WindowSampler(frames, wcfg, episodes=train_ids)
+    val = train.subset(val_ids)
+    torch.manual_seed(config.seed)
+    model = WorldModel(model_config)
+    rows = np.flatnonzero(np.isin(cols["episode_index"], train_ids))
+    model.set_normalization(normalization_stats({k: cols[k] for k in keys}, rows, model_config.min_std))
+    lineage = {**(lineage or {}), "train_episodes": train_ids, "val_episodes": val_ids,
+               "train_windows": train.num_windows, "val_windows": val.num_windows, "tools": _tool_versions()}
+    return WorldModelTrainer(model, train, val, config, out_dir=out_dir, lineage=lineage)
+
+
+def train_world_model(dataset: str | Path | Frames, model_config: WorldModelConfig | dict[str, Any],
+                      config: TrainConfig, *, out_dir: str | Path, resume: bool = False,
+                      lineage: dict[str, Any] | None = None, progress: bool = True) -> TrainResult:
+    """Train a world model on a dataset folder (or its frames) and write checkpoints to ``out_dir``.
+
+    Args:
+        dataset: a LeRobot dataset folder (``Catalog.path(ref)``) or ``Frames``.
+        model_config: full config or overrides (see :func:`build_trainer`).
+        config: training config.
+        out_dir: output folder (created).
+        resume: continue from ``out_dir/last.pt``.
+        lineage: ``dataset`` (name@vN) and ``content_hash``, recorded and checked on resume.
+        progress: show a tqdm bar.
+
+    Raises:
+        ModelError: bad configs, nothing to resume, or a checkpoint from another config or dataset.
+    """
+    frames = dataset if isinstance(dataset, Frames) else read_frames(Path(dataset))
+    out_dir = Path(out_dir)
+    trainer = build_trainer(frames, model_config, config, out_dir=out_dir, lineage=lineage)
+    if resume:
+        last = out_dir / "last.pt"
+        if not last.is_file():
+            raise ModelError(f"--resume: no {last} to continue from; drop --resume to start a new run there")
+        trainer.resume(last)
+    elif (out_dir / "last.pt").exists():
+        raise ModelError(f"{out_dir} already holds a run (last.pt); pass --resume to continue it or choose "
+                         "another --out")
+    t0 = time.perf_counter()
+    metrics = trainer.run(progress=progress)
+    if not (out_dir / "best.pt").exists():  # resumed at its end: nothing new was validated
+        trainer.save("best.pt")
+    return TrainResult(out_dir=out_dir, best=out_dir / "best.pt", last=out_dir / "last.pt", metrics=metrics,
+                       iterations=trainer.iteration, seconds=time.perf_counter() - t0)
+
+
+def _tool_versions() -> dict[str, str]:
+    out = {"torch": str(torch.__version__)}
+    try:
+        out["rwmu"] = metadata.version("rwmu")
+    except metadata.PackageNotFoundError:
+        out["rwmu"] = "unknown"
+    return out
