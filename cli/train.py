@@ -13,6 +13,8 @@ EPILOG = """examples:
   rwmu-train world-model --dataset anymal-real@v1 --ensemble 1    RWM (no uncertainty)
   rwmu-train world-model --dataset anymal-mix@v2 --preset paper --device cuda
   rwmu-train world-model --dataset anymal-real@v1 --out runs/wm --resume
+  torchrun --standalone --nproc_per_node 4 -m cli.train world-model --dataset anymal-mix@v2 --device cuda
+                                                                  data-parallel on 4 GPUs (rwmu_models.distributed)
 """
 
 
@@ -47,21 +49,61 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_catalog_arg(w)
 
-    pol = sub.add_parser("policy", help="train a policy with MOPO-PPO in imagination (not yet available)")
-    pol.add_argument("args", nargs="*", help="reserved")
+    pol = sub.add_parser("policy", help="train a policy with MOPO-PPO in imagination on a world model",
+                         description="PPO (rsl_rl) in a batched imagination environment on a world model: envs start "
+                                     "from M-frame dataset histories, the reward is the task's minus lambda * "
+                                     "epistemic uncertainty (times dt, as the rewards). --lambda 0 is MBPO-PPO with "
+                                     "RWM-U; an RWM (B = 1) checkpoint gives MBPO-PPO. Writes policy_XXXXX.pt, "
+                                     "policy.pt (score it with `rwmu-eval policy`), curve.jsonl, config.json and tb/.")
+    pol.add_argument("--world-model", required=True, type=Path, metavar="CKPT",
+                     help="world-model checkpoint (best.pt of `rwmu-train world-model`)")
+    pol.add_argument("--dataset", required=True, metavar="NAME@vN", help="dataset version the start histories come from")
+    pol.add_argument("--lambda", dest="penalty_lambda", type=float, default=1.0,
+                     help="uncertainty penalty weight lambda; 0: MBPO-PPO (default: %(default)s)")
+    pol.add_argument("--num-envs", type=int, default=4096, help="imagined envs (default: %(default)s)")
+    pol.add_argument("--iterations", type=int, default=2500, help="PPO iterations (default: %(default)s)")
+    pol.add_argument("--steps-per-env", type=int, default=100,
+                     help="imagined steps per env per iteration (default: %(default)s)")
+    pol.add_argument("--history", type=int, default=32, help="M, dataset frames encoded at each reset (default: 32)")
+    pol.add_argument("--history-pool", type=int, default=0,
+                     help="encode this many start histories once and reset from them (no GRU work per reset); "
+                          "0: encode each reset's fresh history (default: %(default)s)")
+    pol.add_argument("--horizon", type=int, help="imagined episode length in steps (default: the task's, 1000)")
+    pol.add_argument("--head-mode", choices=["random_per_env", "ensemble_mean"], default="random_per_env",
+                     help="one random head per env until reset, or the ensemble mean (default: %(default)s)")
+    pol.add_argument("--save-interval", type=int, default=50, help="policy checkpoint every N iterations "
+                                                                   "(default: %(default)s)")
+    pol.add_argument("--seed", type=int, default=0, help="seed (default: %(default)s)")
+    pol.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (default: %(default)s)")
+    pol.add_argument("--out", type=Path, help="run folder (default: runs/policy/NAME-vN-lambdaL)")
+    pol.add_argument("--resume", action="store_true", help="continue the run in --out from its runner_last.pt")
+    add_catalog_arg(pol)
     return p
 
 
 def cmd_world_model(args) -> int:
     import torch
 
-    from rwmu_data.catalog import Catalog
-    from rwmu_models.config import TrainConfig
+    from rwmu_models import distributed
     from rwmu_models.errors import ModelError
-    from rwmu_models.train import train_world_model
 
     if torch.device(args.device).type == "cuda" and not torch.cuda.is_available():
         raise ModelError(f"--device {args.device}: CUDA is not available here; use --device cpu")
+    # One process, or one of `torchrun --nproc_per_node W` (data-parallel, see rwmu_models.distributed).
+    with distributed.process_group(args.device) as device:
+        say = print if distributed.is_main() else _quiet
+        return _world_model(args, device, distributed.world_size(), say)
+
+
+def _quiet(*_args, **_kwargs) -> None:
+    """``print`` for torchrun's ranks > 0: rank 0 speaks for the run."""
+
+
+def _world_model(args, device: str, world: int, say) -> int:
+    from rwmu_data.catalog import Catalog
+    from rwmu_models.config import TrainConfig
+    from rwmu_models.train import train_world_model
+
     catalog = Catalog(args.catalog)
     ref = catalog.resolve(args.dataset)
     lin = catalog.lineage(ref)
@@ -70,40 +112,79 @@ def cmd_world_model(args) -> int:
         "forecast": args.forecast, "lr": args.lr, "loss": args.loss, "feedback": args.feedback,
         "precision": args.precision, "val_every": args.val_every, "val_windows": args.val_windows,
         "seed": args.seed}.items() if v is not None}
-    config = TrainConfig.preset(args.preset, device=args.device, **overrides)
+    config = TrainConfig.preset(args.preset, device=device, **overrides)
     config.val_every = min(config.val_every, config.iterations)
     config.checkpoint_every = min(config.checkpoint_every, config.iterations)
     out = args.out or Path("runs") / "world-model" / f"{ref.name}-v{ref.version}-b{args.ensemble}-{args.preset}"
     kind = "RWM-U" if args.ensemble > 1 else "RWM"
-    print(f"{'resuming' if args.resume else 'training'} {kind} (B = {args.ensemble}) on {ref} "
-          f"({fmt_count(lin['frames'])} frames, {lin['episodes']} episodes): {config.iterations} iterations of "
-          f"{config.batch_size} windows (M {config.history} + N {config.forecast}), {config.resolved_precision()} "
-          f"on {config.device}")
-    print(f"  checkpoints -> {out} (best.pt, last.pt, run.json, tb/)")
+    say(f"{'resuming' if args.resume else 'training'} {kind} (B = {args.ensemble}) on {ref} "
+        f"({fmt_count(lin['frames'])} frames, {lin['episodes']} episodes): {config.iterations} iterations of "
+        f"{config.batch_size} windows (M {config.history} + N {config.forecast}), {config.resolved_precision()} "
+        f"on {config.device}" + (f" x {world} processes ({config.batch_size // world} windows each)" if world > 1
+                                 else ""))
+    say(f"  checkpoints -> {out} (best.pt, last.pt, run.json, tb/)")
     result = train_world_model(
         catalog.path(ref), {"ensemble_size": args.ensemble}, config, out_dir=out, resume=args.resume,
         lineage={"dataset": str(ref), "content_hash": lin["content_hash"], "profile": lin["profile"]["name"]},
         progress=not args.no_progress)
     m = result.metrics
-    print(f"done: {result.iterations} iterations in {result.seconds:.1f} s; final validation loss {m['loss']:.4f} "
-          f"(forecast mse {m['mse']:.4g} normalized, rel L1 {m['rel_l1']:.4f})")
-    print(f"  best {result.best}")
-    print(f"  last {result.last}")
+    say(f"done: {result.iterations} iterations in {result.seconds:.1f} s; final validation loss {m['loss']:.4f} "
+        f"(forecast mse {m['mse']:.4g} normalized, rel L1 {m['rel_l1']:.4f})")
+    say(f"  best {result.best}")
+    say(f"  last {result.last}")
     return 0
 
 
 def cmd_policy(args) -> int:
-    print("rwmu-train policy: not yet available (the MOPO-PPO issue delivers it).", file=sys.stderr)
-    return 2
+    import torch
+
+    from rwmu_data.catalog import Catalog
+    from rwmu_rl.imagination import (
+        ImaginationConfig,
+        ImaginationEnv,
+        ImaginationError,
+        algorithm_name,
+        imagination_ppo,
+        train_in_imagination,
+    )
+
+    if torch.device(args.device).type == "cuda" and not torch.cuda.is_available():
+        raise ImaginationError(f"--device {args.device}: CUDA is not available here; use --device cpu")
+    catalog = Catalog(args.catalog)
+    ref = catalog.resolve(args.dataset)
+    config = ImaginationConfig(world_model=str(args.world_model), dataset=str(ref),
+                               catalog=str(catalog.root), num_envs=args.num_envs, history=args.history,
+                               max_episode_length=args.horizon, penalty_lambda=args.penalty_lambda,
+                               history_pool=args.history_pool,
+                               head_mode=args.head_mode, seed=args.seed, device=args.device)
+    ppo = imagination_ppo(num_steps_per_env=args.steps_per_env)
+    out = args.out or Path("runs") / "policy" / f"{ref.name}-v{ref.version}-lambda{args.penalty_lambda:g}"
+    env = ImaginationEnv(config)
+    print(f"{'resuming' if args.resume else 'training'} {algorithm_name(env)} in imagination: world model "
+          f"{args.world_model} (B = {env.ensemble_size}), histories of {config.history} frames from {ref}, "
+          f"lambda {config.penalty_lambda:g} (penalty x{config.penalty_scale:g} per unit of uncertainty), "
+          f"{config.num_envs} envs x {ppo.num_steps_per_env} steps, {args.iterations} iterations on {args.device}")
+    print(f"  policies -> {out} (policy.pt, policy_XXXXX.pt, curve.jsonl, config.json, tb/)")
+    curve = train_in_imagination(config, ppo, args.iterations, out, save_interval=min(args.save_interval,
+                                 max(args.iterations, 1)), resume=args.resume, env=env)
+    if curve:
+        c = curve[-1]
+        ret = "n/a (no episode ended)" if c["imagined_return"] is None else f"{c['imagined_return']:.3f}"
+        print(f"done: {c['iteration']} iterations in {c['wall_s']:.1f} s; last iteration: imagined return {ret}, "
+              f"step reward {c['step_reward']:.4g}, penalty {c['penalty']:.4g}, epistemic {c['epistemic']:.4g}")
+    else:
+        print("done: nothing to train (--iterations already reached)")
+    print(f"  policy {out / 'policy.pt'}  (score it: rwmu-eval policy --policy {out / 'policy.pt'} --domain sim)")
+    return 0
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    if args.command is None:  # bare `rwmu-train`: say what exists and what does not yet
+    if args.command is None:  # bare `rwmu-train`: say what exists
         parser.print_usage(sys.stderr)
-        print("rwmu-train: choose a command: world-model; policy is not yet available (the MOPO-PPO issue "
-              "delivers it).", file=sys.stderr)
+        print("rwmu-train: choose a command: world-model (RWM / RWM-U) or policy (MOPO-PPO in imagination).",
+              file=sys.stderr)
         return 2
     return run_main(lambda: {"world-model": cmd_world_model, "policy": cmd_policy}[args.command](args))
 

@@ -10,6 +10,9 @@ Loss per window and head b (RWM Eq. loss, RWM-U "average over ensemble members")
 with bootstrap weights w_bi ~ Poisson(1), drawn per head and window each step: the Poisson
 bootstrap (Oza & Russell 2001; the large-batch limit of multinomial resampling counts), which
 needs no gather, keeps every head on the same batch tensor, and costs one draw of (B, batch).
+
+Under ``torchrun`` the trainer is data-parallel: ``batch_size`` is split over the processes and gradients are
+averaged after ``backward`` (:mod:`rwmu_models.distributed` says what changes and how to launch it).
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ from torch.nn import functional as F
 
 from rwmu_data.dataset import Frames, read_frames
 from rwmu_data.windows import WindowConfig, WindowSampler, split_episodes
+from rwmu_models import distributed
 from rwmu_models.checkpoint import load_checkpoint, save_checkpoint, write_json
 from rwmu_models.config import TrainConfig, WorldModelConfig
 from rwmu_models.errors import ModelError
@@ -136,9 +140,19 @@ class WorldModelTrainer:
                              f"but the config asks for history {config.history} + forecast {config.forecast}")
         if not bool(model.normalized):
             raise ModelError("the model has no normalization statistics; call `model.set_normalization(...)` first")
+        world = distributed.world_size()
+        if config.batch_size % world:
+            raise ModelError(f"`batch_size` must be a multiple of the {world} processes (it is the effective batch, "
+                             f"split evenly over them), got {config.batch_size}; pass another --batch-size")
+        if config.val_windows < world:
+            raise ModelError(f"`val_windows` must be at least the {world} processes (each scores a share), "
+                             f"got {config.val_windows}")
         self.config = config
         self.device = torch.device(config.device)
         self.model = model.to(self.device)
+        distributed.broadcast_module_(self.model)  # every rank starts from rank 0's weights
+        self.rank_batch_size = config.batch_size // world
+        """Windows this process draws per step: ``batch_size / W`` under torchrun, else ``batch_size``."""
         self.train_sampler, self.val_sampler = train, val
         self.optimizer = torch.optim.Adam(model.parameters(), lr=config.lr_at(0), weight_decay=config.weight_decay)
         self.out_dir = Path(out_dir) if out_dir is not None else None
@@ -146,22 +160,26 @@ class WorldModelTrainer:
         self.iteration = 0
         self.best_val = math.inf
         self.metrics: dict[str, float] = {}
-        self.sample_gen = torch.Generator(device=self.device).manual_seed(config.seed)
-        self.noise_gen = torch.Generator(device=self.device).manual_seed(config.seed + 1)
+        seed = distributed.rank_seed(config.seed)  # config.seed on rank 0; each rank draws its own windows
+        self.sample_gen = torch.Generator(device=self.device).manual_seed(seed)
+        self.noise_gen = torch.Generator(device=self.device).manual_seed(seed + 1)
         val_gen = torch.Generator(device=self.device).manual_seed(config.seed + 2)
         self.val_batch = val.sample(config.val_windows, generator=val_gen)
         self._writer = None
 
     # ------------------------------------------------------------------------------------------ steps
     def train_step(self) -> dict[str, float]:
-        """One optimizer step on a fresh batch. Returns the batch's losses and the grad norm."""
+        """One optimizer step on a fresh batch. Returns the batch's losses and the grad norm.
+
+        Under torchrun each rank draws ``batch_size / W`` windows and the gradients and losses are averaged over ranks.
+        """
         cfg, model = self.config, self.model
         model.train()
-        batch = self.train_sampler.sample(cfg.batch_size, generator=self.sample_gen)
+        batch = self.train_sampler.sample(self.rank_batch_size, generator=self.sample_gen)
         e = model.config.ensemble_size
         weights = None
         if cfg.bootstrap and e > 1:
-            rate = torch.ones(e, cfg.batch_size, device=self.device)
+            rate = torch.ones(e, self.rank_batch_size, device=self.device)
             weights = torch.poisson(rate, generator=self.noise_gen)
         for group in self.optimizer.param_groups:
             group["lr"] = cfg.lr_at(self.iteration)
@@ -169,6 +187,9 @@ class WorldModelTrainer:
             loss, metrics = forecast_loss(model, batch, cfg, weights=weights, generator=self.noise_gen)
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
+        if distributed.active():  # one all-reduce: the mean gradient (and losses) of the effective batch
+            distributed.all_reduce_mean_([p.grad for p in model.parameters() if p.grad is not None]
+                                         + list(metrics.values()))
         clip = cfg.grad_clip if cfg.grad_clip > 0 else math.inf
         grad_norm = torch.nn.utils.clip_grad_norm_(model.parameters(), clip)
         self.optimizer.step()
@@ -180,17 +201,23 @@ class WorldModelTrainer:
 
     @torch.no_grad()
     def validate(self, chunk: int = 1024) -> dict[str, float]:
-        """Loss and metrics on the fixed validation windows (mean feedback, no bootstrap)."""
+        """Loss and metrics on the fixed validation windows (mean feedback, no bootstrap).
+
+        Under torchrun each rank scores its share of the windows and the sums are all-reduced: every rank
+        returns the same metrics.
+        """
         cfg, model = self.config, self.model
         model.eval()
         total, count = {}, 0
         vb = self.val_batch
         n = len(vb["start"])
+        rank, world = distributed.rank(), distributed.world_size()
+        first, end = rank * n // world, (rank + 1) * n // world  # this rank's windows
         m = cfg.history
         abs_err = abs_true = 0.0
         epistemic = 0.0
-        for lo in range(0, n, chunk):
-            part = {k: v[lo:lo + chunk] for k, v in vb.items()}
+        for lo in range(first, end, chunk):
+            part = {k: v[lo:min(lo + chunk, end)] for k, v in vb.items()}
             with autocast(cfg):
                 out = model.forecast(part[STATE_KEY], part[ACTION_KEY], history=m, feedback="mean")
                 _, metrics = forecast_loss(model, part, cfg, out=out)
@@ -203,6 +230,12 @@ class WorldModelTrainer:
             abs_true += float(true.abs().sum())
             epistemic += float(model.epistemic(out["mean"][:, :, -1]).sum())
             count += w
+        if distributed.active():  # sum the ranks' shares (the same keys on every rank: same config)
+            keys = sorted(total)
+            sums = torch.tensor([total[k] for k in keys] + [abs_err, abs_true, epistemic, count],
+                                dtype=torch.float64, device=self.device)
+            *values, abs_err, abs_true, epistemic, count = distributed.all_reduce_sum(sums).tolist()
+            total = dict(zip(keys, values, strict=True))
         result = {k: v / count for k, v in total.items()}
         result["rel_l1"] = abs_err / max(abs_true, 1e-12)  # sum |pred - true| / sum |true| over the forecast
         result["epistemic_last"] = epistemic / count  # mean epistemic uncertainty at the N-th step
@@ -218,6 +251,7 @@ class WorldModelTrainer:
         from tqdm.auto import tqdm
 
         cfg = self.config
+        progress = progress and distributed.is_main()  # rank 0 shows progress
         bar = tqdm(total=cfg.iterations, initial=self.iteration, disable=not progress, desc="world model",
                    unit="it", dynamic_ncols=True)
         t0, done0 = time.perf_counter(), self.iteration
@@ -251,7 +285,7 @@ class WorldModelTrainer:
         return self.metrics
 
     def _scalars(self, prefix: str, values: dict[str, float]) -> None:
-        if self.out_dir is None:
+        if self.out_dir is None or not distributed.is_main():
             return
         if self._writer is None:
             from torch.utils.tensorboard import SummaryWriter
@@ -275,11 +309,24 @@ class WorldModelTrainer:
         }
 
     def save(self, name: str) -> Path | None:
-        """Write ``out_dir/name`` (and ``run.json``) atomically; returns the path, or None without out_dir."""
+        """Write ``out_dir/name`` (and ``run.json``) atomically; returns the path, or None without out_dir.
+
+        Under torchrun every rank calls it (their generator states are gathered into ``rng["ranks"]``) and
+        rank 0 writes; the others return None.
+        """
         if self.out_dir is None:
             return None
+        ranks_rng = None
+        if distributed.active():
+            ranks_rng = distributed.all_gather_object({"sample": self.sample_gen.get_state(),
+                                                       "noise": self.noise_gen.get_state()})
+        if not distributed.is_main():
+            return None
         path = self.out_dir / name
-        save_checkpoint(path, self.checkpoint_payload())
+        payload = self.checkpoint_payload()
+        if ranks_rng is not None:
+            payload["rng"]["ranks"] = ranks_rng
+        save_checkpoint(path, payload)
         write_json(self.out_dir / "run.json", {
             "model_config": self.model.config.to_dict(), "train_config": self.config.to_dict(),
             "iteration": self.iteration, "best_val": self.best_val, "metrics": self.metrics,
@@ -309,8 +356,18 @@ class WorldModelTrainer:
         self.model.load_state_dict(ckpt["model"])
         self.optimizer.load_state_dict(ckpt["optimizer"])
         self.iteration = int(ckpt["iteration"])
-        self.sample_gen.set_state(ckpt["rng"]["sample"].cpu())
-        self.noise_gen.set_state(ckpt["rng"]["noise"].cpu())
+        rank, world = distributed.rank(), distributed.world_size()
+        ranks_rng = ckpt["rng"].get("ranks") or [ckpt["rng"]]  # every rank's streams; one entry for one process
+        if len(ranks_rng) == world or rank == 0:
+            self.sample_gen.set_state(ranks_rng[rank]["sample"].cpu())
+            self.noise_gen.set_state(ranks_rng[rank]["noise"].cpu())
+        else:  # trained on another number of processes: rank r > 0 starts streams of its own
+            seed = distributed.rank_seed(self.config.seed, rank, self.iteration)
+            self.sample_gen.manual_seed(seed)
+            self.noise_gen.manual_seed(seed + 1)
+        if len(ranks_rng) != world and distributed.is_main():
+            log.warning("%s was trained on %d process(es), resumed on %d: ranks > 0 draw new windows, so the run "
+                        "does not replay the uninterrupted one", path, len(ranks_rng), world)
         self.best_val = float(ckpt["best_val"])
         self.metrics = dict(ckpt["metrics"])
 
@@ -401,8 +458,10 @@ def train_world_model(dataset: str | Path | Frames, model_config: WorldModelConf
                          "another --out")
     t0 = time.perf_counter()
     metrics = trainer.run(progress=progress)
+    distributed.barrier()  # every rank sees rank 0's files before deciding to save (a collective)
     if not (out_dir / "best.pt").exists():  # resumed at its end: nothing new was validated
         trainer.save("best.pt")
+    distributed.barrier()  # rank 0's files are complete when any rank returns
     return TrainResult(out_dir=out_dir, best=out_dir / "best.pt", last=out_dir / "last.pt", metrics=metrics,
                        iterations=trainer.iteration, seconds=time.perf_counter() - t0)
 

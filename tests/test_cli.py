@@ -2,7 +2,7 @@
 
 import pytest
 
-from cli import data, train, viz
+from cli import data, viz
 from rwmu_data.demo import DemoLogConfig, write_demo_log
 
 
@@ -72,12 +72,11 @@ def test_user_errors_are_one_line(env, capsys):
     assert code == 2 and "no dataset 'missing'" in err
 
 
-@pytest.mark.parametrize("module", [train, viz])
-def test_future_commands_answer_help_and_say_not_yet(module, capsys):
+def test_viewer_answers_help_and_says_not_yet(capsys):
     with pytest.raises(SystemExit) as e:
-        module.main(["--help"])
+        viz.main(["--help"])
     assert e.value.code == 0
-    assert module.main([]) == 2 and "not yet available" in capsys.readouterr().err
+    assert viz.main([]) == 2 and "not yet available" in capsys.readouterr().err
 
 
 def test_every_data_command_has_help(capsys):

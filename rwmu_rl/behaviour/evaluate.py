@@ -56,7 +56,7 @@ def evaluate_policy(policy_path: str | Path, domain: str = "sim", episodes: int 
     obs = env.get_observations()["policy"]
     for _ in range(length):
         command = env.command.clone()
-        obs, reward, dones, extras = env.step(policy(obs))
+        obs, reward, dones, _ = env.step(policy(obs))
         obs = obs["policy"]
         state = env.last_state
         ret += torch.where(alive, reward, 0.0)

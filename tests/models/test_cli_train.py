@@ -56,9 +56,12 @@ def test_world_model_errors_are_one_line(catalog, capsys):
     assert "no window of" in capsys.readouterr().err
 
 
-def test_policy_is_not_yet_available(capsys):
-    assert train.main(["policy"]) == 2
-    assert "not yet available" in capsys.readouterr().err
+def test_bare_command_lists_the_commands_and_help_works(capsys):
+    assert train.main([]) == 2
+    assert "world-model" in capsys.readouterr().err
     with pytest.raises(SystemExit) as e:
         train.main(["world-model", "--help"])
     assert e.value.code == 0 and "--resume" in capsys.readouterr().out
+    with pytest.raises(SystemExit) as e:
+        train.main(["policy", "--help"])
+    assert e.value.code == 0 and "--lambda" in capsys.readouterr().out

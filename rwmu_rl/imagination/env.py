@@ -1,0 +1,461 @@
+"""The imagination environment: a world model stepped as a batched rsl_rl ``VecEnv`` (MOPO-PPO, rwm-u.tex).
+
+Each env starts from an M-frame history drawn from the dataset (a window inside one episode with no
+failure in it), re-encoded into the GRU state on every reset: the model warms up on the first M - 1
+(state, action) pairs and the M-th state is stepped with the policy's action, which equals a
+teacher-forced pass over the M frames (``WorldModel.warmup``). The authors' code restarts from one frame;
+we do not. Every step predicts the next state for all envs in one batched ``model.step`` (one head per
+env until reset, as the authors, or the ensemble mean), scores it with the task's own reward and
+termination functions on the predicted state and contact probabilities, and subtracts the uncertainty
+penalty ``lambda * u`` (times dt when the task scales its rewards by dt, as the authors' ``-1.0 * u * dt``):
+
+    r~ = sum_i w_i f_i(s') * dt - lambda * u * dt        (rwm-u.tex, MOPO-PPO; dt per ``scale_rewards_by_dt``)
+
+Failures (predicted termination probability above the threshold, or a task termination of the
+predicted state) terminate; the horizon truncates and is reported in ``extras["time_outs"]`` so that
+PPO bootstraps it. The policy acts in joint-offset space as on the robot: ``targets = q_0 + 0.5 a``.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import torch
+from tensordict import TensorDict
+
+from rwmu_data.dataset import DONE_KEY, Frames, read_frames
+from rwmu_data.errors import RwmuError
+from rwmu_data.profile import Profile, load_profile
+from rwmu_models.model import ACTION_KEY, PRIVILEGED_KEY, STATE_KEY, WorldModel
+from rwmu_rl.tasks.state import RobotState, split_features
+from rwmu_rl.tasks.velocity.commands import sample_commands, sample_resample_steps, update_commands
+from rwmu_rl.tasks.velocity.config import VelocityTaskConfig
+from rwmu_rl.tasks.velocity.observations import observation_dim, policy_observation
+from rwmu_rl.tasks.velocity.rewards import RewardTimers, compute_rewards, update_air_time
+from rwmu_rl.tasks.velocity.terminations import compute_terminations
+
+log = logging.getLogger(__name__)
+
+HeadMode = Literal["random_per_env", "ensemble_mean"]
+
+
+class ImaginationError(RwmuError):
+    """An imagination config is invalid, or the world model, dataset and task do not fit together."""
+
+
+@dataclass(kw_only=True)
+class ImaginationConfig:
+    """What the imagination environment runs: which world model, which start histories, which penalty."""
+
+    world_model: str
+    """Path of the world-model checkpoint (``rwmu-train world-model``'s best.pt or last.pt)."""
+    dataset: str
+    """Dataset version ``name@vN`` the start histories are drawn from (usually the model's training data)."""
+    catalog: str | None = None
+    """Catalog folder holding ``dataset``; None: $RWMU_CATALOG, else ~/.cache/rwmu/catalog."""
+    num_envs: int = 4096
+    """Imagined envs stepped in one batch (rwm-u.tex: 4096)."""
+    history: int = 32
+    """M: dataset frames each env's GRU state is encoded from at every reset (rwm-u.tex: 32)."""
+    max_episode_length: int | None = None
+    """Imagination horizon in steps; reaching it truncates (value bootstrapped). None: the task's episode
+    length (1000 steps, 20 s at 50 Hz)."""
+    penalty_lambda: float = 1.0
+    """lambda in r~ = r - lambda * u (rwm-u.tex: 1.0; 0 gives MBPO-PPO). Scaled by dt when the task scales its
+    rewards by dt (``task.scale_rewards_by_dt``), as the authors' ``-1.0 * u * dt``."""
+    head_mode: HeadMode = "random_per_env"
+    """``random_per_env``: each env follows one randomly drawn head's mean until reset (the authors');
+    ``ensemble_mean``: every env follows the ensemble mean."""
+    history_pool: int = 0
+    """0: every reset warms the GRU up on its freshly drawn history (M - 1 GRU steps per reset). P > 0: encode
+    P histories drawn once at start (the same GRU states, exactly) and let resets draw from them: no GRU work
+    per reset, at the price of P distinct start histories instead of every window of the dataset."""
+    termination_threshold: float = 0.5
+    """A predicted termination probability above this ends the episode as a failure."""
+    task: VelocityTaskConfig = field(default_factory=VelocityTaskConfig.anymal_d)
+    """Reward, termination and command settings; contacts count above ``task.contact_threshold`` (0.5)."""
+    action_scale: float = 0.5
+    """Joint target offset (rad) per unit of policy action, as ``VelocityEnv`` (Isaac Lab's ANYmal setting)."""
+    seed: int = 0
+    """Seed of history draws, heads and commands."""
+    device: str = "cpu"
+    """Torch device of the model, the dataset columns and every env tensor."""
+
+    def __post_init__(self):
+        if isinstance(self.task, dict):
+            self.task = _task_from_dict(self.task)
+        for name, low in (("num_envs", 1), ("history", 2), ("history_pool", 0)):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < low:
+                hint = " (a reset re-encodes a history of M frames, never a single frame)" if name == "history" else ""
+                raise ImaginationError(f"`{name}` must be an integer >= {low}, got {value!r}{hint}")
+        if self.max_episode_length is not None and (not isinstance(self.max_episode_length, int)
+                                                    or self.max_episode_length < 1):
+            raise ImaginationError(f"`max_episode_length` must be None or an integer >= 1, "
+                                   f"got {self.max_episode_length!r}")
+        if not (math.isfinite(self.penalty_lambda) and self.penalty_lambda >= 0):
+            raise ImaginationError(f"`penalty_lambda` must be a finite number >= 0, got {self.penalty_lambda!r}")
+        if self.head_mode not in ("random_per_env", "ensemble_mean"):
+            raise ImaginationError(f"`head_mode` must be 'random_per_env' or 'ensemble_mean', got {self.head_mode!r}")
+        if not 0.0 < self.termination_threshold < 1.0:
+            raise ImaginationError(f"`termination_threshold` must be in (0, 1), got {self.termination_threshold!r}")
+        if not self.action_scale > 0:
+            raise ImaginationError(f"`action_scale` must be > 0, got {self.action_scale!r}")
+        try:
+            torch.device(self.device)
+        except (RuntimeError, TypeError):
+            raise ImaginationError(f"`device` must be a torch device such as 'cpu' or 'cuda', got {self.device!r}") \
+                from None
+
+    @property
+    def horizon_steps(self) -> int:
+        """Steps before an imagined episode times out."""
+        return self.max_episode_length or self.task.episode_length_steps
+
+    @property
+    def penalty_scale(self) -> float:
+        """Factor on u in the reward: lambda * dt when the task scales rewards by dt, else lambda."""
+        return self.penalty_lambda * (self.task.dt_s if self.task.scale_rewards_by_dt else 1.0)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain data for JSON (policy metadata)."""
+        return asdict(self)
+
+
+def _task_from_dict(d: dict) -> VelocityTaskConfig:
+    from rwmu_rl.tasks.velocity.config import CommandConfig, RewardWeights, SafeCommandConfig
+
+    d = dict(d)
+    d["weights"] = RewardWeights(**d.get("weights", {}))
+    d["commands"] = CommandConfig(**d.get("commands", {}))
+    d["safe_commands"] = SafeCommandConfig(**d.get("safe_commands", {}))
+    return VelocityTaskConfig(**d)
+
+
+@dataclass
+class StartHistories:
+    """Every valid M-frame start history of a dataset, as tensors on the env's device.
+
+    ``starts`` are rows s with [s, s + M) inside one episode and no ``next.done`` in it.
+    """
+
+    state: torch.Tensor
+    """(num_frames, state_dim) raw states."""
+    action: torch.Tensor
+    """(num_frames, action_dim) joint targets (rad) applied at each frame."""
+    privileged: torch.Tensor | None
+    """(num_frames, privileged_dim) contacts (0/1), or None."""
+    starts: torch.Tensor
+    """(num_histories,) int64 first row of each valid history."""
+
+    @classmethod
+    def from_frames(cls, frames: Frames, history: int, device: torch.device | str) -> StartHistories:
+        cols = frames.columns
+        for key in (STATE_KEY, ACTION_KEY):
+            if key not in cols:
+                raise ImaginationError(f"the dataset has no {key!r} feature (it has {sorted(cols)}); imagination "
+                                       f"starts from its {STATE_KEY!r} and {ACTION_KEY!r} histories")
+        bounds = frames.episode_bounds()
+        done = np.asarray(cols[DONE_KEY], dtype=bool)
+        rows = np.arange(len(done), dtype=np.int64)
+        episode_end = np.repeat(bounds[:, 1], bounds[:, 1] - bounds[:, 0])
+        cum = np.concatenate([[0], np.cumsum(done, dtype=np.int64)])
+        fits = rows + history <= episode_end
+        last = np.minimum(rows + history, len(done))
+        starts = rows[fits & (cum[last] - cum[rows] == 0)]  # no failure anywhere in [s, s + M)
+        if len(starts) == 0:
+            longest = int((bounds[:, 1] - bounds[:, 0]).max(initial=0))
+            raise ImaginationError(f"no history of {history} frames without a failure fits in the dataset's "
+                                   f"{len(bounds)} episode(s) (longest {longest} frames); lower `history` or use "
+                                   f"longer episodes")
+
+        def tensor(key):
+            return torch.from_numpy(np.ascontiguousarray(cols[key], dtype=np.float32)).to(device)
+
+        return cls(state=tensor(STATE_KEY), action=tensor(ACTION_KEY),
+                   privileged=tensor(PRIVILEGED_KEY) if PRIVILEGED_KEY in cols else None,
+                   starts=torch.from_numpy(starts).to(device))
+
+
+class ImaginationEnv:
+    """Batched imagined velocity tracking on a world model, with rsl_rl's VecEnv interface.
+
+    Attributes follow rsl_rl: ``num_envs``, ``num_actions``, ``max_episode_length``, ``episode_length_buf``
+    (num_envs,), ``device``, ``cfg``. Per-env model state lives in plain tensors: ``state``
+    (num_envs, state_dim) the current raw state, ``hidden`` (gru_layers, num_envs, gru_hidden) the GRU
+    state before it, ``head`` (num_envs,) the head each env follows, ``history_start`` (num_envs,) the
+    dataset row its last reset's history began at.
+    """
+
+    def __init__(self, config: ImaginationConfig, *, model: WorldModel | None = None,
+                 histories: StartHistories | Frames | None = None, profile: Profile | None = None):
+        """Load the world model and the dataset's start histories, and reset every env.
+
+        Args:
+            config: the imagination settings.
+            model: a world model to use instead of loading ``config.world_model`` (tests, notebooks).
+            histories: start histories (or a dataset's frames) instead of reading ``config.dataset``.
+            profile: the robot profile of the layouts; None: the dataset's (or the task's robot).
+
+        Raises:
+            ImaginationError: the model, the dataset and the task disagree on widths or robot.
+        """
+        self.cfg = c = config
+        self.task = task = c.task
+        self.device = torch.device(c.device)
+        if model is None:
+            from rwmu_models.checkpoint import load_world_model
+
+            model, ckpt = load_world_model(c.world_model, map_location=self.device)
+            self.model_lineage = ckpt.get("lineage") or {}
+        else:
+            self.model_lineage = {}
+        self.dataset_ref = c.dataset
+        self.model = model.to(self.device).eval()  # stepped under no_grad: the model is frozen here
+        if histories is None or isinstance(histories, Frames):
+            frames = histories
+            if frames is None:
+                from rwmu_data.catalog import Catalog
+
+                catalog = Catalog(c.catalog)
+                self.dataset_ref = str(catalog.resolve(c.dataset))
+                root = catalog.path(c.dataset)
+                profile = profile or catalog.profile(c.dataset)
+                frames = read_frames(Path(root), keys=[STATE_KEY, ACTION_KEY, PRIVILEGED_KEY])
+            histories = StartHistories.from_frames(frames, c.history, self.device)
+        self.histories = histories
+        self.profile = profile or load_profile(task.robot)
+        self._check_layout()
+
+        self.num_envs = n = c.num_envs
+        self.num_actions = task.num_joints
+        self.num_obs = observation_dim(task.num_joints)
+        self.max_episode_length = c.horizon_steps
+        self.ensemble_size = self.model.config.ensemble_size
+        self.episode_length_buf = torch.zeros(n, dtype=torch.long, device=self.device)
+        self.default_pose = torch.tensor(task.default_joint_pos, dtype=torch.float32, device=self.device)
+        self._gen = torch.Generator(device=self.device).manual_seed(c.seed)
+        mc = self.model.config
+        self.state = torch.zeros(n, mc.state_dim, device=self.device)
+        self.hidden = self.model.init_hidden(n)
+        self.head = torch.zeros(n, dtype=torch.long, device=self.device)
+        self.history_start = torch.zeros(n, dtype=torch.long, device=self.device)
+        self.action = torch.zeros(n, self.num_actions, device=self.device)
+        self.prev_action = torch.zeros(n, self.num_actions, device=self.device)
+        self.timers = RewardTimers.zeros(n, len(task.foot_ids), device=self.device)
+        self.command = sample_commands(task.commands, n, generator=self._gen, device=self.device)
+        self.command_steps_left = sample_resample_steps(task.commands, n, generator=self._gen, device=self.device)
+        self.episode_return = torch.zeros(n, device=self.device)
+        self.stats = ImaginationStats(self.device)
+        self._pool_start, self._pool_hidden = self._encode_pool(c.history_pool)
+        self._reset(torch.ones(n, dtype=torch.bool, device=self.device))
+        self._obs = self._observe()
+
+    # ------------------------------------------------------------------------------------------- layout
+    def _check_layout(self) -> None:
+        mc, task, prof, h = self.model.config, self.task, self.profile, self.histories
+        if prof.name != task.robot:
+            raise ImaginationError(f"the dataset's profile is {prof.name!r} but the task is for {task.robot!r}; use "
+                                   f"the task preset of the dataset's robot")
+        widths = {"state": (mc.state_dim, h.state.shape[1]), "action": (mc.action_dim, h.action.shape[1]),
+                  "privileged": (mc.privileged_dim, 0 if h.privileged is None else h.privileged.shape[1])}
+        for name, (model_dim, data_dim) in widths.items():
+            if model_dim != data_dim:
+                raise ImaginationError(f"the world model's {name} width is {model_dim} but the dataset's is "
+                                       f"{data_dim}; use a world model trained on this robot's data")
+        if mc.action_dim != task.num_joints:
+            raise ImaginationError(f"the world model acts on {mc.action_dim} joints, the task on {task.num_joints}")
+        needs_contacts = bool(task.termination_contact_ids) or task.weights.undesired_contacts or \
+            task.weights.feet_air_time
+        if needs_contacts and mc.privileged_dim == 0:
+            raise ImaginationError("the task scores contacts but the world model predicts no privileged features; "
+                                   "train it on a dataset with `observation.privileged`")
+
+    def robot_state(self, state: torch.Tensor, privileged: torch.Tensor | None) -> RobotState:
+        """Cut raw state (num_envs, state_dim) and privileged (num_envs, P) features into a RobotState."""
+        feats = {STATE_KEY: state}
+        if privileged is not None:
+            feats[PRIVILEGED_KEY] = privileged
+        return split_features(self.profile, feats)
+
+    # ------------------------------------------------------------------------------------------- VecEnv
+    def joint_targets(self, action: torch.Tensor) -> torch.Tensor:
+        """Joint position targets (rad) for policy actions. Shape: (num_envs, num_actions)."""
+        return self.default_pose + self.cfg.action_scale * action
+
+    def get_observations(self) -> TensorDict:
+        """The policy observation {"policy": (num_envs, 12 + 3 * num_joints)} of the current state."""
+        return self._obs
+
+    def _observe(self) -> TensorDict:
+        obs = policy_observation(self.task, self.robot_state(self.state, None), self.command, self.action)
+        return TensorDict({"policy": obs}, batch_size=[self.num_envs], device=self.device)
+
+    @torch.no_grad()
+    def step(self, actions: torch.Tensor) -> tuple[TensorDict, torch.Tensor, torch.Tensor, dict]:
+        """Imagine one step for every env, score it, reset finished envs.
+
+        Args:
+            actions: policy actions. Shape: (num_envs, num_actions).
+
+        Returns:
+            (observations, rewards (num_envs,), dones (num_envs,) bool, extras) with extras ``time_outs``
+            (num_envs,) bool (horizon reached, not failed) and ``log`` (scalar tensors: each weighted reward
+            term, the penalty, the mean epistemic uncertainty, each termination cause).
+        """
+        task = self.task
+        self.prev_action = self.action
+        self.action = actions.detach().to(self.device).clamp(-10.0, 10.0)
+        prev_state = self.robot_state(self.state, None)
+        head = self.head if self.cfg.head_mode == "random_per_env" else None
+        pred, self.hidden = self.model.step(self.state, self.joint_targets(self.action), self.hidden, head)
+        next_state, contacts = pred["state"], pred["privileged"]
+        if contacts.shape[-1] == 0:
+            contacts = None
+        finite = torch.isfinite(next_state).all(dim=1)
+        if contacts is not None:
+            finite &= torch.isfinite(contacts).all(dim=1)
+        epistemic = torch.nan_to_num(pred["epistemic"], nan=0.0, posinf=0.0)
+        next_state = torch.where(finite[:, None], next_state, self.state)  # a diverged env ends below
+        if contacts is not None:
+            contacts = torch.where(finite[:, None], contacts, 0.0)
+        state = self.robot_state(next_state, contacts)
+        self.episode_length_buf += 1
+        task_reward, terms, self.timers = compute_rewards(task, state, prev_state, self.command, self.action,
+                                                          self.prev_action, self.timers)
+        penalty = self.cfg.penalty_scale * epistemic
+        reward = torch.where(finite, task_reward - penalty, 0.0)
+        failed, _, why = compute_terminations(task, state, self.episode_length_buf)
+        predicted = pred["termination"] > self.cfg.termination_threshold
+        terminated = failed | predicted | ~finite
+        truncated = (self.episode_length_buf >= self.max_episode_length) & ~terminated
+        dones = terminated | truncated
+        self.episode_return += reward
+        self.stats.add(reward, penalty, epistemic, dones, self.episode_return, self.episode_length_buf)
+        extras = {"time_outs": truncated,
+                  "log": {f"reward/{k}": v.mean() for k, v in terms.items()}
+                  | {"reward/uncertainty_penalty": -penalty.mean(), "uncertainty/epistemic": epistemic.mean(),
+                     "termination/bad_contact": why["bad_contact"].float().mean(),
+                     "termination/bad_orientation": why["bad_orientation"].float().mean(),
+                     "termination/predicted": predicted.float().mean(),
+                     "termination/nonfinite": (~finite).float().mean(),
+                     "termination/time_out": truncated.float().mean()}}
+        self.state = next_state
+        self.last_prediction, self.last_reward, self.last_penalty = pred, reward, penalty
+        self.last_terminated, self.last_truncated, self.last_terms = terminated, truncated, terms
+        if dones.any():
+            self._reset(dones)
+        self.command, self.command_steps_left, _ = update_commands(
+            task.commands, self.command, self.command_steps_left, force=dones, generator=self._gen)
+        self._obs = self._observe()
+        return self._obs, reward, dones, extras
+
+    # ------------------------------------------------------------------------------------------- resets
+    def _history_rows(self, start: torch.Tensor) -> torch.Tensor:
+        """Dataset rows of the histories starting at ``start`` (k,). Shape: (k, M)."""
+        return start[:, None] + torch.arange(self.cfg.history, device=self.device)
+
+    @torch.no_grad()
+    def _encode_pool(self, size: int, chunk: int = 4096) -> tuple[torch.Tensor | None, torch.Tensor | None]:
+        """Draw ``size`` start histories and their GRU states (gru_layers, size, gru_hidden); (None, None) for 0."""
+        if size == 0:
+            return None, None
+        h = self.histories
+        start = h.starts[torch.randint(len(h.starts), (size,), generator=self._gen, device=self.device)]
+        hidden = []
+        for lo in range(0, size, chunk):
+            rows = self._history_rows(start[lo:lo + chunk])[:, :-1]
+            hidden.append(self.model.warmup(h.state[rows], h.action[rows]))
+        return start, torch.cat(hidden, dim=1)
+
+    @torch.no_grad()
+    def _reset(self, mask: torch.Tensor) -> None:
+        """Start the envs in ``mask`` (num_envs,) bool from fresh dataset histories, each re-encoded in full."""
+        ids = mask.nonzero().squeeze(-1)
+        h, m = self.histories, self.cfg.history
+        if self._pool_start is None:
+            start = h.starts[torch.randint(len(h.starts), (len(ids),), generator=self._gen, device=self.device)]
+        else:
+            pick = torch.randint(len(self._pool_start), (len(ids),), generator=self._gen, device=self.device)
+            start = self._pool_start[pick]
+        rows = self._history_rows(start)  # (k, M)
+        states, targets = h.state[rows], h.action[rows]  # (k, M, S), (k, M, A)
+        # GRU state after frames 0..M-2; frame M-1 is stepped with the policy's action (WorldModel.warmup).
+        if self._pool_start is None:
+            self.hidden[:, ids] = self.model.warmup(states[:, :-1], targets[:, :-1])
+        else:
+            self.hidden[:, ids] = self._pool_hidden[:, pick]
+        self.state[ids] = states[:, -1]
+        self.history_start[ids] = start
+        # The action that led into frame M-1, in policy units: what the observation's last action shows.
+        last = (targets[:, -2] - self.default_pose) / self.cfg.action_scale
+        self.action[ids] = last.clamp(-10.0, 10.0)
+        self.prev_action[ids] = self.action[ids]
+        if self.cfg.head_mode == "random_per_env":
+            self.head[ids] = torch.randint(self.ensemble_size, (len(ids),), generator=self._gen, device=self.device)
+        self.timers = self.timers.reset(mask)
+        if self.task.weights.feet_air_time and h.privileged is not None and self.task.foot_ids:
+            # Air time the feet already had at the history's end, replayed from its logged contacts.
+            air = torch.zeros(len(ids), len(self.task.foot_ids), device=self.device)
+            feet = h.privileged[rows][:, :, self.task.foot_ids] > self.task.contact_threshold  # (k, M, F)
+            for t in range(m):
+                air, _ = update_air_time(air, feet[:, t], self.task.dt_s)
+            self.timers.feet_air_time_s[ids] = air
+        self.episode_length_buf[ids] = 0
+        self.episode_return[ids] = 0.0
+
+
+class ImaginationStats:
+    """Running sums over imagined steps (as device tensors, no sync per step), drained by the trainer.
+
+    With ``bucket_steps`` set (a PPO iteration's rollout length), every that many steps the sums are
+    drained into ``completed``: one record per iteration, even when the runner learns several at once.
+    """
+
+    def __init__(self, device: torch.device, bucket_steps: int | None = None):
+        self.device = device
+        self.bucket_steps = bucket_steps
+        self.completed: list[dict[str, float]] = []
+        self.clear()
+
+    def clear(self) -> None:
+        z = torch.zeros((), dtype=torch.float64, device=self.device)
+        self.steps = 0
+        self.transitions = 0
+        self.reward, self.penalty, self.epistemic = z.clone(), z.clone(), z.clone()
+        self.episodes, self.return_sum, self.length_sum = z.clone(), z.clone(), z.clone()
+
+    def add(self, reward: torch.Tensor, penalty: torch.Tensor, epistemic: torch.Tensor, dones: torch.Tensor,
+            episode_return: torch.Tensor, episode_length: torch.Tensor) -> None:
+        self.steps += 1
+        self.transitions += reward.shape[0]
+        self.reward += reward.sum(dtype=torch.float64)
+        self.penalty += penalty.sum(dtype=torch.float64)
+        self.epistemic += epistemic.sum(dtype=torch.float64)
+        self.episodes += dones.sum(dtype=torch.float64)
+        self.return_sum += (episode_return * dones).sum(dtype=torch.float64)
+        self.length_sum += (episode_length * dones).sum(dtype=torch.float64)
+        if self.bucket_steps and self.steps >= self.bucket_steps:
+            self.completed.append(self.drain())
+
+    def drain(self) -> dict[str, float]:
+        """Per-transition means since the last drain (reward includes the penalty), and finished episodes'
+        mean return and length (None when none finished); then clear."""
+        n = max(self.transitions, 1)
+        eps = float(self.episodes)
+        out = {"steps": self.steps, "transitions": self.transitions,
+               "mean_step_reward": float(self.reward) / n, "mean_step_penalty": float(self.penalty) / n,
+               "mean_epistemic": float(self.epistemic) / n, "episodes": int(eps),
+               "mean_return": float(self.return_sum) / eps if eps else None,
+               "mean_length": float(self.length_sum) / eps if eps else None}
+        self.clear()
+        return out
+
+
+__all__ = ["HeadMode", "ImaginationConfig", "ImaginationEnv", "ImaginationError", "ImaginationStats",
+           "StartHistories"]

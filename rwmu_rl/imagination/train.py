@@ -1,0 +1,140 @@
+"""MOPO-PPO: PPO (rsl_rl) on the imagination environment (rwm-u.tex, "Policy Learning with MOPO-PPO").
+
+The same runner and policy format as the behaviour policies (:mod:`rwmu_rl.behaviour.ppo`), so
+``rwmu-eval policy`` scores an imagination policy on the MuJoCo ``sim`` and ``real`` worlds unchanged.
+``penalty_lambda = 0`` is MBPO-PPO with RWM-U; an RWM (B = 1) checkpoint has no epistemic signal and
+gives MBPO-PPO whatever lambda says. A run's folder::
+
+    OUT/
+    ├── config.json          imagination config, PPO config, lineage (world model, dataset version)
+    ├── curve.jsonl          one line per PPO iteration: imagined return, reward, penalty, epistemic
+    ├── policy_00000.pt      the initial policy, then one every save interval (``save_policy`` format)
+    ├── policy.pt            the latest policy (same file as the last policy_XXXXX.pt)
+    ├── runner_last.pt       rsl_rl's optimizer and model state: what ``resume`` continues from
+    └── tb/                  rsl_rl's TensorBoard scalars (losses, KL, each reward term, penalty)
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import shutil
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+import torch
+
+from rwmu_models.checkpoint import write_json
+from rwmu_rl.behaviour.ppo import PPOConfig, save_policy
+from rwmu_rl.imagination.env import ImaginationConfig, ImaginationEnv, ImaginationError, ImaginationStats
+
+log = logging.getLogger(__name__)
+
+IMAGINATION_STEPS_PER_ENV = 100
+"""Rollout length per PPO iteration in imagination (rwm-u.tex, MOPO-PPO: 100)."""
+
+
+def imagination_ppo(**overrides) -> PPOConfig:
+    """The paper's MOPO-PPO settings: :class:`PPOConfig`'s defaults with 100 steps per env per iteration."""
+    return PPOConfig(**{"num_steps_per_env": IMAGINATION_STEPS_PER_ENV, **overrides})
+
+
+def algorithm_name(env: ImaginationEnv) -> str:
+    """MOPO-PPO with an ensemble and a penalty, else MBPO-PPO."""
+    return "MOPO-PPO" if env.ensemble_size > 1 and env.cfg.penalty_lambda > 0 else "MBPO-PPO"
+
+
+def train_in_imagination(config: ImaginationConfig, ppo: PPOConfig | None, iterations: int, out: str | Path, *,
+                         save_interval: int = 50, resume: bool = False, env: ImaginationEnv | None = None
+                         ) -> list[dict]:
+    """Train a policy with PPO in imagination and write policies, a curve and TensorBoard scalars to ``out``.
+
+    Args:
+        config: imagination settings (world model, dataset, lambda, envs, horizon).
+        ppo: PPO settings; None: :func:`imagination_ppo` (the paper's, 100 steps per iteration).
+        iterations: PPO iterations in total (a resumed run continues up to this count).
+        out: run folder (created).
+        save_interval: a policy checkpoint every this many iterations.
+        resume: continue from ``out/runner_last.pt``.
+        env: an already built environment for ``config`` (tests); None: built here.
+
+    Returns:
+        The training curve, one record per iteration (see the module docstring).
+
+    Raises:
+        ImaginationError: bad budgets, nothing to resume, or a run already in ``out``.
+    """
+    from rsl_rl.runners import OnPolicyRunner
+
+    ppo = ppo or imagination_ppo()
+    for name, value, low in (("iterations", iterations, 0), ("save_interval", save_interval, 1)):
+        if not isinstance(value, int) or isinstance(value, bool) or value < low:
+            raise ImaginationError(f"`{name}` must be an integer >= {low}, got {value!r}")
+    out = Path(out)
+    last = out / "runner_last.pt"
+    if resume and not last.is_file():
+        raise ImaginationError(f"resume: no {last} to continue from; drop --resume to start a new run there")
+    if not resume and last.exists():
+        raise ImaginationError(f"{out} already holds a run (runner_last.pt); pass --resume to continue it or "
+                               "choose another --out")
+    out.mkdir(parents=True, exist_ok=True)
+    torch.manual_seed(config.seed)
+    env = env or ImaginationEnv(config)
+    env.stats = ImaginationStats(env.device, bucket_steps=ppo.num_steps_per_env)
+    runner = OnPolicyRunner(env, ppo.runner_cfg(save_interval), log_dir=str(out / "tb"), device=str(env.device))
+    if resume:
+        state = torch.load(last, map_location=env.device, weights_only=True)  # rsl_rl's own load unpickles
+        runner.alg.load(state, None, strict=True)
+        runner.current_learning_iteration = state["iter"]
+        log.info("resumed from iteration %d", runner.current_learning_iteration)
+    lineage = {"world_model": str(Path(config.world_model).resolve()) if config.world_model else None,
+               "world_model_dataset": env.model_lineage.get("dataset"),
+               "world_model_content_hash": env.model_lineage.get("content_hash"),
+               "dataset": env.dataset_ref, "ensemble_size": env.ensemble_size}
+    meta_base = {"task": "anymal-velocity" if env.task.robot == "anymal_d" else f"{env.task.robot}-velocity",
+                 "obs_dim": env.num_obs, "num_actions": env.num_actions, "action_scale": config.action_scale,
+                 "default_pose": env.default_pose.tolist(), "ppo": asdict(ppo), "algorithm": algorithm_name(env),
+                 "imagination": config.to_dict(), "lineage": lineage}
+    write_json(out / "config.json", {k: v for k, v in meta_base.items() if k not in ("default_pose",)}
+               | {"iterations": iterations, "save_interval": save_interval})
+    curve_path = out / "curve.jsonl"
+    curve = [json.loads(x) for x in curve_path.read_text().splitlines()] if resume and curve_path.exists() else []
+    done_it = runner.current_learning_iteration
+    if done_it == 0:
+        # Spread the first time-outs over the horizon (Isaac Lab's init_at_random_ep_len, drawn once here:
+        # rsl_rl would redraw it at every learn() call), so that resets do not all fall on one step.
+        env.episode_length_buf[:] = torch.randint(env.max_episode_length, (env.num_envs,), generator=env._gen,
+                                                  device=env.device)
+        save_policy(out / "policy_00000.pt", runner.alg.get_policy(), meta_base | {"iteration": 0})
+        shutil.copyfile(out / "policy_00000.pt", out / "policy.pt")
+    t0 = time.perf_counter()
+    while done_it < iterations:
+        chunk = min(save_interval, iterations - done_it)
+        runner.learn(chunk)
+        records = env.stats.completed
+        env.stats.completed = []
+        for i, stats in enumerate(records):
+            it = done_it + i + 1
+            rec = {"iteration": it, "env_steps": it * ppo.num_steps_per_env * env.num_envs,
+                   "imagined_return": stats["mean_return"], "mean_length": stats["mean_length"],
+                   "episodes": stats["episodes"], "step_reward": stats["mean_step_reward"],
+                   "penalty": stats["mean_step_penalty"], "epistemic": stats["mean_epistemic"],
+                   "wall_s": round(time.perf_counter() - t0, 2)}
+            curve.append(rec)
+            with open(curve_path, "a") as f:
+                f.write(json.dumps(rec) + "\n")
+        done_it = runner.current_learning_iteration + 1
+        runner.current_learning_iteration = done_it
+        name = out / f"policy_{done_it:05d}.pt"
+        save_policy(name, runner.alg.get_policy(), meta_base | {"iteration": done_it})
+        shutil.copyfile(name, out / ".policy.pt.tmp")
+        (out / ".policy.pt.tmp").replace(out / "policy.pt")
+        runner.save(str(last))
+        if curve:
+            log.info("iteration %d: imagined return %s, penalty %.4g, epistemic %.4g", done_it,
+                     curve[-1]["imagined_return"], curve[-1]["penalty"], curve[-1]["epistemic"])
+    return curve
+
+
+__all__ = ["IMAGINATION_STEPS_PER_ENV", "algorithm_name", "imagination_ppo", "train_in_imagination"]

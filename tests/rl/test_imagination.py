@@ -1,0 +1,327 @@
+"""The imagination environment (MOPO-PPO's VecEnv on a world model), PPO in it, and ``rwmu-train policy``."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from cli import train as train_cli
+from rwmu_data.catalog import Catalog
+from rwmu_data.dataset import DONE_KEY, Episode, read_frames
+from rwmu_data.profile import load_profile
+from rwmu_models.checkpoint import load_world_model, save_checkpoint
+from rwmu_models.config import WorldModelConfig
+from rwmu_models.model import WorldModel, normalization_stats
+from rwmu_rl.behaviour.evaluate import evaluate_policy
+from rwmu_rl.behaviour.ppo import load_policy
+from rwmu_rl.imagination import (
+    ImaginationConfig,
+    ImaginationEnv,
+    ImaginationError,
+    imagination_ppo,
+    train_in_imagination,
+)
+from rwmu_rl.tasks.velocity.config import VelocityTaskConfig
+from rwmu_rl.tasks.velocity.rewards import compute_rewards
+
+M = 6  # history frames in these tests (the paper's 32 needs longer episodes than a test wants)
+EPISODE_FRAMES = 40
+FAILED_EPISODE = 2  # its last frame has next.done: no history may hold it
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _one_torch_thread():
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+def healthy_episode(profile, n: int, rng: np.random.Generator, *, first_row: int, failed: bool) -> Episode:
+    """A plausible standing-and-shuffling ANYmal log: upright gravity, no thigh contact, targets near q_0."""
+    q0 = np.asarray(VelocityTaskConfig.anymal_d().default_joint_pos, dtype=np.float32)
+    state = np.zeros((n, 45), dtype=np.float32)
+    state[:, 0:6] = 0.2 * rng.normal(size=(n, 6))
+    state[:, 6:9] = (0.0, 0.0, -1.0)
+    state[:, 9:21] = q0 + 0.05 * rng.normal(size=(n, 12))
+    state[:, 21:33] = 0.5 * rng.normal(size=(n, 12))
+    state[:, 33:45] = 10.0 * rng.normal(size=(n, 12))
+    state[:, 0] = np.arange(first_row, first_row + n) * 1e-3  # every frame identifiable, still small
+    privileged = np.zeros((n, 8), dtype=np.float32)
+    privileged[:, 4:] = rng.random((n, 4)) < 0.7  # feet in contact most of the time
+    done = np.zeros(n, dtype=bool)
+    done[-1] = failed
+    data = {"observation.state": state, "observation.privileged": privileged,
+            "observation.command": rng.uniform(-1, 1, (n, 3)).astype(np.float32),
+            "action": (q0 + 0.1 * rng.normal(size=(n, 12))).astype(np.float32), DONE_KEY: done}
+    return Episode(data=data, meta={"domain": "sim", "source": {"file": f"ep{first_row}.mcap", "sha256": "0" * 64}})
+
+
+@pytest.fixture(scope="module")
+def world(tmp_path_factory):
+    """A 4-episode anymal_d catalog dataset and an untrained, normalized RWM-U (B = 3) checkpoint of it."""
+    root = tmp_path_factory.mktemp("imagination")
+    catalog = Catalog(root / "catalog")
+    profile = load_profile("anymal_d")
+    rng = np.random.default_rng(0)
+    eps = [healthy_episode(profile, EPISODE_FRAMES, rng, first_row=i * EPISODE_FRAMES, failed=i == FAILED_EPISODE)
+           for i in range(4)]
+    ref = catalog.create("tiny", profile, eps, {"kind": "ingest", "sources": [], "parameters": {}, "seed": None})
+    frames = read_frames(catalog.path(ref))
+    torch.manual_seed(0)
+    config = WorldModelConfig(state_dim=45, action_dim=12, privileged_dim=8, ensemble_size=3, gru_hidden=32,
+                              gru_layers=2, head_hidden=(32,))
+    model = WorldModel(config)
+    model.set_normalization(normalization_stats(frames.columns))
+    ckpt = root / "wm.pt"
+    save_checkpoint(ckpt, {"model_config": config.to_dict(), "model": model.state_dict(),
+                           "lineage": {"dataset": str(ref), "content_hash": catalog.lineage(ref)["content_hash"]}})
+    return {"catalog": catalog, "ref": str(ref), "ckpt": ckpt, "frames": frames}
+
+
+def make_config(world, **overrides) -> ImaginationConfig:
+    values = {"world_model": str(world["ckpt"]), "dataset": world["ref"], "catalog": str(world["catalog"].root),
+              "num_envs": 16, "history": M, "seed": 3}
+    return ImaginationConfig(**{**values, **overrides})
+
+
+def make_env(world, *, model: WorldModel | None = None, **overrides) -> ImaginationEnv:
+    return ImaginationEnv(make_config(world, **overrides), model=model)
+
+
+def quiet_model(world, *, termination_logit: float) -> WorldModel:
+    """The checkpoint's model made to predict 'nothing changes': zero residual for every head (so the next
+    state is the current one and u = 0), no contact, and a fixed termination logit."""
+    model, _ = load_world_model(world["ckpt"])
+    with torch.no_grad():
+        model.head_out.weight.zero_()
+        model.head_out.bias.zero_()
+        last = model.aux[-1]
+        last.weight.zero_()
+        last.bias.fill_(-20.0)  # contact logits: probability ~2e-9
+        last.bias[-1] = termination_logit
+    return model
+
+
+def test_env_has_vecenv_interface_and_shapes(world):
+    env = make_env(world)
+    assert (env.num_envs, env.num_actions, env.num_obs) == (16, 12, 48)
+    assert env.max_episode_length == 1000 and env.episode_length_buf.shape == (16,)
+    assert env.device == torch.device("cpu") and env.cfg.penalty_lambda == 1.0
+    obs = env.get_observations()
+    assert obs["policy"].shape == (16, 48) and obs.batch_size == torch.Size([16])
+    gen = torch.Generator().manual_seed(0)
+    for _ in range(3):
+        obs, reward, dones, extras = env.step(0.3 * torch.randn(16, 12, generator=gen))
+        assert obs["policy"].shape == (16, 48) and torch.isfinite(obs["policy"]).all()
+        assert reward.shape == (16,) and reward.dtype == torch.float32 and torch.isfinite(reward).all()
+        assert dones.shape == (16,) and dones.dtype == torch.bool
+        assert extras["time_outs"].shape == (16,) and extras["time_outs"].dtype == torch.bool
+    log = extras["log"]
+    for key in ("reward/track_lin_vel_xy", "reward/feet_air_time", "reward/uncertainty_penalty",
+                "uncertainty/epistemic", "termination/predicted", "termination/bad_orientation"):
+        assert key in log and log[key].dim() == 0, key
+    assert log["uncertainty/epistemic"] > 0  # three untrained heads disagree
+    assert env.dataset_ref == world["ref"] and env.model_lineage["dataset"] == world["ref"]
+
+
+@pytest.mark.parametrize("pool", [0, 8], ids=["fresh", "pool"])
+def test_reset_reencodes_a_full_m_frame_history_without_failures(world, monkeypatch, pool):
+    frames = world["frames"].columns
+    state = torch.from_numpy(frames["observation.state"])
+    action = torch.from_numpy(frames["action"])
+    calls = []
+    original = WorldModel.warmup
+
+    def spy(self, states, actions, hidden=None):
+        calls.append(states.shape[1])
+        return original(self, states, actions, hidden)
+
+    monkeypatch.setattr(WorldModel, "warmup", spy)
+    # A certain predicted failure: every env resets after every step, from a new history.
+    env = make_env(world, model=quiet_model(world, termination_logit=20.0), history_pool=pool)
+    assert calls == [M - 1]  # the first M - 1 (state, action) pairs; the M-th state is stepped next
+    if pool:
+        assert len(env.history_start.unique()) <= pool
+
+    def check_history():
+        start = env.history_start
+        rows = start[:, None] + torch.arange(M)
+        # Inside one episode, and no failure frame anywhere in the history.
+        assert (torch.from_numpy(frames["episode_index"])[rows] == torch.from_numpy(frames["episode_index"])[
+            start][:, None]).all()
+        assert not torch.from_numpy(frames[DONE_KEY])[rows].any()
+        expected = original(env.model, state[rows[:, :-1]], action[rows[:, :-1]])
+        tol = 1e-6 if pool else 0.0  # a pool is encoded in another batch shape: rounding may differ
+        torch.testing.assert_close(env.hidden, expected, rtol=tol, atol=tol)
+        torch.testing.assert_close(env.state, state[rows[:, -1]], rtol=0, atol=0)
+        # The observation's last action is the target that led into the last frame, in policy units.
+        q0 = torch.tensor(env.task.default_joint_pos)
+        torch.testing.assert_close(env.action, (action[rows[:, -2]] - q0) / 0.5)
+
+    check_history()
+    first = env.history_start.clone()
+    _, _, dones, extras = env.step(torch.zeros(16, 12))
+    assert dones.all() and not extras["time_outs"].any()
+    assert calls == ([M - 1] if pool else [M - 1, M - 1])  # a pool is encoded once, at start
+    check_history()
+    assert not torch.equal(first, env.history_start)  # fresh draws
+    # The failed episode's last window (ending on its next.done frame) is never a start.
+    failed_last_start = (FAILED_EPISODE + 1) * EPISODE_FRAMES - M
+    assert failed_last_start not in env.histories.starts.tolist()
+    assert failed_last_start - 1 in env.histories.starts.tolist()
+
+
+def test_first_step_equals_a_teacher_forced_pass_over_the_m_frames(world):
+    env = make_env(world, head_mode="ensemble_mean")
+    rows = env.history_start[:, None] + torch.arange(M)
+    s = torch.from_numpy(world["frames"].columns["observation.state"])[rows]
+    a = torch.from_numpy(world["frames"].columns["action"])[rows].clone()
+    policy_action = 0.2 * torch.ones(16, 12)
+    a[:, -1] = env.joint_targets(policy_action)
+    expected = env.model.rollout(s, a, a[:, :0])["state"][:, 0]
+    env.step(policy_action)
+    torch.testing.assert_close(env.last_prediction["state"], expected, rtol=1e-5, atol=1e-5)
+
+
+def test_penalty_is_lambda_times_epistemic_times_dt(world):
+    actions = 0.3 * torch.randn(20, 16, 12, generator=torch.Generator().manual_seed(1))
+    runs = {}
+    for lam in (0.0, 1.0, 2.5):
+        env = make_env(world, penalty_lambda=lam)
+        rewards, us = [], []
+        for t in range(20):
+            _, r, _, _ = env.step(actions[t])
+            rewards.append(r)
+            us.append(env.last_prediction["epistemic"])
+        runs[lam] = (torch.stack(rewards), torch.stack(us))
+    r0, u0 = runs[0.0]
+    assert (u0 > 0).all()
+    for lam in (1.0, 2.5):
+        r, u = runs[lam]
+        torch.testing.assert_close(u, u0, rtol=0, atol=0)  # same seed: the same imagined trajectories
+        # r~ = r - lambda * u * dt, dt = 0.02 (the task scales every reward term by dt)
+        torch.testing.assert_close(r0 - r, lam * 0.02 * u0, rtol=1e-5, atol=1e-7)
+    # Without dt scaling in the task the penalty is lambda * u.
+    task = VelocityTaskConfig.anymal_d(scale_rewards_by_dt=False)
+    env0, env1 = make_env(world, penalty_lambda=0.0, task=task), make_env(world, penalty_lambda=1.0, task=task)
+    _, r0, _, _ = env0.step(actions[0])
+    _, r1, _, _ = env1.step(actions[0])
+    torch.testing.assert_close(r0 - r1, env0.last_prediction["epistemic"], rtol=1e-5, atol=1e-7)
+    assert env1.cfg.penalty_scale == 1.0 and make_config(world).penalty_scale == pytest.approx(0.02)
+
+
+def test_rewards_are_the_task_terms_of_the_predicted_state(world):
+    env = make_env(world, penalty_lambda=0.0)
+    prev_state = env.robot_state(env.state.clone(), None)
+    command, prev_action, timers = env.command.clone(), env.action.clone(), env.timers
+    action = 0.1 * torch.ones(16, 12)
+    _, reward, _, extras = env.step(action)
+    pred = env.last_prediction
+    state = env.robot_state(pred["state"], pred["privileged"])
+    expected, terms, _ = compute_rewards(env.task, state, prev_state, command, action, prev_action, timers)
+    torch.testing.assert_close(reward, expected)
+    assert extras["log"]["reward/track_lin_vel_xy"] == pytest.approx(terms["track_lin_vel_xy"].mean().item())
+
+
+def test_head_modes(world):
+    env = make_env(world)
+    heads = env.head.clone()
+    assert heads.min() >= 0 and heads.max() < 3 and len(heads.unique()) > 1
+    for _ in range(3):
+        env.step(torch.zeros(16, 12))
+        pred = env.last_prediction
+        kept = ~(env.last_terminated | env.last_truncated)
+        torch.testing.assert_close(pred["state"], pred["head_states"][heads, torch.arange(16)])
+        assert torch.equal(env.head[kept], heads[kept])  # a head is kept until its env resets
+        heads = env.head.clone()
+    env = make_env(world, head_mode="ensemble_mean")
+    env.step(torch.zeros(16, 12))
+    torch.testing.assert_close(env.last_prediction["state"], env.last_prediction["head_states"].mean(dim=0))
+
+
+def test_time_outs_and_terminations_are_apart(world):
+    # Never failing: every env times out exactly at the horizon, and is bootstrapped (time_outs).
+    env = make_env(world, model=quiet_model(world, termination_logit=-20.0), max_episode_length=4)
+    for t in range(1, 5):
+        _, _, dones, extras = env.step(torch.zeros(16, 12))
+        assert torch.equal(dones, extras["time_outs"]) and bool(dones.all()) == (t == 4), t
+        assert extras["log"]["uncertainty/epistemic"] == pytest.approx(0.0, abs=1e-12)  # identical heads
+    assert (env.episode_length_buf == 0).all()  # reset inside step
+    # Certain failure at the horizon step: terminated, never a time-out.
+    env = make_env(world, model=quiet_model(world, termination_logit=20.0), max_episode_length=1)
+    _, _, dones, extras = env.step(torch.zeros(16, 12))
+    assert dones.all() and not extras["time_outs"].any() and extras["log"]["termination/predicted"] == 1.0
+    # A task termination on the predicted state: the quiet model keeps a tilted base tilted.
+    env = make_env(world, model=quiet_model(world, termination_logit=-20.0), max_episode_length=1)
+    env.state[:5, 6:9] = torch.tensor([1.0, 0.0, 0.0])  # gravity along x: lying on its side
+    _, _, dones, extras = env.step(torch.zeros(16, 12))
+    assert dones.all() and torch.equal(extras["time_outs"], torch.arange(16) >= 5)
+    assert env.last_terminated[:5].all() and not env.last_terminated[5:].any()
+
+
+def test_config_errors_name_the_field(world):
+    with pytest.raises(ImaginationError, match="`history` must be an integer >= 2.*never a single frame"):
+        make_config(world, history=1)
+    with pytest.raises(ImaginationError, match="`penalty_lambda`"):
+        make_config(world, penalty_lambda=-1.0)
+    with pytest.raises(ImaginationError, match="`head_mode`"):
+        make_config(world, head_mode="best")
+    with pytest.raises(ImaginationError, match="no history of 50 frames"):
+        make_env(world, history=50)
+
+
+def test_ppo_in_imagination_writes_loadable_policies_and_resumes(world, tmp_path):
+    config = make_config(world, num_envs=8, max_episode_length=6)
+    ppo = imagination_ppo(num_steps_per_env=5)
+    out = tmp_path / "run"
+    curve = train_in_imagination(config, ppo, 3, out, save_interval=2)
+    assert [r["iteration"] for r in curve] == [1, 2, 3]
+    lines = [json.loads(x) for x in (out / "curve.jsonl").read_text().splitlines()]
+    assert lines == curve
+    for rec in curve:
+        assert rec["penalty"] == pytest.approx(0.02 * rec["epistemic"], rel=1e-6) and rec["epistemic"] > 0
+        assert rec["env_steps"] == rec["iteration"] * 5 * 8
+    assert any(r["imagined_return"] is not None and math.isfinite(r["imagined_return"]) for r in curve)
+    assert sorted(p.name for p in out.glob("policy*.pt")) == ["policy.pt", "policy_00000.pt", "policy_00002.pt",
+                                                              "policy_00003.pt"]
+    policy = load_policy(out / "policy.pt")
+    meta = policy.meta
+    assert meta["iteration"] == 3 and meta["obs_dim"] == 48 and meta["algorithm"] == "MOPO-PPO"
+    assert meta["lineage"]["dataset"] == world["ref"] and meta["lineage"]["world_model"] == str(world["ckpt"])
+    assert meta["lineage"]["world_model_dataset"] == world["ref"] and meta["ppo"]["num_steps_per_env"] == 5
+    assert meta["imagination"]["penalty_lambda"] == 1.0
+    with torch.inference_mode():
+        assert policy(torch.zeros(2, 48)).shape == (2, 12)
+    assert json.loads((out / "config.json").read_text())["lineage"]["dataset"] == world["ref"]
+    score = evaluate_policy(out / "policy.pt", "sim", episodes=2, steps=5)  # what `rwmu-eval policy` runs
+    assert math.isfinite(score.normalized_return_mean)
+    with pytest.raises(ImaginationError, match="already holds a run"):
+        train_in_imagination(config, ppo, 4, out)
+    curve = train_in_imagination(config, ppo, 4, out, resume=True)
+    assert [r["iteration"] for r in curve] == [1, 2, 3, 4] and load_policy(out / "policy.pt").meta["iteration"] == 4
+
+
+def test_train_policy_cli_on_a_tiny_budget(world, tmp_path, capsys):
+    out = tmp_path / "cli-run"
+    args = ["policy", "--world-model", str(world["ckpt"]), "--dataset", "tiny", "--num-envs", "4",
+            "--iterations", "2", "--steps-per-env", "4", "--history", str(M), "--horizon", "5",
+            "--history-pool", "16", "--catalog", str(world["catalog"].root), "--out", str(out)]
+    assert train_cli.main([*args, "--lambda", "0"]) == 0
+    printed = capsys.readouterr().out
+    assert "training MBPO-PPO in imagination" in printed and "B = 3" in printed and "from tiny@v1" in printed
+    assert "done: 2 iterations" in printed and "rwmu-eval policy --policy" in printed
+    meta = load_policy(out / "policy.pt").meta
+    assert meta["algorithm"] == "MBPO-PPO" and meta["imagination"]["penalty_lambda"] == 0.0
+    assert meta["lineage"]["dataset"] == "tiny@v1" and meta["imagination"]["history_pool"] == 16
+    # Bad input: one line, exit 2, no traceback.
+    assert train_cli.main(["policy", "--world-model", str(tmp_path / "none.pt"), "--dataset", "tiny",
+                           "--catalog", str(world["catalog"].root)]) == 2
+    err = capsys.readouterr().err
+    assert "no checkpoint at" in err and "Traceback" not in err
+    assert train_cli.main([*args, "--history", "1"]) == 2
+    assert "`history` must be" in capsys.readouterr().err
