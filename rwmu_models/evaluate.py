@@ -19,8 +19,6 @@ all of it again with Gaussian noise of std sigma (normalized units) added to the
 from __future__ import annotations
 
 import dataclasses
-import struct
-import zlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -30,17 +28,12 @@ import torch
 
 from rwmu_data.dataset import Frames
 from rwmu_data.profile import Profile
-from rwmu_models.checkpoint import atomic_write_bytes, write_json
+from rwmu_models.checkpoint import write_json
 from rwmu_models.errors import ModelError
+from rwmu_models.figures import FIGURE, write_figure
 from rwmu_models.model import ACTION_KEY, DONE_KEY, PRIVILEGED_KEY, STATE_KEY, WorldModel
 
 FORMAT = "rwmu-world-model-eval/1"
-FIGURE = {  # what write_figure draws (the PNG has no text)
-    "left": "one panel per shown dim: truth solid black, prediction dashed blue from t = history, "
-            "+-2 std of the head means shaded; grey vertical line: end of the history",
-    "right": "noise-free `all` group vs step: error grey, epistemic dark blue, aleatoric light blue, on one "
-             "log10 y scale (floor 1e-6 of the largest value)",
-}
 
 
 @dataclass(kw_only=True)
@@ -296,7 +289,7 @@ def evaluate_world_model(model: WorldModel, frames: Frames, profile: Profile, co
     report = {"format": FORMAT, "config": dataclasses.asdict(config), "uncertainty": dataclasses.asdict(c.uncertainty),
               "groups": {g: [names[d] for d in dims] for g, dims in groups.items()}, "episodes": episodes,
               "num_starts": len(starts), "steps": list(range(1, config.horizon + 1)), "results": results,
-              "example": example, "figure": FIGURE}
+              "example": example, "figure": FIGURE, "fps": profile.fps}
     return _plain(report)
 
 
@@ -333,96 +326,3 @@ def save_report(report: dict[str, Any], out_dir: str | Path) -> tuple[Path, Path
     write_figure(report, png_path)
     write_json(json_path, report)
     return json_path, png_path
-
-
-# ------------------------------------------------------------------------------------------------ figure
-def png_bytes(image: np.ndarray) -> bytes:
-    """An 8-bit RGB PNG of ``image`` (H, W, 3) uint8: signature, IHDR, one zlib IDAT, IEND."""
-    h, w, _ = image.shape
-
-    def chunk(kind: bytes, data: bytes) -> bytes:
-        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
-
-    raw = np.concatenate([np.zeros((h, 1), np.uint8), image.reshape(h, 3 * w)], axis=1)  # filter byte 0 per row
-    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0))
-            + chunk(b"IDAT", zlib.compress(raw.tobytes(), 6)) + chunk(b"IEND", b""))
-
-
-class _Panel:
-    """A data-to-pixel box on an RGB canvas, with lines, dashes, bands and vertical markers."""
-
-    def __init__(self, canvas: np.ndarray, box: tuple[int, int, int, int], xlim, ylim):
-        self.canvas, (self.x0, self.y0, self.w, self.h) = canvas, box
-        lo, hi = ylim
-        pad = 0.05 * (hi - lo) if hi > lo else max(abs(lo), 1.0) * 0.1
-        self.xlim, self.ylim = xlim, (lo - pad, hi + pad)
-        self.canvas[self.y0, self.x0:self.x0 + self.w] = self.canvas[self.y0 + self.h - 1, self.x0:self.x0 + self.w] = 0
-        self.canvas[self.y0:self.y0 + self.h, self.x0] = self.canvas[self.y0:self.y0 + self.h, self.x0 + self.w - 1] = 0
-
-    def _px(self, x, y):
-        (xa, xb), (ya, yb) = self.xlim, self.ylim
-        px = self.x0 + (np.asarray(x, float) - xa) / max(xb - xa, 1e-12) * (self.w - 1)
-        py = self.y0 + (1 - (np.asarray(y, float) - ya) / max(yb - ya, 1e-12)) * (self.h - 1)
-        return px, py
-
-    def _paint(self, px, py, color):
-        px, py = np.round(px).astype(int), np.round(py).astype(int)
-        keep = (px >= self.x0) & (px < self.x0 + self.w) & (py >= self.y0) & (py < self.y0 + self.h)
-        self.canvas[py[keep], px[keep]] = color
-
-    def line(self, x, y, color, dashed: bool = False):
-        px, py = self._px(x, y)
-        if len(px) < 2:
-            return self._paint(px, py, color)
-        seg = np.hypot(np.diff(px), np.diff(py))
-        n = np.ceil(seg).astype(int) + 1
-        idx = np.repeat(np.arange(len(seg)), n)
-        frac = np.concatenate([np.linspace(0, 1, k) for k in n])
-        sx, sy = px[idx] + frac * np.diff(px)[idx], py[idx] + frac * np.diff(py)[idx]
-        if dashed:  # 8 px on, 6 px off along the curve
-            arc = np.r_[0, np.cumsum(seg)][idx] + frac * seg[idx]
-            sx, sy = sx[arc % 14 < 8], sy[arc % 14 < 8]
-        for dx, dy in ((0, 0), (1, 0), (0, 1), (1, 1)):  # 2 px wide
-            self._paint(sx + dx, sy + dy, color)
-
-    def band(self, x, lo, hi, color):
-        (px, ylo), (_, yhi) = self._px(x, lo), self._px(x, hi)
-        cols = np.arange(int(np.ceil(px[0])), int(px[-1]) + 1)
-        top, bottom = np.interp(cols, px, np.minimum(ylo, yhi)), np.interp(cols, px, np.maximum(ylo, yhi))
-        rows = np.arange(self.y0, self.y0 + self.h)[:, None]
-        r, c = np.nonzero((rows >= top) & (rows <= bottom))
-        self._paint(cols[c], rows[r, 0], color)
-
-    def vline(self, x, color):
-        px, _ = self._px([x, x], [0, 0])
-        self._paint(np.full(self.h, px[0]), np.arange(self.y0, self.y0 + self.h), color)
-
-
-def write_figure(report: dict[str, Any], path: str | Path, size: tuple[int, int] = (1200, 640)) -> None:
-    """Draw the report's figure (``FIGURE`` says what is where) as a PNG, written atomically."""
-    w, h = size
-    canvas = np.full((h, w, 3), 255, np.uint8)
-    ex, margin = report["example"], 16
-    truth, pred, band = (np.asarray(ex[k], float) for k in ("truth", "pred", "band"))
-    m, k = ex["history"], truth.shape[1]
-    t_all, t_pred = np.arange(len(truth)), np.arange(m, len(truth))
-    ph = (h - margin * (k + 1)) // k
-    for j in range(k):
-        lo = min(truth[:, j].min(), (pred[:, j] - band[:, j]).min())
-        hi = max(truth[:, j].max(), (pred[:, j] + band[:, j]).max())
-        p = _Panel(canvas, (margin, margin + j * (ph + margin), w // 2 - 2 * margin, ph), (0, len(truth) - 1), (lo, hi))
-        p.band(t_pred, pred[:, j] - band[:, j], pred[:, j] + band[:, j], (190, 215, 245))
-        p.vline(m, (150, 150, 150))
-        p.line(t_all, truth[:, j], (20, 20, 20))
-        p.line(t_pred, pred[:, j], (31, 119, 180), dashed=True)
-    clean = report["results"][0]
-    curves = [(np.nan_to_num(np.asarray(clean[key]["all"], float)), color) for key, color in
-              (("error", (128, 128, 128)), ("epistemic", (20, 40, 140)), ("aleatoric", (120, 170, 230)))]
-    top = max(float(max(c.max() for c, _ in curves)), 1e-12)
-    curves = [(np.log10(np.maximum(c, top * 1e-6)), color) for c, color in curves]  # log: shapes and ratios show
-    steps = np.asarray(report["steps"], float)
-    p = _Panel(canvas, (w // 2 + margin, margin, w // 2 - 2 * margin, h - 2 * margin), (1, max(steps[-1], 2)),
-               (min(float(c.min()) for c, _ in curves), np.log10(top)))
-    for curve, color in curves:
-        p.line(steps, curve, color)
-    atomic_write_bytes(Path(path), lambda tmp: Path(tmp).write_bytes(png_bytes(canvas)))

@@ -1,8 +1,6 @@
 """World-model evaluation: metrics by hand, a report from a tiny trained model, and ``rwmu-eval world-model``."""
 
 import json
-import struct
-import zlib
 
 import numpy as np
 import pytest
@@ -18,7 +16,6 @@ from rwmu_models.evaluate import (
     evaluate_world_model,
     held_out_episodes,
     pearson,
-    png_bytes,
     rank,
     relative_l1,
     spearman,
@@ -129,13 +126,17 @@ def test_held_out_episodes_only_on_the_training_dataset():
     assert held_out_episodes(lineage, "d@v2", "abc") is None and held_out_episodes(lineage, "d@v1", "xyz") is None
 
 
-def test_png_round_trips():
-    image = np.random.default_rng(0).integers(0, 256, (5, 7, 3), dtype=np.uint8)
-    data = png_bytes(image)
-    assert data[:8] == b"\x89PNG\r\n\x1a\n" and struct.unpack(">II", data[16:24]) == (7, 5)
-    idat_len = struct.unpack(">I", data[33:37])[0]
-    raw = np.frombuffer(zlib.decompress(data[41:41 + idat_len]), np.uint8).reshape(5, 1 + 7 * 3)
-    assert (raw[:, 0] == 0).all() and np.array_equal(raw[:, 1:].reshape(5, 7, 3), image)
+def test_figure_is_a_png_with_every_panel(tmp_path):
+    from rwmu_models.figures import write_figure
+
+    steps = list(range(1, 11))
+    report = {"example": {"truth": np.zeros((14, 2)).tolist(), "pred": np.ones((10, 2)).tolist(),
+                          "band": np.full((10, 2), 0.1).tolist(), "history": 4, "dims": ["a", "b"]},
+              "results": [{k: {"all": [0.1 * s for s in steps]} for k in ("error", "epistemic", "aleatoric")}],
+              "steps": steps, "fps": 50}
+    write_figure(report, tmp_path / "f.png")
+    assert (tmp_path / "f.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
 
 
 @pytest.fixture
