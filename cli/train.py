@@ -13,6 +13,8 @@ EPILOG = """examples:
   rwmu-train world-model --dataset anymal-real@v1 --ensemble 1    RWM (no uncertainty)
   rwmu-train world-model --dataset anymal-mix@v2 --preset paper --device cuda
   rwmu-train world-model --dataset anymal-real@v1 --out runs/wm --resume
+  rwmu-train behaviour --out runs/behaviour/anymal_sim_dr        the data-collecting policy (online PPO)
+  rwmu-train tiers --run runs/behaviour/anymal_sim_dr              pick and ship the random/medium/expert/mixed tiers
   torchrun --standalone --nproc_per_node 4 -m cli.train world-model --dataset anymal-mix@v2 --device cuda
                                                                   data-parallel on 4 GPUs (rwmu_models.distributed)
 """
@@ -78,7 +80,57 @@ def build_parser() -> argparse.ArgumentParser:
     pol.add_argument("--out", type=Path, help="run folder (default: runs/policy/NAME-vN-lambdaL)")
     pol.add_argument("--resume", action="store_true", help="continue the run in --out from its runner_last.pt")
     add_catalog_arg(pol)
+
+    beh = sub.add_parser("behaviour", help="train the data-collecting policy online with PPO in the MuJoCo sim",
+                         description="PPO (rsl_rl) on the batched MuJoCo quadruped under heavy domain randomisation; "
+                                     "a policy checkpoint every --save-interval iterations (the tiers' candidates) "
+                                     "and curve.jsonl. Long: run it in the background.")
+    beh.add_argument("--out", type=Path, default=Path("runs/behaviour/anymal_sim_dr"), help="run folder")
+    beh.add_argument("--num-envs", type=int, default=512)
+    beh.add_argument("--iterations", type=int, default=1000)
+    beh.add_argument("--save-interval", type=int, default=25)
+    beh.add_argument("--no-randomize", action="store_true", help="nominal dynamics instead of heavy randomisation")
+    beh.add_argument("--seed", type=int, default=0)
+    beh.add_argument("--resume", action="store_true", help="continue the run in --out")
+
+    tiers = sub.add_parser("tiers", help="score a behaviour run's checkpoints and pick random/medium/expert/mixed",
+                           description="Evaluate every policy_*.pt of a run on sim, choose the tiers (random = "
+                                       "initial, expert = final, medium = nearest half the expert's score, mixed = "
+                                       "spread over the run), copy them and write tiers.json with their sim and real "
+                                       "scores.")
+    tiers.add_argument("--run", type=Path, required=True)
+    tiers.add_argument("--out", type=Path, default=Path("rwmu_rl/behaviour/checkpoints"))
+    tiers.add_argument("--episodes", type=int, default=32)
+    tiers.add_argument("--steps", type=int, default=500, help="steps per scoring episode (default: %(default)s)")
     return p
+
+
+def cmd_behaviour(args) -> int:
+    import logging
+
+    from rwmu_rl.behaviour.ppo import BehaviourConfig, train_behaviour
+
+    logging.getLogger("rwmu_rl").setLevel(logging.INFO)
+    config = BehaviourConfig(num_envs=args.num_envs, iterations=args.iterations, save_interval=args.save_interval,
+                             randomize=not args.no_randomize, seed=args.seed)
+    curve = train_behaviour(config, args.out, resume=args.resume)
+    last = curve[-1] if curve else {}
+    print(f"behaviour policy in {args.out}: iteration {last.get('iteration')}, mean return {last.get('mean_return')}")
+    return 0
+
+
+def cmd_tiers(args) -> int:
+    from rwmu_rl.behaviour.tiers import select_tiers
+
+    command = (f"rwmu-train tiers --run {args.run} --out {args.out} --episodes {args.episodes} "
+               f"--steps {args.steps}")
+    index = select_tiers(args.run, args.out, episodes=args.episodes, steps=args.steps, command=command)
+    for tier, names in index["tiers"].items():
+        shown = ", ".join(f"{n} (sim {index['sim_score'][n]:.3f})" for n in names)
+        print(f"  {tier:7s} {shown}")
+    print("  real: " + ", ".join(f"{n} {v:.3f}" for n, v in index["real_score"].items()))
+    print(f"wrote {args.out / 'tiers.json'}")
+    return 0
 
 
 def cmd_world_model(args) -> int:
@@ -183,10 +235,11 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.command is None:  # bare `rwmu-train`: say what exists
         parser.print_usage(sys.stderr)
-        print("rwmu-train: choose a command: world-model (RWM / RWM-U) or policy (MOPO-PPO in imagination).",
-              file=sys.stderr)
+        print("rwmu-train: choose a command: world-model (RWM / RWM-U), policy (MOPO-PPO in imagination), "
+              "behaviour (online PPO in MuJoCo) or tiers (pick behaviour tiers).", file=sys.stderr)
         return 2
-    return run_main(lambda: {"world-model": cmd_world_model, "policy": cmd_policy}[args.command](args))
+    return run_main(lambda: {"world-model": cmd_world_model, "policy": cmd_policy, "behaviour": cmd_behaviour,
+                                   "tiers": cmd_tiers}[args.command](args))
 
 
 if __name__ == "__main__":

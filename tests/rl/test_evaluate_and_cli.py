@@ -53,3 +53,20 @@ def test_collect_without_shipped_tiers_says_what_to_do(tmp_path, monkeypatch, ca
     code = data_cli.main(["collect", "--tier", "expert", "--domain", "sim", "--transitions", "10",
                           "--out", str(tmp_path / "logs")])
     assert code == 2 and "tiers.json does not exist" in capsys.readouterr().err
+
+
+def test_behaviour_then_tiers_cli(tmp_path, capsys):
+    from cli import train as train_cli
+    from rwmu_rl.behaviour.tiers import tier_policies
+
+    run, ship = tmp_path / "run", tmp_path / "ship"
+    assert train_cli.main(["behaviour", "--out", str(run), "--num-envs", "4", "--iterations", "2",
+                           "--save-interval", "1"]) == 0
+    assert sorted(p.name for p in run.glob("policy_*.pt")) == ["policy_00000.pt", "policy_00001.pt",
+                                                               "policy_00002.pt"]
+    assert train_cli.main(["tiers", "--run", str(run), "--out", str(ship), "--episodes", "2", "--steps", "10"]) == 0
+    index = json.loads((ship / "tiers.json").read_text())
+    assert index["tiers"]["random"] == ["policy_00000.pt"] and index["tiers"]["expert"] == ["policy_00002.pt"]
+    assert index["tiers"]["medium"][0] != "policy_00002.pt" and "real_score" in index and len(index["curve"]) == 2
+    assert tier_policies("expert", ship) == [str(ship / "policy_00002.pt")]
+    assert "wrote" in capsys.readouterr().out
