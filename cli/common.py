@@ -38,16 +38,3 @@ def run_main(fn: Callable[[], int | None]) -> int:
     except KeyboardInterrupt:
         print("interrupted; nothing half-written was kept", file=sys.stderr)
         return 130
-
-
-def not_yet(prog: str, what: str, issue: str) -> Callable[[list[str] | None], int]:
-    """A console script whose commands another issue delivers: `--help` works, running says so."""
-
-    def main(argv: list[str] | None = None) -> int:
-        p = argparse.ArgumentParser(prog=prog, description=f"{what} (not yet available: {issue}).")
-        p.add_argument("args", nargs="*", help="reserved")
-        p.parse_args(argv)
-        print(f"{prog}: not yet available ({issue}).", file=sys.stderr)
-        return 2
-
-    return main

@@ -72,11 +72,12 @@ def test_user_errors_are_one_line(env, capsys):
     assert code == 2 and "no dataset 'missing'" in err
 
 
-def test_viewer_answers_help_and_says_not_yet(capsys):
+def test_viewer_answers_help(capsys):
     with pytest.raises(SystemExit) as e:
         viz.main(["--help"])
     assert e.value.code == 0
-    assert viz.main([]) == 2 and "not yet available" in capsys.readouterr().err
+    out = capsys.readouterr().out
+    assert all(cmd in out for cmd in ("dataset", "rollout", "imagine"))
 
 
 def test_every_data_command_has_help(capsys):

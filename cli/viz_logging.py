@@ -1,0 +1,476 @@
+"""Rerun recordings for ``rwmu-viz``: a dataset episode, a world-model rollout, imagined policy episodes.
+
+The only module of rwmu that imports rerun; the ``rwmu-viz`` commands import it when they run. Time series
+go out with ``send_columns`` (whole arrays, one call per entity); only the robot's forward kinematics loops
+over frames. Entity layout (``G``: a feature group, one per profile segment, e.g. ``joint_pos``; ``D``: a
+dimension's profile name, e.g. ``joint_pos.LF_HAA``)::
+
+    dataset      state/G  privileged/G  command/G  action/G   one line per dimension, named as the profile
+                 done                                          next.done as 0/1
+                 sync  episode                                 text: the sync report, the episode's metadata
+                 robot/<geom>                                  the robot driven by the logged state
+    rollout      rollout/G/D/{truth,prediction,heads,spread,aleatoric}
+                 uncertainty/{epistemic,aleatoric}  error  contacts/{truth,prediction}  termination  info
+                 robot/truth/<geom>  robot/predicted/<geom>    the predicted "ghost" stands 1 m to the left
+    imagine      episode_i/{state/G,action,command,reward/<term>,reward/total,penalty,
+                 uncertainty/{epistemic,aleatoric},robot/<geom>}  info   robot i stands 1.5 i m along y
+
+Timelines: ``frame`` (frame index in the episode; ``step`` for imagination) and ``time`` (seconds). Each
+``log_*`` function returns the command's default layout (a blueprint) for ``RecordingStream.send_blueprint``.
+
+The robot in 3D: the dataset holds joint positions and projected gravity but no base pose, so the base is
+drawn at the model's standing height with zero yaw and the roll and pitch that reproduce the logged gravity
+(:func:`base_quat_from_gravity`); the legs follow the logged joint angles through MuJoCo's forward kinematics
+of the task's model. Feet may dip into or float above the floor: the base height is not logged.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import uuid
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+import torch
+
+from rwmu_data.dataset import Episode
+from rwmu_data.profile import Feature, Profile
+from rwmu_models.model import ACTION_KEY, PRIVILEGED_KEY, STATE_KEY, WorldModel
+from rwmu_rl.tasks.state import split_features
+
+FEATURE_ROOTS = {STATE_KEY: "state", PRIVILEGED_KEY: "privileged", "observation.command": "command",
+                 ACTION_KEY: "action"}
+GHOST_OFFSET_M = (0.0, 1.0, 0.0)
+"""Where the predicted robot stands relative to the true one (m, world frame)."""
+EPISODE_SPACING_M = 1.5
+"""Distance between imagined robots (m, along y)."""
+GHOST_RGBA = (80, 160, 255, 110)
+
+
+# ----------------------------------------------------------------------------------------------- recordings
+def open_recording(app: str, *, save: Path | None = None, port: int = 9876) -> tuple[rr.RecordingStream, str | None]:
+    """A new recording, streaming to ``save`` (headless) or to a gRPC server bound to 127.0.0.1.
+
+    Returns:
+        (recording, viewer URL; None when saving).
+    """
+    rec = rr.RecordingStream(f"rwmu_{app}", recording_id=uuid.uuid4())
+    if save is not None:
+        Path(save).parent.mkdir(parents=True, exist_ok=True)
+        rec.save(save)
+        return rec, None
+    sink = rr.GrpcServerSink(bind_ip="127.0.0.1", port=port)
+    rec.set_sinks(sink)
+    return rec, sink.uri
+
+
+def _indexes(steps: np.ndarray, fps: float, timeline: str = "frame") -> list[rr.TimeColumn]:
+    steps = np.asarray(steps, dtype=np.int64)
+    return [rr.TimeColumn(timeline, sequence=steps), rr.TimeColumn("time", duration=steps / fps)]
+
+
+def _series(rec: rr.RecordingStream, path: str, steps: np.ndarray, values: np.ndarray, fps: float,
+            names: Sequence[str] | None = None, colors=None, widths=None, timeline: str = "frame") -> None:
+    """Send (T,) or (T, K) values as K named lines of one entity, in one ``send_columns`` call."""
+    values = np.asarray(values, dtype=np.float64)
+    values = values[:, None] if values.ndim == 1 else values
+    style = {k: v for k, v in (("names", names), ("colors", colors), ("widths", widths)) if v is not None}
+    if style:
+        rec.log(path, rr.SeriesLines(**style), static=True)
+    rec.send_columns(path, indexes=_indexes(steps, fps, timeline), columns=rr.Scalars.columns(scalars=values))
+
+
+# ----------------------------------------------------------------------------------------------- features
+@dataclass(frozen=True)
+class Group:
+    """A run of a feature's dimensions shown together: one profile segment."""
+
+    key: str
+    """Feature key, e.g. ``observation.state``."""
+    name: str
+    """Entity-friendly label, e.g. ``joint_pos``."""
+    dims: slice
+    names: tuple[str, ...]
+
+    @property
+    def path(self) -> str:
+        return f"{FEATURE_ROOTS.get(self.key, self.key)}/{self.name}"
+
+
+def feature_groups(feature: Feature) -> list[Group]:
+    """One :class:`Group` per segment, labelled by its dimensions' common name prefix (else ``stream.field``)."""
+    groups, seen, start = [], set(), 0
+    for seg in feature.segments:
+        label = os.path.commonprefix(list(seg.names)).rstrip("._") if seg.dim > 1 else seg.names[0]
+        if not label or label in seen:
+            label = f"{seg.stream}.{seg.field}"
+        seen.add(label)
+        groups.append(Group(feature.key, label, slice(start, start + seg.dim), seg.names))
+        start += seg.dim
+    return groups
+
+
+def sync_markdown(meta: dict) -> str:
+    """The episode's sync report (match rate, staleness per stream) as a markdown table."""
+    sync = meta.get("sync")
+    if not sync:
+        return "No sync report: this episode was not ingested from a log (mixed or generated data)."
+    lines = [f"**match rate** {sync.get('match_rate', 'n/a')} of {sync.get('grid_frames', 'n/a')} grid frames",
+             "", "| stream | p50 ms | p95 ms | max ms |", "|---|---|---|---|"]
+    for stream, s in sorted(sync.get("staleness_ms", {}).items()):
+        lines.append(f"| {stream} | {s.get('p50')} | {s.get('p95')} | {s.get('max')} |")
+    return "\n".join(lines)
+
+
+# ----------------------------------------------------------------------------------------------- robot
+def base_quat_from_gravity(gravity_b: np.ndarray) -> np.ndarray:
+    """Base orientation (w, x, y, z) with zero yaw whose projected gravity is ``gravity_b`` (..., 3).
+
+    With R = Ry(pitch) Rx(roll), R^T (0, 0, -1) = (sin p, -sin r cos p, -cos r cos p).
+    """
+    g = np.asarray(gravity_b, dtype=np.float64)
+    g = g / np.maximum(np.linalg.norm(g, axis=-1, keepdims=True), 1e-9)
+    pitch = np.arcsin(np.clip(g[..., 0], -1.0, 1.0))
+    roll = np.arctan2(-g[..., 1], -g[..., 2])
+    cp, sp, cr, sr = np.cos(pitch / 2), np.sin(pitch / 2), np.cos(roll / 2), np.sin(roll / 2)
+    return np.stack([cp * cr, cp * sr, sp * cr, -sp * sr], axis=-1)
+
+
+class RobotPoser:
+    """Poses of the quadruped's geoms from joint positions and projected gravity (MuJoCo kinematics)."""
+
+    def __init__(self, profile: str = "anymal_d"):
+        from rwmu_rl.robots.quadruped import QuadrupedModel
+
+        self.robot = QuadrupedModel(profile=profile).compile()
+        m = self.robot.model
+        self.data = mujoco.MjData(m)
+        self.geoms = [g for g in range(m.ngeom) if m.geom_bodyid[g] != 0]  # not the world's (floor)
+
+    def poses(self, joint_pos: np.ndarray, gravity_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Geom positions (T, G, 3) and quaternions (T, G, 4) as x, y, z, w, world frame."""
+        r, m, d = self.robot, self.robot.model, self.data
+        quat_base = base_quat_from_gravity(gravity_b)
+        pos = np.zeros((len(joint_pos), len(self.geoms), 3))
+        quat = np.zeros((len(joint_pos), len(self.geoms), 4))
+        q = np.zeros(4)
+        for t in range(len(joint_pos)):
+            d.qpos[:] = r.default_qpos
+            d.qpos[r.root_qpos_adr + 3:r.root_qpos_adr + 7] = quat_base[t]
+            d.qpos[r.qpos_adr] = joint_pos[t]
+            mujoco.mj_kinematics(m, d)
+            for i, g in enumerate(self.geoms):
+                pos[t, i] = d.geom_xpos[g]
+                mujoco.mju_mat2Quat(q, d.geom_xmat[g])
+                quat[t, i] = (q[1], q[2], q[3], q[0])
+        return pos, quat
+
+    def log(self, rec: rr.RecordingStream, root: str, steps: np.ndarray, fps: float, joint_pos: np.ndarray,
+            gravity_b: np.ndarray, *, rgba: Sequence[int] | None = None, offset: Sequence[float] | None = None,
+            timeline: str = "frame") -> None:
+        """Log every geom as a static primitive under ``root/<geom>`` and its pose over time."""
+        m = self.robot.model
+        if offset is not None:
+            rec.log(root, rr.Transform3D(translation=offset), static=True)
+        pos, quat = self.poses(joint_pos, gravity_b)
+        for i, g in enumerate(self.geoms):
+            path = f"{root}/{m.geom(g).name or f'geom_{g}'}"
+            color = rgba if rgba is not None else tuple(int(255 * c) for c in m.geom_rgba[g])
+            size = m.geom_size[g]
+            kind = m.geom_type[g]
+            if kind == mujoco.mjtGeom.mjGEOM_BOX:
+                shape = rr.Boxes3D(half_sizes=[size], colors=[color], fill_mode="solid")
+            elif kind == mujoco.mjtGeom.mjGEOM_CAPSULE:
+                shape = rr.Capsules3D(lengths=[2 * size[1]], radii=[size[0]], translations=[[0, 0, -size[1]]],
+                                      colors=[color])
+            elif kind == mujoco.mjtGeom.mjGEOM_SPHERE:
+                shape = rr.Ellipsoids3D(half_sizes=[[size[0]] * 3], colors=[color], fill_mode="solid")
+            else:
+                shape = rr.Points3D([[0, 0, 0]], radii=[0.03], colors=[color])
+            rec.log(path, shape, static=True)
+            rec.send_columns(path, indexes=_indexes(steps, fps, timeline),
+                             columns=rr.Transform3D.columns(translation=pos[:, i], quaternion=quat[:, i]))
+
+
+def _robot_inputs(profile: Profile, state: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """(joint positions, projected gravity) of raw states (T, S), or None when the profile has no such layout."""
+    rs = split_features(profile, {STATE_KEY: state})
+    if rs.joint_pos is None or rs.projected_gravity_b is None or rs.joint_pos.shape[-1] != 12:
+        return None
+    return np.asarray(rs.joint_pos), np.asarray(rs.projected_gravity_b)
+
+
+def _poser(profile: Profile) -> RobotPoser | None:
+    return RobotPoser(profile.name) if profile.name == "anymal_d" else None
+
+
+# ----------------------------------------------------------------------------------------------- dataset
+def log_dataset(rec: rr.RecordingStream, episode: Episode, profile: Profile, title: str) -> rrb.Blueprint:
+    """Every feature of one episode as time series grouped by segment, its sync report, and the robot in 3D.
+
+    Returns:
+        The default layout: the robot and the sync report on the left, one tab per feature on the right.
+    """
+    n, fps = len(episode), profile.fps
+    steps = np.arange(n)
+    tabs = []
+    for key, feature in profile.features.items():
+        if key not in episode.data:
+            continue
+        groups = feature_groups(feature)
+        for g in groups:
+            _series(rec, g.path, steps, episode.data[key][:, g.dims], fps, names=list(g.names))
+        tabs.append(rrb.Grid(*[rrb.TimeSeriesView(origin=g.path, name=g.path) for g in groups],
+                             name=FEATURE_ROOTS.get(key, key)))
+    _series(rec, "done", steps, episode.data["next.done"].astype(np.float64), fps, names=["next.done"])
+    rec.log("sync", rr.TextDocument(sync_markdown(episode.meta), media_type="text/markdown"), static=True)
+    meta = {k: v for k, v in episode.meta.items() if k != "sync"}
+    rec.log("episode", rr.TextDocument(f"**{title}**, {n} frames at {fps} Hz\n\n```json\n"
+                                       f"{json.dumps(meta, indent=1, sort_keys=True)}\n```",
+                                       media_type="text/markdown"), static=True)
+    left = [rrb.TextDocumentView(origin="episode", name="episode"), rrb.TextDocumentView(origin="sync", name="sync")]
+    poser, inputs = _poser(profile), _robot_inputs(profile, episode.data[STATE_KEY])
+    if poser is not None and inputs is not None:
+        poser.log(rec, "robot", steps, fps, *inputs)
+        left.insert(0, rrb.Spatial3DView(origin="robot", name="robot"))
+    return rrb.Blueprint(rrb.Horizontal(rrb.Vertical(*left, row_shares=[3, 1, 1][:len(left)]),
+                                        rrb.Tabs(*tabs), column_shares=[2, 3]),
+                         rrb.TimePanel(state="expanded"), collapse_panels=True)
+
+
+# ----------------------------------------------------------------------------------------------- rollout
+@dataclass
+class Rollout:
+    """A world-model rollout against the logged episode. Raw units unless said otherwise."""
+
+    truth: np.ndarray
+    """(M + H, S) logged states from the start frame."""
+    prediction: np.ndarray
+    """(H, S) predicted states of frames M..M+H-1 (the ensemble mean fed back)."""
+    heads: np.ndarray
+    """(B, H, S) every head's mean."""
+    aleatoric_std: np.ndarray
+    """(H, S) predicted std."""
+    epistemic: np.ndarray
+    """(H,) the model's epistemic uncertainty."""
+    privileged: np.ndarray
+    """(H, P) predicted contact probabilities."""
+    termination: np.ndarray
+    """(H,) predicted failure probability."""
+    truth_privileged: np.ndarray | None
+    """(M + H, P) logged contacts, or None."""
+    start: int
+    history: int
+
+
+def rollout_episode(model: WorldModel, episode: Episode, *, start: int, history: int, horizon: int) -> Rollout:
+    """Roll ``model`` out from ``history`` logged frames at ``start`` under the logged actions, ``horizon`` steps."""
+    from rwmu_models.errors import ModelError
+
+    n = len(episode)
+    horizon = min(horizon, n - start - history)
+    if start < 0 or horizon < 1:
+        raise ModelError(f"the episode has {n} frames: a rollout from frame {start} needs {history} history "
+                         f"frames and at least one predicted frame; lower --start or --history")
+    s = torch.from_numpy(np.ascontiguousarray(episode.data[STATE_KEY][start:start + history + horizon]))
+    a = torch.from_numpy(np.ascontiguousarray(episode.data[ACTION_KEY][start:start + history + horizon]))
+    out = model.rollout(s[None, :history], a[None, :history], a[None, history:history + horizon - 1])
+    return Rollout(truth=s.numpy(), prediction=out["state"][0].numpy(), heads=out["head_states"][:, 0].numpy(),
+                   aleatoric_std=out["aleatoric_std"][0].numpy(), epistemic=out["epistemic"][0].numpy(),
+                   privileged=out["privileged"][0].numpy(), termination=out["termination"][0].numpy(),
+                   truth_privileged=episode.data[PRIVILEGED_KEY][start:start + history + horizon]
+                   if PRIVILEGED_KEY in episode.data else None, start=start, history=history)
+
+
+def log_rollout(rec: rr.RecordingStream, roll: Rollout, profile: Profile, state_std: np.ndarray,
+                title: str) -> rrb.Blueprint:
+    """Truth vs prediction per state dimension with the ensemble's spread, uncertainty, error and two robots.
+
+    Per dimension D of group G, under ``rollout/G/D``: ``truth`` (history and forecast frames), ``prediction``
+    (the fed-back ensemble mean), ``heads`` (one line per head), ``spread`` (ensemble mean -/+ one std of
+    the head means) and ``aleatoric`` (prediction -/+ the predicted std). ``error`` and ``uncertainty/aleatoric``
+    are per group in normalized units (divided by the model's state std); ``uncertainty/epistemic`` is the
+    model's own scalar. ``frame`` counts frames of the episode.
+    """
+    fps, m = profile.fps, roll.history
+    t_all = roll.start + np.arange(len(roll.truth))
+    t_pred = t_all[m:]
+    b = len(roll.heads)
+    spread_mean, spread_std = roll.heads.mean(axis=0), roll.heads.std(axis=0)
+    groups = feature_groups(profile.features[STATE_KEY])
+    thin = [0.5] * b
+    head_colors = [(150, 150, 150, 160)] * b
+    tabs = []
+    for g in groups:
+        views = []
+        for d, name in zip(range(g.dims.start, g.dims.stop), g.names, strict=True):
+            base = f"rollout/{g.name}/{name}"
+            _series(rec, f"{base}/truth", t_all, roll.truth[:, d], fps, names=["truth"], colors=[(20, 20, 20)],
+                    widths=[2.0])
+            _series(rec, f"{base}/prediction", t_pred, roll.prediction[:, d], fps, names=["prediction"],
+                    colors=[(30, 120, 255)], widths=[2.0])
+            _series(rec, f"{base}/heads", t_pred, roll.heads[:, :, d].T, fps,
+                    names=[f"head {i}" for i in range(b)], colors=head_colors, widths=thin)
+            _series(rec, f"{base}/spread", t_pred,
+                    np.stack([spread_mean[:, d] - spread_std[:, d], spread_mean[:, d] + spread_std[:, d]], 1), fps,
+                    names=["ensemble -1 std", "ensemble +1 std"], colors=[(255, 140, 0)] * 2, widths=[1.0] * 2)
+            p, sd = roll.prediction[:, d], roll.aleatoric_std[:, d]
+            _series(rec, f"{base}/aleatoric", t_pred, np.stack([p - sd, p + sd], 1), fps,
+                    names=["aleatoric -1 std", "aleatoric +1 std"], colors=[(200, 60, 200)] * 2, widths=[1.0] * 2)
+            views.append(rrb.TimeSeriesView(origin=base, name=name))
+        tabs.append(rrb.Grid(*views, name=g.name))
+    std = np.maximum(np.asarray(state_std, dtype=np.float64), 1e-12)
+    err = np.abs(roll.prediction - roll.truth[m:]) / std
+    group_names = [g.name for g in groups]
+    _series(rec, "error", t_pred, np.stack([err[:, g.dims].mean(1) for g in groups] + [err.mean(1)], 1), fps,
+            names=[*group_names, "all"])
+    _series(rec, "uncertainty/epistemic", t_pred, roll.epistemic, fps, names=["epistemic"])
+    alea = roll.aleatoric_std / std
+    _series(rec, "uncertainty/aleatoric", t_pred, np.stack([alea[:, g.dims].mean(1) for g in groups], 1), fps,
+            names=group_names)
+    _series(rec, "termination", t_pred, roll.termination, fps, names=["p(failure)"])
+    summary = [rrb.TimeSeriesView(origin="error", name="error (normalized |pred - truth|)"),
+               rrb.TimeSeriesView(origin="uncertainty", name="uncertainty")]
+    if roll.privileged.shape[1]:
+        names = list(profile.features[PRIVILEGED_KEY].names)
+        _series(rec, "contacts/prediction", t_pred, roll.privileged, fps, names=[f"{n} predicted" for n in names])
+        if roll.truth_privileged is not None:
+            _series(rec, "contacts/truth", t_all, roll.truth_privileged, fps, names=names)
+        summary.append(rrb.TimeSeriesView(origin="contacts", name="contacts"))
+    rec.log("info", rr.TextDocument(
+        f"**{title}**: {m} logged history frames from frame {roll.start}, then {len(t_pred)} frames predicted "
+        f"from the model's own outputs under the logged actions; {b} head(s).\n\nGrey: each head's mean; "
+        f"orange: ensemble mean -/+ 1 std of the heads; purple: prediction -/+ the predicted (aleatoric) std. "
+        f"The blue robot is the prediction, the grey one the log (base at standing height, zero yaw).",
+        media_type="text/markdown"), static=True)
+    left = [rrb.TextDocumentView(origin="info", name="info"), *summary]
+    poser = _poser(profile)
+    truth_in, pred_in = _robot_inputs(profile, roll.truth), _robot_inputs(profile, roll.prediction)
+    if poser is not None and truth_in is not None:
+        poser.log(rec, "robot/truth", t_all, fps, *truth_in)
+        poser.log(rec, "robot/predicted", t_pred, fps, *pred_in, rgba=GHOST_RGBA, offset=GHOST_OFFSET_M)
+        left.insert(0, rrb.Spatial3DView(origin="robot", name="robot"))
+    return rrb.Blueprint(rrb.Horizontal(rrb.Vertical(*left), rrb.Tabs(*tabs), column_shares=[2, 3]),
+                         rrb.TimePanel(state="expanded"), collapse_panels=True)
+
+
+# ----------------------------------------------------------------------------------------------- imagination
+@dataclass
+class Imagined:
+    """Imagined episodes, stacked over steps: arrays (T, E, ...) valid for steps < ``lengths[e]``."""
+
+    state: np.ndarray
+    """(T, E, S) predicted states after each step."""
+    targets: np.ndarray
+    """(T, E, A) joint position targets the policy chose (rad)."""
+    command: np.ndarray
+    """(T, E, 3) the command each step tracked."""
+    terms: dict[str, np.ndarray]
+    """Reward term -> (T, E) weighted values."""
+    reward: np.ndarray
+    """(T, E) total reward, penalty included."""
+    penalty: np.ndarray
+    """(T, E) uncertainty penalty (lambda * u [* dt])."""
+    epistemic: np.ndarray
+    """(T, E)."""
+    aleatoric: np.ndarray
+    """(T, E) predicted std, mean over dims, normalized units."""
+    lengths: np.ndarray
+    """(E,) steps of each episode."""
+    failed: np.ndarray
+    """(E,) bool: ended in a (predicted or task) failure rather than at the horizon."""
+
+
+@torch.no_grad()
+def imagine(env, policy, steps: int) -> Imagined:
+    """Run ``policy`` in an :class:`~rwmu_rl.imagination.env.ImaginationEnv`; each env is one episode, kept
+    until its first end (reset envs are not followed)."""
+    e = env.num_envs
+    rec: dict[str, list] = {k: [] for k in ("state", "targets", "command", "reward", "penalty", "epistemic",
+                                            "aleatoric")}
+    terms: dict[str, list] = {}
+    lengths = np.full(e, steps)
+    failed = np.zeros(e, dtype=bool)
+    alive = np.ones(e, dtype=bool)
+    obs = env.get_observations()
+    std = env.model.state_std
+    for t in range(steps):
+        command = env.command.clone()
+        action = policy(obs["policy"])
+        targets = env.joint_targets(action.clamp(-10.0, 10.0))
+        obs, reward, dones, _ = env.step(action)
+        pred = env.last_prediction
+        for key, value in (("state", pred["state"]), ("targets", targets), ("command", command),
+                           ("reward", reward), ("penalty", env.last_penalty), ("epistemic", pred["epistemic"]),
+                           ("aleatoric", (pred["aleatoric_std"] / std).mean(-1))):
+            rec[key].append(value.cpu().numpy())
+        for k, v in env.last_terms.items():
+            terms.setdefault(k, []).append(v.cpu().numpy())
+        ended = dones.cpu().numpy() & alive
+        lengths[ended] = t + 1
+        failed[ended] = env.last_terminated.cpu().numpy()[ended]
+        alive &= ~ended
+        if not alive.any():
+            break
+    stack = {k: np.stack(v) for k, v in rec.items()}
+    return Imagined(**stack, terms={k: np.stack(v) for k, v in terms.items()}, lengths=lengths, failed=failed)
+
+
+def log_imagined(rec: rr.RecordingStream, im: Imagined, profile: Profile, title: str) -> rrb.Blueprint:
+    """Each imagined episode under ``episode_i/``: states, actions, command, reward terms, penalty, uncertainty.
+
+    Returns:
+        The default layout: the robots side by side (episode i at y = 1.5 i m) over one tab per episode.
+    """
+    fps = profile.fps
+    state_groups = feature_groups(profile.features[STATE_KEY])
+    action_names = list(profile.features[ACTION_KEY].names)
+    cmd_names = list(profile.features["observation.command"].names) if "observation.command" in profile.features \
+        else ["cmd_x", "cmd_y", "cmd_yaw"]
+    poser = _poser(profile)
+    tabs, robots = [], []
+    for e, n in enumerate(im.lengths):
+        root, steps = f"episode_{e}", np.arange(n)
+
+        def series(path, values, names, _root=root, _steps=steps, _n=n):
+            _series(rec, f"{_root}/{path}", _steps, values[:_n], fps, names=names, timeline="step")
+
+        for g in state_groups:
+            series(g.path, im.state[:, e, g.dims], list(g.names))
+        series("action", im.targets[:, e], action_names)
+        series("command", im.command[:, e, :len(cmd_names)], cmd_names)
+        for k, v in im.terms.items():
+            series(f"reward/{k}", v[:, e], [k])
+        series("reward/total", im.reward[:, e], ["total (penalty included)"])
+        series("penalty", -im.penalty[:, e], ["-uncertainty penalty"])
+        series("uncertainty/epistemic", im.epistemic[:, e], ["epistemic"])
+        series("uncertainty/aleatoric", im.aleatoric[:, e], ["aleatoric (normalized std)"])
+        views = [rrb.TimeSeriesView(origin=f"{root}/{g.path}", name=g.name) for g in state_groups]
+        views += [rrb.TimeSeriesView(origin=f"{root}/{p}", name=p) for p in ("action", "command", "reward")]
+        views.append(rrb.TimeSeriesView(origin=root, contents=[f"{root}/penalty", f"{root}/uncertainty/**"],
+                                        name="penalty and uncertainty"))
+        tabs.append(rrb.Grid(*views, name=f"episode {e} ({n} steps, {'failed' if im.failed[e] else 'time-out'})"))
+        inputs = _robot_inputs(profile, im.state[:n, e])
+        if poser is not None and inputs is not None:
+            poser.log(rec, f"{root}/robot", steps, fps, *inputs, offset=(0.0, EPISODE_SPACING_M * e, 0.0),
+                      timeline="step")
+            robots.append(f"{root}/robot/**")
+    rec.log("info", rr.TextDocument(
+        f"**{title}**: {len(im.lengths)} imagined episode(s), lengths {im.lengths.tolist()} steps; each follows "
+        f"one env from its start history until it first ends.", media_type="text/markdown"), static=True)
+    top = [rrb.TextDocumentView(origin="info", name="info")]
+    if robots:
+        top.insert(0, rrb.Spatial3DView(origin="/", contents=robots, name="imagined robots"))
+    return rrb.Blueprint(rrb.Vertical(rrb.Horizontal(*top, column_shares=[3, 1][:len(top)]), rrb.Tabs(*tabs),
+                                      row_shares=[2, 3]),
+                         rrb.TimePanel(state="expanded"), collapse_panels=True)
+
+
+__all__ = ["Group", "Imagined", "RobotPoser", "Rollout", "base_quat_from_gravity", "feature_groups", "imagine",
+           "log_dataset", "log_imagined", "log_rollout", "open_recording", "rollout_episode", "sync_markdown"]
