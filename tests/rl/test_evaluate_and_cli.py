@@ -70,3 +70,15 @@ def test_behaviour_then_tiers_cli(tmp_path, capsys):
     assert index["tiers"]["medium"][0] != "policy_00002.pt" and "real_score" in index and len(index["curve"]) == 2
     assert tier_policies("expert", ship) == [str(ship / "policy_00002.pt")]
     assert "wrote" in capsys.readouterr().out
+
+
+def test_torchscript_export_matches_the_policy(policy, tmp_path, capsys):
+    import torch
+
+    out = tmp_path / "policy.ts.pt"
+    assert eval_cli.main(["export", "--policy", str(policy), "--out", str(out)]) == 0
+    extra = {"meta.json": ""}
+    module = torch.jit.load(str(out), _extra_files=extra)
+    obs = torch.randn(5, 48)
+    torch.testing.assert_close(module(obs), load_policy(policy)(obs))
+    assert json.loads(extra["meta.json"])["action_scale"] == 0.5
