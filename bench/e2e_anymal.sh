@@ -1,0 +1,30 @@
+#!/usr/bin/env bash
+# The whole rwmu pipeline on the MuJoCo quadruped: behaviour tiers -> robot-like logs -> ingest -> mix ->
+# RWM-U -> MOPO-PPO (and MBPO-PPO) in imagination -> evaluation on the "real" world.
+# Budgets are variables; the defaults are the small ones of the closing notes (2 CPU cores, ~20 min).
+# Collect a little more than the mix budgets: ingest drops stale frames and short episodes.
+# Paper scale: SIM=800k REAL=200k COLLECT_SIM=900k COLLECT_REAL=230k WM_ITERS=2500 PRESET=paper POLICY_ITERS=2500 ENVS=4096.
+set -euo pipefail
+SIM=${SIM:-40k} REAL=${REAL:-10k} COLLECT_SIM=${COLLECT_SIM:-50k} COLLECT_REAL=${COLLECT_REAL:-14k}
+WM_ITERS=${WM_ITERS:-600} PRESET=${PRESET:-cpu}
+POLICY_ITERS=${POLICY_ITERS:-30} ENVS=${ENVS:-1024} OUT=${OUT:-runs/e2e}
+export RWMU_CATALOG=${RWMU_CATALOG:-$OUT/catalog}
+mkdir -p "$OUT"
+
+# Data: sim logs from the whole PPO run (mixed tier), real logs from the expert, as on the robot.
+rwmu-data collect --tier mixed --domain sim --transitions "$COLLECT_SIM" --out "$OUT/logs/sim" --ingest e2e-sim
+rwmu-data collect --tier expert --domain real --transitions "$COLLECT_REAL" --out "$OUT/logs/real" --ingest e2e-real
+rwmu-data mix --sim "$SIM" --real "$REAL" --sim-from e2e-sim --real-from e2e-real --name e2e-mix
+
+# World model and policies in imagination.
+rwmu-train world-model --dataset e2e-mix --preset "$PRESET" --iterations "$WM_ITERS" --out "$OUT/wm" --no-progress
+rwmu-eval world-model --checkpoint "$OUT/wm/best.pt" --dataset e2e-mix --out "$OUT/wm/eval"
+rwmu-train policy --world-model "$OUT/wm/best.pt" --dataset e2e-mix --lambda 1.0 --num-envs "$ENVS" \
+  --iterations "$POLICY_ITERS" --out "$OUT/mopo"
+rwmu-train policy --world-model "$OUT/wm/best.pt" --dataset e2e-mix --lambda 0.0 --num-envs "$ENVS" \
+  --iterations "$POLICY_ITERS" --out "$OUT/mbpo"
+
+# The numbers: every policy on the real world.
+for p in "$OUT/mopo/policy.pt" "$OUT/mbpo/policy.pt" $(python -c "from rwmu_rl.behaviour.tiers import tier_policies as t; print(t('expert')[0])"); do
+  rwmu-eval policy --domain real --policy "$p" --episodes 64
+done
