@@ -49,6 +49,10 @@ class Stream:
     """A sample older than this at a frame time does not count for that frame."""
     names: tuple[str, ...] = ()
     """Item names for named fields of kinds other than joint_state (e.g. contact bodies)."""
+    quat_reference: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 1.0)
+    """Orientations are sign-flipped into the hemisphere of this quaternion (x, y, z, w), so q and -q (one
+    rotation) get one set of numbers that stays continuous near the poses the robot works in; the default
+    identity means w >= 0. A tool pointing down sits at w = 0: its profile uses (1, 0, 0, 0) instead."""
 
     @property
     def max_age_ns(self) -> int:
@@ -211,11 +215,15 @@ def parse_profile(raw: dict, where: str = "profile") -> Profile:
         if kind == "contact_state" and not names:
             raise ProfileError(f"{where}: `{ctx}.names` must list the contact bodies for a contact_state stream")
         _check_names(names, f"{where}: `{ctx}.names`")
-        unknown = set(st) - {"topic", "kind", "method", "max_age_s", "names"}
+        unknown = set(st) - {"topic", "kind", "method", "max_age_s", "names", "quat_reference"}
         if unknown:
             raise ProfileError(f"{where}: `{ctx}` has unknown fields {sorted(unknown)}")
+        ref = st.get("quat_reference", [0.0, 0.0, 0.0, 1.0])
+        if (not isinstance(ref, list) or len(ref) != 4 or not all(isinstance(x, (int, float)) for x in ref)
+                or abs(sum(x * x for x in ref) - 1.0) > 1e-6):
+            raise ProfileError(f"{where}: `{ctx}.quat_reference` must be a unit quaternion [x, y, z, w], got {ref!r}")
         streams[sname] = Stream(name=sname, topic=topic, kind=kind, method=method, max_age_s=float(max_age),
-                                names=names)
+                                names=names, quat_reference=tuple(float(x) for x in ref))
 
     features: dict[str, Feature] = {}
     raw_features = need(raw, "features", dict, "")

@@ -50,9 +50,10 @@ def projected_gravity(q_xyzw: np.ndarray) -> np.ndarray:
     return -np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=1)
 
 
-def canonical_quat(q_xyzw: np.ndarray) -> np.ndarray:
-    """Flip quaternions to w >= 0 so each rotation has one representation."""
-    return np.where(q_xyzw[:, 3:4] < 0, -q_xyzw, q_xyzw)
+def canonical_quat(q_xyzw: np.ndarray, reference=(0.0, 0.0, 0.0, 1.0)) -> np.ndarray:
+    """Flip quaternions into the hemisphere of ``reference`` (default: w >= 0) so each rotation has one
+    representation. Shape: (n, 4) -> (n, 4)."""
+    return np.where((q_xyzw @ np.asarray(reference))[:, None] < 0, -q_xyzw, q_xyzw)
 
 
 class RejectedMessage(Exception):
@@ -168,13 +169,13 @@ def field_values(stream: Stream, joints: tuple[str, ...], raw: np.ndarray, seg: 
         if name == "projected_gravity":
             return projected_gravity(raw[:, 0:4])
         if name == "orientation":
-            return canonical_quat(raw[:, 0:4])
+            return canonical_quat(raw[:, 0:4], stream.quat_reference)
         return raw[:, {"angular_velocity": slice(4, 7), "linear_acceleration": slice(7, 10)}[name]]
     if kind == "odometry":
         if name == "projected_gravity":
             return projected_gravity(raw[:, 9:13])
         if name == "orientation":
-            return canonical_quat(raw[:, 9:13])
+            return canonical_quat(raw[:, 9:13], stream.quat_reference)
         return raw[:, {"linear_velocity": slice(0, 3), "angular_velocity": slice(3, 6), "position": slice(6, 9)}[name]]
     if kind == "contact_state":
         n_names = len(stream.names)
@@ -185,7 +186,7 @@ def field_values(stream: Stream, joints: tuple[str, ...], raw: np.ndarray, seg: 
             return raw[:, [0, 1, 5]]
         return raw[:, {"linear": slice(0, 3), "angular": slice(3, 6)}[name]]
     if kind == "pose":
-        return raw[:, 0:3] if name == "position" else canonical_quat(raw[:, 3:7])
+        return raw[:, 0:3] if name == "position" else canonical_quat(raw[:, 3:7], stream.quat_reference)
     if kind == "array":
         return raw[:, seg.offset: seg.offset + seg.dim]
     raise AssertionError(kind)

@@ -251,3 +251,18 @@ def test_positional_field_with_a_prefix_asks_for_names():
     seg["prefix"] = "w"
     with pytest.raises(ProfileError, match=r"the field 'angular_velocity' is positional; give its 3 `names`"):
         parse_profile(raw, "my_robot.toml")
+
+
+def test_quat_reference_sets_the_canonical_hemisphere():
+    import numpy as np
+
+    from rwmu_data.streams import canonical_quat
+
+    arm = load_profile("franka_reach")
+    assert arm.streams["ee_pose"].quat_reference == (1.0, 0.0, 0.0, 0.0)
+    assert load_profile("anymal_d").streams["imu"].quat_reference == (0.0, 0.0, 0.0, 1.0)
+    # Tool down tilted both ways across w = 0: the tool-down reference keeps x > 0 (continuous numbers),
+    # the w >= 0 rule would flip the second one to (-0.99, 0, 0, 0.1).
+    q = np.array([[0.99, 0.0, 0.0, 0.1], [0.99, 0.0, 0.0, -0.1]])
+    np.testing.assert_array_equal(canonical_quat(q, (1.0, 0.0, 0.0, 0.0)), q)
+    np.testing.assert_array_equal(canonical_quat(q)[1], -q[1])

@@ -77,9 +77,8 @@ def sample_target_poses(cfg: TargetConfig, num_envs: int, *, generator: torch.Ge
                         device: torch.device | str | None = None) -> torch.Tensor:
     """Draw target TCP poses: uniform in the box, pointing down, then tilted about world x, y and turned about z.
 
-    q = R_z(yaw) R_y(tilt_y) R_x(tilt_x) R_x(pi), made sign-canonical (w >= 0). Pointing straight down has
-    w = 0 exactly, so small tilts flip the canonical sign: the represented rotation is continuous, its numbers
-    are not.
+    q = R_z(yaw) R_y(tilt_y) R_x(tilt_x) R_x(pi), made sign-canonical in the tool-down hemisphere (the
+    profile's ``quat_reference``), so that small tilts around the pointing-down pose keep continuous numbers.
 
     Returns:
         Position 3 (m, world) then quaternion 4 (x, y, z, w). Shape: (num_envs, 7).

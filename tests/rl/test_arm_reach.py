@@ -77,11 +77,11 @@ def test_ee_and_target_quaternions_are_unit_and_canonical():
     for _ in range(5):
         env.step(torch.randn(8, 7, generator=gen))
         quat = env.state().ee_quat_w
-        assert torch.all(quat[:, 3] >= 0)
+        assert torch.all(quat[:, 0] >= 0)  # the tool-down hemisphere: q . (1, 0, 0, 0) = x >= 0
         assert torch.allclose(quat.norm(dim=-1), torch.ones(8), atol=1e-5)
     cfg = TargetConfig()
     target = sample_target_poses(cfg, 256, generator=torch.Generator().manual_seed(0))
-    assert torch.all(target[:, 6] >= 0) and torch.allclose(target[:, 3:].norm(dim=-1), torch.ones(256), atol=1e-6)
+    assert torch.all(target[:, 3] >= 0) and torch.allclose(target[:, 3:].norm(dim=-1), torch.ones(256), atol=1e-6)
     for axis, (lo, hi) in enumerate((cfg.pos_x_range_m, cfg.pos_y_range_m, cfg.pos_z_range_m)):
         assert torch.all((target[:, axis] >= lo) & (target[:, axis] <= hi))
     # Pointing down is R_x(pi), (1, 0, 0, 0): each target lies within its tilt + yaw draw of it.
@@ -96,7 +96,10 @@ def test_quaternion_helpers_by_hand():
     # Both rows are the same 0.5 rad rotation about z; the angle ignores the sign.
     assert quat_geodesic_angle(identity, about_z).tolist() == pytest.approx([0.5, 0.5], abs=1e-6)
     assert quat_geodesic_angle(about_z, about_z).tolist() == pytest.approx([0.0, 0.0], abs=1e-6)
-    assert torch.equal(quat_canonical(about_z)[1], about_z[0])
+    assert torch.equal(quat_canonical(about_z, (0.0, 0.0, 0.0, 1.0))[1], about_z[0])  # w >= 0 hemisphere
+    # In the default tool-down hemisphere (1, 0, 0, 0) the sign follows x: (-0.1, 0, 0, 0.99) flips, w < 0 stays.
+    q = torch.tensor([[-0.1, 0.0, 0.0, math.sqrt(1 - 0.01)], [0.1, 0.0, 0.0, -math.sqrt(1 - 0.01)]])
+    assert torch.equal(quat_canonical(q)[0], -q[0]) and torch.equal(quat_canonical(q)[1], q[1])
 
 
 def test_reward_terms_by_hand():

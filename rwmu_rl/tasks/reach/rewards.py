@@ -1,7 +1,7 @@
 """Reach-Franka state, quaternion helpers and reward terms: pure batched torch functions.
 
 Every quaternion here is (x, y, z, w), the franka_reach profile's order, and observed quaternions are
-sign-canonical (w >= 0). Terms take state tensors, not an env, so MuJoCo states and world-model
+sign-canonical in the tool-down hemisphere (as the franka_reach profile). Terms take state tensors, not an env, so MuJoCo states and world-model
 predictions are scored alike.
 """
 
@@ -38,9 +38,15 @@ class ReachState:
         return cls(joint_pos=joint_pos, joint_vel=joint_vel, ee_pos_w=ee_pos_w, ee_quat_w=ee_quat_w)
 
 
-def quat_canonical(quat: torch.Tensor) -> torch.Tensor:
-    """The same rotation with w >= 0 (q and -q are one rotation). Shape: (..., 4), (x, y, z, w)."""
-    return torch.where(quat[..., 3:4] < 0, -quat, quat)
+TOOL_DOWN = (1.0, 0.0, 0.0, 0.0)
+"""The franka_reach profile's ``quat_reference``: the tool pointing down, where w = 0."""
+
+
+def quat_canonical(quat: torch.Tensor, reference: tuple[float, ...] = TOOL_DOWN) -> torch.Tensor:
+    """The same rotation in the hemisphere of ``reference`` (q and -q are one rotation), as the ingest
+    does for the franka_reach profile. Shape: (..., 4), (x, y, z, w)."""
+    ref = torch.tensor(reference, dtype=quat.dtype, device=quat.device)
+    return torch.where((quat * ref).sum(dim=-1, keepdim=True) < 0, -quat, quat)
 
 
 def quat_mul(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
