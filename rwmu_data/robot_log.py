@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Self
 
 from mcap.writer import CompressionType
 from mcap_ros2.writer import Writer
@@ -46,7 +47,7 @@ class RobotLogWriter:
 
     def __init__(self, path: str | Path, chunk_size: int = 1024 * 1024, compression: str = "zstd"):
         self.path = Path(path)
-        self._file = open(self.path, "wb")
+        self._file = open(self.path, "wb")  # noqa: SIM115 - held for the writer's life, closed in close()
         comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}[compression]
         self._writer = Writer(self._file, chunk_size=chunk_size, compression=comp)
         self._schemas: dict[str, object] = {}
@@ -115,7 +116,7 @@ class RobotLogWriter:
         self._writer.finish()
         self._file.close()
 
-    def __enter__(self) -> RobotLogWriter:
+    def __enter__(self) -> Self:
         return self
 
     def __exit__(self, *exc) -> None:
