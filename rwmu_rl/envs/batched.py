@@ -331,15 +331,7 @@ class QuadrupedEnv:
     # ---------------------------------------------------------------- internals
 
     def _ids(self, env_ids: torch.Tensor | None) -> np.ndarray:
-        if env_ids is None:
-            return np.arange(self.num_envs)
-        ids = np.asarray(env_ids.detach().cpu().numpy() if isinstance(env_ids, torch.Tensor) else env_ids)
-        if ids.dtype == bool:
-            ids = np.flatnonzero(ids)
-        ids = ids.astype(np.int64).reshape(-1)
-        if ids.size and (ids.min() < 0 or ids.max() >= self.num_envs):
-            raise EnvError(f"env_ids must lie in [0, {self.num_envs}), got {ids.min()}..{ids.max()}")
-        return ids
+        return env_indices(env_ids, self.num_envs)
 
     def _forward(self, ids: np.ndarray | None) -> None:
         """Positions, velocities and contact sensors of the current state (mj_fwdPosition, mj_fwdVelocity)."""
@@ -396,6 +388,23 @@ class QuadrupedEnv:
     def _t(self, array: np.ndarray | torch.Tensor) -> torch.Tensor:
         tensor = torch.from_numpy(np.asarray(array)) if not isinstance(array, torch.Tensor) else array
         return tensor.to(self.device, torch.float32)
+
+
+def env_indices(env_ids, num_envs: int) -> np.ndarray:
+    """Env indices as int64 numpy: None -> all, a bool mask -> its True positions; checked against ``num_envs``.
+
+    Raises:
+        EnvError: an index outside [0, num_envs).
+    """
+    if env_ids is None:
+        return np.arange(num_envs)
+    ids = np.asarray(env_ids.detach().cpu().numpy() if isinstance(env_ids, torch.Tensor) else env_ids)
+    if ids.dtype == bool:
+        ids = np.flatnonzero(ids)
+    ids = ids.astype(np.int64).reshape(-1)
+    if ids.size and (ids.min() < 0 or ids.max() >= num_envs):
+        raise EnvError(f"env_ids must lie in [0, {num_envs}), got {ids.min()}..{ids.max()}")
+    return ids
 
 
 def quat_rotate_inverse(quat: torch.Tensor, vec: torch.Tensor) -> torch.Tensor:

@@ -19,7 +19,7 @@ import numpy as np
 import torch
 from tensordict import TensorDict
 
-from rwmu_rl.envs.batched import EnvError
+from rwmu_rl.envs.batched import EnvError, env_indices
 from rwmu_rl.robots.arm import ArmModel
 from rwmu_rl.tasks.reach.config import ReachTaskConfig, TargetConfig
 from rwmu_rl.tasks.reach.rewards import ReachState, compute_rewards, quat_canonical, quat_mul
@@ -231,15 +231,7 @@ class ReachEnv:
         return TensorDict({"policy": obs}, batch_size=[self.num_envs], device=self.device)
 
     def _ids(self, env_ids: torch.Tensor | None) -> np.ndarray:
-        if env_ids is None:
-            return np.arange(self.num_envs)
-        ids = np.asarray(env_ids.detach().cpu().numpy() if isinstance(env_ids, torch.Tensor) else env_ids)
-        if ids.dtype == bool:
-            ids = np.flatnonzero(ids)
-        ids = ids.astype(np.int64).reshape(-1)
-        if ids.size and (ids.min() < 0 or ids.max() >= self.num_envs):
-            raise EnvError(f"env_ids must lie in [0, {self.num_envs}), got {ids.min()}..{ids.max()}")
-        return ids
+        return env_indices(env_ids, self.num_envs)
 
     def _t(self, array: np.ndarray | torch.Tensor) -> torch.Tensor:
         # np.array copies: bound MuJoCo arrays are read-only views that the next call overwrites.
