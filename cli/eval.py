@@ -27,12 +27,6 @@ def build_parser() -> argparse.ArgumentParser:
     pol.add_argument("--episodes", type=int, default=64)
     pol.add_argument("--seed", type=int, default=1)
     pol.add_argument("--out", type=Path, help="JSON file for the score (default: next to the policy)")
-    ex = sub.add_parser("export", help="export a policy checkpoint as TorchScript for deployment",
-                        description="TorchScript of the policy with its observation normalizer: (batch, 48) -> "
-                                    "(batch, 12) mean actions; targets = default_pose + action_scale * action, both "
-                                    "stored in the file's meta.json.")
-    ex.add_argument("--policy", required=True, type=Path)
-    ex.add_argument("--out", type=Path, help="default: POLICY with suffix .ts.pt")
     wm = sub.add_parser("world-model", help="autoregressive error and uncertainty of a world model on a dataset",
                         description="Roll the model out for --horizon steps from --history logged frames on held-out "
                                     "episodes (the checkpoint's validation episodes on its own dataset, else all), "
@@ -106,16 +100,9 @@ def format_table(report: dict) -> str:
     return "\n".join(lines)
 
 
-def cmd_export(args) -> None:
-    from rwmu_rl.behaviour.ppo import export_torchscript
-
-    out = export_torchscript(args.policy, args.out or args.policy.with_suffix(".ts.pt"))
-    print(f"exported {out}")
-
-
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    return run_main(lambda: {"policy": cmd_policy, "export": cmd_export, "world-model": cmd_world_model}[args.command](args))
+    return run_main(lambda: {"policy": cmd_policy, "world-model": cmd_world_model}[args.command](args))
 
 
 if __name__ == "__main__":

@@ -179,17 +179,3 @@ def train_behaviour(config: BehaviourConfig, out: Path, resume: bool = False) ->
         log.info("iteration %d: mean return %.3f, length %.0f", done_it, rec["mean_return"], rec["mean_length"])
     return curve
 
-
-def export_torchscript(policy_path: str | Path, out: str | Path) -> Path:
-    """Export a policy checkpoint as TorchScript (observation normalizer included) for deployment.
-
-    The exported module maps (batch, obs_dim) float32 observations to (batch, 12) mean actions; a robot
-    applies ``default_pose + action_scale * action`` (both in the ``meta.json`` extra file).
-    """
-    policy = load_policy(policy_path)
-    module = torch.jit.script(policy.actor.as_jit().to("cpu"))
-    out = Path(out)
-    tmp = out.with_suffix(out.suffix + ".tmp")
-    torch.jit.save(module, str(tmp), _extra_files={"meta.json": json.dumps(policy.meta)})
-    os.replace(tmp, out)
-    return out

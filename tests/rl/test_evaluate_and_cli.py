@@ -72,13 +72,24 @@ def test_behaviour_then_tiers_cli(tmp_path, capsys):
     assert "wrote" in capsys.readouterr().out
 
 
-def test_torchscript_export_matches_the_policy(policy, tmp_path, capsys):
+@pytest.mark.parametrize("fmt", ["onnx", "torchscript"])
+def test_export_matches_the_policy(policy, tmp_path, capsys, fmt):
+    import numpy as np
     import torch
 
-    out = tmp_path / "policy.ts.pt"
-    assert eval_cli.main(["export", "--policy", str(policy), "--out", str(out)]) == 0
-    extra = {"meta.json": ""}
-    module = torch.jit.load(str(out), _extra_files=extra)
+    from cli import export as export_cli
+
+    out = tmp_path / ("policy.onnx" if fmt == "onnx" else "policy.ts.pt")
+    assert export_cli.main(["--policy", str(policy), "--format", fmt, "--out", str(out)]) == 0
     obs = torch.randn(5, 48)
-    torch.testing.assert_close(module(obs), load_policy(policy)(obs))
-    assert json.loads(extra["meta.json"])["action_scale"] == 0.5
+    expected = load_policy(policy)(obs).numpy()
+    if fmt == "onnx":
+        import onnxruntime
+
+        got = onnxruntime.InferenceSession(str(out)).run(None, {"obs": obs.numpy()})[0]
+    else:
+        got = torch.jit.load(str(out))(obs).detach().numpy()
+    np.testing.assert_allclose(got, expected, rtol=1e-5, atol=1e-6)
+    layout = json.loads((tmp_path / (out.name + ".json")).read_text())
+    assert layout["obs_dim"] == 48 and layout["observation"]["last_action"] == [36, 48]
+    assert layout["action_scale"] == 0.5 and "exported" in capsys.readouterr().out
