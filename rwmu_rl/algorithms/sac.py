@@ -12,6 +12,7 @@ Our envs take unbounded joint offsets, SAC needs a bounded action: the actor out
 from __future__ import annotations
 
 import json
+import math
 import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -100,7 +101,7 @@ def squashed_log_prob(u: torch.Tensor, mean: torch.Tensor, log_std: torch.Tensor
     log(1 - tanh(u)^2) = 2 * (log 2 - u - softplus(-2u)). Shape: (batch, action_dim) -> (batch,).
     """
     log_normal = torch.distributions.Normal(mean, log_std.exp()).log_prob(u)
-    log_det = 2.0 * (torch.log(torch.tensor(2.0)) - u - F.softplus(-2.0 * u)) + torch.log(torch.tensor(action_scale))
+    log_det = 2.0 * (math.log(2.0) - u - F.softplus(-2.0 * u)) + math.log(action_scale)
     return (log_normal - log_det).sum(dim=-1)
 
 
@@ -154,11 +155,9 @@ class ReplayBuffer:
     def add(self, obs, action, reward, next_obs, terminated) -> None:
         """Append a batch (n, ...) at the write pointer, wrapping over the oldest rows."""
         n = obs.shape[0]
-        if n > self.capacity:  # only the newest `capacity` rows would survive
-            obs, action, reward, next_obs, terminated = (x[-self.capacity:] for x in
-                                                         (obs, action, reward, next_obs, terminated))
-            n = self.capacity
-        idx = (self.ptr + torch.arange(n, device=self.obs.device)) % self.capacity
+        skip = max(n - self.capacity, 0)  # a batch over the capacity: only its newest rows would survive
+        obs, action, reward, next_obs, terminated = (x[skip:] for x in (obs, action, reward, next_obs, terminated))
+        idx = (self.ptr + skip + torch.arange(n - skip, device=self.obs.device)) % self.capacity
         self.obs[idx], self.action[idx], self.reward[idx] = obs, action, reward
         self.next_obs[idx], self.terminated[idx] = next_obs, terminated.float()
         self.ptr, self.size = (self.ptr + n) % self.capacity, min(self.size + n, self.capacity)
@@ -231,11 +230,15 @@ class SAC:
 
     @torch.no_grad()
     def critic_target(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
-        """y = r + gamma * (1 - terminated) * (min_j Q'_j(s', a') - alpha * log pi(a'|s')), a' ~ pi(s'). Shape: (batch,)."""
+        """y = r + gamma * (1 - terminated) * (min_j Q'_j(s', a') - alpha * log pi(a'|s')), a' ~ pi(s').
+
+        Shape: (batch,).
+        """
         next_action, next_log_prob = self.actor.sample(batch["next_obs"])
         min_q_next = torch.min(self.q1_target(batch["next_obs"], next_action),
                                self.q2_target(batch["next_obs"], next_action))
-        return batch["reward"] + self.cfg.gamma * (1.0 - batch["terminated"]) * (min_q_next - self.alpha * next_log_prob)
+        soft_value_next = min_q_next - self.alpha * next_log_prob
+        return batch["reward"] + self.cfg.gamma * (1.0 - batch["terminated"]) * soft_value_next
 
     def update(self) -> dict[str, float]:
         """One gradient step of critics, actor and temperature on a replay batch, then the Polyak update."""
@@ -254,7 +257,8 @@ class SAC:
         actor_loss.backward()
         self.actor_optimizer.step()
 
-        alpha_loss = -(self.log_alpha * (log_prob.detach() + self.target_entropy)).mean()  # J_a = E[-log a (log pi + H)]
+        # J_alpha = E[-log(alpha) * (log pi(a|s) + H_target)]
+        alpha_loss = -(self.log_alpha * (log_prob.detach() + self.target_entropy)).mean()
         if self.cfg.autotune_alpha:
             self.alpha_optimizer.zero_grad()
             alpha_loss.backward()
@@ -288,16 +292,19 @@ def step_targets(obs: torch.Tensor, next_obs: torch.Tensor, dones: torch.Tensor,
     return torch.where(dones.bool()[:, None], final, next_obs), terminated, truncated
 
 
-def train_sac(env, config: SACConfig, steps: int, out: str | Path | None = None) -> tuple[SAC, list[dict]]:
+def train_sac(env, config: SACConfig, steps: int, out: str | Path | None = None, sac: SAC | None = None
+              ) -> list[dict]:
     """Train SAC on a batched rsl_rl ``VecEnv`` for ``steps`` batched env steps.
 
+    ``sac``: an agent to go on training (its replay and optimisers kept); None: a fresh one from ``config``.
+
     Returns:
-        The trained agent and its curve: every ``log_interval`` steps, the env steps so far, the mean return
+        The curve: every ``log_interval`` steps, the env steps so far, the mean return
         and length of episodes finished since the last record, and the latest update's losses.
         With ``out``, writes ``policy.pt`` (:func:`save_sac_policy`) and ``curve.jsonl`` there.
     """
     obs = env.get_observations()["policy"]
-    sac = SAC(obs.shape[1], env.num_actions, config, getattr(env, "device", obs.device))
+    sac = sac or SAC(obs.shape[1], env.num_actions, config, getattr(env, "device", obs.device))
     episode = _EpisodeStats(env.num_envs, sac.device)
     curve, stats = [], {}
     for step in range(1, steps + 1):
@@ -306,18 +313,18 @@ def train_sac(env, config: SACConfig, steps: int, out: str | Path | None = None)
         next_obs = next_obs["policy"]
         stored_next, terminated, truncated = step_targets(obs, next_obs, dones, extras)
         sac.process_step(obs, action, reward, stored_next, terminated, truncated)
-        for _ in range(config.updates_per_step if sac.ready else 0):
+        for _ in range(sac.cfg.updates_per_step if sac.ready else 0):
             stats = sac.update()
         episode.add(reward, dones)
         obs = next_obs.to(sac.device)
-        if step % config.log_interval == 0 or step == steps:
+        if step % sac.cfg.log_interval == 0 or step == steps:
             curve.append({"step": step, "env_steps": sac.num_transitions, **episode.pop(), **stats})
     if out is not None:
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
         save_sac_policy(out / "policy.pt", sac, {"curve_tail": curve[-1:]})
         (out / "curve.jsonl").write_text("".join(json.dumps(r) + "\n" for r in curve))
-    return sac, curve
+    return curve
 
 
 class _EpisodeStats:
