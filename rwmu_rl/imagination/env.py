@@ -349,6 +349,7 @@ class ImaginationEnv:
         self.last_prediction, self.last_reward, self.last_penalty = pred, reward, penalty
         self.last_terminated, self.last_truncated, self.last_terms = terminated, truncated, terms
         if dones.any():
+            extras["final_observations"] = self._observe()  # before resets: what off-policy learners bootstrap
             self._reset(dones)
         self.command, self.command_steps_left, _ = update_commands(
             task.commands, self.command, self.command_steps_left, force=dones, generator=self._gen)
