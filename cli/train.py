@@ -71,6 +71,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="encode this many start histories once and reset from them (no GRU work per reset); "
                           "0: encode each reset's fresh history (default: %(default)s)")
     pol.add_argument("--horizon", type=int, help="imagined episode length in steps (default: the task's, 1000)")
+    pol.add_argument("--algorithm", choices=["ppo", "sac"], default="ppo",
+                     help="ppo: MOPO-PPO / MBPO-PPO (default); sac: MOPO / MBPO with SAC for the same number of "
+                          "transitions (iterations x steps-per-env batched steps); use fewer envs (e.g. 256)")
     pol.add_argument("--head-mode", choices=["random_per_env", "ensemble_mean"], default="random_per_env",
                      help="one random head per env until reset, or the ensemble mean (default: %(default)s)")
     pol.add_argument("--save-interval", type=int, default=50, help="policy checkpoint every N iterations "
@@ -217,6 +220,8 @@ def cmd_policy(args) -> int:
           f"lambda {config.penalty_lambda:g} (penalty x{config.penalty_scale:g} per unit of uncertainty), "
           f"{config.num_envs} envs x {ppo.num_steps_per_env} steps, {args.iterations} iterations on {args.device}")
     print(f"  policies -> {out} (policy.pt, policy_XXXXX.pt, curve.jsonl, config.json, tb/)")
+    if args.algorithm == "sac":
+        return _train_sac(args, env, config, ppo.num_steps_per_env, out)
     curve = train_in_imagination(config, ppo, args.iterations, out, save_interval=min(args.save_interval,
                                  max(args.iterations, 1)), resume=args.resume, env=env)
     if curve:
@@ -226,6 +231,24 @@ def cmd_policy(args) -> int:
               f"step reward {c['step_reward']:.4g}, penalty {c['penalty']:.4g}, epistemic {c['epistemic']:.4g}")
     else:
         print("done: nothing to train (--iterations already reached)")
+    print(f"  policy {out / 'policy.pt'}  (score it: rwmu-eval policy --policy {out / 'policy.pt'} --domain sim)")
+    return 0
+
+
+def _train_sac(args, env, config, steps_per_env: int, out: Path) -> int:
+    """MOPO (lambda > 0) or MBPO (lambda 0) with SAC in the same imagination env."""
+    import json
+    from dataclasses import asdict
+
+    from rwmu_rl.algorithms.sac import SACConfig, train_sac
+
+    steps = args.iterations * steps_per_env
+    sac = SACConfig(action_scale=2.0, learning_starts=min(10_000, steps * env.num_envs // 4), seed=args.seed)
+    curve = train_sac(env, sac, steps, out=out)
+    meta = {"algorithm": "MOPO-SAC" if config.penalty_lambda > 0 else "MBPO-SAC", "imagination": asdict(config)}
+    (out / "run.json").write_text(json.dumps(meta, indent=2, default=str))
+    last = curve[-1] if curve else {}
+    print(f"done: {steps} batched steps x {env.num_envs} envs with SAC; last mean return {last.get('mean_return')}")
     print(f"  policy {out / 'policy.pt'}  (score it: rwmu-eval policy --policy {out / 'policy.pt'} --domain sim)")
     return 0
 

@@ -103,6 +103,10 @@ def load_policy(path: str | Path, device: str = "cpu") -> Policy:
         raise PolicyError(f"{path}: no such policy checkpoint")
     blob = torch.load(path, map_location=device, weights_only=True)
     meta = json.loads(blob["meta"])
+    if meta.get("algorithm") == "sac":  # an off-policy actor (MOPO/MBPO-SAC): same call, other network
+        from rwmu_rl.algorithms.sac import load_sac_policy
+
+        return load_sac_policy(path, device)
     actor = _actor(meta["obs_dim"], meta["num_actions"], PPOConfig(**_tuples(meta["ppo"])))
     actor.load_state_dict(blob["actor"])
     actor.eval()

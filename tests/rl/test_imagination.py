@@ -325,3 +325,17 @@ def test_train_policy_cli_on_a_tiny_budget(world, tmp_path, capsys):
     assert "no checkpoint at" in err and "Traceback" not in err
     assert train_cli.main([*args, "--history", "1"]) == 2
     assert "`history` must be" in capsys.readouterr().err
+
+
+def test_sac_in_imagination_from_the_cli_scores_on_mujoco(world, tmp_path, capsys):
+    from rwmu_rl.behaviour.evaluate import evaluate_policy
+
+    out = tmp_path / "sac-run"
+    args = ["policy", "--algorithm", "sac", "--world-model", str(world["ckpt"]), "--dataset", "tiny",
+            "--num-envs", "4", "--iterations", "2", "--steps-per-env", "8", "--history", str(M), "--horizon", "5",
+            "--catalog", str(world["catalog"].root), "--out", str(out)]
+    assert train_cli.main(args) == 0
+    assert "with SAC" in capsys.readouterr().out
+    policy = load_policy(out / "policy.pt")
+    assert policy.meta["algorithm"] == "sac" and policy(torch.zeros(3, 48)).shape == (3, 12)
+    assert evaluate_policy(out / "policy.pt", "sim", episodes=2, steps=5).episodes == 2
