@@ -215,7 +215,8 @@ def cmd_policy(args) -> int:
     ppo = imagination_ppo(num_steps_per_env=args.steps_per_env)
     out = args.out or Path("runs") / "policy" / f"{ref.name}-v{ref.version}-lambda{args.penalty_lambda:g}"
     env = ImaginationEnv(config)
-    print(f"{'resuming' if args.resume else 'training'} {algorithm_name(env)} in imagination: world model "
+    name = algorithm_name(env) if args.algorithm == "ppo" else algorithm_name(env).replace("PPO", "SAC")
+    print(f"{'resuming' if args.resume else 'training'} {name} in imagination: world model "
           f"{args.world_model} (B = {env.ensemble_size}), histories of {config.history} frames from {ref}, "
           f"lambda {config.penalty_lambda:g} (penalty x{config.penalty_scale:g} per unit of uncertainty), "
           f"{config.num_envs} envs x {ppo.num_steps_per_env} steps, {args.iterations} iterations on {args.device}")
@@ -245,7 +246,9 @@ def _train_sac(args, env, config, steps_per_env: int, out: Path) -> int:
     steps = args.iterations * steps_per_env
     sac = SACConfig(action_scale=2.0, learning_starts=min(10_000, steps * env.num_envs // 4), seed=args.seed)
     curve = train_sac(env, sac, steps, out=out)
-    meta = {"algorithm": "MOPO-SAC" if config.penalty_lambda > 0 else "MBPO-SAC", "imagination": asdict(config)}
+    from rwmu_rl.imagination import algorithm_name
+
+    meta = {"algorithm": algorithm_name(env).replace("PPO", "SAC"), "imagination": asdict(config)}
     (out / "run.json").write_text(json.dumps(meta, indent=2, default=str))
     last = curve[-1] if curve else {}
     print(f"done: {steps} batched steps x {env.num_envs} envs with SAC; last mean return {last.get('mean_return')}")
