@@ -24,7 +24,12 @@ rwmu-train policy --world-model "$OUT/wm/best.pt" --dataset e2e-mix --lambda 1.0
 rwmu-train policy --world-model "$OUT/wm/best.pt" --dataset e2e-mix --lambda 0.0 --num-envs "$ENVS" \
   --iterations "$POLICY_ITERS" --out "$OUT/mbpo"
 
+for L in 1.0 0.0; do  # MOPO-SAC and MBPO-SAC in the same imagination env, the same number of transitions
+  rwmu-train policy --algorithm sac --world-model "$OUT/wm/best.pt" --dataset e2e-mix --lambda "$L" --num-envs 256 \
+    --iterations "$POLICY_ITERS" --out "$OUT/sac-lambda$L"
+done
+
 # The numbers: every policy on the real world.
-for p in "$OUT/mopo/policy.pt" "$OUT/mbpo/policy.pt" $(python -c "from rwmu_rl.behaviour.tiers import tier_policies as t; print(t('expert')[0])"); do
+for p in "$OUT/mopo/policy.pt" "$OUT/mbpo/policy.pt" "$OUT/sac-lambda1.0/policy.pt" "$OUT/sac-lambda0.0/policy.pt" $(python -c "from rwmu_rl.behaviour.tiers import tier_policies as t; print(t('expert')[0])"); do
   rwmu-eval policy --domain real --policy "$p" --episodes 64
 done
