@@ -105,6 +105,18 @@ def build_parser() -> argparse.ArgumentParser:
     tiers.add_argument("--out", type=Path, default=Path("rwmu_rl/behaviour/checkpoints"))
     tiers.add_argument("--episodes", type=int, default=32)
     tiers.add_argument("--steps", type=int, default=500, help="steps per scoring episode (default: %(default)s)")
+    cql = sub.add_parser("cql", help="train the CQL baseline (model-free offline RL) on a dataset version",
+                         description="CQL(H) on SAC (Kumar et al. 2020) on the dataset's transitions, scored by the "
+                                     "velocity task's rewards; gradient steps only, no environment. Writes "
+                                     "policy.pt (score it with `rwmu-eval policy`) and curve.jsonl to --out.")
+    cql.add_argument("--dataset", required=True, metavar="NAME@vN", help="dataset version in the catalog")
+    cql.add_argument("--steps", type=int, default=20000, help="gradient steps (default: %(default)s)")
+    cql.add_argument("--cql-alpha", type=float, default=5.0, help="conservative weight (default: %(default)s)")
+    cql.add_argument("--batch-size", type=int, default=256, help="transitions per step (default: %(default)s)")
+    cql.add_argument("--seed", type=int, default=0, help="seed (default: %(default)s)")
+    cql.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (default: %(default)s)")
+    cql.add_argument("--out", type=Path, help="run folder (default: runs/cql/NAME-vN)")
+    add_catalog_arg(cql)
     return p
 
 
@@ -256,16 +268,47 @@ def _train_sac(args, env, config, steps_per_env: int, out: Path) -> int:
     return 0
 
 
+def cmd_cql(args) -> int:
+    import torch
+
+    from rwmu_data.catalog import Catalog
+    from rwmu_data.dataset import read_frames
+    from rwmu_rl.algorithms.cql import CQLConfig, train_cql
+    from rwmu_rl.algorithms.sac import SACConfig, SACError
+    from rwmu_rl.offline import dataset_transitions
+    from rwmu_rl.tasks.velocity.config import VelocityTaskConfig
+
+    if torch.device(args.device).type == "cuda" and not torch.cuda.is_available():
+        raise SACError(f"--device {args.device}: CUDA is not available here; use --device cpu")
+    catalog = Catalog(args.catalog)
+    ref = catalog.resolve(args.dataset)
+    profile = catalog.profile(ref)
+    task = VelocityTaskConfig.anymal_d() if profile.name == "anymal_d" else VelocityTaskConfig.unitree_g1()
+    transitions = dataset_transitions(read_frames(catalog.path(ref)), profile, task)
+    config = CQLConfig(sac=SACConfig(action_scale=2.0, batch_size=args.batch_size, seed=args.seed),
+                       cql_alpha=args.cql_alpha)
+    out = args.out or Path("runs") / "cql" / f"{ref.name}-v{ref.version}"
+    n = transitions["obs"].shape[0]
+    print(f"training CQL (alpha_cql {args.cql_alpha:g}) on {ref}: {fmt_count(n)} transitions, "
+          f"{int(transitions['terminated'].sum())} terminal; {args.steps} gradient steps on {args.device}")
+    curve = train_cql(transitions, config, args.steps, out=out, device=args.device, meta={"dataset": str(ref)})
+    last = curve[-1] if curve else {}
+    print(f"done: critic loss {last.get('loss/critic', float('nan')):.4g}, CQL gap {last.get('cql/gap', float('nan')):.4g}, "
+          f"Q {last.get('q/mean', float('nan')):.4g}")
+    print(f"  policy {out / 'policy.pt'}  (score it: rwmu-eval policy --policy {out / 'policy.pt'} --domain sim)")
+    return 0
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.command is None:  # bare `rwmu-train`: say what exists
         parser.print_usage(sys.stderr)
-        print("rwmu-train: choose a command: world-model (RWM / RWM-U), policy (MOPO-PPO in imagination), "
-              "behaviour (online PPO in MuJoCo) or tiers (pick behaviour tiers).", file=sys.stderr)
+        print("rwmu-train: choose a command: world-model (RWM / RWM-U), policy (MOPO-PPO / SAC in imagination), "
+              "cql (model-free offline baseline), behaviour (online PPO in MuJoCo) or tiers (pick behaviour tiers).",
+              file=sys.stderr)
         return 2
     return run_main(lambda: {"world-model": cmd_world_model, "policy": cmd_policy, "behaviour": cmd_behaviour,
-                                   "tiers": cmd_tiers}[args.command](args))
+                                   "tiers": cmd_tiers, "cql": cmd_cql}[args.command](args))
 
 
 if __name__ == "__main__":
