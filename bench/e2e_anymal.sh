@@ -29,7 +29,10 @@ for L in 1.0 0.0; do  # MOPO-SAC and MBPO-SAC in the same imagination env, the s
     --iterations "$POLICY_ITERS" --out "$OUT/sac-lambda$L"
 done
 
+rwmu-train cql --dataset e2e-mix --steps "${CQL_STEPS:-3000}" --out "$OUT/cql"  # the model-free offline baseline
+
 # The numbers: every policy on the real world.
-for p in "$OUT/mopo/policy.pt" "$OUT/mbpo/policy.pt" "$OUT/sac-lambda1.0/policy.pt" "$OUT/sac-lambda0.0/policy.pt" $(python -c "from rwmu_rl.behaviour.tiers import tier_policies as t; print(t('expert')[0])"); do
+for p in "$OUT/mopo/policy.pt" "$OUT/mbpo/policy.pt" "$OUT/sac-lambda1.0/policy.pt" "$OUT/sac-lambda0.0/policy.pt" \
+    "$OUT/cql/policy.pt" $(python -c "from rwmu_rl.behaviour.tiers import tier_policies as t; print(t('expert')[0])"); do
   rwmu-eval policy --domain real --policy "$p" --episodes 64
 done
