@@ -21,7 +21,6 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import torch
-import torch.nn.functional as F
 
 from rwmu_rl.algorithms.sac import SAC, SACConfig, SACError, save_sac_policy
 
@@ -80,39 +79,12 @@ class CQL(SAC):
                                          log_pi.view(b, n), q(obs, batch["action"])))
         return out[0], out[1]
 
-    def update(self) -> dict[str, float]:
-        """One step of critics (TD + conservative term), actor and temperature, then the Polyak update."""
-        b = self.storage.sample(self.cfg.batch_size, self.generator)
-        y = self.critic_target(b)
-        q1, q2 = self.q1(b["obs"], b["action"]), self.q2(b["obs"], b["action"])
-        td_loss = F.mse_loss(q1, y) + F.mse_loss(q2, y)
+    def critic_loss(self, b: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, dict]:
+        """SAC's TD loss plus alpha_cql * (gap of Q1 + gap of Q2); actor, temperature and targets as SAC."""
+        td_loss, q1, y, _ = super().critic_loss(b)
         gap1, gap2 = self.conservative_terms(b)
-        critic_loss = td_loss + self.cql_cfg.cql_alpha * (gap1 + gap2)
-        self.q_optimizer.zero_grad()
-        critic_loss.backward()
-        self.q_optimizer.step()
-
-        action, log_prob = self.actor.sample(b["obs"])
-        min_q = torch.min(self.q1(b["obs"], action), self.q2(b["obs"], action))
-        actor_loss = (self.alpha * log_prob - min_q).mean()
-        self.actor_optimizer.zero_grad()
-        actor_loss.backward()
-        self.actor_optimizer.step()
-
-        alpha_loss = -(self.log_alpha * (log_prob.detach() + self.target_entropy)).mean()
-        if self.cfg.autotune_alpha:
-            self.alpha_optimizer.zero_grad()
-            alpha_loss.backward()
-            self.alpha_optimizer.step()
-
-        with torch.no_grad():
-            for net, target in ((self.q1, self.q1_target), (self.q2, self.q2_target)):
-                for p, p_target in zip(net.parameters(), target.parameters(), strict=True):
-                    p_target.lerp_(p, self.cfg.tau)
-        return {"loss/critic": critic_loss.item(), "loss/td": td_loss.item(),
-                "cql/gap": 0.5 * (gap1.item() + gap2.item()), "loss/actor": actor_loss.item(),
-                "loss/alpha": alpha_loss.item(), "q/mean": q1.mean().item(), "q/target_mean": y.mean().item(),
-                "alpha": self.alpha, "policy/entropy": -log_prob.mean().item()}
+        loss = td_loss + self.cql_cfg.cql_alpha * (gap1 + gap2)
+        return loss, q1, y, {"loss/td": td_loss.item(), "cql/gap": 0.5 * (gap1.item() + gap2.item())}
 
 
 def make_cql(transitions: dict[str, torch.Tensor], config: CQLConfig, device: str = "cpu") -> CQL:

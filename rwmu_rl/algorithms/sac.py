@@ -240,12 +240,16 @@ class SAC:
         soft_value_next = min_q_next - self.alpha * next_log_prob
         return batch["reward"] + self.cfg.gamma * (1.0 - batch["terminated"]) * soft_value_next
 
+    def critic_loss(self, b: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, dict]:
+        """(critic loss, Q1 on the batch, targets y, extra logs); subclasses (CQL) add terms here."""
+        y = self.critic_target(b)
+        q1, q2 = self.q1(b["obs"], b["action"]), self.q2(b["obs"], b["action"])
+        return F.mse_loss(q1, y) + F.mse_loss(q2, y), q1, y, {}  # J_Q = E[(Q_1 - y)^2] + E[(Q_2 - y)^2]
+
     def update(self) -> dict[str, float]:
         """One gradient step of critics, actor and temperature on a replay batch, then the Polyak update."""
         b = self.storage.sample(self.cfg.batch_size, self.generator)
-        y = self.critic_target(b)
-        q1, q2 = self.q1(b["obs"], b["action"]), self.q2(b["obs"], b["action"])
-        critic_loss = F.mse_loss(q1, y) + F.mse_loss(q2, y)  # J_Q = E[(Q_1 - y)^2] + E[(Q_2 - y)^2]
+        critic_loss, q1, y, extra = self.critic_loss(b)
         self.q_optimizer.zero_grad()
         critic_loss.backward()
         self.q_optimizer.step()
@@ -270,7 +274,7 @@ class SAC:
                     p_target.lerp_(p, self.cfg.tau)
         return {"loss/critic": critic_loss.item(), "loss/actor": actor_loss.item(), "loss/alpha": alpha_loss.item(),
                 "q/mean": q1.mean().item(), "q/target_mean": y.mean().item(), "alpha": self.alpha,
-                "policy/entropy": -log_prob.mean().item()}
+                "policy/entropy": -log_prob.mean().item(), **extra}
 
 
 def step_targets(obs: torch.Tensor, next_obs: torch.Tensor, dones: torch.Tensor, extras: dict
