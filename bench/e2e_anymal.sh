@@ -19,20 +19,16 @@ rwmu-data mix --sim "$SIM" --real "$REAL" --sim-from e2e-sim --real-from e2e-rea
 # World model and policies in imagination.
 rwmu-train world-model --dataset e2e-mix --preset "$PRESET" --iterations "$WM_ITERS" --out "$OUT/wm" --no-progress
 rwmu-eval world-model --checkpoint "$OUT/wm/best.pt" --dataset e2e-mix --out "$OUT/wm/eval"
-rwmu-train policy --world-model "$OUT/wm/best.pt" --dataset e2e-mix --lambda 1.0 --num-envs "$ENVS" \
-  --iterations "$POLICY_ITERS" --out "$OUT/mopo"
-rwmu-train policy --world-model "$OUT/wm/best.pt" --dataset e2e-mix --lambda 0.0 --num-envs "$ENVS" \
-  --iterations "$POLICY_ITERS" --out "$OUT/mbpo"
-
-for L in 1.0 0.0; do  # MOPO-SAC and MBPO-SAC in the same imagination env, the same number of transitions
-  rwmu-train policy --algorithm sac --world-model "$OUT/wm/best.pt" --dataset e2e-mix --lambda "$L" --num-envs 256 \
-    --iterations "$POLICY_ITERS" --out "$OUT/sac-lambda$L"
+for A in mopo-ppo mbpo-ppo; do  # the paper's method and its no-penalty ablation, same data and budget
+  rwmu-train policy --algo "$A" --world-model "$OUT/wm/best.pt" --dataset e2e-mix --num-envs "$ENVS" \
+    --iterations "$POLICY_ITERS" --out "$OUT/$A"
 done
-
-rwmu-train cql --dataset e2e-mix --steps "${CQL_STEPS:-3000}" --out "$OUT/cql"  # the model-free offline baseline
-
-# The numbers: every policy on the real world.
-for p in "$OUT/mopo/policy.pt" "$OUT/mbpo/policy.pt" "$OUT/sac-lambda1.0/policy.pt" "$OUT/sac-lambda0.0/policy.pt" \
+for A in mopo mbpo; do  # SAC on 5-step branches from dataset histories, 5% real transitions per batch
+  rwmu-train policy --algo "$A" --world-model "$OUT/wm/best.pt" --dataset e2e-mix --num-envs 256 \
+    --iterations "$POLICY_ITERS" --out "$OUT/$A"
+done
+rwmu-train policy --algo cql --dataset e2e-mix --steps "${CQL_STEPS:-3000}" --out "$OUT/cql"  # model-free offline
+for p in "$OUT/mopo-ppo/policy.pt" "$OUT/mbpo-ppo/policy.pt" "$OUT/mopo/policy.pt" "$OUT/mbpo/policy.pt" \
     "$OUT/cql/policy.pt" $(python -c "from rwmu_rl.behaviour.tiers import tier_policies as t; print(t('expert')[0])"); do
   rwmu-eval policy --domain real --policy "$p" --episodes 64
 done

@@ -7,12 +7,18 @@ import sys
 from pathlib import Path
 
 from cli.common import add_catalog_arg, fmt_count, run_main
+from rwmu_rl.policy_presets import ALGORITHMS
 
 EPILOG = """examples:
   rwmu-train world-model --dataset anymal-real@v1                 RWM-U (B = 5), CPU preset
   rwmu-train world-model --dataset anymal-real@v1 --ensemble 1    RWM (no uncertainty)
   rwmu-train world-model --dataset anymal-mix@v2 --preset paper --device cuda
   rwmu-train world-model --dataset anymal-real@v1 --out runs/wm --resume
+  rwmu-train policy --world-model runs/wm/best.pt --dataset anymal-real@v1     MOPO-PPO, lambda 1, cpu preset
+  rwmu-train policy --algo mbpo-ppo --world-model runs/wm/best.pt --dataset anymal-real@v1
+  rwmu-train policy --algo mopo --world-model runs/wm/best.pt --dataset anymal-real@v1   SAC, 5-step branches
+  rwmu-train policy --algo cql --dataset anymal-real@v1                           model-free offline baseline
+  rwmu-train sweep --lambda 0,0.2,0.5,1,2,5 --world-model runs/wm/best.pt --dataset anymal-real@v1
   rwmu-train behaviour --out runs/behaviour/anymal_sim_dr        the data-collecting policy (online PPO)
   rwmu-train tiers --run runs/behaviour/anymal_sim_dr              pick and ship the random/medium/expert/mixed tiers
   torchrun --standalone --nproc_per_node 4 -m cli.train world-model --dataset anymal-mix@v2 --device cuda
@@ -51,38 +57,86 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_catalog_arg(w)
 
-    pol = sub.add_parser("policy", help="train a policy with MOPO-PPO in imagination on a world model",
-                         description="PPO (rsl_rl) in a batched imagination environment on a world model: envs start "
-                                     "from M-frame dataset histories, the reward is the task's minus lambda * "
-                                     "epistemic uncertainty (times dt, as the rewards). --lambda 0 is MBPO-PPO with "
-                                     "RWM-U; an RWM (B = 1) checkpoint gives MBPO-PPO. Writes policy_XXXXX.pt, "
-                                     "policy.pt (score it with `rwmu-eval policy`), curve.jsonl, config.json and tb/.")
-    pol.add_argument("--world-model", required=True, type=Path, metavar="CKPT",
-                     help="world-model checkpoint (best.pt of `rwmu-train world-model`)")
-    pol.add_argument("--dataset", required=True, metavar="NAME@vN", help="dataset version the start histories come from")
-    pol.add_argument("--lambda", dest="penalty_lambda", type=float, default=1.0,
-                     help="uncertainty penalty weight lambda; 0: MBPO-PPO (default: %(default)s)")
-    pol.add_argument("--num-envs", type=int, default=4096, help="imagined envs (default: %(default)s)")
-    pol.add_argument("--iterations", type=int, default=2500, help="PPO iterations (default: %(default)s)")
-    pol.add_argument("--steps-per-env", type=int, default=100,
-                     help="imagined steps per env per iteration (default: %(default)s)")
+    pol = sub.add_parser("policy", help="train a policy offline: MOPO-PPO (the paper's), MBPO-PPO, MOPO, MBPO or CQL",
+                         description="Train a velocity-tracking policy without touching the robot. --algo:\n" +
+                                     "\n".join(f"  {k:9s} {v}" for k, v in ALGORITHMS.items()) +
+                                     "\nThe PPO learners run rsl_rl in a batched imagination env on the world model: "
+                                     "envs start from M-frame dataset histories, the reward is the task's minus lambda "
+                                     "* epistemic uncertainty (times dt, as the rewards). The SAC learners branch "
+                                     "--rollout-length steps from dataset histories. Writes policy.pt (score it with "
+                                     "`rwmu-eval policy`), curve.jsonl, config.json and tb/ to --out.",
+                         formatter_class=argparse.RawDescriptionHelpFormatter)
+    pol.add_argument("--algo", choices=list(ALGORITHMS), default="mopo-ppo", help="learner (default: %(default)s)")
+    pol.add_argument("--world-model", type=Path, metavar="CKPT",
+                     help="world-model checkpoint (best.pt of `rwmu-train world-model`); all but cql need it")
+    pol.add_argument("--dataset", required=True, metavar="NAME@vN",
+                     help="dataset version: start histories, real transitions (SAC) or the training data (cql)")
+    pol.add_argument("--preset", choices=["cpu", "paper"], default="cpu",
+                     help="budget: paper = 4096 envs x 100 steps x 2500 iterations; cpu = about 30 min on 2 cores "
+                          "(1024 envs x 100 x 400 for PPO; 256 branches x 100 x 200 for SAC) (default: %(default)s)")
+    pol.add_argument("--lambda", dest="penalty_lambda", type=float,
+                     help="uncertainty penalty weight lambda (default: 1.0 for mopo-ppo / mopo, 0 for mbpo-*)")
+    pol.add_argument("--uncertainty", metavar="STAT-REDUCE",
+                     help="epistemic definition for the penalty, e.g. var-mean (the paper's) or std-sum (the "
+                          "authors' code, ~100x larger): lambda's scale follows it (default: the checkpoint's)")
+    pol.add_argument("--num-envs", type=int, help="imagined envs, or SAC branches (default: the preset's)")
+    pol.add_argument("--iterations", type=int, help="PPO iterations; SAC: iterations of --steps-per-env batched "
+                                                    "steps (default: the preset's)")
+    pol.add_argument("--steps-per-env", type=int, help="imagined steps per env per iteration (default: the preset's)")
     pol.add_argument("--history", type=int, default=32, help="M, dataset frames encoded at each reset (default: 32)")
     pol.add_argument("--history-pool", type=int, default=0,
                      help="encode this many start histories once and reset from them (no GRU work per reset); "
                           "0: encode each reset's fresh history (default: %(default)s)")
-    pol.add_argument("--horizon", type=int, help="imagined episode length in steps (default: the task's, 1000)")
-    pol.add_argument("--algorithm", choices=["ppo", "sac"], default="ppo",
-                     help="ppo: MOPO-PPO / MBPO-PPO (default); sac: MOPO / MBPO with SAC for the same number of "
-                          "transitions (iterations x steps-per-env batched steps); use fewer envs (e.g. 256)")
+    pol.add_argument("--horizon", type=int, help="PPO: imagined episode length in steps (default: the task's, 1000)")
+    pol.add_argument("--rollout-length", type=int, default=5,
+                     help="mopo / mbpo: steps of each branch before it restarts from the dataset (default: 5)")
+    pol.add_argument("--real-ratio", type=float, default=0.05,
+                     help="mopo / mbpo: share of each SAC batch from the dataset's transitions (default: 0.05)")
+    pol.add_argument("--updates-per-step", type=int, help="mopo / mbpo: SAC updates per batched step (default: "
+                                                          "the preset's)")
+    pol.add_argument("--steps", type=int, help="cql: gradient steps (default: the preset's, 20000 cpu)")
+    pol.add_argument("--cql-alpha", type=float, default=5.0, help="cql: conservative weight (default: %(default)s)")
+    pol.add_argument("--batch-size", type=int, default=256, help="cql: transitions per step (default: %(default)s)")
     pol.add_argument("--head-mode", choices=["random_per_env", "ensemble_mean"], default="random_per_env",
                      help="one random head per env until reset, or the ensemble mean (default: %(default)s)")
+    pol.add_argument("--obs-noise", type=float, default=0.0,
+                     help="observation noise in imagination, in units of the real domain's sensor noise "
+                          "(default: 0, clean)")
     pol.add_argument("--save-interval", type=int, default=50, help="policy checkpoint every N iterations "
                                                                    "(default: %(default)s)")
     pol.add_argument("--seed", type=int, default=0, help="seed (default: %(default)s)")
     pol.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (default: %(default)s)")
-    pol.add_argument("--out", type=Path, help="run folder (default: runs/policy/NAME-vN-lambdaL)")
-    pol.add_argument("--resume", action="store_true", help="continue the run in --out from its runner_last.pt")
+    pol.add_argument("--out", type=Path, help="run folder (default: runs/policy/NAME-vN-ALGO-lambdaL)")
+    pol.add_argument("--resume", action="store_true", help="PPO: continue the run in --out from its runner_last.pt")
     add_catalog_arg(pol)
+
+    sw = sub.add_parser("sweep", help="the lambda sweep (rwm-u.tex Figure 4): MOPO-PPO per lambda, scored on MuJoCo",
+                        description="Train one MOPO-PPO policy per --lambda value on the same world model and "
+                                    "dataset, record imagined task reward and epistemic uncertainty per iteration, "
+                                    "score each final policy on the true dynamics (--domain), and write sweep.json "
+                                    "and sweep.png to --out. Rerunning the same command resumes unfinished runs.")
+    sw.add_argument("--lambda", dest="lambdas", required=True, metavar="L1,L2,...",
+                    type=lambda text: [float(v) for v in text.split(",") if v.strip()],
+                    help="penalty weights, e.g. 0,0.2,0.5,1,2,5")
+    sw.add_argument("--world-model", type=Path, required=True, metavar="CKPT", help="RWM-U checkpoint")
+    sw.add_argument("--dataset", required=True, metavar="NAME@vN", help="dataset version of the start histories")
+    sw.add_argument("--preset", choices=["cpu", "paper"], default="cpu", help="PPO budget per lambda, as `policy` "
+                                                                             "(default: %(default)s)")
+    sw.add_argument("--uncertainty", metavar="STAT-REDUCE", help="epistemic definition, e.g. var-mean or std-sum "
+                                                                 "(default: the checkpoint's)")
+    sw.add_argument("--num-envs", type=int, help="imagined envs (default: the preset's)")
+    sw.add_argument("--iterations", type=int, help="PPO iterations per lambda (default: the preset's)")
+    sw.add_argument("--steps-per-env", type=int, help="imagined steps per env per iteration (default: the preset's)")
+    sw.add_argument("--history", type=int, default=32, help="M (default: 32)")
+    sw.add_argument("--horizon", type=int, help="imagined episode length in steps (default: 1000)")
+    sw.add_argument("--domain", choices=["sim", "real"], default="real", help="true dynamics to score on "
+                                                                              "(default: %(default)s)")
+    sw.add_argument("--episodes", type=int, default=32, help="scoring episodes per lambda (default: %(default)s)")
+    sw.add_argument("--eval-steps", type=int, help="steps per scoring episode (default: the task's 1000)")
+    sw.add_argument("--seed", type=int, default=0)
+    sw.add_argument("--device", default="cpu")
+    sw.add_argument("--out", type=Path, default=Path("runs/sweep"), help="sweep folder (default: %(default)s)")
+    add_catalog_arg(sw)
 
     beh = sub.add_parser("behaviour", help="train the data-collecting policy online with PPO in the MuJoCo sim",
                          description="PPO (rsl_rl) on the batched MuJoCo quadruped under heavy domain randomisation; "
@@ -94,6 +148,9 @@ def build_parser() -> argparse.ArgumentParser:
     beh.add_argument("--save-interval", type=int, default=25)
     beh.add_argument("--no-randomize", action="store_true", help="nominal dynamics instead of heavy randomisation")
     beh.add_argument("--seed", type=int, default=0)
+    beh.add_argument("--penalty-start", type=float, default=1.0,
+                     help="scale of the penalty terms at iteration 0, ramped to 1 (default: %(default)s, no curriculum)")
+    beh.add_argument("--penalty-ramp", type=int, default=300, help="iterations of the penalty ramp (default: %(default)s)")
     beh.add_argument("--resume", action="store_true", help="continue the run in --out")
 
     tiers = sub.add_parser("tiers", help="score a behaviour run's checkpoints and pick random/medium/expert/mixed",
@@ -105,18 +162,6 @@ def build_parser() -> argparse.ArgumentParser:
     tiers.add_argument("--out", type=Path, default=Path("rwmu_rl/behaviour/checkpoints"))
     tiers.add_argument("--episodes", type=int, default=32)
     tiers.add_argument("--steps", type=int, default=500, help="steps per scoring episode (default: %(default)s)")
-    cql = sub.add_parser("cql", help="train the CQL baseline (model-free offline RL) on a dataset version",
-                         description="CQL(H) on SAC (Kumar et al. 2020) on the dataset's transitions, scored by the "
-                                     "velocity task's rewards; gradient steps only, no environment. Writes "
-                                     "policy.pt (score it with `rwmu-eval policy`) and curve.jsonl to --out.")
-    cql.add_argument("--dataset", required=True, metavar="NAME@vN", help="dataset version in the catalog")
-    cql.add_argument("--steps", type=int, default=20000, help="gradient steps (default: %(default)s)")
-    cql.add_argument("--cql-alpha", type=float, default=5.0, help="conservative weight (default: %(default)s)")
-    cql.add_argument("--batch-size", type=int, default=256, help="transitions per step (default: %(default)s)")
-    cql.add_argument("--seed", type=int, default=0, help="seed (default: %(default)s)")
-    cql.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (default: %(default)s)")
-    cql.add_argument("--out", type=Path, help="run folder (default: runs/cql/NAME-vN)")
-    add_catalog_arg(cql)
     return p
 
 
@@ -127,7 +172,8 @@ def cmd_behaviour(args) -> int:
 
     logging.getLogger("rwmu_rl").setLevel(logging.INFO)
     config = BehaviourConfig(num_envs=args.num_envs, iterations=args.iterations, save_interval=args.save_interval,
-                             randomize=not args.no_randomize, seed=args.seed)
+                             randomize=not args.no_randomize, seed=args.seed, penalty_start=args.penalty_start,
+                             penalty_ramp_iterations=args.penalty_ramp)
     curve = train_behaviour(config, args.out, resume=args.resume)
     last = curve[-1] if curve else {}
     print(f"behaviour policy in {args.out}: iteration {last.get('iteration')}, mean return {last.get('mean_return')}")
@@ -206,37 +252,51 @@ def cmd_policy(args) -> int:
     import torch
 
     from rwmu_data.catalog import Catalog
-    from rwmu_rl.imagination import (
-        ImaginationConfig,
-        ImaginationEnv,
-        ImaginationError,
-        algorithm_name,
-        imagination_ppo,
-        train_in_imagination,
-    )
+    from rwmu_rl.imagination import ImaginationError
+    from rwmu_rl.policy_presets import PRESETS, learner
 
     if torch.device(args.device).type == "cuda" and not torch.cuda.is_available():
         raise ImaginationError(f"--device {args.device}: CUDA is not available here; use --device cpu")
+    kind = learner(args.algo)
+    preset = PRESETS[(kind, args.preset)]
     catalog = Catalog(args.catalog)
     ref = catalog.resolve(args.dataset)
-    config = ImaginationConfig(world_model=str(args.world_model), dataset=str(ref),
-                               catalog=str(catalog.root), num_envs=args.num_envs, history=args.history,
-                               max_episode_length=args.horizon, penalty_lambda=args.penalty_lambda,
-                               history_pool=args.history_pool,
-                               head_mode=args.head_mode, seed=args.seed, device=args.device)
-    ppo = imagination_ppo(num_steps_per_env=args.steps_per_env)
-    out = args.out or Path("runs") / "policy" / f"{ref.name}-v{ref.version}-lambda{args.penalty_lambda:g}"
-    env = ImaginationEnv(config)
-    name = algorithm_name(env) if args.algorithm == "ppo" else algorithm_name(env).replace("PPO", "SAC")
-    print(f"{'resuming' if args.resume else 'training'} {name} in imagination: world model "
+    if kind == "cql":
+        return _train_cql(args, catalog, ref, preset)
+    if args.world_model is None:
+        raise ImaginationError(f"--algo {args.algo} trains in imagination: give --world-model CKPT (only cql "
+                               "trains without one)")
+    penalised = args.algo.startswith("mopo")
+    lam = args.penalty_lambda if args.penalty_lambda is not None else (1.0 if penalised else 0.0)
+    if not penalised and lam != 0:
+        raise ImaginationError(f"--algo {args.algo} has no uncertainty penalty; drop --lambda {lam:g} or use "
+                               f"--algo {args.algo.replace('mbpo', 'mopo')}")
+    num_envs = args.num_envs or preset.num_envs
+    steps_per_env = args.steps_per_env or preset.steps_per_env
+    iterations = args.iterations if args.iterations is not None else preset.iterations
+    horizon = args.rollout_length if kind == "sac" else args.horizon
+    env, config = _imagination_env(args, catalog, ref, num_envs, lam, horizon)
+    if penalised and env.ensemble_size < 2:
+        raise ImaginationError(f"--algo {args.algo} penalises the ensemble's disagreement, but {args.world_model} "
+                               f"is an RWM (B = 1); train RWM-U (--ensemble 5) or use --algo "
+                               f"{args.algo.replace('mopo', 'mbpo')}")
+    name = {"mopo-ppo": "MOPO-PPO", "mbpo-ppo": "MBPO-PPO", "mopo": "MOPO (SAC)", "mbpo": "MBPO (SAC)"}[args.algo]
+    out = args.out or Path("runs") / "policy" / f"{ref.name}-v{ref.version}-{args.algo}-lambda{lam:g}"
+    shape = (f"{num_envs} branches of {horizon} steps, {iterations} x {steps_per_env} batched steps"
+             if kind == "sac" else f"{num_envs} envs x {steps_per_env} steps, {iterations} iterations")
+    print(f"{'resuming' if args.resume else 'training'} {name} in imagination ({args.preset} preset): world model "
           f"{args.world_model} (B = {env.ensemble_size}), histories of {config.history} frames from {ref}, "
-          f"lambda {config.penalty_lambda:g} (penalty x{config.penalty_scale:g} per unit of uncertainty), "
-          f"{config.num_envs} envs x {ppo.num_steps_per_env} steps, {args.iterations} iterations on {args.device}")
-    print(f"  policies -> {out} (policy.pt, policy_XXXXX.pt, curve.jsonl, config.json, tb/)")
-    if args.algorithm == "sac":
-        return _train_sac(args, env, config, ppo.num_steps_per_env, out)
-    curve = train_in_imagination(config, ppo, args.iterations, out, save_interval=min(args.save_interval,
-                                 max(args.iterations, 1)), resume=args.resume, env=env)
+          f"lambda {lam:g} on {env.uncertainty} uncertainty (penalty x{config.penalty_scale:g} per unit), "
+          f"{shape} on {args.device}")
+    print(f"  policies -> {out} (policy.pt, curve.jsonl, config.json" + (", tb/)" if kind == "ppo" else ")"))
+    if kind == "sac":
+        return _train_sac(args, env, config, name, catalog, ref, steps_per_env * iterations,
+                          args.updates_per_step or preset.updates_per_step, out)
+    from rwmu_rl.imagination import imagination_ppo, train_in_imagination
+
+    ppo = imagination_ppo(num_steps_per_env=steps_per_env)
+    curve = train_in_imagination(config, ppo, iterations, out, save_interval=min(args.save_interval,
+                                 max(iterations, 1)), resume=args.resume, env=env)
     if curve:
         c = curve[-1]
         ret = "n/a (no episode ended)" if c["imagined_return"] is None else f"{c['imagined_return']:.3f}"
@@ -244,71 +304,121 @@ def cmd_policy(args) -> int:
               f"step reward {c['step_reward']:.4g}, penalty {c['penalty']:.4g}, epistemic {c['epistemic']:.4g}")
     else:
         print("done: nothing to train (--iterations already reached)")
-    print(f"  policy {out / 'policy.pt'}  (score it: rwmu-eval policy --policy {out / 'policy.pt'} --domain sim)")
+    print(f"  policy {out / 'policy.pt'}  (score it: rwmu-eval policy --policy {out / 'policy.pt'} --domain real)")
     return 0
 
 
-def _train_sac(args, env, config, steps_per_env: int, out: Path) -> int:
-    """MOPO (lambda > 0) or MBPO (lambda 0) with SAC in the same imagination env."""
-    import json
+def _imagination_env(args, catalog, ref, num_envs: int, lam: float, horizon: int | None):
+    from rwmu_rl.imagination import ImaginationConfig, ImaginationEnv
+
+    config = ImaginationConfig(world_model=str(args.world_model), dataset=str(ref), catalog=str(catalog.root),
+                               num_envs=num_envs, history=args.history, max_episode_length=horizon,
+                               penalty_lambda=lam, uncertainty=args.uncertainty, obs_noise=args.obs_noise,
+                               history_pool=args.history_pool, head_mode=args.head_mode, seed=args.seed,
+                               device=args.device)
+    return ImaginationEnv(config), config
+
+
+def _train_sac(args, env, config, name: str, catalog, ref, steps: int, updates_per_step: int, out: Path) -> int:
+    """MOPO / MBPO: SAC on branched rollouts plus ``--real-ratio`` dataset transitions."""
     from dataclasses import asdict
 
-    from rwmu_rl.algorithms.sac import SACConfig, train_sac
+    from rwmu_data.dataset import read_frames
+    from rwmu_models.checkpoint import write_json
+    from rwmu_rl.algorithms import SACConfig, train_branched_sac
+    from rwmu_rl.offline import dataset_transitions
 
-    steps = args.iterations * steps_per_env
-    sac = SACConfig(action_scale=2.0, learning_starts=min(10_000, steps * env.num_envs // 4), seed=args.seed)
-    curve = train_sac(env, sac, steps, out=out)
-    from rwmu_rl.imagination import algorithm_name
-
-    meta = {"algorithm": algorithm_name(env).replace("PPO", "SAC"), "imagination": asdict(config)}
-    (out / "run.json").write_text(json.dumps(meta, indent=2, default=str))
+    if args.resume:
+        print("note: SAC runs do not resume (they are short); starting a new run", file=sys.stderr)
+    real = None
+    if args.real_ratio > 0:
+        real = dataset_transitions(read_frames(catalog.path(ref)), catalog.profile(ref), config.task)
+    batch = 1024
+    sac = SACConfig(action_scale=2.0, batch_size=batch, real_ratio=args.real_ratio, updates_per_step=updates_per_step,
+                    learning_starts=min(batch, steps * env.num_envs), seed=args.seed)
+    meta = {"baseline": name.split()[0], "imagination": asdict(config), "rollout_length": env.max_episode_length,
+            "lineage": {"world_model": str(Path(args.world_model).resolve()), "dataset": str(ref),
+                        "ensemble_size": env.ensemble_size}}
+    _, curve = train_branched_sac(env, real, sac, steps, out=out, meta=meta)
+    write_json(out / "config.json", {"algorithm": name, **meta, "sac": asdict(sac), "steps": steps})
     last = curve[-1] if curve else {}
-    print(f"done: {steps} batched steps x {env.num_envs} envs with SAC; last mean return {last.get('mean_return')}")
-    print(f"  policy {out / 'policy.pt'}  (score it: rwmu-eval policy --policy {out / 'policy.pt'} --domain sim)")
+    print(f"done: {steps} batched steps x {env.num_envs} branches ({fmt_count(steps * env.num_envs)} model "
+          f"transitions, {args.real_ratio:.0%} of each batch from {fmt_count(0 if real is None else len(real['obs']))} "
+          f"real ones); last Q {last.get('q/mean', float('nan')):.4g}, alpha {last.get('alpha', float('nan')):.3g}")
+    print(f"  policy {out / 'policy.pt'}  (score it: rwmu-eval policy --policy {out / 'policy.pt'} --domain real)")
     return 0
 
 
-def cmd_cql(args) -> int:
-    import torch
-
-    from rwmu_data.catalog import Catalog
+def _train_cql(args, catalog, ref, preset) -> int:
     from rwmu_data.dataset import read_frames
     from rwmu_rl.algorithms.cql import CQLConfig, train_cql
-    from rwmu_rl.algorithms.sac import SACConfig, SACError
+    from rwmu_rl.algorithms.sac import SACConfig
     from rwmu_rl.offline import dataset_transitions
     from rwmu_rl.tasks.velocity.config import VelocityTaskConfig
 
-    if torch.device(args.device).type == "cuda" and not torch.cuda.is_available():
-        raise SACError(f"--device {args.device}: CUDA is not available here; use --device cpu")
-    catalog = Catalog(args.catalog)
-    ref = catalog.resolve(args.dataset)
     profile = catalog.profile(ref)
     task = VelocityTaskConfig.anymal_d() if profile.name == "anymal_d" else VelocityTaskConfig.unitree_g1()
     transitions = dataset_transitions(read_frames(catalog.path(ref)), profile, task)
     config = CQLConfig(sac=SACConfig(action_scale=2.0, batch_size=args.batch_size, seed=args.seed),
                        cql_alpha=args.cql_alpha)
-    out = args.out or Path("runs") / "cql" / f"{ref.name}-v{ref.version}"
+    steps = args.steps or preset.cql_steps
+    out = args.out or Path("runs") / "policy" / f"{ref.name}-v{ref.version}-cql"
     n = transitions["obs"].shape[0]
     print(f"training CQL (alpha_cql {args.cql_alpha:g}) on {ref}: {fmt_count(n)} transitions, "
-          f"{int(transitions['terminated'].sum())} terminal; {args.steps} gradient steps on {args.device}")
-    curve = train_cql(transitions, config, args.steps, out=out, device=args.device, meta={"dataset": str(ref)})
+          f"{int(transitions['terminated'].sum())} terminal; {steps} gradient steps on {args.device}")
+    curve = train_cql(transitions, config, steps, out=out, device=args.device, meta={"dataset": str(ref)})
     last = curve[-1] if curve else {}
     print(f"done: critic loss {last.get('loss/critic', float('nan')):.4g}, CQL gap {last.get('cql/gap', float('nan')):.4g}, "
           f"Q {last.get('q/mean', float('nan')):.4g}")
-    print(f"  policy {out / 'policy.pt'}  (score it: rwmu-eval policy --policy {out / 'policy.pt'} --domain sim)")
+    print(f"  policy {out / 'policy.pt'}  (score it: rwmu-eval policy --policy {out / 'policy.pt'} --domain real)")
     return 0
+
+
+def cmd_sweep(args) -> int:
+    import logging
+
+    from rwmu_data.catalog import Catalog
+    from rwmu_rl.imagination import ImaginationConfig, imagination_ppo
+    from rwmu_rl.imagination.sweep import lambda_sweep
+    from rwmu_rl.policy_presets import PRESETS
+
+    logging.getLogger("rwmu_rl").setLevel(logging.INFO)
+    preset = PRESETS[("ppo", args.preset)]
+    catalog = Catalog(args.catalog)
+    ref = catalog.resolve(args.dataset)
+    config = ImaginationConfig(world_model=str(args.world_model), dataset=str(ref), catalog=str(catalog.root),
+                               num_envs=args.num_envs or preset.num_envs, history=args.history,
+                               max_episode_length=args.horizon, uncertainty=args.uncertainty, seed=args.seed,
+                               device=args.device)
+    ppo = imagination_ppo(num_steps_per_env=args.steps_per_env or preset.steps_per_env)
+    iterations = args.iterations if args.iterations is not None else preset.iterations
+    print(f"lambda sweep {', '.join(f'{v:g}' for v in args.lambdas)} on {args.world_model} / {ref}: "
+          f"{config.num_envs} envs x {ppo.num_steps_per_env} steps x {iterations} iterations each, scored on "
+          f"{args.domain} ({args.episodes} episodes) -> {args.out}")
+    report = lambda_sweep(args.lambdas, config, ppo, iterations, args.out, domain=args.domain,
+                          episodes=args.episodes, eval_steps=args.eval_steps)
+    print(f"uncertainty {report['uncertainty']}; normalized return on {args.domain}:")
+    for run in report["runs"]:
+        last = run["curve"][-1] if run["curve"] else {}
+        sc = run["score"]
+        print(f"  lambda {run['lambda']:<5g} {sc['normalized_return_mean']:.3f} +- {sc['normalized_return_std']:.3f} "
+              f"(failures {100 * sc['failure_rate']:.0f}%); last iteration: task reward "
+              f"{last.get('task_reward', float('nan')):.4g}, epistemic {last.get('epistemic', float('nan')):.4g}")
+    print(f"wrote {args.out / 'sweep.json'} and {args.out / 'sweep.png'}")
+    return 0
+
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.command is None:  # bare `rwmu-train`: say what exists
         parser.print_usage(sys.stderr)
-        print("rwmu-train: choose a command: world-model (RWM / RWM-U), policy (MOPO-PPO / SAC in imagination), "
-              "cql (model-free offline baseline), behaviour (online PPO in MuJoCo) or tiers (pick behaviour tiers).",
+        print("rwmu-train: choose a command: world-model (RWM / RWM-U), policy (MOPO-PPO, MBPO-PPO, MOPO, MBPO, "
+              "CQL), sweep (lambda sweep), behaviour (online PPO in MuJoCo) or tiers (pick behaviour tiers).",
               file=sys.stderr)
         return 2
     return run_main(lambda: {"world-model": cmd_world_model, "policy": cmd_policy, "behaviour": cmd_behaviour,
-                                   "tiers": cmd_tiers, "cql": cmd_cql}[args.command](args))
+                                   "tiers": cmd_tiers, "sweep": cmd_sweep}[args.command](args))
 
 
 if __name__ == "__main__":

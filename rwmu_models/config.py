@@ -51,6 +51,19 @@ class UncertaintyConfig:
     space: Literal["normalized", "raw"] = "normalized"
     """Units of the head means: normalized by the training-data std, or raw dataset units."""
 
+    @classmethod
+    def parse(cls, text: str) -> UncertaintyConfig:
+        """``STAT-REDUCE[-SPACE]``, e.g. ``var-mean`` (the paper's) or ``std-sum`` (the authors' code)."""
+        parts = text.split("-")
+        if len(parts) not in (2, 3):
+            raise ModelError(f"uncertainty {text!r}: write STAT-REDUCE[-SPACE], e.g. var-mean, std-sum or "
+                             "std-sum-raw (STAT var|std, REDUCE mean|sum, SPACE normalized|raw)")
+        return cls(**dict(zip(("stat", "reduce", "space"), parts)))
+
+    @property
+    def name(self) -> str:
+        return f"{self.stat}-{self.reduce}" + ("" if self.space == "normalized" else f"-{self.space}")
+
     def __post_init__(self):
         _check_choice(self, "stat", ("var", "std"))
         _check_choice(self, "reduce", ("mean", "sum"))

@@ -63,6 +63,9 @@ class SACConfig:
     """Actions are ``action_scale * tanh(u)``: our envs take unbounded offsets, this bounds them."""
     log_interval: int = 10
     """Batched env steps per record of ``train_sac``'s curve."""
+    real_ratio: float = 0.0
+    """Share of every batch drawn from real (dataset) transitions given to :meth:`SAC.add_real`; the rest
+    comes from the env's replay. MOPO and MBPO use 0.05 (Yu et al. 2020; OfflineRL-Kit)."""
     seed: int = 0
 
     def __post_init__(self):
@@ -81,6 +84,8 @@ class SACConfig:
                 raise SACError(f"`{name}` must be > 0, got {getattr(self, name)!r}")
         if self.learning_starts < 0:
             raise SACError(f"`learning_starts` must be >= 0, got {self.learning_starts!r}")
+        if not 0.0 <= self.real_ratio < 1.0:
+            raise SACError(f"`real_ratio` must be in [0, 1), got {self.real_ratio!r}")
 
 
 _ACTIVATIONS = {"elu": nn.ELU, "relu": nn.ReLU, "tanh": nn.Tanh}
@@ -191,6 +196,7 @@ class SAC:
         self.q_optimizer = torch.optim.Adam([*self.q1.parameters(), *self.q2.parameters()], lr=lr)
         self.alpha_optimizer = torch.optim.Adam([self.log_alpha], lr=lr)
         self.storage = ReplayBuffer(config.buffer_capacity, obs_dim, action_dim, self.device)
+        self.real_storage: ReplayBuffer | None = None
         self.generator = torch.Generator(device=self.device).manual_seed(config.seed)
         self.num_transitions = 0
 
@@ -228,6 +234,25 @@ class SAC:
                          next_obs.to(self.device), terminated.to(self.device))
         self.num_transitions += obs.shape[0]
 
+    def add_real(self, transitions: dict[str, torch.Tensor]) -> None:
+        """Hold dataset transitions (:func:`rwmu_rl.offline.dataset_transitions`) apart from the env's replay;
+        ``real_ratio`` of every batch is drawn from them. Time-outs bootstrap, as in :meth:`process_step`."""
+        n = transitions["obs"].shape[0]
+        if n == 0:
+            raise SACError("add_real: no transitions (episodes of one frame only?)")
+        self.real_storage = ReplayBuffer(n, transitions["obs"].shape[1], self.action_dim, self.device)
+        self.real_storage.add(*(transitions[k].to(self.device).float()
+                                for k in ("obs", "action", "reward", "next_obs", "terminated")))
+
+    def sample_batch(self) -> dict[str, torch.Tensor]:
+        """A training batch: ``real_ratio`` of it from the real transitions (if any), the rest from the replay."""
+        n = self.cfg.batch_size
+        k = round(n * self.cfg.real_ratio) if self.real_storage is not None else 0
+        if k == 0:
+            return self.storage.sample(n, self.generator)
+        real, model = self.real_storage.sample(k, self.generator), self.storage.sample(n - k, self.generator)
+        return {key: torch.cat([real[key], model[key]]) for key in real}
+
     @torch.no_grad()
     def critic_target(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
         """y = r + gamma * (1 - terminated) * (min_j Q'_j(s', a') - alpha * log pi(a'|s')), a' ~ pi(s').
@@ -248,7 +273,7 @@ class SAC:
 
     def update(self) -> dict[str, float]:
         """One gradient step of critics, actor and temperature on a replay batch, then the Polyak update."""
-        b = self.storage.sample(self.cfg.batch_size, self.generator)
+        b = self.sample_batch()
         critic_loss, q1, y, extra = self.critic_loss(b)
         self.q_optimizer.zero_grad()
         critic_loss.backward()
@@ -296,8 +321,8 @@ def step_targets(obs: torch.Tensor, next_obs: torch.Tensor, dones: torch.Tensor,
     return torch.where(dones.bool()[:, None], final, next_obs), terminated, truncated
 
 
-def train_sac(env, config: SACConfig, steps: int, out: str | Path | None = None, sac: SAC | None = None
-              ) -> list[dict]:
+def train_sac(env, config: SACConfig, steps: int, out: str | Path | None = None, sac: SAC | None = None,
+              meta: dict | None = None) -> list[dict]:
     """Train SAC on a batched rsl_rl ``VecEnv`` for ``steps`` batched env steps.
 
     ``sac``: an agent to go on training (its replay and optimisers kept); None: a fresh one from ``config``.
@@ -305,7 +330,7 @@ def train_sac(env, config: SACConfig, steps: int, out: str | Path | None = None,
     Returns:
         The curve: every ``log_interval`` steps, the env steps so far, the mean return
         and length of episodes finished since the last record, and the latest update's losses.
-        With ``out``, writes ``policy.pt`` (:func:`save_sac_policy`) and ``curve.jsonl`` there.
+        With ``out``, writes ``policy.pt`` (:func:`save_sac_policy`, with ``meta``) and ``curve.jsonl`` there.
     """
     obs = env.get_observations()["policy"]
     sac = sac or SAC(obs.shape[1], env.num_actions, config, getattr(env, "device", obs.device))
@@ -326,7 +351,7 @@ def train_sac(env, config: SACConfig, steps: int, out: str | Path | None = None,
     if out is not None:
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
-        save_sac_policy(out / "policy.pt", sac, {"curve_tail": curve[-1:]})
+        save_sac_policy(out / "policy.pt", sac, {"curve_tail": curve[-1:], **(meta or {})})
         (out / "curve.jsonl").write_text("".join(json.dumps(r) + "\n" for r in curve))
     return curve
 

@@ -128,7 +128,15 @@ class BehaviourConfig:
     randomize: bool = True
     """Heavy domain randomisation, as the paper's behaviour policy (its mixed data come from such a run)."""
     seed: int = 0
+    penalty_start: float = 1.0
+    """Curriculum on the penalties: the negative-weight reward terms are scaled by this at iteration 0 and
+    ramp linearly to 1 over ``penalty_ramp_iterations``. 1.0: no curriculum (Isaac Lab's recipe)."""
+    penalty_ramp_iterations: int = 300
     ppo: PPOConfig | None = None
+
+    def penalty_scale(self, iteration: int) -> float:
+        frac = min(1.0, iteration / max(self.penalty_ramp_iterations, 1))
+        return self.penalty_start + (1.0 - self.penalty_start) * frac
 
 
 def train_behaviour(config: BehaviourConfig, out: Path, resume: bool = False) -> list[dict]:
@@ -167,6 +175,7 @@ def train_behaviour(config: BehaviourConfig, out: Path, resume: bool = False) ->
     t0 = time.perf_counter()
     while done_it < config.iterations:
         chunk = min(config.save_interval, config.iterations - done_it)
+        env.penalty_scale = config.penalty_scale(done_it)
         runner.learn(chunk)
         done_it = runner.current_learning_iteration + 1
         runner.current_learning_iteration = done_it
@@ -174,7 +183,7 @@ def train_behaviour(config: BehaviourConfig, out: Path, resume: bool = False) ->
         lens = list(runner.logger.lenbuffer)
         rec = {"iteration": done_it, "env_steps": done_it * ppo.num_steps_per_env * config.num_envs,
                "mean_return": sum(rew) / max(len(rew), 1), "mean_length": sum(lens) / max(len(lens), 1),
-               "wall_s": round(time.perf_counter() - t0, 1)}
+               "penalty_scale": env.penalty_scale, "wall_s": round(time.perf_counter() - t0, 1)}
         curve.append(rec)
         with open(curve_path, "a") as f:
             f.write(json.dumps(rec) + "\n")

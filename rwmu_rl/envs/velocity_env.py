@@ -69,6 +69,8 @@ class VelocityEnv:
         self.timers = RewardTimers.zeros(n, len(self.task.foot_ids), device=self.device)
         self.prev_state: RobotState = self.robot.state(noisy=False)
         self.episode_return = torch.zeros(n, device=self.device)
+        self.penalty_scale = 1.0
+        """Factor on the negative-weight reward terms (a training curriculum may ramp it up to 1)."""
         self._obs = self._observe()
 
     def joint_targets(self, action: torch.Tensor) -> torch.Tensor:
@@ -93,6 +95,9 @@ class VelocityEnv:
         state = self.robot.state(noisy=False)
         reward, terms, self.timers = compute_rewards(self.task, state, self.prev_state, self.command, self.action,
                                                      self.prev_action, self.timers)
+        if self.penalty_scale != 1.0:
+            weights = dict(self.task.weights.items())
+            reward = sum(v * (self.penalty_scale if weights[k] < 0 else 1.0) for k, v in terms.items())
         terminated, truncated, why = compute_terminations(self.task, state, self.episode_length_buf,
                                                           base_contact=self.robot.bad_contact)
         terminated = terminated | self.robot.sim_warning

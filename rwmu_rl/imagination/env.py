@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
 
@@ -35,7 +35,7 @@ from rwmu_models.model import ACTION_KEY, PRIVILEGED_KEY, STATE_KEY, WorldModel
 from rwmu_rl.tasks.state import RobotState, split_features
 from rwmu_rl.tasks.velocity.commands import sample_commands, sample_resample_steps, update_commands
 from rwmu_rl.tasks.velocity.config import VelocityTaskConfig
-from rwmu_rl.tasks.velocity.observations import observation_dim, policy_observation
+from rwmu_rl.tasks.velocity.observations import observation_dim, observation_noise_std, policy_observation
 from rwmu_rl.tasks.velocity.rewards import RewardTimers, compute_rewards, update_air_time
 from rwmu_rl.tasks.velocity.terminations import compute_terminations
 
@@ -75,6 +75,12 @@ class ImaginationConfig:
     """0: every reset warms the GRU up on its freshly drawn history (M - 1 GRU steps per reset). P > 0: encode
     P histories drawn once at start (the same GRU states, exactly) and let resets draw from them: no GRU work
     per reset, at the price of P distinct start histories instead of every window of the dataset."""
+    uncertainty: str | None = None
+    """Epistemic definition ``STAT-REDUCE[-SPACE]`` (``UncertaintyConfig.parse``), e.g. ``std-sum`` for the
+    authors' code; None: the checkpoint's (by default the paper's ``var-mean``). lambda's scale follows it."""
+    obs_noise: float = 0.0
+    """Gaussian noise on the policy observation, as a multiple of the ``real`` domain's sensor noise (1.0: lin vel
+    0.05 m/s, ang vel 0.05 rad/s, gravity 0.02, joint vel 0.1 rad/s); 0: clean. Rewards use the clean state."""
     termination_threshold: float = 0.5
     """A predicted termination probability above this ends the episode as a failure."""
     task: VelocityTaskConfig = field(default_factory=VelocityTaskConfig.anymal_d)
@@ -106,6 +112,16 @@ class ImaginationConfig:
             raise ImaginationError(f"`termination_threshold` must be in (0, 1), got {self.termination_threshold!r}")
         if not self.action_scale > 0:
             raise ImaginationError(f"`action_scale` must be > 0, got {self.action_scale!r}")
+        if not (math.isfinite(self.obs_noise) and self.obs_noise >= 0):
+            raise ImaginationError(f"`obs_noise` must be a finite number >= 0, got {self.obs_noise!r}")
+        if self.uncertainty is not None:
+            from rwmu_models.config import UncertaintyConfig
+            from rwmu_models.errors import ModelError
+
+            try:
+                UncertaintyConfig.parse(self.uncertainty)
+            except ModelError as err:
+                raise ImaginationError(f"`uncertainty`: {err}") from None
         try:
             torch.device(self.device)
         except (RuntimeError, TypeError):
@@ -217,6 +233,11 @@ class ImaginationEnv:
             self.model_lineage = {}
         self.dataset_ref = c.dataset
         self.model = model.to(self.device).eval()  # stepped under no_grad: the model is frozen here
+        if c.uncertainty is not None:
+            from rwmu_models.config import UncertaintyConfig
+
+            self.model.config = replace(self.model.config, uncertainty=UncertaintyConfig.parse(c.uncertainty))
+        self.uncertainty = self.model.config.uncertainty.name
         if histories is None or isinstance(histories, Frames):
             frames = histories
             if frames is None:
@@ -235,6 +256,15 @@ class ImaginationEnv:
         self.num_envs = n = c.num_envs
         self.num_actions = task.num_joints
         self.num_obs = observation_dim(task.num_joints)
+        self.obs_noise_std = None
+        if c.obs_noise > 0:
+            from rwmu_rl.envs.domains import real_domain
+
+            real = real_domain()
+            self.obs_noise_std = c.obs_noise * observation_noise_std(
+                task.num_joints, base_lin_vel=real.noise_base_lin_vel_mps, base_ang_vel=real.noise_base_ang_vel_radps,
+                gravity=real.noise_gravity, joint_pos=real.noise_joint_pos_rad,
+                joint_vel=real.noise_joint_vel_radps).to(self.device)
         self.max_episode_length = c.horizon_steps
         self.ensemble_size = self.model.config.ensemble_size
         self.episode_length_buf = torch.zeros(n, dtype=torch.long, device=self.device)
@@ -294,6 +324,8 @@ class ImaginationEnv:
 
     def _observe(self) -> TensorDict:
         obs = policy_observation(self.task, self.robot_state(self.state, None), self.command, self.action)
+        if self.obs_noise_std is not None:
+            obs = obs + self.obs_noise_std * torch.randn(obs.shape, generator=self._gen, device=self.device)
         return TensorDict({"policy": obs}, batch_size=[self.num_envs], device=self.device)
 
     @torch.no_grad()

@@ -311,9 +311,9 @@ def test_train_policy_cli_on_a_tiny_budget(world, tmp_path, capsys):
     args = ["policy", "--world-model", str(world["ckpt"]), "--dataset", "tiny", "--num-envs", "4",
             "--iterations", "2", "--steps-per-env", "4", "--history", str(M), "--horizon", "5",
             "--history-pool", "16", "--catalog", str(world["catalog"].root), "--out", str(out)]
-    assert train_cli.main([*args, "--lambda", "0"]) == 0
+    assert train_cli.main([*args, "--algo", "mbpo-ppo"]) == 0
     printed = capsys.readouterr().out
-    assert "training MBPO-PPO in imagination" in printed and "B = 3" in printed and "from tiny@v1" in printed
+    assert "training MBPO-PPO in imagination (cpu preset)" in printed and "var-mean uncertainty" in printed and "B = 3" in printed and "from tiny@v1" in printed
     assert "done: 2 iterations" in printed and "rwmu-eval policy --policy" in printed
     meta = load_policy(out / "policy.pt").meta
     assert meta["algorithm"] == "MBPO-PPO" and meta["imagination"]["penalty_lambda"] == 0.0
@@ -325,17 +325,103 @@ def test_train_policy_cli_on_a_tiny_budget(world, tmp_path, capsys):
     assert "no checkpoint at" in err and "Traceback" not in err
     assert train_cli.main([*args, "--history", "1"]) == 2
     assert "`history` must be" in capsys.readouterr().err
+    assert train_cli.main([*args, "--algo", "mbpo-ppo", "--lambda", "1"]) == 2
+    assert "has no uncertainty penalty" in capsys.readouterr().err
+    assert train_cli.main([a for a in args if a not in ("--world-model", str(world["ckpt"]))]) == 2
+    assert "give --world-model CKPT" in capsys.readouterr().err
+    assert train_cli.main([*args, "--uncertainty", "std"]) == 2
+    assert "STAT-REDUCE" in capsys.readouterr().err
+
+
+def test_mopo_refuses_a_single_head_world_model(world, tmp_path, capsys):
+    model, ckpt = load_world_model(world["ckpt"])
+    config = WorldModelConfig(**{**model.config.to_dict(), "ensemble_size": 1})
+    single = WorldModel(config)
+    single.set_normalization(normalization_stats(world["frames"].columns))
+    path = tmp_path / "rwm.pt"
+    save_checkpoint(path, {"model_config": config.to_dict(), "model": single.state_dict(), "lineage": {}})
+    args = ["policy", "--world-model", str(path), "--dataset", "tiny", "--num-envs", "4", "--iterations", "1",
+            "--steps-per-env", "2", "--history", str(M), "--catalog", str(world["catalog"].root),
+            "--out", str(tmp_path / "run")]
+    assert train_cli.main(args) == 2
+    assert "is an RWM (B = 1)" in capsys.readouterr().err
 
 
 def test_sac_in_imagination_from_the_cli_scores_on_mujoco(world, tmp_path, capsys):
     from rwmu_rl.behaviour.evaluate import evaluate_policy
 
     out = tmp_path / "sac-run"
-    args = ["policy", "--algorithm", "sac", "--world-model", str(world["ckpt"]), "--dataset", "tiny",
-            "--num-envs", "4", "--iterations", "2", "--steps-per-env", "8", "--history", str(M), "--horizon", "5",
-            "--catalog", str(world["catalog"].root), "--out", str(out)]
+    args = ["policy", "--algo", "mopo", "--world-model", str(world["ckpt"]), "--dataset", "tiny",
+            "--num-envs", "4", "--iterations", "2", "--steps-per-env", "8", "--history", str(M),
+            "--rollout-length", "3", "--catalog", str(world["catalog"].root), "--out", str(out)]
     assert train_cli.main(args) == 0
-    assert "with SAC" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "training MOPO (SAC)" in printed and "4 branches of 3 steps" in printed
+    assert "5% of each batch from 156 real ones" in printed  # 4 episodes x 39 frame pairs
     policy = load_policy(out / "policy.pt")
     assert policy.meta["algorithm"] == "sac" and policy(torch.zeros(3, 48)).shape == (3, 12)
+    assert policy.meta["baseline"] == "MOPO" and policy.meta["rollout_length"] == 3
+    assert policy.meta["sac"]["real_ratio"] == 0.05 and policy.meta["lineage"]["dataset"] == "tiny@v1"
     assert evaluate_policy(out / "policy.pt", "sim", episodes=2, steps=5).episodes == 2
+
+
+def test_observation_noise_has_the_real_domains_std_and_spares_command_and_action(world):
+    from rwmu_rl.envs.domains import real_domain
+
+    clean = make_env(world, num_envs=4096)
+    noisy = make_env(world, num_envs=4096, obs_noise=2.0)
+    diff = noisy.get_observations()["policy"] - clean.get_observations()["policy"]  # same seed: same starts
+    real = real_domain()
+    std = diff.std(dim=0)
+    torch.testing.assert_close(std[0:3], torch.full((3,), 2 * real.noise_base_lin_vel_mps), rtol=0.06, atol=0)
+    torch.testing.assert_close(std[6:9], torch.full((3,), 2 * real.noise_gravity), rtol=0.06, atol=0)
+    torch.testing.assert_close(std[24:36], torch.full((12,), 2 * real.noise_joint_vel_radps), rtol=0.06, atol=0)
+    assert diff[:, 9:12].eq(0).all() and diff[:, 36:48].eq(0).all()  # command and last action exact
+    with pytest.raises(ImaginationError, match="`obs_noise` must be"):
+        make_config(world, obs_noise=-1.0)
+
+
+def test_uncertainty_definition_is_a_setting(world):
+    paper = make_env(world)
+    authors = make_env(world, model=load_world_model(world["ckpt"])[0], uncertainty="std-sum")
+    assert paper.uncertainty == "var-mean" and authors.uncertainty == "std-sum"
+    actions = torch.zeros(16, 12)
+    paper.step(actions)
+    authors.step(actions)
+    heads = paper.model.normalize_state(paper.last_prediction["head_states"])  # (B, n, S) normalized
+    var = heads.var(dim=0, unbiased=False)
+    # (normalize(denormalize(x)) costs a few float32 ulps: rtol 1e-3)
+    torch.testing.assert_close(paper.last_prediction["epistemic"], var.mean(dim=-1), rtol=1e-3, atol=1e-7)
+    torch.testing.assert_close(authors.last_prediction["epistemic"], var.sqrt().sum(dim=-1), rtol=1e-3, atol=1e-7)
+    with pytest.raises(ImaginationError, match="STAT-REDUCE"):
+        make_config(world, uncertainty="std")
+
+
+def test_lambda_sweep_writes_report_and_figure_and_resumes(world, tmp_path):
+    from rwmu_rl.imagination.sweep import lambda_sweep
+
+    config = make_config(world, num_envs=8, max_episode_length=6)
+    ppo = imagination_ppo(num_steps_per_env=4)
+    report = lambda_sweep([0.0, 2.0], config, ppo, 2, tmp_path, domain="sim", episodes=2, eval_steps=5)
+    assert [r["lambda"] for r in report["runs"]] == [0.0, 2.0] and report["uncertainty"] == "var-mean"
+    for run in report["runs"]:
+        assert [c["iteration"] for c in run["curve"]] == [1, 2]
+        assert math.isfinite(run["score"]["normalized_return_mean"]) and run["score"]["episodes"] == 2
+    assert all(c["penalty"] == 0 for c in report["runs"][0]["curve"])
+    assert all(c["penalty"] > 0 for c in report["runs"][1]["curve"])
+    assert json.loads((tmp_path / "sweep.json").read_text())["runs"][1]["lambda"] == 2.0
+    assert (tmp_path / "sweep.png").stat().st_size > 10_000
+    again = lambda_sweep([0.0, 2.0], config, ppo, 3, tmp_path, domain="sim", episodes=2, eval_steps=5)
+    assert [c["iteration"] for c in again["runs"][0]["curve"]] == [1, 2, 3]  # resumed, not restarted
+
+
+def test_sweep_cli(world, tmp_path, capsys):
+    out = tmp_path / "sweep"
+    assert train_cli.main(["sweep", "--lambda", "0,1", "--world-model", str(world["ckpt"]), "--dataset", "tiny",
+                           "--num-envs", "4", "--iterations", "1", "--steps-per-env", "3", "--history", str(M),
+                           "--horizon", "5", "--domain", "sim", "--episodes", "2", "--eval-steps", "4",
+                           "--uncertainty", "std-sum", "--catalog", str(world["catalog"].root),
+                           "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "uncertainty std-sum" in printed and "lambda 0 " in printed and "lambda 1 " in printed
+    assert json.loads((out / "sweep.json").read_text())["uncertainty"] == "std-sum"

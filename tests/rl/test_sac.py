@@ -152,6 +152,25 @@ def test_replay_ring_wraps():
     assert batch["obs"].shape == (7, 1) and torch.equal(batch["next_obs"], batch["obs"] + 0.5)
 
 
+def test_batches_mix_real_transitions_at_the_configured_ratio():
+    config = SACConfig(batch_size=200, learning_starts=0, real_ratio=0.05)
+    sac = SAC(1, 1, config)
+    n = 50
+    sac.process_step(torch.zeros(n, 1), torch.zeros(n, 1), torch.zeros(n), torch.zeros(n, 1),
+                     torch.zeros(n, dtype=torch.bool), torch.zeros(n, dtype=torch.bool))
+    assert sac.sample_batch()["reward"].eq(0).all()  # no real data yet: the replay alone
+    real = {"obs": torch.ones(7, 1), "action": torch.ones(7, 1), "reward": torch.full((7,), 3.0),
+            "next_obs": torch.ones(7, 1), "terminated": torch.tensor([True] + [False] * 6)}
+    sac.add_real(real)
+    for _ in range(5):
+        batch = sac.sample_batch()
+        assert batch["reward"].shape == (200,) and int(batch["reward"].eq(3.0).sum()) == 10  # 5% of 200, exactly
+        assert batch["terminated"][:10].sum() <= 10 and batch["obs"][:10].eq(1).all()
+    assert math.isfinite(sac.update()["loss/critic"])
+    with pytest.raises(SACError, match="`real_ratio` must be"):
+        SACConfig(real_ratio=1.0)
+
+
 def test_sac_improves_return_on_point_mass():
     config = SACConfig(batch_size=256, learning_starts=1000, updates_per_step=2, init_alpha=0.05, log_interval=50)
     sac = SAC(1, 1, config)

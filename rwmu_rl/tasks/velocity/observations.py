@@ -30,6 +30,20 @@ def observation_slices(num_joints: int) -> dict[str, slice]:
     }
 
 
+def observation_noise_std(num_joints: int, *, base_lin_vel: float = 0.0, base_ang_vel: float = 0.0,
+                          gravity: float = 0.0, joint_pos: float = 0.0, joint_vel: float = 0.0) -> torch.Tensor:
+    """Per-entry std of Gaussian observation noise (the command and the last action stay exact).
+
+    Returns:
+        Shape: (observation_dim(num_joints),).
+    """
+    std = torch.zeros(observation_dim(num_joints))
+    for name, value in (("base_lin_vel_b", base_lin_vel), ("base_ang_vel_b", base_ang_vel),
+                        ("projected_gravity_b", gravity), ("joint_pos", joint_pos), ("joint_vel", joint_vel)):
+        std[observation_slices(num_joints)[name]] = value
+    return std
+
+
 def observation_dim(num_joints: int) -> int:
     """Policy observation size: 12 + 3 * num_joints (48 for ANYmal D, 99 for Unitree G1)."""
     return 12 + 3 * num_joints
@@ -65,4 +79,4 @@ def policy_observation(cfg: VelocityTaskConfig, state: RobotState, command: torc
                       joint_pos, state.joint_vel, last_action], dim=-1)
 
 
-__all__ = ["observation_dim", "observation_slices", "policy_observation"]
+__all__ = ["observation_dim", "observation_noise_std", "observation_slices", "policy_observation"]

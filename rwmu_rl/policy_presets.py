@@ -1,0 +1,53 @@
+"""Budgets of the policy learners behind ``rwmu-train policy --algo A --preset P``.
+
+``paper`` is rwm-u.tex's MOPO-PPO table (4096 envs x 100 steps, 2500 iterations); the paper trains its SAC
+baselines with "the same hyperparameters", so SAC gets the same imagined transitions. ``cpu`` is sized for
+this project's 2-core machine: about 30 minutes per policy (MOPO-PPO: 1024 envs x 100 steps at ~4.5 s per
+iteration, measured on the e2e world model).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+ALGORITHMS = {
+    "mopo-ppo": "PPO in imagination on RWM-U, reward minus lambda * epistemic uncertainty (the paper's method)",
+    "mbpo-ppo": "PPO in imagination without a penalty (lambda 0), on RWM or RWM-U",
+    "mopo": "SAC on short model rollouts branched from dataset states, penalised, 5% real transitions",
+    "mbpo": "SAC on short branched model rollouts without a penalty, 5% real transitions",
+    "cql": "model-free offline RL: CQL(H) on the dataset's transitions, no world model",
+}
+"""``--algo`` name -> what it trains."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class PolicyPreset:
+    num_envs: int
+    """Imagined envs (PPO) or parallel branches (SAC)."""
+    steps_per_env: int
+    """Imagined steps per env per iteration."""
+    iterations: int
+    """PPO iterations; for SAC, iterations of ``steps_per_env`` batched steps."""
+    updates_per_step: int = 1
+    """SAC gradient steps per batched env step."""
+    cql_steps: int = 20_000
+    """CQL gradient steps."""
+
+
+PRESETS = {
+    ("ppo", "paper"): PolicyPreset(num_envs=4096, steps_per_env=100, iterations=2500),
+    ("ppo", "cpu"): PolicyPreset(num_envs=1024, steps_per_env=100, iterations=400),
+    ("sac", "paper"): PolicyPreset(num_envs=4096, steps_per_env=100, iterations=2500, updates_per_step=4),
+    ("sac", "cpu"): PolicyPreset(num_envs=256, steps_per_env=100, iterations=200, updates_per_step=4),
+    ("cql", "paper"): PolicyPreset(num_envs=0, steps_per_env=0, iterations=0, cql_steps=1_000_000),
+    ("cql", "cpu"): PolicyPreset(num_envs=0, steps_per_env=0, iterations=0, cql_steps=20_000),
+}
+"""(learner, preset) -> budget; learner is ``ppo`` for mopo-ppo / mbpo-ppo, ``sac`` for mopo / mbpo."""
+
+
+def learner(algo: str) -> str:
+    """``ppo``, ``sac`` or ``cql`` for an ``--algo`` name."""
+    return "cql" if algo == "cql" else "ppo" if algo.endswith("-ppo") else "sac"
+
+
+__all__ = ["ALGORITHMS", "PRESETS", "PolicyPreset", "learner"]
