@@ -334,7 +334,7 @@ def test_train_policy_cli_on_a_tiny_budget(world, tmp_path, capsys):
 
 
 def test_mopo_refuses_a_single_head_world_model(world, tmp_path, capsys):
-    model, ckpt = load_world_model(world["ckpt"])
+    model, _ = load_world_model(world["ckpt"])
     config = WorldModelConfig(**{**model.config.to_dict(), "ensemble_size": 1})
     single = WorldModel(config)
     single.set_normalization(normalization_stats(world["frames"].columns))
