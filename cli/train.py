@@ -150,6 +150,7 @@ def build_parser() -> argparse.ArgumentParser:
     beh.add_argument("--seed", type=int, default=0)
     beh.add_argument("--penalty-start", type=float, default=1.0,
                      help="scale of the penalty terms at iteration 0, ramped to 1 (default: %(default)s, no curriculum)")
+    beh.add_argument("--init-std", type=float, default=0.5, help="initial action noise std (default: %(default)s)")
     beh.add_argument("--penalty-ramp", type=int, default=300, help="iterations of the penalty ramp (default: %(default)s)")
     beh.add_argument("--resume", action="store_true", help="continue the run in --out")
 
@@ -168,12 +169,12 @@ def build_parser() -> argparse.ArgumentParser:
 def cmd_behaviour(args) -> int:
     import logging
 
-    from rwmu_rl.behaviour.ppo import BehaviourConfig, train_behaviour
+    from rwmu_rl.behaviour.ppo import BehaviourConfig, PPOConfig, train_behaviour
 
     logging.getLogger("rwmu_rl").setLevel(logging.INFO)
     config = BehaviourConfig(num_envs=args.num_envs, iterations=args.iterations, save_interval=args.save_interval,
                              randomize=not args.no_randomize, seed=args.seed, penalty_start=args.penalty_start,
-                             penalty_ramp_iterations=args.penalty_ramp)
+                             penalty_ramp_iterations=args.penalty_ramp, ppo=PPOConfig(init_std=args.init_std))
     curve = train_behaviour(config, args.out, resume=args.resume)
     last = curve[-1] if curve else {}
     print(f"behaviour policy in {args.out}: iteration {last.get('iteration')}, mean return {last.get('mean_return')}")
