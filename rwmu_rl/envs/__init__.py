@@ -10,6 +10,8 @@ from rwmu_rl.envs.domains import (
     sample_domain,
     sim_domain,
 )
+from rwmu_rl.envs.humanoid_env import HumanoidEnv, HumanoidEnvConfig
 
-__all__ = ["DomainConfig", "DomainError", "DomainSample", "EnvError", "QuadrupedEnv", "QuadrupedEnvConfig",
-           "make_domain", "quat_rotate_inverse", "real_domain", "sample_domain", "sim_domain"]
+__all__ = ["DomainConfig", "DomainError", "DomainSample", "EnvError", "HumanoidEnv", "HumanoidEnvConfig",
+           "QuadrupedEnv", "QuadrupedEnvConfig", "make_domain", "quat_rotate_inverse", "real_domain", "sample_domain",
+           "sim_domain"]

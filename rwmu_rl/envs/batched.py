@@ -66,7 +66,76 @@ class QuadrupedEnvConfig:
             raise EnvError(f"`reset_joint_noise_rad` must be >= 0, got {self.reset_joint_noise_rad}")
 
 
-class QuadrupedEnv:
+class DomainEnv:
+    """What the batched robot envs share: per-env dynamics fields, pushes and sensor noise of a :class:`DomainConfig`.
+
+    Robot-agnostic: subclasses set ``config.domain``, ``batch``, ``robot`` (``actuator_ids``, ``dof_adr``,
+    ``base_body_id``, ``root_dof_adr``), ``_model`` and the buffers ``_gen``, ``_qvel``, ``_noise``, ``_state``,
+    ``_latency``, ``_step_count`` and ``control_dt_s``.
+    """
+
+    def _expand_domain_fields(self) -> None:
+        """Give per-env values to the model fields the domain varies (the others stay shared, cheaper)."""
+        d, b, r = self.config.domain, self.batch, self.robot
+        self._fields: dict[str, np.ndarray] = {}
+        varies = {"geom_friction": d.friction is not None, "body_mass": d.added_base_mass_kg != (0.0, 0.0),
+                  "dof_frictionloss": d.joint_friction_nm != (0.0, 0.0),
+                  "dof_damping": d.added_joint_damping_nms != (0.0, 0.0)}
+        for name in ("actuator_gainprm", "actuator_biasprm", "actuator_forcerange"):
+            varies[name] = d.motor_strength != (1.0, 1.0)
+        self._nominal = {name: getattr(self._model, name).copy() for name in varies}
+        for name, on in varies.items():
+            if on:
+                self._fields[name] = b.expand(name)
+        self._acts, self._dofs = r.actuator_ids, r.dof_adr
+
+    def _apply_domain(self, ids: np.ndarray, sample: DomainSample) -> None:
+        """Write one domain draw into the per-env model fields of envs ``ids``."""
+        f, nom, acts, dofs = self._fields, self._nominal, self._acts, self._dofs
+        if "geom_friction" in f:
+            f["geom_friction"][ids, :, 0] = sample.friction.numpy()[:, None]
+        if "body_mass" in f:
+            base = self.robot.base_body_id
+            f["body_mass"][ids, base] = nom["body_mass"][base] + sample.added_base_mass_kg.numpy()
+            self.batch.set_const(ids)  # body_mass feeds mj_setConst (subtree masses, inverse weights)
+        if "actuator_gainprm" in f:
+            s = sample.motor_strength.numpy()
+            f["actuator_gainprm"][ids[:, None], acts, 0] = nom["actuator_gainprm"][acts, 0] * s[:, None]
+            f["actuator_biasprm"][ids[:, None], acts, 1:3] = nom["actuator_biasprm"][acts, 1:3] * s[:, None, None]
+            f["actuator_forcerange"][ids[:, None], acts] = nom["actuator_forcerange"][acts] * s[:, None, None]
+        if "dof_frictionloss" in f:
+            added = sample.joint_friction_nm.numpy()[:, None]
+            f["dof_frictionloss"][ids[:, None], dofs] = nom["dof_frictionloss"][dofs] + added
+        if "dof_damping" in f:
+            added = sample.added_joint_damping_nms.numpy()[:, None]
+            f["dof_damping"][ids[:, None], dofs] = nom["dof_damping"][dofs] + added
+        self._latency[ids] = sample.latency_steps.numpy()
+
+    def _push(self) -> None:
+        d = self.config.domain
+        if d.push_interval_s is None or d.push_vel_mps == 0:
+            return
+        every = max(1, round(d.push_interval_s / self.control_dt_s))
+        ids = np.flatnonzero((self._step_count > 0) & (self._step_count % every == 0))
+        if ids.size:
+            kick = d.push_vel_mps * (2 * torch.rand(ids.size, 2, generator=self._gen, dtype=torch.float64) - 1)
+            v = self.robot.root_dof_adr
+            self._qvel[ids, v:v + 2] += kick.numpy()
+
+    def _draw_noise(self, ids: np.ndarray) -> None:
+        idx = torch.from_numpy(ids)
+        for name, std in self.config.domain.noise_std.items():
+            if std > 0:
+                buf = self._noise[name]
+                buf[idx] = std * torch.randn(len(ids), buf.shape[1], generator=self._gen, dtype=torch.float64)
+
+    def _noisy(self, name: str) -> torch.Tensor:
+        value = getattr(self._state, name)
+        std = self.config.domain.noise_std.get(name, 0.0)
+        return value + self._noise[name].to(self.device, torch.float32) if std > 0 else value
+
+
+class QuadrupedEnv(DomainEnv):
     """``num_envs`` quadrupeds on a flat floor, PD position targets in, :class:`RobotState` out.
 
     Tensors are float32 on ``config.device``; joints follow the profile's order; ``(w, x, y, z)`` quaternions
@@ -108,43 +177,6 @@ class QuadrupedEnv:
         self.reset()
 
     # ---------------------------------------------------------------- domain
-
-    def _expand_domain_fields(self) -> None:
-        """Give per-env values to the model fields the domain varies (the others stay shared, cheaper)."""
-        d, b, r = self.config.domain, self.batch, self.robot
-        self._fields: dict[str, np.ndarray] = {}
-        varies = {"geom_friction": d.friction is not None, "body_mass": d.added_base_mass_kg != (0.0, 0.0),
-                  "dof_frictionloss": d.joint_friction_nm != (0.0, 0.0),
-                  "dof_damping": d.added_joint_damping_nms != (0.0, 0.0)}
-        for name in ("actuator_gainprm", "actuator_biasprm", "actuator_forcerange"):
-            varies[name] = d.motor_strength != (1.0, 1.0)
-        self._nominal = {name: getattr(self._model, name).copy() for name in varies}
-        for name, on in varies.items():
-            if on:
-                self._fields[name] = b.expand(name)
-        self._acts, self._dofs = r.actuator_ids, r.dof_adr
-
-    def _apply_domain(self, ids: np.ndarray, sample: DomainSample) -> None:
-        """Write one domain draw into the per-env model fields of envs ``ids``."""
-        f, nom, acts, dofs = self._fields, self._nominal, self._acts, self._dofs
-        if "geom_friction" in f:
-            f["geom_friction"][ids, :, 0] = sample.friction.numpy()[:, None]
-        if "body_mass" in f:
-            base = self.robot.base_body_id
-            f["body_mass"][ids, base] = nom["body_mass"][base] + sample.added_base_mass_kg.numpy()
-            self.batch.set_const(ids)  # body_mass feeds mj_setConst (subtree masses, inverse weights)
-        if "actuator_gainprm" in f:
-            s = sample.motor_strength.numpy()
-            f["actuator_gainprm"][ids[:, None], acts, 0] = nom["actuator_gainprm"][acts, 0] * s[:, None]
-            f["actuator_biasprm"][ids[:, None], acts, 1:3] = nom["actuator_biasprm"][acts, 1:3] * s[:, None, None]
-            f["actuator_forcerange"][ids[:, None], acts] = nom["actuator_forcerange"][acts] * s[:, None, None]
-        if "dof_frictionloss" in f:
-            added = sample.joint_friction_nm.numpy()[:, None]
-            f["dof_frictionloss"][ids[:, None], dofs] = nom["dof_frictionloss"][dofs] + added
-        if "dof_damping" in f:
-            added = sample.added_joint_damping_nms.numpy()[:, None]
-            f["dof_damping"][ids[:, None], dofs] = nom["dof_damping"][dofs] + added
-        self._latency[ids] = sample.latency_steps.numpy()
 
     # ---------------------------------------------------------------- API
 
@@ -344,29 +376,6 @@ class QuadrupedEnv:
         self._foot_pos_prev[ids] = self._geom_xpos[ids][:, self.robot.foot_geom_ids]
         self._warnings[ids] = self.batch.warning[ids, :, 1].sum(axis=1)
         self._update()
-
-    def _push(self) -> None:
-        d = self.config.domain
-        if d.push_interval_s is None or d.push_vel_mps == 0:
-            return
-        every = max(1, round(d.push_interval_s / self.control_dt_s))
-        ids = np.flatnonzero((self._step_count > 0) & (self._step_count % every == 0))
-        if ids.size:
-            kick = d.push_vel_mps * (2 * torch.rand(ids.size, 2, generator=self._gen, dtype=torch.float64) - 1)
-            v = self.robot.root_dof_adr
-            self._qvel[ids, v:v + 2] += kick.numpy()
-
-    def _draw_noise(self, ids: np.ndarray) -> None:
-        idx = torch.from_numpy(ids)
-        for name, std in self.config.domain.noise_std.items():
-            if std > 0:
-                buf = self._noise[name]
-                buf[idx] = std * torch.randn(len(ids), buf.shape[1], generator=self._gen, dtype=torch.float64)
-
-    def _noisy(self, name: str) -> torch.Tensor:
-        value = getattr(self._state, name)
-        std = self.config.domain.noise_std.get(name, 0.0)
-        return value + self._noise[name].to(self.device, torch.float32) if std > 0 else value
 
     def _update(self) -> None:
         """Recompute the cached true state from the batch's arrays."""
