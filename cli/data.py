@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 
 from cli.common import add_catalog_arg, fmt_count, run_main
+from rwmu_rl.behaviour.tasks import TASKS
 
 EPILOG = """examples:
   rwmu-data demo                                   write a demo robot log and ingest it
@@ -55,21 +56,27 @@ def build_parser() -> argparse.ArgumentParser:
     add_catalog_arg(m)
 
     c = sub.add_parser("collect", help="drive the MuJoCo robot with behaviour policies and log it like a robot (MCAP)",
-                       description="Roll out behaviour policies in the batched MuJoCo quadruped and write one MCAP log "
-                                   "per env with the profile's ROS 2 topics: clean 50 Hz logs for sim, a real robot's "
-                                   "habits for real (400/200/100/50 Hz topics, jittered stamps, drops, the paper's "
-                                   "safety-box commands). With --ingest NAME the logs become a dataset version.",
+                       description="Roll out behaviour policies in the batched MuJoCo robot of --task and write one "
+                                   "MCAP log per env with its profile's ROS 2 topics: clean 50 Hz logs for sim, a real "
+                                   "robot's habits for real (quadruped: 400/200/100/50 Hz topics and the paper's "
+                                   "safety-box commands; arm: joint states 500 Hz, end-effector pose 100 Hz; both with "
+                                   "jittered stamps, 1% drops and sensor noise). With --ingest NAME the logs become a "
+                                   "dataset version. The arm has no shipped tiers: give its checkpoints with --policy.",
                        epilog="examples:\n  rwmu-data collect --tier expert --domain real --transitions 200k "
                               "--out logs/real --ingest anymal-real\n  rwmu-data collect --tier mixed --domain sim "
-                              "--transitions 800k --out logs/sim --ingest anymal-sim",
+                              "--transitions 800k --out logs/sim --ingest anymal-sim\n  rwmu-data collect --task "
+                              "reach-franka --tier expert --domain real --transitions 50k --policy "
+                              "runs/behaviour/franka_reach/policy_00800.pt --out logs/franka-real --ingest franka-real",
                        formatter_class=argparse.RawDescriptionHelpFormatter)
-    c.add_argument("--task", default="anymal-velocity", choices=["anymal-velocity"])
+    c.add_argument("--task", default="anymal-velocity", choices=list(TASKS),
+                   help="robot and task (default: %(default)s)")
     c.add_argument("--tier", required=True, choices=["random", "medium", "expert", "mixed"])
     c.add_argument("--domain", required=True, choices=["sim", "real"])
     c.add_argument("--transitions", required=True, help="control steps to record, e.g. 200k")
     c.add_argument("--out", required=True, type=Path, help="folder for the MCAP logs")
     c.add_argument("--policy", action="append", default=[], type=Path, metavar="CKPT",
-                   help="policy checkpoint(s); default: the shipped checkpoints of the tier")
+                   help="policy checkpoint(s), repeatable: one is drawn per episode; default: the shipped checkpoints "
+                        "of the tier (anymal-velocity only)")
     c.add_argument("--num-envs", type=int, default=16, help="robots in parallel = log files (default: %(default)s)")
     c.add_argument("--randomize", action="store_true", help="sim only: heavy domain randomisation")
     c.add_argument("--deterministic", action="store_true", help="mean actions instead of sampled ones")
@@ -185,9 +192,9 @@ def cmd_collect(args) -> None:
     from rwmu_data.mix import parse_budget
     from rwmu_data.profile import load_profile
     from rwmu_rl.behaviour.tiers import tier_policies
-    from rwmu_rl.collect.collect import CollectConfig, collect
+    from rwmu_rl.collect.collect import CollectConfig, CollectError, collect
 
-    policies = [str(p) for p in args.policy] or tier_policies(args.tier)
+    policies = [str(p) for p in args.policy] or tier_policies(args.tier, task=args.task)
     config = CollectConfig(task=args.task, tier=args.tier, domain=args.domain,
                            transitions=parse_budget(args.transitions), policies=policies, num_envs=args.num_envs,
                            deterministic=args.deterministic, randomize=args.randomize, seed=args.seed)
@@ -195,7 +202,7 @@ def cmd_collect(args) -> None:
     print(f"recorded {rep.transitions:,} transitions in {rep.episodes} episodes ({rep.failures} failures), "
           f"{rep.messages:,} messages in {len(rep.files)} files under {args.out} in {rep.seconds:.0f} s")
     if args.ingest:
-        _ingest(rep.files, load_profile("anymal_d"), args.domain, args.ingest, args.catalog, args.tier,
+        _ingest(rep.files, load_profile(TASKS[args.task].profile), args.domain, args.ingest, args.catalog, args.tier,
                 IngestConfig(min_frames=args.min_frames).__dict__)
 
 

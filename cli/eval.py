@@ -7,9 +7,11 @@ import sys
 from pathlib import Path
 
 from cli.common import add_catalog_arg, run_main
+from rwmu_rl.behaviour.tasks import TASKS
 
 EPILOG = """examples:
   rwmu-eval policy --task anymal-velocity --domain real --policy rwmu_rl/behaviour/checkpoints/anymal_expert.pt
+  rwmu-eval policy --task reach-franka --domain real --policy runs/behaviour/franka_reach/policy_00800.pt
   rwmu-eval world-model --checkpoint runs/wm/best.pt --dataset anymal-real@v1 --noise-std 0.0 0.1
 """
 
@@ -20,8 +22,10 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     pol = sub.add_parser("policy", help="score a policy: normalized return, failure rate, tracking error",
                          description="Run one episode per env with the policy's mean action. Normalized return = "
-                                     "return / the return of perfect tracking at zero penalty over a full episode.")
-    pol.add_argument("--task", default="anymal-velocity", choices=["anymal-velocity"])
+                                     "return / the return of perfect tracking at zero penalty over a full episode. "
+                                     "reach-franka also reports the final position and orientation errors.")
+    pol.add_argument("--task", choices=list(TASKS),
+                     help="robot and task; must match the policy's own (default: the policy's, from its checkpoint)")
     pol.add_argument("--domain", default="sim", choices=["sim", "real"], help="sim: nominal MuJoCo; real: the gap")
     pol.add_argument("--policy", required=True, type=Path, help="policy checkpoint (.pt, weights only)")
     pol.add_argument("--episodes", type=int, default=64)
@@ -50,7 +54,7 @@ def build_parser() -> argparse.ArgumentParser:
 def cmd_policy(args) -> None:
     from rwmu_rl.behaviour.evaluate import evaluate_policy, save_score
 
-    score = evaluate_policy(args.policy, args.domain, args.episodes, args.seed)
+    score = evaluate_policy(args.policy, args.domain, args.episodes, args.seed, task=args.task)
     print(score.describe())
     out = args.out or args.policy.with_name(f"{args.policy.stem}.{args.domain}.score.json")
     save_score(score, out, str(args.policy))

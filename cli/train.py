@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from cli.common import add_catalog_arg, fmt_count, run_main
+from rwmu_rl.behaviour.tasks import TASKS
 from rwmu_rl.policy_presets import ALGORITHMS
 
 EPILOG = """examples:
@@ -20,6 +21,7 @@ EPILOG = """examples:
   rwmu-train policy --algo cql --dataset anymal-real@v1                           model-free offline baseline
   rwmu-train sweep --lambda 0,0.2,0.5,1,2,5 --world-model runs/wm/best.pt --dataset anymal-real@v1
   rwmu-train behaviour --out runs/behaviour/anymal_sim_dr        the data-collecting policy (online PPO)
+  rwmu-train behaviour --task reach-franka                        the arm's (runs/behaviour/franka_reach)
   rwmu-train tiers --run runs/behaviour/anymal_sim_dr              pick and ship the random/medium/expert/mixed tiers
   torchrun --standalone --nproc_per_node 4 -m cli.train world-model --dataset anymal-mix@v2 --device cuda
                                                                   data-parallel on 4 GPUs (rwmu_models.distributed)
@@ -139,10 +141,14 @@ def build_parser() -> argparse.ArgumentParser:
     add_catalog_arg(sw)
 
     beh = sub.add_parser("behaviour", help="train the data-collecting policy online with PPO in the MuJoCo sim",
-                         description="PPO (rsl_rl) on the batched MuJoCo quadruped under heavy domain randomisation; "
-                                     "a policy checkpoint every --save-interval iterations (the tiers' candidates) "
-                                     "and curve.jsonl. Long: run it in the background.")
-    beh.add_argument("--out", type=Path, default=Path("runs/behaviour/anymal_sim_dr"), help="run folder")
+                         description="PPO (rsl_rl) on the batched MuJoCo robot of --task (the quadruped's velocity "
+                                     "tracking or the 7-DoF arm's reach) under heavy domain randomisation; a policy "
+                                     "checkpoint every --save-interval iterations (the tiers' candidates) and "
+                                     "curve.jsonl. Long: run it in the background.")
+    beh.add_argument("--task", default="anymal-velocity", choices=list(TASKS),
+                     help="robot and task (default: %(default)s)")
+    beh.add_argument("--out", type=Path, help="run folder (default: runs/behaviour/anymal_sim_dr for the quadruped, "
+                                              "runs/behaviour/franka_reach for the arm)")
     beh.add_argument("--num-envs", type=int, default=512)
     beh.add_argument("--iterations", type=int, default=1000)
     beh.add_argument("--save-interval", type=int, default=25)
@@ -150,8 +156,9 @@ def build_parser() -> argparse.ArgumentParser:
     beh.add_argument("--seed", type=int, default=0)
     beh.add_argument("--penalty-start", type=float, default=1.0,
                      help="scale of the penalty terms at iteration 0, ramped to 1 (default: %(default)s, no curriculum)")
-    beh.add_argument("--init-std", type=float, default=0.5, help="initial action noise std (default: %(default)s)")
     beh.add_argument("--penalty-ramp", type=int, default=300, help="iterations of the penalty ramp (default: %(default)s)")
+    beh.add_argument("--init-std", type=float, help="initial action noise std (default: the task's PPO preset, 0.5 "
+                                                    "for anymal-velocity, 1.0 for reach-franka)")
     beh.add_argument("--resume", action="store_true", help="continue the run in --out")
 
     tiers = sub.add_parser("tiers", help="score a behaviour run's checkpoints and pick random/medium/expert/mixed",
@@ -167,17 +174,21 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def cmd_behaviour(args) -> int:
+    import dataclasses
     import logging
 
-    from rwmu_rl.behaviour.ppo import BehaviourConfig, PPOConfig, train_behaviour
+    from rwmu_rl.behaviour.ppo import BehaviourConfig, train_behaviour
 
     logging.getLogger("rwmu_rl").setLevel(logging.INFO)
-    config = BehaviourConfig(num_envs=args.num_envs, iterations=args.iterations, save_interval=args.save_interval,
-                             randomize=not args.no_randomize, seed=args.seed, penalty_start=args.penalty_start,
-                             penalty_ramp_iterations=args.penalty_ramp, ppo=PPOConfig(init_std=args.init_std))
-    curve = train_behaviour(config, args.out, resume=args.resume)
+    config = BehaviourConfig(task=args.task, num_envs=args.num_envs, iterations=args.iterations,
+                             save_interval=args.save_interval, randomize=not args.no_randomize, seed=args.seed,
+                             penalty_start=args.penalty_start, penalty_ramp_iterations=args.penalty_ramp)
+    if args.init_std is not None:
+        config.ppo = dataclasses.replace(config.resolved_ppo, init_std=args.init_std)
+    out = args.out or Path(TASKS[args.task].default_out)
+    curve = train_behaviour(config, out, resume=args.resume)
     last = curve[-1] if curve else {}
-    print(f"behaviour policy in {args.out}: iteration {last.get('iteration')}, mean return {last.get('mean_return')}")
+    print(f"behaviour policy in {out}: iteration {last.get('iteration')}, mean return {last.get('mean_return')}")
     return 0
 
 

@@ -1,9 +1,18 @@
-"""Policy evaluation on the MuJoCo quadruped, in the ``sim`` or ``real`` world.
+"""Policy evaluation on the MuJoCo robots, in the ``sim`` or ``real`` world; the policy's task picks the robot.
 
-Normalized episodic return = episode return / the return of perfect tracking with no penalty over a
-full episode, ``(w_lin_xy + w_yaw) * dt * episode_length`` (1.5 * 0.02 * 1000 = 30 for ANYmal D): 1.0
-is perfect tracking for 20 s at zero cost; falling early or paying penalties lowers it; it can be
-negative. Each of the ``episodes`` envs runs exactly one episode, with seeded commands.
+Quadruped (``anymal-velocity``): normalized episodic return = episode return / the return of perfect
+tracking with no penalty over a full episode, ``(w_lin_xy + w_yaw) * dt * episode_length`` (1.5 * 0.02 *
+1000 = 30 for ANYmal D): 1.0 is perfect tracking for 20 s at zero cost; falling early or paying penalties
+lowers it; it can be negative.
+
+Arm (``reach-franka``): normalized episodic return = episode return / the return of perfect tracking with
+no penalty, ``w_position_tracking * dt * episode_length`` (0.1 * 0.02 * 600 = 1.2): the only positive term
+is the exp position kernel, 1 on target. Zero error all episode at zero cost scores 1.0; the position and
+orientation error terms make it negative as soon as the hand is a few cm off (holding the ready pose
+scores about -1.4). The final errors are taken on the last step each target is held (every 4 s), when
+the arm has had its time to get there.
+
+Each of the ``episodes`` envs runs exactly one episode, with seeded commands.
 """
 
 from __future__ import annotations
@@ -14,7 +23,8 @@ from pathlib import Path
 
 import torch
 
-from rwmu_rl.behaviour.ppo import load_policy
+from rwmu_rl.behaviour.ppo import Policy, load_policy
+from rwmu_rl.behaviour.tasks import resolve_task
 from rwmu_rl.envs.velocity_env import VelocityEnv, world_config
 
 
@@ -37,10 +47,41 @@ class PolicyScore:
                 f"mean length {self.mean_length_s:.1f} s")
 
 
+@dataclass
+class ReachScore:
+    domain: str
+    episodes: int
+    normalized_return_mean: float
+    normalized_return_std: float
+    final_position_error_m: float
+    """Mean |p - p*| on the last step each target is held, over envs and targets."""
+    final_orientation_error_rad: float
+    """Mean geodesic angle to the target orientation, on the same steps."""
+    mean_position_error_m: float
+    """Mean |p - p*| over every step (the reaching transients included)."""
+    mean_length_s: float
+    task: str = "reach-franka"
+
+    def describe(self) -> str:
+        return (f"{self.domain}: normalized return {self.normalized_return_mean:.3f} +- {self.normalized_return_std:.3f} "
+                f"over {self.episodes} episodes, final position error {1e3 * self.final_position_error_m:.1f} mm, "
+                f"final orientation error {self.final_orientation_error_rad:.3f} rad, mean position error "
+                f"{1e3 * self.mean_position_error_m:.1f} mm, length {self.mean_length_s:.1f} s")
+
+
 def evaluate_policy(policy_path: str | Path, domain: str = "sim", episodes: int = 64, seed: int = 1,
-                    steps: int | None = None) -> PolicyScore:
-    """Run ``episodes`` episodes with the policy's mean action and score them."""
+                    steps: int | None = None, task: str | None = None) -> PolicyScore | ReachScore:
+    """Run ``episodes`` episodes with the policy's mean action on its task's robot and score them.
+
+    Args:
+        task: the task to run on; None: the checkpoint's own ``meta["task"]``.
+
+    Raises:
+        PolicyError: no such checkpoint, ``task`` differs from the checkpoint's, or its task has no robot here.
+    """
     policy = load_policy(policy_path)
+    if resolve_task(policy.meta, task, policy_path) == "reach-franka":
+        return evaluate_reach(policy, domain, episodes, seed, steps)
     env = VelocityEnv(world_config(domain, num_envs=episodes, seed=seed, safe_commands=False))
     task = env.task
     length = steps or task.episode_length_steps
@@ -77,9 +118,41 @@ def evaluate_policy(policy_path: str | Path, domain: str = "sim", episodes: int 
                        mean_length_s=float(alive_steps.mean() * task.dt_s))
 
 
-def save_score(score: PolicyScore, path: Path, policy: str) -> None:
+def evaluate_reach(policy: Policy, domain: str = "sim", episodes: int = 64, seed: int = 1,
+                   steps: int | None = None) -> ReachScore:
+    """Score an arm policy on ``episodes`` reach episodes (see the module docstring)."""
+    from rwmu_rl.envs.reach_env import ReachEnv, reach_world_config
+    from rwmu_rl.tasks.reach.rewards import orientation_error, position_error_l2
+
+    env = ReachEnv(reach_world_config(domain, num_envs=episodes, seed=seed))
+    task = env.task
+    length = steps or task.episode_length_steps
+    best = task.weights.position_tracking * length * (task.dt_s if task.scale_rewards_by_dt else 1.0)
+    ret = torch.zeros(episodes)
+    pos_err_sum = torch.zeros(episodes)
+    final_pos, final_rot = [], []
+    obs = env.get_observations()["policy"]
+    for k in range(1, length + 1):
+        command = env.command.clone()
+        obs, reward, _, _ = env.step(policy(obs))
+        obs = obs["policy"]
+        ret += reward
+        pos_err = position_error_l2(env.last_state.ee_pos_w, command[:, :3])
+        pos_err_sum += pos_err
+        if k % task.resample_interval_steps == 0 or k == length:  # every env's target is held until now
+            final_pos.append(pos_err)
+            final_rot.append(orientation_error(env.last_state.ee_quat_w, command[:, 3:7]))
+    norm = (ret / best).numpy()
+    return ReachScore(domain=domain, episodes=episodes, normalized_return_mean=float(norm.mean()),
+                      normalized_return_std=float(norm.std()),
+                      final_position_error_m=float(torch.stack(final_pos).mean()),
+                      final_orientation_error_rad=float(torch.stack(final_rot).mean()),
+                      mean_position_error_m=float((pos_err_sum / length).mean()), mean_length_s=length * task.dt_s)
+
+
+def save_score(score: PolicyScore | ReachScore, path: Path, policy: str) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps({"policy": str(policy), **asdict(score)}, indent=2))
 
 
-__all__ = ["PolicyScore", "evaluate_policy", "save_score"]
+__all__ = ["PolicyScore", "ReachScore", "evaluate_policy", "evaluate_reach", "save_score"]

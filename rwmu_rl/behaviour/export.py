@@ -1,8 +1,10 @@
 """Exporting a policy for deployment: TorchScript or ONNX, with the observation layout written beside it.
 
-The exported graph maps (batch, 48) float32 observations to (batch, 12) mean actions, the observation
-normalizer included; a robot applies ``targets = default_pose + action_scale * action`` (both in the
-layout file). Observation order: :func:`rwmu_rl.tasks.velocity.observations.observation_slices`.
+The exported graph maps (batch, obs_dim) float32 observations to (batch, num_actions) mean actions (48 -> 12
+for the quadruped, 35 -> 7 for the arm), the observation normalizer included; a robot applies
+``targets = default_pose + action_scale * action`` (both in the layout file). Observation order: the quadruped's
+:func:`rwmu_rl.tasks.velocity.observations.observation_slices`; the arm's :data:`REACH_OBSERVATION` (its
+franka_reach ``observation.state``, the target pose, the last action).
 """
 
 from __future__ import annotations
@@ -16,6 +18,10 @@ import torch
 
 from rwmu_rl.behaviour.ppo import PolicyError, load_policy
 from rwmu_rl.tasks.velocity.observations import observation_slices
+
+REACH_OBSERVATION = {"joint_pos": slice(0, 7), "joint_vel": slice(7, 14), "ee_pos_w": slice(14, 17),
+                     "ee_quat_w": slice(17, 21), "command": slice(21, 28), "last_action": slice(28, 35)}
+"""Where each entry sits in the reach-franka policy observation (:class:`rwmu_rl.envs.reach_env.ReachEnv`)."""
 
 
 def export_policy(policy_path: str | Path, out: str | Path, fmt: Literal["onnx", "torchscript"] = "onnx") -> Path:
@@ -34,8 +40,9 @@ def export_policy(policy_path: str | Path, out: str | Path, fmt: Literal["onnx",
     else:
         raise PolicyError(f"`format` must be 'onnx' or 'torchscript', got {fmt!r}")
     os.replace(tmp, out)
+    slices = REACH_OBSERVATION if policy.meta.get("task") == "reach-franka" else observation_slices(num_actions)
     layout = {"input": "obs", "output": "actions", "obs_dim": obs_dim, "num_actions": num_actions,
-              "observation": {k: [v.start, v.stop] for k, v in observation_slices(num_actions).items()},
+              "observation": {k: [v.start, v.stop] for k, v in slices.items()},
               "targets": "default_pose + action_scale * actions (rad, profile joint order)",
               "default_pose": policy.meta["default_pose"], "action_scale": policy.meta["action_scale"],
               "source": str(policy_path), "meta": policy.meta}

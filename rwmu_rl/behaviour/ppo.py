@@ -2,6 +2,15 @@
 
 The same rsl_rl runner trains in imagination later: it only needs a ``VecEnv``. Our policy checkpoints
 hold plain tensors and primitives (``torch.load(weights_only=True)``), not rsl_rl's pickled dicts.
+
+One loop (:func:`run_ppo`) trains every task; a task only says how its batched env is built
+(``_ENV_BUILDERS``). A run's folder::
+
+    OUT/
+    ├── curve.jsonl          one line per save interval: iteration, env steps, mean episode return and length
+    ├── policy_00000.pt      the initial policy (the "random" tier), then one every save interval
+    ├── runner_last.pt       rsl_rl's optimizer and model state: what ``resume`` continues from
+    └── tb/                  rsl_rl's TensorBoard scalars (losses, KL, each reward term)
 """
 
 from __future__ import annotations
@@ -10,6 +19,7 @@ import json
 import logging
 import os
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -17,6 +27,7 @@ import torch
 from tensordict import TensorDict
 
 from rwmu_data.errors import RwmuError
+from rwmu_rl.behaviour.tasks import TASKS, TaskName
 
 log = logging.getLogger(__name__)
 
@@ -47,6 +58,12 @@ class PPOConfig:
     obs_normalization: bool = True
     """Running mean/std normalisation of observations (saved with the policy)."""
 
+    @classmethod
+    def franka_reach(cls) -> PPOConfig:
+        """Isaac Lab's Franka reach agent (``FrankaReachPPORunnerCfg``): 64 x 64 networks, std 1.0, 8 epochs,
+        entropy 0.001; the rest as the defaults."""
+        return cls(hidden_dims=(64, 64), init_std=1.0, num_learning_epochs=8, entropy_coef=0.001)
+
     def runner_cfg(self, save_interval: int) -> dict:
         """rsl_rl 5.x runner configuration."""
         model = {"class_name": "rsl_rl.models:MLPModel", "hidden_dims": list(self.hidden_dims),
@@ -66,7 +83,7 @@ class PPOConfig:
 
 
 class Policy(torch.nn.Module):
-    """A deterministic policy from a checkpoint: observation (num_envs, obs_dim) -> action (num_envs, 12)."""
+    """A deterministic policy from a checkpoint: observation (num_envs, obs_dim) -> action (num_envs, num_actions)."""
 
     def __init__(self, actor: torch.nn.Module, meta: dict):
         super().__init__()
@@ -117,10 +134,18 @@ def _tuples(d: dict) -> dict:
     return {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
 
 
+REACH_WEIGHT_CURRICULUM = (("action_rate", -5e-3, 188), ("joint_vel", -1e-3, 188))
+"""Isaac Lab's Franka reach curriculum: after 4500 common steps (188 iterations of 24 steps) the action-rate and
+joint-velocity penalties rise from -1e-4 to these. Without it our arm policy still chattered after 400 iterations
+(mean |qd| about 0.5 rad/s and a 3 cm error at the end of each 4 s target, on nominal sim)."""
+
+
 @dataclass(kw_only=True)
 class BehaviourConfig:
     """Training the data-collecting policy online in the batched simulator."""
 
+    task: TaskName = "anymal-velocity"
+    """Which robot and task: the quadruped's velocity tracking or the arm's reach."""
     num_envs: int = 1024
     iterations: int = 600
     save_interval: int = 25
@@ -132,56 +157,144 @@ class BehaviourConfig:
     """Curriculum on the penalties: the negative-weight reward terms are scaled by this at iteration 0 and
     ramp linearly to 1 over ``penalty_ramp_iterations``. 1.0: no curriculum (Isaac Lab's recipe)."""
     penalty_ramp_iterations: int = 300
+    weight_curriculum: tuple[tuple[str, float, int], ...] | None = None
+    """(reward term, new weight, iteration) steps: from the first save interval at or after that iteration the
+    term's weight is the new one (Isaac Lab's ``modify_reward_weight``). None: the task's own,
+    :data:`REACH_WEIGHT_CURRICULUM` for the arm, none for the quadruped."""
     ppo: PPOConfig | None = None
+    """PPO settings; None: the task's (:meth:`PPOConfig.franka_reach` for the arm, the defaults otherwise)."""
+
+    def __post_init__(self) -> None:
+        if self.task not in TASKS:
+            raise PolicyError(f"`task` must be one of {sorted(TASKS)}, got {self.task!r}")
+        for step in self.weight_curriculum or ():
+            if len(step) != 3 or not isinstance(step[0], str) or not isinstance(step[2], int):
+                raise PolicyError(f"`weight_curriculum` takes (term, weight, iteration) steps, got {step!r}")
+        for name, low in (("num_envs", 1), ("iterations", 0), ("save_interval", 1), ("penalty_ramp_iterations", 0)):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < low:
+                raise PolicyError(f"`{name}` must be an integer >= {low}, got {value!r}")
+
+    @property
+    def resolved_curriculum(self) -> tuple[tuple[str, float, int], ...]:
+        """The reward-weight steps this run takes."""
+        if self.weight_curriculum is not None:
+            return tuple(tuple(step) for step in self.weight_curriculum)
+        return REACH_WEIGHT_CURRICULUM if self.task == "reach-franka" else ()
+
+    @property
+    def resolved_ppo(self) -> PPOConfig:
+        """The PPO settings this run uses."""
+        if self.ppo is not None:
+            return self.ppo
+        return PPOConfig.franka_reach() if self.task == "reach-franka" else PPOConfig()
 
     def penalty_scale(self, iteration: int) -> float:
         frac = min(1.0, iteration / max(self.penalty_ramp_iterations, 1))
         return self.penalty_start + (1.0 - self.penalty_start) * frac
 
 
-def train_behaviour(config: BehaviourConfig, out: Path, resume: bool = False) -> list[dict]:
-    """Train with PPO; write ``policy_XXXXX.pt`` checkpoints and ``curve.jsonl`` under ``out``.
-
-    Returns:
-        The training curve: one record per save interval (iteration, env steps, mean episode return/length).
-    """
-    from rsl_rl.runners import OnPolicyRunner
-
+def _velocity_env(config: BehaviourConfig):
     from rwmu_rl.envs.batched import QuadrupedEnvConfig
     from rwmu_rl.envs.domains import sim_domain
     from rwmu_rl.envs.velocity_env import VelocityEnv, VelocityEnvConfig
 
-    ppo = config.ppo or PPOConfig()
+    return VelocityEnv(VelocityEnvConfig(
+        env=QuadrupedEnvConfig(num_envs=config.num_envs, domain=sim_domain(randomize=config.randomize),
+                               seed=config.seed), seed=config.seed))
+
+
+def _reach_env(config: BehaviourConfig):
+    from rwmu_rl.envs.reach_env import ReachEnv, reach_world_config
+
+    env = ReachEnv(reach_world_config("sim", num_envs=config.num_envs, randomize=config.randomize, seed=config.seed))
+    # Spread the time-outs over the episode (Isaac Lab's init_at_random_ep_len, drawn once: rsl_rl would redraw
+    # it at every learn() call): with no failures every arm would otherwise reset on the same step.
+    gen = torch.Generator().manual_seed(config.seed)
+    env.episode_length_buf[:] = torch.randint(env.max_episode_length, (env.num_envs,), generator=gen)
+    return env
+
+
+_ENV_BUILDERS: dict[str, Callable[[BehaviourConfig], object]] = {"anymal-velocity": _velocity_env,
+                                                                 "reach-franka": _reach_env}
+"""How each task's batched training env is built; the PPO loop is shared."""
+
+
+def train_behaviour(config: BehaviourConfig, out: Path, resume: bool = False) -> list[dict]:
+    """Train with PPO on ``config.task``'s env; write ``policy_XXXXX.pt`` checkpoints and ``curve.jsonl`` under ``out``.
+
+    Returns:
+        The training curve: one record per save interval (iteration, env steps, mean episode return/length).
+    """
+    ppo = config.resolved_ppo
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(config.seed)
-    env = VelocityEnv(VelocityEnvConfig(
-        env=QuadrupedEnvConfig(num_envs=config.num_envs, domain=sim_domain(randomize=config.randomize),
-                               seed=config.seed), seed=config.seed))
-    runner = OnPolicyRunner(env, ppo.runner_cfg(config.save_interval), log_dir=str(out / "tb"), device="cpu")
+    env = _ENV_BUILDERS[config.task](config)
+    info = TASKS[config.task]
+    meta_base = {"task": config.task, "profile": info.profile, "obs_dim": info.obs_dim,
+                 "num_actions": info.num_actions, "action_scale": env.cfg.action_scale,
+                 "default_pose": env.default_pose.tolist(), "ppo": asdict(ppo),
+                 "behaviour": asdict(config) | {"ppo": None, "weight_curriculum": config.resolved_curriculum}}
+    weights = env.task.weights
+    for term, _, _ in config.resolved_curriculum:
+        if not hasattr(weights, term):
+            raise PolicyError(f"`weight_curriculum` names {term!r}; the task's terms are {[k for k, _ in weights.items()]}")
+
+    def before_chunk(iteration: int) -> None:
+        env.penalty_scale = config.penalty_scale(iteration)
+        for term, weight, at in config.resolved_curriculum:
+            if iteration >= at and getattr(weights, term) != weight:
+                log.info("iteration %d: reward weight %s -> %g", iteration, term, weight)
+                setattr(weights, term, weight)
+
+    return run_ppo(env, ppo, out, iterations=config.iterations, save_interval=config.save_interval, resume=resume,
+                   meta_base=meta_base, before_chunk=before_chunk)
+
+
+def run_ppo(env, ppo: PPOConfig, out: Path, *, iterations: int, save_interval: int, resume: bool, meta_base: dict,
+            before_chunk: Callable[[int], None] | None = None) -> list[dict]:
+    """The shared PPO loop: ``save_interval`` iterations of rsl_rl at a time, then a checkpoint and a curve line.
+
+    Args:
+        env: an rsl_rl ``VecEnv`` with a ``penalty_scale`` attribute (logged in the curve).
+        ppo: PPO and network settings.
+        out: run folder (exists).
+        iterations: PPO iterations in total; a resumed run continues up to this count.
+        save_interval: a policy checkpoint every this many iterations.
+        resume: continue from ``out/runner_last.pt`` if it exists.
+        meta_base: what every policy checkpoint records (task, layout, configs); ``iteration`` is added.
+        before_chunk: called with the iteration each chunk starts at (curricula: penalty scale, reward weights).
+
+    Returns:
+        The whole training curve (a resumed run's earlier lines included).
+    """
+    from rsl_rl.runners import OnPolicyRunner
+
+    out = Path(out)
+    runner = OnPolicyRunner(env, ppo.runner_cfg(save_interval), log_dir=str(out / "tb"), device="cpu")
     last = out / "runner_last.pt"
     if resume and last.exists():
         state = torch.load(last, weights_only=True)  # rsl_rl's own load unpickles; this is data only
         runner.alg.load(state, None, strict=True)
         runner.current_learning_iteration = state["iter"]
         log.info("resumed from iteration %d", runner.current_learning_iteration)
-    meta_base = {"task": "anymal-velocity", "obs_dim": 48, "num_actions": 12, "action_scale": env.cfg.action_scale,
-                 "default_pose": env.default_pose.tolist(), "ppo": asdict(ppo), "behaviour": asdict(config) | {"ppo": None}}
     curve_path = out / "curve.jsonl"
     curve = [json.loads(x) for x in curve_path.read_text().splitlines()] if resume and curve_path.exists() else []
     done_it = runner.current_learning_iteration
     if done_it == 0:  # the initial policy: the "random" tier
         save_policy(out / "policy_00000.pt", runner.alg.get_policy(), meta_base | {"iteration": 0})
     t0 = time.perf_counter()
-    while done_it < config.iterations:
-        chunk = min(config.save_interval, config.iterations - done_it)
-        env.penalty_scale = config.penalty_scale(done_it)
+    while done_it < iterations:
+        chunk = min(save_interval, iterations - done_it)
+        if before_chunk is not None:
+            before_chunk(done_it)
         runner.learn(chunk)
         done_it = runner.current_learning_iteration + 1
         runner.current_learning_iteration = done_it
         rew = list(runner.logger.rewbuffer)
         lens = list(runner.logger.lenbuffer)
-        rec = {"iteration": done_it, "env_steps": done_it * ppo.num_steps_per_env * config.num_envs,
+        rec = {"iteration": done_it, "env_steps": done_it * ppo.num_steps_per_env * env.num_envs,
                "mean_return": sum(rew) / max(len(rew), 1), "mean_length": sum(lens) / max(len(lens), 1),
                "penalty_scale": env.penalty_scale, "wall_s": round(time.perf_counter() - t0, 1)}
         curve.append(rec)
@@ -191,4 +304,3 @@ def train_behaviour(config: BehaviourConfig, out: Path, resume: bool = False) ->
         runner.save(str(last))
         log.info("iteration %d: mean return %.3f, length %.0f", done_it, rec["mean_return"], rec["mean_length"])
     return curve
-

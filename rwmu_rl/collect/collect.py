@@ -4,7 +4,8 @@ One MCAP file per env holds consecutive episodes between ``/episode`` markers (`
 on a time-out or ``failure`` on a termination), with a 1 s pause between episodes as a robot's reset
 takes. The physics runs at 400 Hz for the real-like log (every sensor sample is a real physics state)
 and at 200 Hz for sim. Each frame of a log is the state at a control tick; the action answering it is
-published a few ms later, as on a robot.
+published a few ms later, as on a robot. The arm's collection (``task="reach-franka"``) is
+:mod:`rwmu_rl.collect.reach`; :func:`collect` runs either.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from rwmu_data.errors import RwmuError
 from rwmu_data.profile import load_profile
 from rwmu_data.robot_log import RobotLogWriter
 from rwmu_rl.behaviour.ppo import Policy, load_policy
+from rwmu_rl.behaviour.tasks import TASKS
 from rwmu_rl.collect.habits import LogHabits
 from rwmu_rl.envs.batched import quat_rotate_inverse
 from rwmu_rl.envs.velocity_env import VelocityEnv, world_config
@@ -40,7 +42,9 @@ class CollectError(RwmuError):
 @dataclass(kw_only=True)
 class CollectConfig:
     task: str = "anymal-velocity"
+    """The robot and task: "anymal-velocity" (quadruped) or "reach-franka" (7-DoF arm)."""
     tier: Tier
+    """The behaviour tier the episodes are labelled with."""
     domain: Literal["sim", "real"]
     transitions: int
     """Control steps to record, over all envs."""
@@ -59,8 +63,8 @@ class CollectConfig:
     """Keep the simulator's true state and reward at every control tick in the report (for tests)."""
 
     def __post_init__(self):
-        if self.task != "anymal-velocity":
-            raise CollectError(f"`task` must be 'anymal-velocity' (the only task with a MuJoCo robot so far), "
+        if self.task not in TASKS:
+            raise CollectError(f"`task` must be one of {sorted(TASKS)} (the tasks with a MuJoCo robot), "
                                f"got {self.task!r}")
         if self.tier not in ("random", "medium", "expert", "mixed"):
             raise CollectError(f"`tier` must be random, medium, expert or mixed, got {self.tier!r}")
@@ -73,7 +77,11 @@ class CollectConfig:
 
     @property
     def log_habits(self) -> LogHabits:
-        return self.habits or (LogHabits.robot() if self.domain == "real" else LogHabits.clean())
+        if self.habits is not None:
+            return self.habits
+        if self.domain != "real":
+            return LogHabits.clean()
+        return LogHabits.arm_robot() if self.task == "reach-franka" else LogHabits.robot()
 
 
 @dataclass
@@ -85,7 +93,8 @@ class CollectReport:
     messages: int
     seconds: float
     trace: list[list[dict]] = field(default_factory=list)
-    """Per env, per control tick: ``t_ns``, true ``state`` (45) and the ``reward`` of the step that follows."""
+    """Per env, per control tick: ``t_ns``, true ``state`` (45 quadruped, 21 arm) and the ``reward`` of the step
+    that follows."""
 
 
 class _EnvLog:
@@ -105,6 +114,10 @@ class _EnvLog:
 
 def collect(config: CollectConfig, out: Path) -> CollectReport:
     """Run the behaviour policies and write one MCAP log per env under ``out``."""
+    if config.task == "reach-franka":
+        from rwmu_rl.collect.reach import collect_reach
+
+        return collect_reach(config, out)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     habits = config.log_habits

@@ -1,9 +1,10 @@
 """How a robot logs: topic rates, stamp jitter, dropped messages, transport delay.
 
 ``clean`` is a simulator's log: every topic once per control step, stamped exactly. ``robot`` is a real
-robot's: joint states and IMU at 400 Hz, odometry at 200 Hz, contacts at 100 Hz, command and action at
+quadruped's: joint states and IMU at 400 Hz, odometry at 200 Hz, contacts at 100 Hz, command and action at
 50 Hz; header stamps jitter (publisher clock, 0.1 ms), 1% of sensor messages are dropped, and log_time
-(the recorder's monotonic clock) trails the stamp by a transport delay.
+(the recorder's monotonic clock) trails the stamp by a transport delay. ``arm_robot`` is the same habits
+on a 7-DoF arm: joint states at 500 Hz (every physics step), the end-effector pose at 100 Hz.
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-SENSOR_TOPICS = ("joint_states", "imu", "odometry", "contacts")
+SENSOR_TOPICS = ("joint_states", "imu", "odometry", "contacts", "ee_pose")
 
 
 @dataclass(kw_only=True)
@@ -46,8 +47,16 @@ class LogHabits:
         return cls(rates_hz={"joint_states": 400, "imu": 400, "odometry": 200, "contacts": 100},
                    stamp_jitter_s=1e-4, drop_prob=0.01, delay_mean_s=5e-4, delay_min_s=2e-4, action_delay_s=0.003)
 
+    @classmethod
+    def arm_robot(cls) -> LogHabits:
+        """A real arm's recorder: :meth:`robot`'s jitter, drops and delays at the arm's topic rates."""
+        return cls(rates_hz={"joint_states": 500, "ee_pose": 100}, stamp_jitter_s=1e-4, drop_prob=0.01,
+                   delay_mean_s=5e-4, delay_min_s=2e-4, action_delay_s=0.003)
+
     def every(self, stream: str, physics_hz: float) -> int:
         """Publish ``stream`` every this many physics steps."""
+        if stream not in self.rates_hz:
+            raise ValueError(f"`rates_hz` has no rate for {stream!r} (it has {sorted(self.rates_hz)}); add one")
         n = physics_hz / self.rates_hz[stream]
         if abs(n - round(n)) > 1e-9 or round(n) < 1:
             raise ValueError(f"{stream} at {self.rates_hz[stream]} Hz does not divide the physics rate "

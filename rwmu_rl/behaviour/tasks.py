@@ -1,0 +1,77 @@
+"""The tasks a behaviour policy is trained, scored and collected on, and which task a checkpoint belongs to.
+
+A policy checkpoint records its task in ``meta["task"]`` (:func:`rwmu_rl.behaviour.ppo.save_policy`); commands
+that take ``--task`` read it from there when it is not given, and refuse a mismatch rather than running a
+policy on a robot it was not trained for.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+TaskName = Literal["anymal-velocity", "reach-franka"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class TaskInfo:
+    """What a task's MuJoCo robot and policy look like."""
+
+    profile: str
+    """The robot profile its logs and datasets follow."""
+    obs_dim: int
+    """Policy observation size."""
+    num_actions: int
+    """Joint position targets per step."""
+    default_out: str
+    """Default run folder of ``rwmu-train behaviour``."""
+
+
+TASKS: dict[str, TaskInfo] = {
+    "anymal-velocity": TaskInfo(profile="anymal_d", obs_dim=48, num_actions=12,
+                                default_out="runs/behaviour/anymal_sim_dr"),
+    "reach-franka": TaskInfo(profile="franka_reach", obs_dim=35, num_actions=7,
+                             default_out="runs/behaviour/franka_reach"),
+}
+"""Tasks with a MuJoCo robot, by the name ``--task`` takes."""
+
+
+def check_task(task: str) -> str:
+    """``task`` if it is known.
+
+    Raises:
+        PolicyError: an unknown task; the message lists the known ones.
+    """
+    from rwmu_rl.behaviour.ppo import PolicyError
+
+    if task not in TASKS:
+        raise PolicyError(f"`task` must be one of {sorted(TASKS)}, got {task!r}")
+    return task
+
+
+def resolve_task(meta: dict, requested: str | None, path: str | Path) -> str:
+    """The task to run a policy on: ``requested`` if given, else the checkpoint's own ``meta["task"]``.
+
+    Checkpoints written before tasks were recorded are quadruped policies ("anymal-velocity").
+
+    Raises:
+        PolicyError: ``requested`` differs from the checkpoint's task, or the task has no MuJoCo robot.
+    """
+    from rwmu_rl.behaviour.ppo import PolicyError
+
+    trained = meta.get("task", "anymal-velocity")
+    if requested is not None and requested != trained:
+        raise PolicyError(f"{path}: the policy was trained for task {trained!r}, not {requested!r}; "
+                          f"pass --task {trained} or leave --task out")
+    if trained not in TASKS:
+        raise PolicyError(f"{path}: the policy's task {trained!r} has no MuJoCo robot here; "
+                          f"the tasks are {sorted(TASKS)}")
+    info = TASKS[trained]
+    if (meta.get("obs_dim"), meta.get("num_actions")) != (info.obs_dim, info.num_actions):
+        raise PolicyError(f"{path}: the policy maps {meta.get('obs_dim')} observations to {meta.get('num_actions')} "
+                          f"actions, task {trained!r} needs {info.obs_dim} -> {info.num_actions}")
+    return trained
+
+
+__all__ = ["TASKS", "TaskInfo", "TaskName", "check_task", "resolve_task"]

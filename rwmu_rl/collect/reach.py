@@ -1,0 +1,163 @@
+"""Data collection on the 7-DoF arm: behaviour policies drive the batched ReachEnv, each env logs like a robot.
+
+The franka_reach profile's topics, through the same :class:`~rwmu_data.robot_log.RobotLogWriter` and habits as
+the quadruped (:mod:`rwmu_rl.collect.collect`): ``/joint_states`` (sensor_msgs/JointState: positions,
+velocities, actuator torques as effort), ``/ee_pose`` (geometry_msgs/PoseStamped, the TCP in the world frame),
+``/target_pose`` (PoseStamped, the commanded pose, once per control tick), ``/policy/action``
+(std_msgs/Float64MultiArray, the joint position targets, 3 ms after the tick) and ``/episode`` markers.
+Sensors publish on physics steps (500 Hz): once per control step in a clean ``sim`` log, at
+:meth:`LogHabits.arm_robot` rates with jitter, drops and the domain's sensor noise in a ``real`` one.
+Reach episodes end by time-out only, so every episode ends with an ``end`` marker.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from rwmu_data.profile import load_profile
+from rwmu_data.robot_log import RobotLogWriter
+from rwmu_rl.behaviour.ppo import PolicyError, load_policy
+from rwmu_rl.behaviour.tasks import resolve_task
+from rwmu_rl.collect.collect import NS, CollectConfig, CollectError, CollectReport, _act, _EnvLog
+from rwmu_rl.envs.reach_env import ReachEnv, reach_world_config
+from rwmu_rl.tasks.reach.rewards import TOOL_DOWN
+
+ARM_SENSORS = ("joint_states", "ee_pose")
+
+
+def collect_reach(config: CollectConfig, out: Path) -> CollectReport:
+    """Run arm behaviour policies and write one MCAP log per env under ``out`` (see the module docstring).
+
+    Raises:
+        CollectError: a policy is not a reach-franka policy, or was trained with another action scale.
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    habits = config.log_habits
+    env = ReachEnv(reach_world_config(config.domain, num_envs=config.num_envs, randomize=config.randomize,
+                                      seed=config.seed, record_substeps=True))
+    robot, n = env.cfg.robot, config.num_envs
+    policies = [load_policy(p) for p in config.policies]
+    for p, path in zip(policies, config.policies):
+        try:
+            resolve_task(p.meta, "reach-franka", path)
+        except PolicyError as err:
+            raise CollectError(f"{err}; `--task reach-franka` needs a policy of `rwmu-train behaviour --task "
+                               "reach-franka`") from err
+        if p.meta.get("action_scale") != env.cfg.action_scale:
+            raise CollectError(f"{path}: policy for action scale {p.meta.get('action_scale')}, the arm's env uses "
+                               f"{env.cfg.action_scale}")
+    rng = np.random.default_rng(config.seed)
+    which = torch.from_numpy(rng.integers(len(policies), size=n))
+    profile = load_profile("franka_reach")
+    topics = {name: s.topic for name, s in profile.streams.items()}
+    every = {s: habits.every(s, 1.0 / robot.timestep_s) for s in ARM_SENSORS}
+    noise = env.cfg.domain.noise_std
+    files = [out / f"{config.domain}_{config.tier}_{i:03d}.mcap" for i in range(n)]
+    writers = [RobotLogWriter(f) for f in files]
+    logs = [_EnvLog(w, config.t0_ns) for w in writers]
+    dt_phys_ns = round(robot.timestep_s * NS)
+    dt_ns = dt_phys_ns * robot.decimation
+    action_delay_ns = round(habits.action_delay_s * NS)
+    rep = CollectReport(files=files, transitions=0, episodes=0, failures=0, messages=0, seconds=0.0,
+                        trace=[[] for _ in range(n)])
+
+    def sensor(i: int, stream: str, t_ns: np.ndarray, s: dict[str, np.ndarray]) -> None:
+        """Queue one env's samples (k,) of a stream, with the habits' stamps, drops and the domain's noise."""
+        w, lg = writers[i], logs[i]
+        stamps, logt, keep = habits.stamps_and_logs(t_ns, rng)
+        idx = np.flatnonzero(keep)
+        if stream == "joint_states":
+            pos, vel = _noisy(s["joint_pos"][idx], noise["joint_pos"], rng), _noisy(s["joint_vel"][idx],
+                                                                                    noise["joint_vel"], rng)
+            for j, k in enumerate(idx):
+                st, lt = int(stamps[k]), int(logt[k])
+                lg.events.append((lt, w.joint_state, (topics[stream], st, lt, profile.joints, pos[j], vel[j],
+                                                      s["joint_torque"][k])))
+        else:
+            pos = _noisy(s["ee_pos_w"][idx], noise["ee_pos_w"], rng)
+            quat = _noisy(s["ee_quat_w"][idx], noise["ee_quat_w"], rng)
+            quat /= np.linalg.norm(quat, axis=-1, keepdims=True)
+            quat = np.where((quat @ np.asarray(TOOL_DOWN))[:, None] < 0, -quat, quat)
+            for j, k in enumerate(idx):
+                st, lt = int(stamps[k]), int(logt[k])
+                lg.events.append((lt, w.pose, (topics[stream], st, lt, pos[j], quat[j])))
+
+    def trace_tick(i: int) -> None:
+        if config.trace:
+            rep.trace[i].append({"t_ns": logs[i].t_ns, "state": env.state().join()[i].double().numpy()})
+
+    def start_episode(i: int) -> None:
+        lg = logs[i]
+        lg.events.append((lg.t_ns - 1_000_000, writers[i].marker, (lg.t_ns - 1_000_000, "start")))
+        st = env.state()
+        sample = {"joint_pos": st.joint_pos[i], "joint_vel": st.joint_vel[i], "joint_torque": torch.zeros(7),
+                  "ee_pos_w": st.ee_pos_w[i], "ee_quat_w": st.ee_quat_w[i]}
+        sample = {k: v.double().numpy()[None] for k, v in sample.items()}
+        for stream in ARM_SENSORS:
+            sensor(i, stream, np.array([lg.t_ns]), sample)
+        trace_tick(i)
+
+    def end_episode(i: int) -> None:
+        lg = logs[i]
+        lg.events.append((lg.t_ns + 1_000_000, writers[i].marker, (lg.t_ns + 1_000_000, "end")))
+        rep.messages += lg.flush()
+        rep.episodes += 1
+
+    t_start = time.perf_counter()
+    for i in range(n):
+        start_episode(i)
+    substep = np.zeros(n, dtype=np.int64)  # physics steps since each env's episode start
+    while rep.transitions < config.transitions:
+        obs = env.get_observations()["policy"]
+        actions = torch.zeros(n, 7)
+        for k, pol in enumerate(policies):
+            m = which == k
+            if m.any():
+                actions[m] = _act(pol, obs[m], config.deterministic)
+        targets = env.joint_targets(actions.clamp(-env.cfg.action_clip, env.cfg.action_clip)).double().numpy()
+        command = env.command.double().numpy()
+        for i, lg in enumerate(logs):
+            t, w = lg.t_ns, writers[i]
+            lg.events.append((t, w.pose, (topics["target"], t, t, command[i, :3], command[i, 3:7])))
+            lg.events.append((t + action_delay_ns, w.array, (topics["action"], t + action_delay_ns, targets[i])))
+        _, reward, dones, _ = env.step(actions)
+        subs = env.substeps()
+        if config.trace:
+            for i in range(n):
+                rep.trace[i][-1]["reward"] = float(reward[i])
+        index = substep[:, None] + np.arange(1, robot.decimation + 1)  # (num_envs, decimation)
+        for i, lg in enumerate(logs):
+            sub_t = lg.t_ns + dt_phys_ns * np.arange(1, robot.decimation + 1)
+            for stream, k in every.items():
+                sel = np.flatnonzero(index[i] % k == 0)
+                if len(sel):
+                    sensor(i, stream, sub_t[sel], {key: v[i][sel] for key, v in subs.items()})
+            lg.t_ns += dt_ns
+            if not dones[i]:
+                trace_tick(i)
+        substep += robot.decimation
+        rep.transitions += n
+        for i in dones.nonzero().squeeze(-1).tolist():
+            end_episode(i)
+            logs[i].t_ns += NS  # the arm is reset: one second without data
+            substep[i] = 0
+            which[i] = int(rng.integers(len(policies)))
+            start_episode(i)
+    for i in range(n):  # episodes still running end as time-outs
+        end_episode(i)
+        writers[i].close()
+    rep.seconds = time.perf_counter() - t_start
+    return rep
+
+
+def _noisy(values: np.ndarray, std: float, rng: np.random.Generator) -> np.ndarray:
+    """``values`` (k, dim) plus Gaussian sensor noise of ``std`` (a copy either way)."""
+    return values + rng.normal(0.0, std, values.shape) if std > 0 else values.copy()
+
+
+__all__ = ["ARM_SENSORS", "collect_reach"]
