@@ -192,7 +192,7 @@ def cmd_collect(args) -> None:
     from rwmu_data.mix import parse_budget
     from rwmu_data.profile import load_profile
     from rwmu_rl.behaviour.tiers import tier_policies
-    from rwmu_rl.collect.collect import CollectConfig, CollectError, collect
+    from rwmu_rl.collect.collect import CollectConfig, collect
 
     policies = [str(p) for p in args.policy] or tier_policies(args.tier, task=args.task)
     config = CollectConfig(task=args.task, tier=args.tier, domain=args.domain,
