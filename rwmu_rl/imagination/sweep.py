@@ -86,8 +86,10 @@ def sweep_figure(report: dict, path: str | Path) -> None:
         axes[0].plot(it, [r["task_reward"] for r in run["curve"]], color=color, label=f"λ = {run['lambda']:g}")
         axes[1].plot(it, [r["epistemic"] for r in run["curve"]], color=color)
     axes[0].set(xlabel="PPO iteration", ylabel="imagined task reward per step", title="imagination reward")
+    values = [r["epistemic"] for run in runs for r in run["curve"] if r["epistemic"] > 0]
+    wide = bool(values) and max(values) > 10 * min(values)  # log scale only when it spans a decade
     axes[1].set(xlabel="PPO iteration", ylabel=f"epistemic uncertainty ({report['uncertainty']})",
-                title="uncertainty", yscale="log")
+                title="uncertainty", yscale="log" if wide else "linear")
     axes[0].legend(fontsize=8)
     lams = [r["lambda"] for r in runs]
     mean = [r["score"]["normalized_return_mean"] for r in runs]
