@@ -141,24 +141,26 @@ def build_parser() -> argparse.ArgumentParser:
     add_catalog_arg(sw)
 
     beh = sub.add_parser("behaviour", help="train the data-collecting policy online with PPO in the MuJoCo sim",
-                         description="PPO (rsl_rl) on the batched MuJoCo robot of --task (the quadruped's velocity "
-                                     "tracking or the 7-DoF arm's reach) under heavy domain randomisation; a policy "
+                         description="PPO (rsl_rl) on the batched MuJoCo robot of --task (velocity tracking for the "
+                                     "quadruped or the G1-like humanoid, reach for the 7-DoF arm) with the task's "
+                                     "measured recipe (see --help of each option), under heavy domain randomisation; a policy "
                                      "checkpoint every --save-interval iterations (the tiers' candidates) and "
                                      "curve.jsonl. Long: run it in the background.")
     beh.add_argument("--task", default="anymal-velocity", choices=list(TASKS),
                      help="robot and task (default: %(default)s)")
-    beh.add_argument("--out", type=Path, help="run folder (default: runs/behaviour/anymal_sim_dr for the quadruped, "
-                                              "runs/behaviour/franka_reach for the arm)")
-    beh.add_argument("--num-envs", type=int, default=512)
-    beh.add_argument("--iterations", type=int, default=1000)
+    beh.add_argument("--out", type=Path, help="run folder (default: runs/behaviour/anymal_sim_dr, "
+                                              "runs/behaviour/franka_reach or runs/behaviour/g1_velocity)")
+    beh.add_argument("--num-envs", type=int, help="envs (default: the task's recipe: 1024 quadruped, 512 arm, 256 G1)")
+    beh.add_argument("--iterations", type=int, help="PPO iterations (default: the task's recipe: 400, 800, 600)")
     beh.add_argument("--save-interval", type=int, default=25)
     beh.add_argument("--no-randomize", action="store_true", help="nominal dynamics instead of heavy randomisation")
     beh.add_argument("--seed", type=int, default=0)
-    beh.add_argument("--penalty-start", type=float, default=1.0,
-                     help="scale of the penalty terms at iteration 0, ramped to 1 (default: %(default)s, no curriculum)")
-    beh.add_argument("--penalty-ramp", type=int, default=300, help="iterations of the penalty ramp (default: %(default)s)")
-    beh.add_argument("--init-std", type=float, help="initial action noise std (default: the task's PPO preset, 0.5 "
-                                                    "for anymal-velocity, 1.0 for reach-franka)")
+    beh.add_argument("--penalty-start", type=float,
+                     help="scale of the penalty terms at iteration 0, ramped to 1 (default: the task's recipe: 0.1 "
+                          "for the legged robots, 1.0 = no curriculum for the arm)")
+    beh.add_argument("--penalty-ramp", type=int, help="iterations of the penalty ramp (default: 400 quadruped, 600 G1)")
+    beh.add_argument("--init-std", type=float, help="initial action noise std (default: the task's recipe: 1.0 "
+                                                    "quadruped and arm, 0.3 G1)")
     beh.add_argument("--resume", action="store_true", help="continue the run in --out")
 
     tiers = sub.add_parser("tiers", help="score a behaviour run's checkpoints and pick random/medium/expert/mixed",
@@ -180,9 +182,10 @@ def cmd_behaviour(args) -> int:
     from rwmu_rl.behaviour.ppo import BehaviourConfig, train_behaviour
 
     logging.getLogger("rwmu_rl").setLevel(logging.INFO)
-    config = BehaviourConfig(task=args.task, num_envs=args.num_envs, iterations=args.iterations,
-                             save_interval=args.save_interval, randomize=not args.no_randomize, seed=args.seed,
-                             penalty_start=args.penalty_start, penalty_ramp_iterations=args.penalty_ramp)
+    config = BehaviourConfig.for_task(args.task, num_envs=args.num_envs, iterations=args.iterations,
+                                      save_interval=args.save_interval, randomize=False if args.no_randomize else None,
+                                      seed=args.seed, penalty_start=args.penalty_start,
+                                      penalty_ramp_iterations=args.penalty_ramp)
     if args.init_std is not None:
         config.ppo = dataclasses.replace(config.resolved_ppo, init_std=args.init_std)
     out = args.out or Path(TASKS[args.task].default_out)

@@ -5,6 +5,11 @@ tracking with no penalty over a full episode, ``(w_lin_xy + w_yaw) * dt * episod
 1000 = 30 for ANYmal D): 1.0 is perfect tracking for 20 s at zero cost; falling early or paying penalties
 lowers it; it can be negative.
 
+Humanoid (``g1-velocity``): the same definition and the same 30. Its foot-clearance term (weight +1, the
+paper's G1 column) is not tracking and is not in the denominator, so the score can exceed 1 (at most
+2.5 / 1.5); the term pays about 1 per second even to a robot standing still (still feet weigh nothing in
+its kernel), so compare a G1 score with the standing policy's, not with the quadruped's.
+
 Arm (``reach-franka``): normalized episodic return = episode return / the return of perfect tracking with
 no penalty, ``w_position_tracking * dt * episode_length`` (0.1 * 0.02 * 600 = 1.2): the only positive term
 is the exp position kernel, 1 on target. Zero error all episode at zero cost scores 1.0; the position and
@@ -25,7 +30,10 @@ import torch
 
 from rwmu_rl.behaviour.ppo import Policy, load_policy
 from rwmu_rl.behaviour.tasks import resolve_task
-from rwmu_rl.envs.velocity_env import VelocityEnv, world_config
+from rwmu_rl.envs.velocity_env import VelocityEnv, g1_world_config, world_config
+
+_VELOCITY_WORLDS = {"anymal-velocity": world_config, "g1-velocity": g1_world_config}
+"""Velocity task -> its world builder (same ``domain`` / ``num_envs`` / ``seed`` / ``safe_commands`` arguments)."""
 
 
 @dataclass
@@ -80,9 +88,10 @@ def evaluate_policy(policy_path: str | Path, domain: str = "sim", episodes: int 
         PolicyError: no such checkpoint, ``task`` differs from the checkpoint's, or its task has no robot here.
     """
     policy = load_policy(policy_path)
-    if resolve_task(policy.meta, task, policy_path) == "reach-franka":
+    task_name = resolve_task(policy.meta, task, policy_path)
+    if task_name == "reach-franka":
         return evaluate_reach(policy, domain, episodes, seed, steps)
-    env = VelocityEnv(world_config(domain, num_envs=episodes, seed=seed, safe_commands=False))
+    env = VelocityEnv(_VELOCITY_WORLDS[task_name](domain, num_envs=episodes, seed=seed, safe_commands=False))
     task = env.task
     length = steps or task.episode_length_steps
     best = (task.weights.track_lin_vel_xy + task.weights.track_ang_vel_z) * length

@@ -145,7 +145,8 @@ class BehaviourConfig:
     """Training the data-collecting policy online in the batched simulator."""
 
     task: TaskName = "anymal-velocity"
-    """Which robot and task: the quadruped's velocity tracking or the arm's reach."""
+    """Which robot and task: velocity tracking for the quadruped or the humanoid, or the arm's reach.
+    :meth:`for_task` gives each task's measured recipe."""
     num_envs: int = 1024
     iterations: int = 600
     save_interval: int = 25
@@ -189,6 +190,23 @@ class BehaviourConfig:
             return self.ppo
         return PPOConfig.franka_reach() if self.task == "reach-franka" else PPOConfig()
 
+    @classmethod
+    def for_task(cls, task: str, **overrides) -> BehaviourConfig:
+        """The recipe measured for each task (README "The robots"), with ``overrides`` (None values ignored).
+
+        anymal-velocity walks with it (expert 0.721 sim after 400 iterations); with Isaac Lab's defaults
+        (init std 1.0, full penalties) PPO learned to fall, with std 0.5 to stand. The G1 recipe is the best
+        of three tries and still only stands.
+        """
+        recipes = {
+            "anymal-velocity": {"num_envs": 1024, "iterations": 400, "penalty_start": 0.1, "penalty_ramp_iterations": 400,
+                                    "ppo": PPOConfig(init_std=1.0)},
+            "reach-franka": {"num_envs": 512, "iterations": 800},
+            "g1-velocity": {"num_envs": 256, "iterations": 600, "randomize": False, "penalty_start": 0.1,
+                                "penalty_ramp_iterations": 600, "ppo": PPOConfig(init_std=0.3)},
+        }
+        return cls(task=task, **{**recipes.get(task, {}), **{k: v for k, v in overrides.items() if v is not None}})
+
     def penalty_scale(self, iteration: int) -> float:
         frac = min(1.0, iteration / max(self.penalty_ramp_iterations, 1))
         return self.penalty_start + (1.0 - self.penalty_start) * frac
@@ -204,6 +222,12 @@ def _velocity_env(config: BehaviourConfig):
                                seed=config.seed), seed=config.seed))
 
 
+def _g1_velocity_env(config: BehaviourConfig):
+    from rwmu_rl.envs.velocity_env import VelocityEnv, g1_world_config
+
+    return VelocityEnv(g1_world_config("sim", num_envs=config.num_envs, randomize=config.randomize, seed=config.seed))
+
+
 def _reach_env(config: BehaviourConfig):
     from rwmu_rl.envs.reach_env import ReachEnv, reach_world_config
 
@@ -216,6 +240,7 @@ def _reach_env(config: BehaviourConfig):
 
 
 _ENV_BUILDERS: dict[str, Callable[[BehaviourConfig], object]] = {"anymal-velocity": _velocity_env,
+                                                                 "g1-velocity": _g1_velocity_env,
                                                                  "reach-franka": _reach_env}
 """How each task's batched training env is built; the PPO loop is shared."""
 

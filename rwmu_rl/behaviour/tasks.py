@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
-TaskName = Literal["anymal-velocity", "reach-franka"]
+TaskName = Literal["anymal-velocity", "g1-velocity", "reach-franka"]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -31,6 +31,8 @@ class TaskInfo:
 TASKS: dict[str, TaskInfo] = {
     "anymal-velocity": TaskInfo(profile="anymal_d", obs_dim=48, num_actions=12,
                                 default_out="runs/behaviour/anymal_sim_dr"),
+    "g1-velocity": TaskInfo(profile="unitree_g1", obs_dim=99, num_actions=29,
+                            default_out="runs/behaviour/g1_velocity"),
     "reach-franka": TaskInfo(profile="franka_reach", obs_dim=35, num_actions=7,
                              default_out="runs/behaviour/franka_reach"),
 }

@@ -49,7 +49,7 @@ def test_collect_cli_with_ingest(policy, tmp_path, monkeypatch, capsys):
 
 
 def test_collect_without_shipped_tiers_says_what_to_do(tmp_path, monkeypatch, capsys):
-    monkeypatch.setattr("rwmu_rl.behaviour.tiers.shipped_dir", lambda: tmp_path)
+    monkeypatch.setattr("rwmu_rl.behaviour.tiers.shipped_dir", lambda task="anymal-velocity": tmp_path)
     code = data_cli.main(["collect", "--tier", "expert", "--domain", "sim", "--transitions", "10",
                           "--out", str(tmp_path / "logs")])
     assert code == 2 and "tiers.json does not exist" in capsys.readouterr().err
