@@ -199,11 +199,11 @@ class BehaviourConfig:
         of three tries and still only stands.
         """
         recipes = {
-            "anymal-velocity": {"num_envs": 1024, "iterations": 400, "penalty_start": 0.1, "penalty_ramp_iterations": 400,
-                                    "ppo": PPOConfig(init_std=1.0)},
+            "anymal-velocity": {"num_envs": 1024, "iterations": 400, "penalty_start": 0.1,
+                                "penalty_ramp_iterations": 400, "ppo": PPOConfig(init_std=1.0)},
             "reach-franka": {"num_envs": 512, "iterations": 800},
             "g1-velocity": {"num_envs": 256, "iterations": 600, "randomize": False, "penalty_start": 0.1,
-                                "penalty_ramp_iterations": 600, "ppo": PPOConfig(init_std=0.3)},
+                            "penalty_ramp_iterations": 600, "ppo": PPOConfig(init_std=0.3)},
         }
         return cls(task=task, **{**recipes.get(task, {}), **{k: v for k, v in overrides.items() if v is not None}})
 
