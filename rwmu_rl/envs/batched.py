@@ -66,6 +66,23 @@ class QuadrupedEnvConfig:
             raise EnvError(f"`reset_joint_noise_rad` must be >= 0, got {self.reset_joint_noise_rad}")
 
 
+def write_joint_dynamics(fields: dict[str, np.ndarray], nominal: dict[str, np.ndarray], ids: np.ndarray,
+                         acts: np.ndarray, dofs: np.ndarray, sample) -> None:
+    """Motor strength (kp, kv, torque limit), joint friction and added damping of one domain draw, written into
+    the per-env model fields that vary (``Batch.expand``) for envs ``ids``; shared by every robot's domain."""
+    f, nom = fields, nominal
+    if "actuator_gainprm" in f:
+        s = sample.motor_strength.numpy()
+        f["actuator_gainprm"][ids[:, None], acts, 0] = nom["actuator_gainprm"][acts, 0] * s[:, None]
+        f["actuator_biasprm"][ids[:, None], acts, 1:3] = nom["actuator_biasprm"][acts, 1:3] * s[:, None, None]
+        f["actuator_forcerange"][ids[:, None], acts] = nom["actuator_forcerange"][acts] * s[:, None, None]
+    if "dof_frictionloss" in f:
+        f["dof_frictionloss"][ids[:, None], dofs] = nom["dof_frictionloss"][dofs] + sample.joint_friction_nm.numpy()[:, None]
+    if "dof_damping" in f:
+        added = sample.added_joint_damping_nms.numpy()[:, None]
+        f["dof_damping"][ids[:, None], dofs] = nom["dof_damping"][dofs] + added
+
+
 class DomainEnv:
     """What the batched robot envs share: per-env dynamics fields, pushes and sensor noise of a :class:`DomainConfig`.
 
@@ -98,17 +115,7 @@ class DomainEnv:
             base = self.robot.base_body_id
             f["body_mass"][ids, base] = nom["body_mass"][base] + sample.added_base_mass_kg.numpy()
             self.batch.set_const(ids)  # body_mass feeds mj_setConst (subtree masses, inverse weights)
-        if "actuator_gainprm" in f:
-            s = sample.motor_strength.numpy()
-            f["actuator_gainprm"][ids[:, None], acts, 0] = nom["actuator_gainprm"][acts, 0] * s[:, None]
-            f["actuator_biasprm"][ids[:, None], acts, 1:3] = nom["actuator_biasprm"][acts, 1:3] * s[:, None, None]
-            f["actuator_forcerange"][ids[:, None], acts] = nom["actuator_forcerange"][acts] * s[:, None, None]
-        if "dof_frictionloss" in f:
-            added = sample.joint_friction_nm.numpy()[:, None]
-            f["dof_frictionloss"][ids[:, None], dofs] = nom["dof_frictionloss"][dofs] + added
-        if "dof_damping" in f:
-            added = sample.added_joint_damping_nms.numpy()[:, None]
-            f["dof_damping"][ids[:, None], dofs] = nom["dof_damping"][dofs] + added
+        write_joint_dynamics(f, nom, ids, acts, dofs, sample)
         self._latency[ids] = sample.latency_steps.numpy()
 
     def _push(self) -> None:

@@ -31,7 +31,7 @@ from rwmu_rl.envs.arm_domains import (
     make_arm_domain,
     sample_arm_domain,
 )
-from rwmu_rl.envs.batched import EnvError, env_indices
+from rwmu_rl.envs.batched import EnvError, env_indices, write_joint_dynamics
 from rwmu_rl.robots.arm import ArmModel
 from rwmu_rl.tasks.reach.config import ReachTaskConfig, TargetConfig
 from rwmu_rl.tasks.reach.rewards import ReachState, compute_rewards, quat_canonical, quat_mul
@@ -277,17 +277,7 @@ class ReachEnv:
             # Compensate the link's own mass only: the payload is a load the controller does not know of.
             f["body_gravcomp"][ids, b] = nom["body_gravcomp"][b] * nom["body_mass"][b] / mass
             self.batch.set_const(ids)  # body_mass and body_gravcomp feed mj_setConst
-        if "actuator_gainprm" in f:
-            s = sample.motor_strength.numpy()
-            f["actuator_gainprm"][ids[:, None], acts, 0] = nom["actuator_gainprm"][acts, 0] * s[:, None]
-            f["actuator_biasprm"][ids[:, None], acts, 1:3] = nom["actuator_biasprm"][acts, 1:3] * s[:, None, None]
-            f["actuator_forcerange"][ids[:, None], acts] = nom["actuator_forcerange"][acts] * s[:, None, None]
-        if "dof_frictionloss" in f:
-            added = sample.joint_friction_nm.numpy()[:, None]
-            f["dof_frictionloss"][ids[:, None], dofs] = nom["dof_frictionloss"][dofs] + added
-        if "dof_damping" in f:
-            added = sample.added_joint_damping_nms.numpy()[:, None]
-            f["dof_damping"][ids[:, None], dofs] = nom["dof_damping"][dofs] + added
+        write_joint_dynamics(f, nom, ids, acts, dofs, sample)
         self._latency[ids] = sample.latency_steps.numpy()
 
     # ---------------------------------------------------------------- internals
