@@ -15,6 +15,7 @@ when complete, so a crash leaves no half dataset, and an existing ``vN`` is neve
 from __future__ import annotations
 
 import datetime as dt
+import errno
 import hashlib
 import json
 import logging
@@ -105,7 +106,8 @@ class Catalog:
     def names(self) -> list[str]:
         if not self.root.is_dir():
             return []
-        return sorted(p.name for p in self.root.iterdir() if p.is_dir() and self.versions(p.name))
+        return sorted(p.name for p in self.root.iterdir()  # a folder no writer could name is not a dataset
+                      if p.is_dir() and _NAME.match(p.name) and self.versions(p.name))
 
     def versions(self, name: str) -> list[int]:
         folder = self.root / name
@@ -151,7 +153,8 @@ class Catalog:
         caller's sources/parents, parameters and seed; the catalog adds the rest.
         """
         if not _NAME.match(name):
-            DatasetRef.parse(name)  # raises with the naming rule
+            raise CatalogError(f"dataset name {name!r} must be lower-case letters, digits, '.', '_' or '-' "
+                               "(at most 64, starting with a letter or digit; no '@': the version is added for you)")
         folder = self.root / name
         folder.mkdir(parents=True, exist_ok=True)
         version = (self.versions(name) or [0])[-1] + 1
@@ -171,13 +174,18 @@ class Catalog:
                 "content_hash": content_hash(tmp),
             }
             (tmp / LINEAGE_FILE).write_text(json.dumps(full, indent=2, sort_keys=True, default=_json_default))
-            final = folder / f"v{version}"
-            while final.exists():  # another writer took this number meanwhile: take the next
-                version += 1
+            while True:  # rename is atomic; a writer that lost the race for vN takes the next number
                 final = folder / f"v{version}"
+                if not final.exists():
+                    try:
+                        os.rename(tmp, final)
+                        break
+                    except OSError as e:
+                        if e.errno not in (errno.EEXIST, errno.ENOTEMPTY):
+                            raise
+                version += 1
                 full["version"] = version
                 (tmp / LINEAGE_FILE).write_text(json.dumps(full, indent=2, sort_keys=True, default=_json_default))
-            os.rename(tmp, final)
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)
             raise

@@ -243,9 +243,20 @@ def _segment_episodes(profile: Profile, streams: dict, a: int, b: int, outcome: 
             return []
         t0 = int(after[0]) - lead
     t_end = min(int(s[-1]) for s, _ in sel.values())
+    if outcome == "failure":
+        # Up to the last action frame: as-of streams serve it from their last sample within its max age (the
+        # command of the last control tick sits a ms before that frame). The validity mask drops staler ones.
+        t_end = min(b, min(int(s[-1]) + (0 if profile.streams[name].method == "next" else
+                                         profile.streams[name].max_age_ns) for name, (s, _) in sel.items()))
     grid = frame_grid(t0, t_end, period)
     if not len(grid):
         return []
+    # A failed episode ends on the frame where the failure is observed: the state the last action led to.
+    # No action answers it (a robot stops or keeps logging sensors), so the grid gets one frame after the
+    # last action frame, served by the sensor streams up to the failure marker, its action held.
+    terminal = outcome == "failure" and bool(anchors) and int(grid[-1]) + period <= b
+    if terminal:
+        grid = np.append(grid, grid[-1] + period)
 
     valid = np.ones(len(grid), dtype=bool)
     rows: dict[str, np.ndarray] = {}
@@ -256,6 +267,8 @@ def _segment_episodes(profile: Profile, streams: dict, a: int, b: int, outcome: 
             rows[name], ok, age = latest(stamps, raw, grid, st.max_age_ns)
         elif st.method == "next":
             rows[name], ok, age = next_after(stamps, raw, grid, st.max_age_ns)
+            if terminal:  # the terminal frame holds the last commanded action (DESIGN: next.done)
+                rows[name][-1], ok[-1], age[-1] = rows[name][-2], ok[-2], age[-2]
         else:  # "any": contact flags; forces (the second half of the row) as latest
             k = len(st.names)
             flags, ok, age = any_within(stamps, raw[:, :k], grid, period, st.max_age_ns)
@@ -281,8 +294,12 @@ def _segment_episodes(profile: Profile, streams: dict, a: int, b: int, outcome: 
             report.dropped_frames[key] = report.dropped_frames.get(key, 0) + (hi - lo)
             continue
         done = np.zeros(hi - lo, dtype=bool)
-        # A failure is this episode's if the episode reaches the end of the segment.
+        # A failure is this episode's if the episode reaches the end of the segment, its observed terminal frame
+        # included; without that frame (the sensors could not serve it) the episode is only cut.
         failed = outcome == "failure" and i == len(spans) - 1 and hi == len(grid)
+        if outcome == "failure" and i == len(spans) - 1 and not failed:
+            key = "failure frame not observed (episode kept as cut)"
+            report.dropped_frames[key] = report.dropped_frames.get(key, 0) + 1
         done[-1] = failed
         staleness = {name: _percentiles(ages[name][lo:hi]) for name in sel}
         episodes.append(Episode(

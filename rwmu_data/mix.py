@@ -10,6 +10,7 @@ from __future__ import annotations
 import logging
 import re
 from dataclasses import dataclass, field
+from fractions import Fraction
 
 import numpy as np
 
@@ -33,9 +34,9 @@ def parse_budget(text: str) -> int:
     if not m:
         raise MixError(f"budget {text!r} must be a count like 200000, 800k or 1.2M")
     scale = {"": 1, "k": 1_000, "m": 1_000_000}[m["unit"].lower()]
-    value = float(m["num"]) * scale
-    if value != int(value) or value <= 0:
-        raise MixError(f"budget {text!r} must be a positive whole number of transitions, got {value:g}")
+    value = Fraction(m["num"]) * scale  # exact: 4.1M is 4100000, not 4099999.999...
+    if value.denominator != 1 or value <= 0:
+        raise MixError(f"budget {text!r} must be a positive whole number of transitions, got {float(value):g}")
     return int(value)
 
 
@@ -106,6 +107,9 @@ def mix(catalog: Catalog, config: MixConfig) -> MixResult:
     trimmed: list[str] = []
     for i, b in enumerate(config.budgets):
         refs = [str(catalog.resolve(s)) for s in b.sources]
+        if len(set(refs)) != len(refs):
+            dup = sorted({r for r in refs if refs.count(r) > 1})
+            raise MixError(f"{b.label}: source {', '.join(dup)} is given more than once; name each source once")
         pool = [(r, e, int(hi - lo)) for r in refs
                 for e, (lo, hi) in enumerate(frames_of[r].episode_bounds())
                 if str(frames_of[r].episodes[e].get(b.field)) == b.value]

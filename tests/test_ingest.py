@@ -317,26 +317,45 @@ def test_episode_markers_set_done_on_the_last_frame_of_a_failed_episode_only(tmp
         rec.marker(log_ms, text)
     episodes, report = read_log(rec.save(tmp_path / "markers.mcap"), anymal, IngestConfig(min_frames=3))
     # [0, 110] "end":     t0 = 3 - 2 = 1; ends at min(110, command 100, action 103) = 100: frames 1 .. 81 -> 5
-    # [130, 330] failure: as-of streams start at max(130, command 140) = 140; action 143 -> t0 = 141;
-    #                     ends at min(330, command 320, action 323) = 320: frames 141 .. 301 -> 9, of which
-    #                     frame 201 is stale (joint state 180, 21 ms > 20 ms old): runs 141 .. 181 (3 frames,
-    #                     cut, not failed) and 221 .. 301 (5 frames, ends the span: failed)
-    # [400, 450] failure: t0 = 403 - 2 = 401; ends at min(command 440, action 443): frames 401, 421 -> 2 < 3,
-    #                     dropped with its failure (the done flag lands nowhere else)
+    # [130, 330] failure: as-of streams start at max(130, command 140) = 140; action 143 -> t0 = 141; a failed
+    #                     span's grid runs to its last action frame: min(330, action 323, as-of streams' last
+    #                     sample + max age) = 323: frames 141 .. 321 -> 10, of which frame 201 is stale (joint
+    #                     state 180, 21 ms > 20 ms old): runs 141 .. 181 (3 frames, cut, not failed) and
+    #                     221 .. 321 (6 frames: failed). The actions run up to the marker here, so the frame after
+    #                     the last action (341) lies past it and the failure sits on frame 321.
+    # [400, 450] failure: t0 = 403 - 2 = 401; last action 443: frames 401, 421, 441 -> 3, kept, failed
     # Nothing between 110 and 130 or 330 and 400 (outside start/end pairs) is used.
-    assert [len(e) for e in episodes] == [5, 3, 5]
-    assert [e.meta["t0_ns"] for e in episodes] == [T0_NS + ms * NS_PER_MS for ms in (1, 141, 221)]
-    assert [e.meta["outcome"] for e in episodes] == ["end", "cut", "failure"]
+    assert [len(e) for e in episodes] == [5, 3, 6, 3]
+    assert [e.meta["t0_ns"] for e in episodes] == [T0_NS + ms * NS_PER_MS for ms in (1, 141, 221, 401)]
+    assert [e.meta["outcome"] for e in episodes] == ["end", "cut", "failure", "failure"]
     assert_array_equal(episodes[0].data["next.done"], [False] * 5)
     assert_array_equal(episodes[1].data["next.done"], [False] * 3)
-    assert_array_equal(episodes[2].data["next.done"], [False, False, False, False, True])
-    assert (report.segments, report.episodes, report.frames) == (3, 3, 13)
-    assert report.dropped_short_episodes == 1
-    assert report.dropped_frames == {"joint_states stale (> 20 ms)": 1, "episode shorter than 3 frames": 2}
+    assert_array_equal(episodes[2].data["next.done"], [False] * 5 + [True])
+    assert_array_equal(episodes[3].data["next.done"], [False, False, True])
+    assert (report.segments, report.episodes, report.frames) == (3, 4, 17)
+    assert report.dropped_short_episodes == 0
+    assert report.dropped_frames == {"joint_states stale (> 20 ms)": 1}
     assert report.messages["/episode"] == 6
-    # Frame 301, the failed episode's last: joints stamped 300, action logged at 303.
-    assert_state_equal(episodes[2].data["observation.state"][-1:], state_row(300, 300, (0, 0, -1), 300)[None])
-    assert_array_equal(episodes[2].data["action"][-1], np.float32(303 + J16))
+    # Frame 321, the failed episode's last: sensors stamped 320, action logged at 323.
+    assert_state_equal(episodes[2].data["observation.state"][-1:], state_row(320, 320, (0, 0, -1), 320)[None])
+    assert_array_equal(episodes[2].data["action"][-1], np.float32(323 + J16))
+
+
+def test_failed_episode_ends_on_the_observed_fallen_frame_with_the_last_action_held(tmp_path, anymal):
+    rec = Recorder()
+    # The controller stops at its last action (163, answering frame 161); the sensors log on until the marker.
+    regular(rec, 0, 200, skip=("action",))
+    for k in range(9):
+        rec.action(3 + 20 * k)
+    rec.marker(0, "start")
+    rec.marker(200, "failure")
+    episodes, _ = read_log(rec.save(tmp_path / "fall.mcap"), anymal, IngestConfig(min_frames=3))
+    (ep,) = episodes
+    # Frames 1 .. 161 answered by actions 3 .. 163, then 181: the state the last action led to (sensors at 180).
+    assert len(ep) == 10 and ep.meta["outcome"] == "failure"
+    assert_array_equal(ep.data["next.done"], [False] * 9 + [True])
+    assert_state_equal(ep.data["observation.state"][-1:], state_row(180, 180, (0, 0, -1), 180)[None])
+    assert_array_equal(ep.data["action"][-2:], np.float32([163 + J16, 163 + J16]))
 
 
 def test_stale_frame_splits_an_episode_and_the_sync_report_counts_it(tmp_path, anymal):

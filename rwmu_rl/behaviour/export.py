@@ -9,6 +9,7 @@ franka_reach ``observation.state``, the target pose, the last action).
 
 from __future__ import annotations
 
+import copy
 import json
 import os
 from pathlib import Path
@@ -24,21 +25,46 @@ REACH_OBSERVATION = {"joint_pos": slice(0, 7), "joint_vel": slice(7, 14), "ee_po
 """Where each entry sits in the reach-franka policy observation (:class:`rwmu_rl.envs.reach_env.ReachEnv`)."""
 
 
+class DeployedPolicy(torch.nn.Module):
+    """Our own deployment graph: observation normalizer, then the actor MLP, whose output is the mean action.
+
+    Built from the actor's public parts (``obs_normalizer``, ``mlp``) instead of rsl_rl's export helpers, whose
+    signatures change between releases (``as_onnx(verbose=...)`` went away in rsl-rl-lib 5.5.2).
+    """
+
+    def __init__(self, policy):
+        super().__init__()
+        actor = policy.actor
+        if not (hasattr(actor, "mlp") and hasattr(actor, "obs_normalizer")):
+            raise PolicyError(f"this {policy.meta.get('algorithm', 'policy')} checkpoint has no exportable PPO actor "
+                              "(an MLP with an observation normalizer); export supports PPO policies")
+        self.obs_normalizer = copy.deepcopy(actor.obs_normalizer).cpu().eval()
+        self.mlp = copy.deepcopy(actor.mlp).cpu().eval()
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.mlp(self.obs_normalizer(obs))
+
+
 def export_policy(policy_path: str | Path, out: str | Path, fmt: Literal["onnx", "torchscript"] = "onnx") -> Path:
     """Write ``out`` (the model) and ``out`` + ``.json`` (observation layout, action mapping, provenance)."""
     policy = load_policy(policy_path)
     out = Path(out)
     tmp = out.with_name(out.name + ".tmp")
     obs_dim, num_actions = policy.meta["obs_dim"], policy.meta["num_actions"]
-    if fmt == "torchscript":
-        torch.jit.save(torch.jit.script(policy.actor.as_jit().to("cpu")), str(tmp))
-    elif fmt == "onnx":
-        model = policy.actor.as_onnx(verbose=False).to("cpu").eval()
-        # The TorchScript-based exporter: it needs only `onnx`, and this graph is a plain MLP.
-        torch.onnx.export(model, torch.zeros(1, obs_dim), str(tmp), input_names=["obs"], output_names=["actions"],
-                          dynamic_axes={"obs": {0: "batch"}, "actions": {0: "batch"}}, dynamo=False)
-    else:
+    if fmt not in ("onnx", "torchscript"):
         raise PolicyError(f"`format` must be 'onnx' or 'torchscript', got {fmt!r}")
+    model = DeployedPolicy(policy)
+    with torch.no_grad():
+        got, want = model(torch.zeros(2, obs_dim)), policy(torch.zeros(2, obs_dim).to(next(policy.parameters()).device))
+    if got.shape != (2, num_actions) or not torch.allclose(got, want.cpu(), atol=1e-5):
+        raise PolicyError(f"{policy_path}: the actor's MLP output {tuple(got.shape)} is not its mean action "
+                          f"(2, {num_actions}); export supports Gaussian PPO actors with a state-independent std")
+    if fmt == "torchscript":
+        torch.jit.save(torch.jit.script(model), str(tmp))
+    else:
+        # The TorchScript-based exporter: it needs only `onnx`, and this graph is a plain MLP.
+        torch.onnx.export(model, (torch.zeros(1, obs_dim),), str(tmp), input_names=["obs"], output_names=["actions"],
+                          dynamic_axes={"obs": {0: "batch"}, "actions": {0: "batch"}}, dynamo=False)
     os.replace(tmp, out)
     slices = REACH_OBSERVATION if policy.meta.get("task") == "reach-franka" else observation_slices(num_actions)
     layout = {"input": "obs", "output": "actions", "obs_dim": obs_dim, "num_actions": num_actions,

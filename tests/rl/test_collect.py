@@ -91,3 +91,25 @@ def test_collect_rejects_bad_configs(policy):
         CollectConfig(tier="best", domain="sim", transitions=10, policies=[str(policy)])
     with pytest.raises(CollectError, match="task"):
         CollectConfig(task="franka", tier="random", domain="sim", transitions=10, policies=[str(policy)])
+
+
+@pytest.mark.parametrize("domain", ["sim", "real"])
+def test_failed_episodes_end_on_a_frame_that_meets_the_termination_rule(domain, tmp_path):
+    from rwmu_rl.behaviour.tiers import tier_policies
+    from rwmu_rl.tasks.velocity.terminations import compute_terminations
+
+    rep = collect(CollectConfig(tier="random", domain=domain, transitions=4 * 150, policies=tier_policies("random"),
+                                num_envs=4, seed=3), tmp_path)
+    assert rep.failures >= 3  # the random tier falls within seconds
+    profile, task = load_profile("anymal_d"), VelocityTaskConfig.anymal_d()
+    outcomes = []
+    for path in rep.files:
+        episodes, _ = read_log(path, profile, IngestConfig(min_frames=1))
+        for ep in episodes:
+            state = split_features(profile, {k: torch.from_numpy(v) for k, v in ep.data.items()})
+            failed, _, _ = compute_terminations(task, state, torch.zeros(len(ep), dtype=torch.long))
+            outcomes.append(ep.meta["outcome"])
+            # The last frame of a failure shows the fall (tilt or thigh contact); no frame before it does.
+            assert bool(failed[-1]) == bool(ep.data["next.done"][-1]) == (ep.meta["outcome"] == "failure")
+            assert not failed[:-1].any()
+    assert outcomes.count("failure") == rep.failures
