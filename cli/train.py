@@ -101,9 +101,12 @@ def build_parser() -> argparse.ArgumentParser:
     pol.add_argument("--batch-size", type=int, default=256, help="cql: transitions per step (default: %(default)s)")
     pol.add_argument("--head-mode", choices=["random_per_env", "ensemble_mean"], default="random_per_env",
                      help="one random head per env until reset, or the ensemble mean (default: %(default)s)")
-    pol.add_argument("--obs-noise", type=float, default=0.0,
-                     help="observation noise in imagination, in units of the real domain's sensor noise "
-                          "(default: 0, clean)")
+    pol.add_argument("--obs-noise", type=float, default=1.0,
+                     help="observation noise on the policy's inputs in imagination, in units of the real robot's "
+                          "sensor noise (a policy meant for the robot must bear it); 0: clean (default: %(default)s)")
+    pol.add_argument("--restart-every", type=int,
+                     help="PPO: every env restarts from a fresh dataset history every this many steps, as "
+                          "rwm-u.tex Algorithm 1; 0: only failures and --horizon restart (default: --steps-per-env)")
     pol.add_argument("--save-interval", type=int, default=50, help="policy checkpoint every N iterations "
                                                                    "(default: %(default)s)")
     pol.add_argument("--seed", type=int, default=0, help="seed (default: %(default)s)")
@@ -130,7 +133,10 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--iterations", type=int, help="PPO iterations per lambda (default: the preset's)")
     sw.add_argument("--steps-per-env", type=int, help="imagined steps per env per iteration (default: the preset's)")
     sw.add_argument("--history", type=int, default=32, help="M (default: 32)")
-    sw.add_argument("--horizon", type=int, help="imagined episode length in steps (default: 1000)")
+    sw.add_argument("--horizon", type=int, help="imagined episode length in steps (default: 1000); every env "
+                                                "restarts from the dataset every --steps-per-env steps regardless")
+    sw.add_argument("--obs-noise", type=float, default=1.0, help="observation noise in units of the real robot's "
+                                                                  "(default: %(default)s)")
     sw.add_argument("--domain", choices=["sim", "real"], default="real", help="true dynamics to score on "
                                                                               "(default: %(default)s)")
     sw.add_argument("--episodes", type=int, default=32, help="scoring episodes per lambda (default: %(default)s)")
@@ -290,7 +296,8 @@ def cmd_policy(args) -> int:
     steps_per_env = args.steps_per_env or preset.steps_per_env
     iterations = args.iterations if args.iterations is not None else preset.iterations
     horizon = args.rollout_length if kind == "sac" else args.horizon
-    env, config = _imagination_env(args, catalog, ref, num_envs, lam, horizon)
+    restart = 0 if kind == "sac" else (steps_per_env if args.restart_every is None else args.restart_every)
+    env, config = _imagination_env(args, catalog, ref, num_envs, lam, horizon, restart)
     if penalised and env.ensemble_size < 2:
         raise ImaginationError(f"--algo {args.algo} penalises the ensemble's disagreement, but {args.world_model} "
                                f"is an RWM (B = 1); train RWM-U (--ensemble 5) or use --algo "
@@ -323,11 +330,12 @@ def cmd_policy(args) -> int:
     return 0
 
 
-def _imagination_env(args, catalog, ref, num_envs: int, lam: float, horizon: int | None):
+def _imagination_env(args, catalog, ref, num_envs: int, lam: float, horizon: int | None, restart: int):
     from rwmu_rl.imagination import ImaginationConfig, ImaginationEnv
 
     config = ImaginationConfig(world_model=str(args.world_model), dataset=str(ref), catalog=str(catalog.root),
                                num_envs=num_envs, history=args.history, max_episode_length=horizon,
+                               restart_every=restart,
                                penalty_lambda=lam, uncertainty=args.uncertainty, obs_noise=args.obs_noise,
                                history_pool=args.history_pool, head_mode=args.head_mode, seed=args.seed,
                                device=args.device)
@@ -401,11 +409,12 @@ def cmd_sweep(args) -> int:
     preset = PRESETS[("ppo", args.preset)]
     catalog = Catalog(args.catalog)
     ref = catalog.resolve(args.dataset)
+    ppo = imagination_ppo(num_steps_per_env=args.steps_per_env or preset.steps_per_env)
     config = ImaginationConfig(world_model=str(args.world_model), dataset=str(ref), catalog=str(catalog.root),
                                num_envs=args.num_envs or preset.num_envs, history=args.history,
-                               max_episode_length=args.horizon, uncertainty=args.uncertainty, seed=args.seed,
+                               max_episode_length=args.horizon, restart_every=ppo.num_steps_per_env,
+                               obs_noise=args.obs_noise, uncertainty=args.uncertainty, seed=args.seed,
                                device=args.device)
-    ppo = imagination_ppo(num_steps_per_env=args.steps_per_env or preset.steps_per_env)
     iterations = args.iterations if args.iterations is not None else preset.iterations
     print(f"lambda sweep {', '.join(f'{v:g}' for v in args.lambdas)} on {args.world_model} / {ref}: "
           f"{config.num_envs} envs x {ppo.num_steps_per_env} steps x {iterations} iterations each, scored on "

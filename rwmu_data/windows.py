@@ -45,8 +45,13 @@ class WindowConfig:
     """Torch device the columns are copied to once, and batches are returned on."""
     keys: tuple[str, ...] | None = None
     """Float feature keys to return; None: every float feature of the dataset."""
+    failure_fraction: float = 0.0
+    """Share of each batch drawn from the windows whose last frame is a failure (when any exist); the rest
+    uniformly. Failures are one frame per failed episode: uniform draws show them too rarely to learn."""
 
     def __post_init__(self):
+        if not (isinstance(self.failure_fraction, (int, float)) and 0.0 <= self.failure_fraction < 1.0):
+            raise WindowError(f"`failure_fraction` must be in [0, 1), got {self.failure_fraction!r}")
         for name in ("history", "forecast", "batch_size"):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
@@ -188,7 +193,8 @@ class WindowSampler:
 
     def sample(self, batch_size: int | None = None,
                generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
-        """Draw windows uniformly (with replacement) among the valid starts.
+        """Draw windows uniformly (with replacement) among the valid starts; ``failure_fraction`` of them among
+        those ending on a failure.
 
         Args:
             batch_size: windows to draw; None: ``config.batch_size``.
@@ -201,8 +207,12 @@ class WindowSampler:
         """
         b = self.config.batch_size if batch_size is None else batch_size
         gen = self._generator if generator is None else generator
-        pick = torch.randint(len(self.starts), (b,), generator=gen, device=self.starts.device)
+        k = round(b * self.config.failure_fraction) if len(self.failure_starts) else 0
+        pick = torch.randint(len(self.starts), (b - k,), generator=gen, device=self.starts.device)
         start = self.starts[pick]
+        if k:
+            fail = torch.randint(len(self.failure_starts), (k,), generator=gen, device=self.starts.device)
+            start = torch.cat([start, self.failure_starts[fail]])
         rows = (start[:, None] + self._offsets).reshape(-1)
         out = {k: v.index_select(0, rows).view(b, self.config.length, -1) for k, v in self.data.items()}
         out[DONE_KEY] = self.done.index_select(0, rows).view(b, self.config.length)
@@ -235,4 +245,7 @@ class WindowSampler:
         """``episode_index`` values the windows are drawn from."""
         self.starts = torch.from_numpy(starts).to(self._offsets.device)
         """Valid window start rows. Shape: (num_windows,), int64."""
+        ends_in_failure = self.done[self.starts + cfg.length - 1]
+        self.failure_starts = self.starts[ends_in_failure]
+        """Starts of the windows whose last frame is a failure. Shape: (num_failure_windows,), int64."""
         self._generator = torch.Generator(device=self._offsets.device).manual_seed(cfg.seed)

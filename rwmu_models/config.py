@@ -164,6 +164,12 @@ class TrainConfig:
     """Weight of the privileged (contact) loss: BCE for 0/1 dims, normalized MSE for continuous dims."""
     termination_weight: float = 1.0
     """Weight of the termination BCE."""
+    termination_pos_weight: float = 10.0
+    """Weight of a failure frame in the termination BCE (``pos_weight``): failures are one frame per failed
+    episode, so an unweighted head learns to never fire."""
+    failure_windows: float = 0.05
+    """Share of each training batch drawn from the windows that end on a failure (0: uniform windows only),
+    so that the termination head and the dynamics see falls often enough (DESIGN: world model)."""
     precision: Precision = "auto"
     """Autocast: "bf16", "fp32", or "auto" (bf16 on CUDA with bf16 support and on CPUs with AMX, else fp32)."""
     device: str = "cpu"
@@ -194,8 +200,10 @@ class TrainConfig:
         for name in ("lr", "decay"):
             if not getattr(self, name) > 0:
                 raise ModelError(f"`{name}` must be > 0, got {getattr(self, name)!r}")
+        if not 0 <= self.failure_windows < 1:
+            raise ModelError(f"`failure_windows` must be in [0, 1), got {self.failure_windows!r}")
         for name in ("weight_decay", "grad_clip", "nll_beta", "log_std_bound_weight", "privileged_weight",
-                     "termination_weight"):
+                     "termination_weight", "termination_pos_weight"):
             if not getattr(self, name) >= 0:
                 raise ModelError(f"`{name}` must be >= 0, got {getattr(self, name)!r}")
         if not 0 < self.lr_final_fraction <= 1:

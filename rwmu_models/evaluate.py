@@ -213,7 +213,7 @@ def _rollout_metrics(model: WorldModel, batch: dict[str, torch.Tensor], members:
         out["contact_hits"] = hit.sum(dim=(0, 2))
         out["contact_count"] = torch.full((hit.shape[1],), hit.shape[0] * hit.shape[2])
     if DONE_KEY in batch:
-        done = batch[DONE_KEY][:, m - 1:-1]  # step k consumes frame M-1+k: its termination is done[M-1+k]
+        done = batch[DONE_KEY][:, m:]  # step k predicts frame M+k: its termination is done[M+k]
         said = roll["termination"] > 0.5
         out["term_hits"], out["term_pos"] = (said == done).sum(dim=0), done.sum(dim=0)
         out["term_found"] = (said & done).sum(dim=0)

@@ -191,7 +191,7 @@ class WorldModel(nn.Module):
             - ``aleatoric_std``: predicted std, mean over heads (or the chosen head's). (batch, state_dim)
             - ``epistemic``: spread of the head means per ``config.uncertainty``. (batch,)
             - ``privileged``: contact probabilities for 0/1 dims, values for continuous dims. (batch, P)
-            - ``termination``: probability that this transition ends the episode in a failure. (batch,)
+            - ``termination``: probability that the next state is a failure (``next.done`` of the next frame). (batch,)
         """
         state_n = self.normalize_state(state)
         out, hidden = self.gru(self._inputs(state_n, self.normalize_action(action))[:, None], hidden)
@@ -261,8 +261,9 @@ class WorldModel(nn.Module):
         The GRU consumes frames 0..M-1 once (shared by all heads); then each head's prediction of
         frame M+k is fed back as that head's input for frame M+k+1, the B trajectories batched as
         B * batch GRU rows (head-major), so every head's hidden state comes only from its own inputs.
-        One more GRU step on the last fed-back frame gives the termination logit of the window's last
-        transition (a failure may sit at a window's last frame). GRU steps per window: M + N.
+        The features that predict frame M+k also give its contact logits and its termination logit (is frame
+        M+k a failure; a failure may sit at a window's last frame, whose held action is never an input).
+        GRU steps per window: M + N - 1.
 
         Args:
             states: raw states of the window, shape (batch, M + N, state_dim).
@@ -276,7 +277,7 @@ class WorldModel(nn.Module):
 
             - ``mean``, ``log_std``: (B, batch, N, state_dim); ``fed``: what was fed back, same shape.
             - ``privileged``: logits (0/1 dims) or normalized values, (B, batch, N, privileged_dim).
-            - ``termination``: logits of ``next.done`` at frames M-1..M+N-1, (B, batch, N + 1).
+            - ``termination``: logits of ``next.done`` at frames M..M+N-1, (B, batch, N).
         """
         c = self.config
         b, length, _ = states.shape
@@ -304,11 +305,12 @@ class WorldModel(nn.Module):
             means.append(mean)
             log_stds.append(log_std)
             feds.append(fed)
+            if k == n - 1:  # the last frame's action answers nothing we predict (a terminal frame's is held)
+                break
             x = self._inputs(fed, action_n[:, m + k].expand(e, b, -1)).reshape(e * b, 1, -1)
             out, hidden = self.gru(x, hidden)
             features = out[:, 0].reshape(e, b, -1)
             last = fed
-        terms.append(self._aux(features)[1])
         return {"mean": torch.stack(means, dim=2), "log_std": torch.stack(log_stds, dim=2),
                 "fed": torch.stack(feds, dim=2), "privileged": torch.stack(privs, dim=2),
                 "termination": torch.stack(terms, dim=2)}

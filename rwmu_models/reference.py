@@ -51,7 +51,6 @@ def naive_forecast(model: WorldModel, states: torch.Tensor, actions: torch.Tenso
             terms.append(t_logit)
             out, hidden = model.gru(torch.cat([mean, action_n[:, m + k]], dim=-1)[:, None], hidden)
             features, last = out[:, 0], mean
-        terms.append(model._aux(features)[1])
         for key, seq in (("mean", means), ("log_std", log_stds), ("privileged", privs), ("termination", terms)):
             per_head[key].append(torch.stack(seq, dim=1))
     return {k: torch.stack(v, dim=0) for k, v in per_head.items()}

@@ -4,7 +4,7 @@ Loss per window and head b (RWM Eq. loss, RWM-U "average over ensemble members")
 
     L_b = 1/N sum_k alpha^k L_o(o'^b_{t+k}, o_{t+k})          state, k = 1..N, own fed-back trajectory
         + w_p * mean_k L_p(p'^b_{t+k}, p_{t+k})                privileged: BCE (0/1 dims), MSE (others)
-        + w_d * mean_k BCE(d'^b_{t+k-1}, done_{t+k-1})         termination, k = 1..N+1
+        + w_d * mean_k BCE_w(d'^b_{t+k}, done_{t+k})            termination, k = 1..N (positives weighted)
     L   = mean_b [ sum_i w_bi L_bi / sum_i w_bi ] + PETS log-std bound regularizer
 
 with bootstrap weights w_bi ~ Poisson(1), drawn per head and window each step: the Poisson
@@ -17,6 +17,7 @@ averaged after ``backward`` (:mod:`rwmu_models.distributed` says what changes an
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import time
@@ -104,8 +105,11 @@ def forecast_loss(model: WorldModel, batch: dict[str, torch.Tensor], config: Tra
         priv_loss = _weighted_mean(elem.mean(dim=(-1, -2)), weights)
         loss = loss + config.privileged_weight * priv_loss
         metrics["privileged"] = priv_loss.detach()
-    d_target = batch[DONE_KEY][:, m - 1:].to(out["termination"].dtype).expand_as(out["termination"])
-    term = F.binary_cross_entropy_with_logits(out["termination"], d_target, reduction="none").mean(dim=-1)
+    d_target = batch[DONE_KEY][:, m:].to(out["termination"].dtype).expand_as(out["termination"])
+    # Failures are rare (one frame per failed episode): weight the positives so the head fires on them.
+    pos_weight = torch.tensor(config.termination_pos_weight, dtype=d_target.dtype, device=d_target.device)
+    term = F.binary_cross_entropy_with_logits(out["termination"], d_target, reduction="none",
+                                              pos_weight=pos_weight).mean(dim=-1)
     term_loss = _weighted_mean(term, weights)
     loss = loss + config.termination_weight * term_loss
     metrics["termination"] = term_loss.detach()
@@ -416,9 +420,10 @@ def build_trainer(frames: Frames, model_config: WorldModelConfig | dict[str, Any
     keys = tuple(k for k in (STATE_KEY, ACTION_KEY, PRIVILEGED_KEY) if k in cols and
                  (k != PRIVILEGED_KEY or model_config.privileged_dim))
     wcfg = WindowConfig(history=config.history, forecast=config.forecast, batch_size=config.batch_size,
-                        seed=config.seed, device=config.device, keys=keys)
+                        seed=config.seed, device=config.device, keys=keys, failure_fraction=config.failure_windows)
     train = WindowSampler(frames, wcfg, episodes=train_ids)
     val = train.subset(val_ids)
+    val.config = dataclasses.replace(wcfg, failure_fraction=0.0)  # validation draws windows as they come
     torch.manual_seed(config.seed)
     model = WorldModel(model_config)
     rows = np.flatnonzero(np.isin(cols["episode_index"], train_ids))

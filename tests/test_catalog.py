@@ -100,3 +100,31 @@ def test_empty_result_is_an_error_not_a_version(catalog):
         catalog.create("robot", load_profile("anymal_d"), [], {"kind": "ingest", "sources": []})
     assert catalog.versions("robot") == []
     np.testing.assert_equal(catalog.names(), [])
+
+
+def test_a_name_with_a_version_in_it_is_refused_and_stray_folders_do_not_break_the_catalog(catalog):
+    good = make_dataset(catalog, "robot", [50])
+    with pytest.raises(CatalogError, match="no '@'"):
+        make_dataset(catalog, "x@v3", [50])
+    assert not (catalog.root / "x@v3").exists()
+    (catalog.root / "evil@v7" / "v1" / "rwmu").mkdir(parents=True)  # left by an older rwmu
+    (catalog.root / "evil@v7" / "v1" / "rwmu" / "lineage.json").write_text("{}")
+    assert catalog.names() == ["robot"] and catalog.find() == [good]
+
+
+def test_a_writer_that_loses_the_race_for_a_version_takes_the_next(catalog, monkeypatch):
+    import rwmu_data.catalog as cat_mod
+
+    make_dataset(catalog, "robot", [50])
+    real_rename = os.rename
+
+    def racing_rename(src, dst):  # another writer lands v2 between our check and our rename
+        if str(dst).endswith("v2") and not os.path.exists(dst):
+            other = make_dataset(Catalog(catalog.root), "other", [50])
+            real_rename(catalog.path(other), dst)
+        return real_rename(src, dst)
+
+    monkeypatch.setattr(cat_mod.os, "rename", racing_rename)
+    ref = make_dataset(catalog, "robot", [60])
+    assert str(ref) == "robot@v3" and catalog.versions("robot") == [1, 2, 3]
+    assert catalog.lineage(ref)["version"] == 3 and catalog.lineage(ref)["frames"] == 60

@@ -21,7 +21,9 @@ def catalog(tmp_path, monkeypatch):
 
 
 @pytest.mark.parametrize("text,value", [("800k", 800_000), ("1.2M", 1_200_000), ("200000", 200_000),
-                                        ("200_000", 200_000), ("1m", 1_000_000), ("2.5k", 2_500)])
+                                        ("200_000", 200_000), ("1m", 1_000_000), ("2.5k", 2_500),
+                                        ("4.1M", 4_100_000), ("16.1k", 16_100), ("8.2M", 8_200_000),
+                                        ("2.01M", 2_010_000), ("32.2k", 32_200)])
 def test_parse_budget(text, value):
     assert parse_budget(text) == value
 
@@ -108,3 +110,10 @@ def test_default_sources(catalog):
         default_sources(catalog, "sim", None)
     with pytest.raises(MixError, match="no real-only dataset.*franka"):
         default_sources(catalog, "real", "franka_reach")
+
+
+def test_a_source_given_twice_is_refused(catalog):
+    budgets = [Budget(field="domain", value="sim", frames=600, sources=["sim@v1", "sim@v1"])]
+    with pytest.raises(MixError, match="more than once"):
+        mix(catalog, MixConfig(name="dup", budgets=budgets))
+    assert catalog.versions("dup") == []

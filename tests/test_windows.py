@@ -180,3 +180,16 @@ def test_from_dataset(tmp_path, monkeypatch):
         for k in profile.features:
             assert np.array_equal(batch[k][b].numpy(), episodes[ep].data[k][lo:lo + 40])
         assert batch[DONE_KEY][b].tolist() == episodes[ep].data[DONE_KEY][lo:lo + 40].tolist()
+
+
+def test_failure_fraction_draws_windows_that_end_on_a_failure():
+    frames = make_frames([30, 30, 30], done_rows=[59])  # episode 1 ends on a failure
+    sampler = WindowSampler(frames, WindowConfig(history=4, forecast=2, batch_size=200, failure_fraction=0.25))
+    assert sampler.failure_starts.tolist() == [30 + 30 - 6]  # the one window whose last frame is the failure
+    batch = sampler.sample()
+    assert int(batch["next.done"][:, -1].sum()) >= 50  # 50 drawn on purpose, plus any uniform hit
+    assert not batch["next.done"][:, :-1].any()
+    uniform = WindowSampler(frames, WindowConfig(history=4, forecast=2, batch_size=200))
+    assert int(uniform.sample()["next.done"].sum()) < 50
+    with pytest.raises(WindowError, match="failure_fraction"):
+        WindowConfig(failure_fraction=1.0)

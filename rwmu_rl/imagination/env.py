@@ -65,6 +65,11 @@ class ImaginationConfig:
     max_episode_length: int | None = None
     """Imagination horizon in steps; reaching it truncates (value bootstrapped). None: the task's episode
     length (1000 steps, 20 s at 50 Hz)."""
+    restart_every: int = 0
+    """Every this many steps every env restarts from a fresh dataset history, failed or not (the ones still
+    running are truncated, their value bootstrapped): rwm-u.tex Algorithm 1 with the PPO rollout length (100),
+    so that no imagined step lies further from the data than one iteration. 0: only failures and the horizon
+    restart an env."""
     penalty_lambda: float = 1.0
     """lambda in r~ = r - lambda * u (rwm-u.tex: 1.0; 0 gives MBPO-PPO). Scaled by dt when the task scales its
     rewards by dt (``task.scale_rewards_by_dt``), as the authors' ``-1.0 * u * dt``."""
@@ -95,7 +100,7 @@ class ImaginationConfig:
     def __post_init__(self):
         if isinstance(self.task, dict):
             self.task = _task_from_dict(self.task)
-        for name, low in (("num_envs", 1), ("history", 2), ("history_pool", 0)):
+        for name, low in (("num_envs", 1), ("history", 2), ("history_pool", 0), ("restart_every", 0)):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < low:
                 hint = " (a reset re-encodes a history of M frames, never a single frame)" if name == "history" else ""
@@ -252,6 +257,8 @@ class ImaginationEnv:
         self.histories = histories
         self.profile = profile or load_profile(task.robot)
         self._check_layout()
+        probe = torch.arange(self.model.config.state_dim, dtype=torch.float32)[None]
+        self._gravity_cols = self.robot_state(probe, None).projected_gravity_b[0].long().tolist()
 
         self.num_envs = n = c.num_envs
         self.num_actions = task.num_joints
@@ -268,6 +275,8 @@ class ImaginationEnv:
         self.max_episode_length = c.horizon_steps
         self.ensemble_size = self.model.config.ensemble_size
         self.episode_length_buf = torch.zeros(n, dtype=torch.long, device=self.device)
+        self.steps_since_restart = 0
+        """Steps since every env last restarted together (``restart_every``)."""
         self.default_pose = torch.tensor(task.default_joint_pos, dtype=torch.float32, device=self.device)
         self._gen = torch.Generator(device=self.device).manual_seed(c.seed)
         mc = self.model.config
@@ -305,6 +314,16 @@ class ImaginationEnv:
         if needs_contacts and mc.privileged_dim == 0:
             raise ImaginationError("the task scores contacts but the world model predicts no privileged features; "
                                    "train it on a dataset with `observation.privileged`")
+
+    def _unit_gravity(self, state: torch.Tensor) -> torch.Tensor:
+        """The state with its predicted projected gravity put back on the unit sphere.
+
+        A model free to predict any 3-vector drifts off it (norm 1.4 seen in a rollout), and then a tilt rule on
+        g_z never fires; the direction is what the model knows, the norm is physics."""
+        g = self._gravity_cols
+        out = state.clone()
+        out[:, g] = state[:, g] / state[:, g].norm(dim=1, keepdim=True).clamp_min(1e-6)
+        return out
 
     def robot_state(self, state: torch.Tensor, privileged: torch.Tensor | None) -> RobotState:
         """Cut raw state (num_envs, state_dim) and privileged (num_envs, P) features into a RobotState."""
@@ -356,6 +375,7 @@ class ImaginationEnv:
         next_state = torch.where(finite[:, None], next_state, self.state)  # a diverged env ends below
         if contacts is not None:
             contacts = torch.where(finite[:, None], contacts, 0.0)
+        next_state = self._unit_gravity(next_state)
         state = self.robot_state(next_state, contacts)
         self.episode_length_buf += 1
         task_reward, terms, self.timers = compute_rewards(task, state, prev_state, self.command, self.action,
@@ -366,6 +386,10 @@ class ImaginationEnv:
         predicted = pred["termination"] > self.cfg.termination_threshold
         terminated = failed | predicted | ~finite
         truncated = (self.episode_length_buf >= self.max_episode_length) & ~terminated
+        self.steps_since_restart += 1
+        if self.cfg.restart_every and self.steps_since_restart >= self.cfg.restart_every:
+            truncated = ~terminated  # Algorithm 1: fresh dataset starts for every env
+            self.steps_since_restart = 0
         dones = terminated | truncated
         self.episode_return += reward
         self.stats.add(reward, penalty, epistemic, dones, self.episode_return, self.episode_length_buf)

@@ -101,11 +101,12 @@ def train_in_imagination(config: ImaginationConfig, ppo: PPOConfig | None, itera
     curve_path = out / "curve.jsonl"
     curve = [json.loads(x) for x in curve_path.read_text().splitlines()] if resume and curve_path.exists() else []
     done_it = runner.current_learning_iteration
-    if done_it == 0:
+    if done_it == 0 and not config.restart_every:
         # Spread the first time-outs over the horizon (Isaac Lab's init_at_random_ep_len, drawn once here:
         # rsl_rl would redraw it at every learn() call), so that resets do not all fall on one step.
         env.episode_length_buf[:] = torch.randint(env.max_episode_length, (env.num_envs,), generator=env._gen,
                                                   device=env.device)
+    if done_it == 0:
         save_policy(out / "policy_00000.pt", runner.alg.get_policy(), meta_base | {"iteration": 0})
         shutil.copyfile(out / "policy_00000.pt", out / "policy.pt")
     t0 = time.perf_counter()

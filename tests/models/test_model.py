@@ -48,7 +48,7 @@ def test_heads_as_one_op_equal_naive_loop_with_gru_rerun_per_head():
             d_b, l_b = head_forward(model, features, b)
             torch.testing.assert_close(delta[b], d_b, rtol=1e-5, atol=1e-6)
             torch.testing.assert_close(log_std[b], l_b, rtol=1e-5, atol=1e-6)
-    assert fast["mean"].shape == (4, 6, 4, 5) and fast["termination"].shape == (4, 6, 5)
+    assert fast["mean"].shape == (4, 6, 4, 5) and fast["termination"].shape == (4, 6, 4)
     for key in slow:
         torch.testing.assert_close(fast[key], slow[key], rtol=1e-5, atol=1e-5)
 

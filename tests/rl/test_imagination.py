@@ -425,3 +425,23 @@ def test_sweep_cli(world, tmp_path, capsys):
     printed = capsys.readouterr().out
     assert "uncertainty std-sum" in printed and "lambda 0 " in printed and "lambda 1 " in printed
     assert json.loads((out / "sweep.json").read_text())["uncertainty"] == "std-sum"
+
+
+def test_every_env_restarts_from_the_dataset_every_restart_every_steps(world):
+    # Algorithm 1: fresh dataset starts each iteration; running envs are truncated (bootstrapped), not failed.
+    env = make_env(world, model=quiet_model(world, termination_logit=-20.0), restart_every=3)
+    env.episode_length_buf[:8] = 2  # envs out of step with each other still restart together
+    for t in range(1, 7):
+        _, _, dones, extras = env.step(torch.zeros(16, 12))
+        assert bool(dones.all()) == (t % 3 == 0) and torch.equal(dones, extras["time_outs"]), t
+        assert not env.last_terminated.any()
+
+
+def test_predicted_gravity_is_put_back_on_the_unit_sphere_and_the_tilt_rule_sees_it(world):
+    env = make_env(world, model=quiet_model(world, termination_logit=-20.0), max_episode_length=5)
+    env.state[:4, 6:9] = torch.tensor([0.9, 0.0, -0.9])  # norm 1.27, tilted 45 deg: not a failure
+    env.state[4:8, 6:9] = torch.tensor([1.3, 0.0, -0.4])  # norm 1.36, tilted 73 deg: g_z alone says upright
+    env.step(torch.zeros(16, 12))
+    g = env.state[:, 6:9]
+    torch.testing.assert_close(g.norm(dim=1), torch.ones(16))
+    assert not env.last_terminated[:4].any() and env.last_terminated[4:8].all() and not env.last_terminated[8:].any()

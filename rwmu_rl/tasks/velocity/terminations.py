@@ -31,12 +31,14 @@ def bad_contact(contacts: torch.Tensor, body_ids: list[int], threshold: float,
 
 
 def bad_orientation(projected_gravity_b: torch.Tensor, max_tilt_rad: float) -> torch.Tensor:
-    """True where the base tilts more than ``max_tilt_rad``: g_z > -cos(max_tilt). Shape: (num_envs,) bool.
+    """True where the base tilts more than ``max_tilt_rad``: g_z / |g| > -cos(max_tilt). Shape: (num_envs,) bool.
 
-    ``projected_gravity_b`` is the unit gravity direction in the base frame, (0, 0, -1) upright, and the
-    tilt angle is acos(-g_z); exactly at the limit does not terminate.
+    ``projected_gravity_b`` is the gravity direction in the base frame, (0, 0, -1) upright, and the tilt angle
+    is acos(-g_z / |g|): normalised, so that the rule holds on a predicted (not unit) vector too. Exactly at the
+    limit does not terminate.
     """
-    return projected_gravity_b[:, 2] > -math.cos(max_tilt_rad)
+    g = projected_gravity_b
+    return g[:, 2] / g.norm(dim=1).clamp_min(1e-6) > -math.cos(max_tilt_rad)
 
 
 def time_out(episode_step: torch.Tensor, episode_length_steps: int) -> torch.Tensor:
