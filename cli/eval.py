@@ -10,9 +10,11 @@ from cli.common import add_catalog_arg, run_main
 from rwmu_rl.behaviour.tasks import TASKS
 
 EPILOG = """examples:
-  rwmu-eval policy --task anymal-velocity --domain real --policy rwmu_rl/behaviour/checkpoints/anymal_expert.pt
+  rwmu-eval policy --task anymal-velocity --domain real --policy rwmu_rl/behaviour/checkpoints/policy_00400.pt
   rwmu-eval policy --task reach-franka --domain real --policy runs/behaviour/franka_reach/policy_00800.pt
   rwmu-eval world-model --checkpoint runs/wm/best.pt --dataset anymal-real@v1 --noise-std 0.0 0.1
+  rwmu-eval imagination --world-model runs/wm/best.pt --dataset anymal-mix@v1 --compare real \
+      --policy rwmu_rl/behaviour/checkpoints/policy_00000.pt rwmu_rl/behaviour/checkpoints/policy_00400.pt
 """
 
 
@@ -48,7 +50,73 @@ def build_parser() -> argparse.ArgumentParser:
     wm.add_argument("--seed", type=int, default=0, help="seed of the input noise (default: %(default)s)")
     wm.add_argument("--out", type=Path, help="report folder (default: next to the checkpoint, eval-NAME-vN/)")
     add_catalog_arg(wm)
+    im = sub.add_parser("imagination", help="score policies in imagination: the gate before training in it",
+                        description="For each policy, one imagined episode per env with its mean action, every policy "
+                                    "from the same dataset start histories and commands: imagined normalized return "
+                                    "(the normaliser of `rwmu-eval policy`), failure rate (task rules on the predicted "
+                                    "state, or the termination head) and mean epistemic uncertainty. With --compare, "
+                                    "also the true score on MuJoCo, side by side, and their Spearman rank correlation: "
+                                    "imagination is fit to train in when it ranks policies as the true robot does.")
+    im.add_argument("--world-model", required=True, type=Path, metavar="CKPT", help="world-model checkpoint")
+    im.add_argument("--dataset", required=True, metavar="NAME@vN", help="dataset version of the start histories")
+    im.add_argument("--policy", required=True, type=Path, nargs="+", metavar="P", help="policy checkpoints")
+    im.add_argument("--episodes", type=int, default=256, help="imagined episodes per policy (default: %(default)s)")
+    im.add_argument("--steps", type=int, help="steps per imagined episode (default: the task's, 1000 = 20 s)")
+    im.add_argument("--history", type=int, default=32, help="M, dataset frames per start (default: %(default)s)")
+    im.add_argument("--obs-noise", type=float, default=1.0,
+                    help="observation noise in units of the real robot's sensor noise (default: %(default)s)")
+    im.add_argument("--compare", choices=["sim", "real"], help="also score each policy on this MuJoCo world")
+    im.add_argument("--true-episodes", type=int, default=64, help="with --compare: episodes (default: %(default)s)")
+    im.add_argument("--json", type=Path, metavar="OUT", help="write {\"policies\": [...]} here")
+    im.add_argument("--seed", type=int, default=0, help="seed of starts, heads, commands (default: %(default)s)")
+    im.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (default: %(default)s)")
+    add_catalog_arg(im)
     return p
+
+
+def cmd_imagination(args) -> None:
+    from dataclasses import asdict
+
+    from rwmu_data.catalog import Catalog
+    from rwmu_models.checkpoint import write_json
+    from rwmu_models.evaluate import spearman
+    from rwmu_rl.behaviour.evaluate import evaluate_policy
+    from rwmu_rl.imagination import ImaginationConfig
+    from rwmu_rl.imagination.evaluate import evaluate_in_imagination
+
+    catalog = Catalog(args.catalog)
+    ref = catalog.resolve(args.dataset)
+    config = ImaginationConfig(world_model=str(args.world_model), dataset=str(ref), catalog=str(catalog.root),
+                               num_envs=args.episodes, history=args.history, obs_noise=args.obs_noise,
+                               seed=args.seed, device=args.device)
+    scores = evaluate_in_imagination([str(p) for p in args.policy], config, episodes=args.episodes, steps=args.steps)
+    rows = [asdict(s) for s in scores]
+    if args.compare:
+        for row in rows:
+            true = evaluate_policy(row["policy"], args.compare, args.true_episodes)
+            row["true"] = {"domain": args.compare, "normalized_return": true.normalized_return_mean,
+                           "failure_rate": true.failure_rate, "episodes": true.episodes}
+    print(f"imagination on {args.world_model} from {ref}, {args.episodes} episodes of "
+          f"{args.steps or config.task.episode_length_steps} steps per policy, obs noise x{args.obs_noise:g}")
+    head = f"{'policy':<48}{'imagined':>10}{'falls':>8}{'epistemic':>11}"
+    print(head + (f"{'true ' + args.compare:>11}{'falls':>8}" if args.compare else ""))
+    for r in rows:
+        line = (f"{str(r['policy'])[-47:]:<48}{r['normalized_return']:>10.3f}{100 * r['failure_rate']:>7.1f}%"
+                f"{r['epistemic']:>11.3g}")
+        if args.compare:
+            line += f"{r['true']['normalized_return']:>11.3f}{100 * r['true']['failure_rate']:>7.1f}%"
+        print(line)
+    report = {"world_model": str(args.world_model), "dataset": str(ref), "episodes": args.episodes,
+              "steps": args.steps or config.task.episode_length_steps, "obs_noise": args.obs_noise, "policies": rows}
+    if args.compare:
+        rho = spearman([r["normalized_return"] for r in rows], [r["true"]["normalized_return"] for r in rows])
+        gap = max(abs(r["failure_rate"] - r["true"]["failure_rate"]) for r in rows)
+        report.update(spearman=rho, max_failure_rate_gap=gap)
+        print(f"Spearman (imagined vs true normalized return): {'n/a' if rho is None else f'{rho:.3f}'}; "
+              f"largest failure-rate gap {100 * gap:.1f} points")
+    if args.json:
+        write_json(args.json, report)
+        print(f"saved {args.json}")
 
 
 def cmd_policy(args) -> None:
@@ -65,7 +133,13 @@ def cmd_world_model(args) -> None:
     from rwmu_data.catalog import Catalog
     from rwmu_data.dataset import read_frames
     from rwmu_models.checkpoint import load_world_model
-    from rwmu_models.evaluate import EvalConfig, evaluate_world_model, held_out_episodes, save_report
+    from rwmu_models.evaluate import (
+        EvalConfig,
+        evaluate_world_model,
+        held_out_episodes,
+        save_report,
+        termination_scores,
+    )
 
     model, ckpt = load_world_model(args.checkpoint)
     catalog = Catalog(args.catalog)
@@ -73,12 +147,21 @@ def cmd_world_model(args) -> None:
     episodes = held_out_episodes(ckpt["lineage"], str(ref), catalog.lineage(ref)["content_hash"])
     config = EvalConfig(history=args.history, horizon=args.horizon, episodes=episodes, max_episodes=args.episodes,
                         starts_per_episode=args.starts_per_episode, noise_std=tuple(args.noise_std), seed=args.seed)
-    report = evaluate_world_model(model, read_frames(catalog.path(ref)), catalog.profile(ref), config)
-    report.update(checkpoint=str(args.checkpoint), dataset=str(ref))
+    frames = read_frames(catalog.path(ref))
+    report = evaluate_world_model(model, frames, catalog.profile(ref), config)
+    report.update(checkpoint=str(args.checkpoint), dataset=str(ref),
+                  termination_held_out=termination_scores(model, frames, episodes, history=args.history))
     which = "the checkpoint's validation episodes" if episodes is not None else "all episodes (not its training data)"
     print(f"{ref}, {which}: {len(report['episodes'])} episode(s), {report['num_starts']} starts, "
           f"{args.history} history + {args.horizon} predicted steps")
     print(format_table(report))
+    t = report["termination_held_out"]
+
+    def pct(v):
+        return "n/a" if v is None else f"{100 * v:.1f}%"
+
+    print(f"termination head on {t['failures']} logged failures (p > {t['threshold']:g}): recall {pct(t['recall'])}, "
+          f"precision {pct(t['precision'])}, false alarms {pct(t['false_alarm_rate'])} of {t['frames']} frames")
     json_path, png_path = save_report(report, args.out or args.checkpoint.parent / f"eval-{ref.name}-v{ref.version}")
     print(f"saved {json_path}\nsaved {png_path}")
 
@@ -106,7 +189,8 @@ def format_table(report: dict) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    return run_main(lambda: {"policy": cmd_policy, "world-model": cmd_world_model}[args.command](args))
+    return run_main(lambda: {"policy": cmd_policy, "world-model": cmd_world_model,
+                             "imagination": cmd_imagination}[args.command](args))
 
 
 if __name__ == "__main__":

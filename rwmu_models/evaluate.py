@@ -326,3 +326,49 @@ def save_report(report: dict[str, Any], out_dir: str | Path) -> tuple[Path, Path
     write_figure(report, png_path)
     write_json(json_path, report)
     return json_path, png_path
+
+
+@torch.no_grad()
+def termination_scores(model: WorldModel, frames: Frames, episodes: list[int] | None = None, *,
+                       history: int = 32, threshold: float = 0.5, batch: int = 64) -> dict[str, Any]:
+    """How the termination head does on logged failures: recall and precision at ``threshold``.
+
+    Each episode is read teacher-forced from its start (the GRU sees the logged states and actions, as
+    imagination does over a start history); the head's prediction after frame t is scored against
+    ``next.done`` of frame t + 1, for every t >= ``history`` - 1 (the frames imagination predicts).
+
+    Returns:
+        ``failures`` (failure frames scored), ``recall`` (share of them with p > threshold), ``precision``
+        (share of frames with p > threshold that are failures; None if none fired), ``false_alarm_rate``
+        (per scored non-failure frame), ``median_p_failure``, ``threshold``, ``frames`` scored.
+    """
+    bounds = frames.episode_bounds()
+    ids = frames.columns["episode_index"][bounds[:, 0]]
+    pos = np.flatnonzero(np.isin(ids, episodes)) if episodes is not None else np.arange(len(bounds))
+    device = model.state_mean.device
+    cols = frames.columns
+    probs, targets = [], []
+    for lo in range(0, len(pos), batch):
+        part = bounds[pos[lo:lo + batch]]
+        lengths = part[:, 1] - part[:, 0]
+        t_max = int(lengths.max())
+        if t_max < 2:
+            continue
+        rows = np.minimum(part[:, :1] + np.arange(t_max)[None], part[:, 1:] - 1)  # pad with the last row
+        s = torch.from_numpy(np.asarray(cols[STATE_KEY], dtype=np.float32)[rows]).to(device)
+        a = torch.from_numpy(np.asarray(cols[ACTION_KEY], dtype=np.float32)[rows]).to(device)
+        out, _ = model.gru(model._inputs(model.normalize_state(s), model.normalize_action(a)))
+        p = torch.sigmoid(model._aux(out)[1]).cpu().numpy()  # (b, T): after frame t, is frame t + 1 a failure
+        done = np.asarray(cols[DONE_KEY], dtype=bool)[rows]
+        for i, n in enumerate(lengths):
+            t = np.arange(max(history - 1, 0), n - 1)
+            probs.append(p[i, t])
+            targets.append(done[i, t + 1])
+    p = np.concatenate(probs) if probs else np.zeros(0)
+    y = np.concatenate(targets) if targets else np.zeros(0, dtype=bool)
+    fired = p > threshold
+    return {"failures": int(y.sum()), "frames": len(y), "threshold": threshold,
+            "recall": float(fired[y].mean()) if y.any() else None,
+            "precision": float(y[fired].mean()) if fired.any() else None,
+            "false_alarm_rate": float(fired[~y].mean()) if (~y).any() else None,
+            "median_p_failure": float(np.median(p[y])) if y.any() else None}

@@ -445,3 +445,37 @@ def test_predicted_gravity_is_put_back_on_the_unit_sphere_and_the_tilt_rule_sees
     g = env.state[:, 6:9]
     torch.testing.assert_close(g.norm(dim=1), torch.ones(16))
     assert not env.last_terminated[:4].any() and env.last_terminated[4:8].all() and not env.last_terminated[8:].any()
+
+
+def test_imagined_scores_see_failures_and_use_the_policy_evaluation_normaliser(world):
+    from rwmu_rl.behaviour.tiers import tier_policies
+    from rwmu_rl.imagination.evaluate import evaluate_in_imagination
+
+    expert = tier_policies("expert")[0]
+    config = make_config(world, num_envs=8)
+    # A model sure that every next state is a failure: every episode fails on its first step.
+    falls = ImaginationEnv(config, model=quiet_model(world, termination_logit=20.0))
+    (s,) = evaluate_in_imagination([expert], config, episodes=8, steps=50, env=falls)
+    assert s.failure_rate == 1.0 and s.mean_length_s == pytest.approx(0.02)
+    # A model that never fails and never moves: full-length episodes; the return is the task's reward along the
+    # frozen state, normalised by 1.5 * 0.02 * 50 (perfect tracking for 50 steps).
+    still = ImaginationEnv(config, model=quiet_model(world, termination_logit=-20.0))
+    (s,) = evaluate_in_imagination([expert], config, episodes=8, steps=50, env=still)
+    assert s.failure_rate == 0.0 and s.mean_length_s == pytest.approx(1.0) and s.epistemic == pytest.approx(0.0)
+    assert -1.0 < s.normalized_return < 1.0
+
+
+def test_eval_imagination_cli_writes_the_policies_json(world, tmp_path, capsys):
+    from cli import eval as eval_cli
+    from rwmu_rl.behaviour.tiers import tier_policies
+
+    out = tmp_path / "gate.json"
+    pols = [tier_policies("random")[0], tier_policies("expert")[0]]
+    rc = eval_cli.main(["imagination", "--world-model", str(world["ckpt"]), "--dataset", world["ref"],
+                        "--catalog", str(world["catalog"].root), "--policy", *pols, "--episodes", "4",
+                        "--steps", "10", "--history", str(M), "--json", str(out)])
+    assert rc in (0, None)
+    report = json.loads(out.read_text())
+    assert [p["policy"] for p in report["policies"]] == pols
+    assert set(report["policies"][0]) >= {"policy", "normalized_return", "failure_rate", "epistemic"}
+    assert "imagined" in capsys.readouterr().out
