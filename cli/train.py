@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 from pathlib import Path
 
 from cli.common import add_catalog_arg, fmt_count, run_main
@@ -70,7 +71,7 @@ def build_parser() -> argparse.ArgumentParser:
                          formatter_class=argparse.RawDescriptionHelpFormatter)
     pol.add_argument("--algo", choices=list(ALGORITHMS), default="mopo-ppo", help="learner (default: %(default)s)")
     pol.add_argument("--world-model", type=Path, metavar="CKPT",
-                     help="world-model checkpoint (best.pt of `rwmu-train world-model`); all but cql need it")
+                     help="world-model checkpoint (best.pt of `rwmu-train world-model`); all but cql, bc and iql need it")
     pol.add_argument("--dataset", required=True, metavar="NAME@vN",
                      help="dataset version: start histories, real transitions (SAC) or the training data (cql)")
     pol.add_argument("--preset", choices=["cpu", "paper"], default="cpu",
@@ -96,9 +97,10 @@ def build_parser() -> argparse.ArgumentParser:
                      help="mopo / mbpo: share of each SAC batch from the dataset's transitions (default: 0.05)")
     pol.add_argument("--updates-per-step", type=int, help="mopo / mbpo: SAC updates per batched step (default: "
                                                           "the preset's)")
-    pol.add_argument("--steps", type=int, help="cql: gradient steps (default: the preset's, 20000 cpu)")
+    pol.add_argument("--steps", type=int, help="cql / bc / iql: gradient steps (default: the preset's; cpu: cql 20000, "
+                                               "bc 10000, iql 30000)")
     pol.add_argument("--cql-alpha", type=float, default=5.0, help="cql: conservative weight (default: %(default)s)")
-    pol.add_argument("--batch-size", type=int, default=256, help="cql: transitions per step (default: %(default)s)")
+    pol.add_argument("--batch-size", type=int, default=256, help="cql / iql: transitions per step (default: %(default)s)")
     pol.add_argument("--head-mode", choices=["random_per_env", "ensemble_mean"], default="random_per_env",
                      help="one random head per env until reset, or the ensemble mean (default: %(default)s)")
     pol.add_argument("--obs-noise", type=float, default=1.0,
@@ -282,11 +284,11 @@ def cmd_policy(args) -> int:
     preset = PRESETS[(kind, args.preset)]
     catalog = Catalog(args.catalog)
     ref = catalog.resolve(args.dataset)
-    if kind == "cql":
-        return _train_cql(args, catalog, ref, preset)
+    if kind in ("cql", "bc", "iql"):
+        return _train_on_dataset(args, catalog, ref, preset)
     if args.world_model is None:
-        raise ImaginationError(f"--algo {args.algo} trains in imagination: give --world-model CKPT (only cql "
-                               "trains without one)")
+        raise ImaginationError(f"--algo {args.algo} trains in imagination: give --world-model CKPT (only cql, bc and iql "
+                               "train without one)")
     penalised = args.algo.startswith("mopo")
     lam = args.penalty_lambda if args.penalty_lambda is not None else (1.0 if penalised else 0.0)
     if not penalised and lam != 0:
@@ -372,27 +374,46 @@ def _train_sac(args, env, config, name: str, catalog, ref, steps: int, updates_p
     return 0
 
 
-def _train_cql(args, catalog, ref, preset) -> int:
+def _train_on_dataset(args, catalog, ref, preset) -> int:
+    """cql, bc, iql: gradient steps on the dataset's transitions (scored by the task's rewards); no world model."""
     from rwmu_data.dataset import read_frames
-    from rwmu_rl.algorithms.cql import CQLConfig, train_cql
-    from rwmu_rl.algorithms.sac import SACConfig
     from rwmu_rl.offline import dataset_transitions
     from rwmu_rl.tasks.velocity.config import VelocityTaskConfig
 
     profile = catalog.profile(ref)
     task = VelocityTaskConfig.anymal_d() if profile.name == "anymal_d" else VelocityTaskConfig.unitree_g1()
     transitions = dataset_transitions(read_frames(catalog.path(ref)), profile, task)
-    config = CQLConfig(sac=SACConfig(action_scale=2.0, batch_size=args.batch_size, seed=args.seed),
-                       cql_alpha=args.cql_alpha)
-    steps = args.steps or preset.cql_steps
-    out = args.out or Path("runs") / "policy" / f"{ref.name}-v{ref.version}-cql"
+    steps = args.steps or preset.gradient_steps
+    out = args.out or Path("runs") / "policy" / f"{ref.name}-v{ref.version}-{args.algo}"
     n = transitions["obs"].shape[0]
-    print(f"training CQL (alpha_cql {args.cql_alpha:g}) on {ref}: {fmt_count(n)} transitions, "
-          f"{int(transitions['terminated'].sum())} terminal; {steps} gradient steps on {args.device}")
-    curve = train_cql(transitions, config, steps, out=out, device=args.device, meta={"dataset": str(ref)})
+    print(f"training {args.algo.upper()} on {ref}: {fmt_count(n)} transitions, {int(transitions['terminated'].sum())} "
+          f"terminal; {steps} gradient steps on {args.device}")
+    t0 = time.perf_counter()
+    if args.algo == "cql":
+        from rwmu_rl.algorithms.cql import CQLConfig, train_cql
+        from rwmu_rl.algorithms.sac import SACConfig
+
+        config = CQLConfig(sac=SACConfig(action_scale=2.0, batch_size=args.batch_size, seed=args.seed),
+                           cql_alpha=args.cql_alpha)
+        curve = train_cql(transitions, config, steps, out=out, device=args.device, meta={"dataset": str(ref)})
+    else:
+        from rwmu_rl.algorithms.bc import BCConfig, policy_meta, train_bc
+        from rwmu_rl.algorithms.iql import IQLConfig, train_iql
+        from rwmu_rl.behaviour.ppo import PPOConfig
+
+        task_name = "anymal-velocity" if profile.name == "anymal_d" else "g1-velocity"
+        scale = 0.5 if profile.name == "anymal_d" else 0.25
+        meta = policy_meta(task_name, transitions["obs"].shape[1], transitions["action"].shape[1], scale,
+                           list(task.default_joint_pos), PPOConfig(), args.algo.upper(),
+                           {"lineage": {"dataset": str(ref), "content_hash": catalog.lineage(ref)["content_hash"]}})
+        if args.algo == "bc":
+            curve = train_bc(transitions, BCConfig(seed=args.seed), steps, meta=meta, out=out, device=args.device)
+        else:
+            curve = train_iql(transitions, IQLConfig(seed=args.seed, batch_size=args.batch_size), steps, meta=meta,
+                              out=out, device=args.device)
     last = curve[-1] if curve else {}
-    print(f"done: critic loss {last.get('loss/critic', float('nan')):.4g}, CQL gap {last.get('cql/gap', float('nan')):.4g}, "
-          f"Q {last.get('q/mean', float('nan')):.4g}")
+    print(f"done in {time.perf_counter() - t0:.0f} s: " + ", ".join(f"{k} {v:.4g}" for k, v in last.items()
+                                                                    if k != "step"))
     print(f"  policy {out / 'policy.pt'}  (score it: rwmu-eval policy --policy {out / 'policy.pt'} --domain real)")
     return 0
 

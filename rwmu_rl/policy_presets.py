@@ -16,6 +16,8 @@ ALGORITHMS = {
     "mopo": "SAC on short model rollouts branched from dataset states, penalised, 5% real transitions",
     "mbpo": "SAC on short branched model rollouts without a penalty, 5% real transitions",
     "cql": "model-free offline RL: CQL(H) on the dataset's transitions, no world model",
+    "bc": "behaviour cloning: regress the logged actions, no world model",
+    "iql": "model-free offline RL: implicit Q-learning (expectile V, advantage-weighted BC), no world model",
 }
 """``--algo`` name -> what it trains."""
 
@@ -30,8 +32,8 @@ class PolicyPreset:
     """PPO iterations; for SAC, iterations of ``steps_per_env`` batched steps."""
     updates_per_step: int = 1
     """SAC gradient steps per batched env step."""
-    cql_steps: int = 20_000
-    """CQL gradient steps."""
+    gradient_steps: int = 20_000
+    """Gradient steps of the dataset learners (cql, bc, iql)."""
 
 
 PRESETS = {
@@ -39,15 +41,19 @@ PRESETS = {
     ("ppo", "cpu"): PolicyPreset(num_envs=1024, steps_per_env=100, iterations=400),
     ("sac", "paper"): PolicyPreset(num_envs=4096, steps_per_env=100, iterations=2500, updates_per_step=4),
     ("sac", "cpu"): PolicyPreset(num_envs=256, steps_per_env=100, iterations=200, updates_per_step=4),
-    ("cql", "paper"): PolicyPreset(num_envs=0, steps_per_env=0, iterations=0, cql_steps=1_000_000),
-    ("cql", "cpu"): PolicyPreset(num_envs=0, steps_per_env=0, iterations=0, cql_steps=20_000),
+    ("cql", "paper"): PolicyPreset(num_envs=0, steps_per_env=0, iterations=0, gradient_steps=1_000_000),
+    ("cql", "cpu"): PolicyPreset(num_envs=0, steps_per_env=0, iterations=0, gradient_steps=20_000),
+    ("bc", "paper"): PolicyPreset(num_envs=0, steps_per_env=0, iterations=0, gradient_steps=100_000),
+    ("bc", "cpu"): PolicyPreset(num_envs=0, steps_per_env=0, iterations=0, gradient_steps=10_000),
+    ("iql", "paper"): PolicyPreset(num_envs=0, steps_per_env=0, iterations=0, gradient_steps=1_000_000),
+    ("iql", "cpu"): PolicyPreset(num_envs=0, steps_per_env=0, iterations=0, gradient_steps=30_000),
 }
-"""(learner, preset) -> budget; learner is ``ppo`` for mopo-ppo / mbpo-ppo, ``sac`` for mopo / mbpo."""
+"""(learner, preset) -> budget; learner is ``ppo`` for mopo-ppo / mbpo-ppo, ``sac`` for mopo / mbpo, else the algo."""
 
 
 def learner(algo: str) -> str:
-    """``ppo``, ``sac`` or ``cql`` for an ``--algo`` name."""
-    return "cql" if algo == "cql" else "ppo" if algo.endswith("-ppo") else "sac"
+    """``ppo``, ``sac``, ``cql``, ``bc`` or ``iql`` for an ``--algo`` name."""
+    return algo if algo in ("cql", "bc", "iql") else "ppo" if algo.endswith("-ppo") else "sac"
 
 
 __all__ = ["ALGORITHMS", "PRESETS", "PolicyPreset", "learner"]
