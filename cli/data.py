@@ -8,7 +8,7 @@ import sys
 import time
 from pathlib import Path
 
-from cli.common import add_catalog_arg, fmt_count, run_main
+from cli.common import add_catalog_arg, fmt_count, positive_seconds, run_main, seed
 from rwmu_rl.behaviour.tasks import TASKS
 
 EPILOG = """examples:
@@ -33,8 +33,8 @@ def build_parser() -> argparse.ArgumentParser:
                                    "topics, jitter, drops) and ingest it as a dataset version.")
     d.add_argument("--out", type=Path, default=Path("rwmu-demo"), help="folder for the demo log (default: %(default)s)")
     d.add_argument("--name", default="demo-real", help="dataset name (default: %(default)s)")
-    d.add_argument("--duration-s", type=float, default=30.0, help="seconds of log (default: %(default)s)")
-    d.add_argument("--seed", type=int, default=0)
+    d.add_argument("--duration-s", type=positive_seconds, default=30.0, help="seconds of log (default: %(default)s)")
+    d.add_argument("--seed", type=seed, default=0)
     add_catalog_arg(d)
 
     ing = sub.add_parser("ingest", help="turn robot logs into a dataset version")
@@ -49,7 +49,7 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--tier", choices=["random", "medium", "expert", "mixed"], help="behaviour tier, if known")
     m.add_argument("--timeline", choices=["header", "log"], default="header",
                    help="header stamps where messages have headers (default), or log_time everywhere")
-    m.add_argument("--gap-s", type=float, default=0.5, help="a silence longer than this splits episodes (%(default)s)")
+    m.add_argument("--gap-s", type=positive_seconds, default=0.5, help="a silence longer than this splits episodes (%(default)s)")
     m.add_argument("--min-frames", type=int, default=50, help="drop shorter episodes (default: %(default)s)")
     m.add_argument("--topic", action="append", default=[], metavar="STREAM=/TOPIC",
                    help="override a profile topic, e.g. --topic imu=/sensors/imu (repeatable)")
@@ -80,7 +80,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--num-envs", type=int, default=16, help="robots in parallel = log files (default: %(default)s)")
     c.add_argument("--randomize", action="store_true", help="sim only: heavy domain randomisation")
     c.add_argument("--deterministic", action="store_true", help="mean actions instead of sampled ones")
-    c.add_argument("--seed", type=int, default=0)
+    c.add_argument("--seed", type=seed, default=0)
     c.add_argument("--ingest", metavar="NAME", help="ingest the logs into the catalog as NAME@vN")
     c.add_argument("--min-frames", type=int, default=40, help="with --ingest: drop shorter episodes (%(default)s)")
     add_catalog_arg(c)
@@ -121,15 +121,18 @@ def build_parser() -> argparse.ArgumentParser:
                     help="sources for --tier budgets (and for --sim/--real when no --sim-from/--real-from)")
     mx.add_argument("--profile", help="when sources are found in the catalog: the profile they must have")
     mx.add_argument("--name", help="output dataset name (default: PROFILE-mix)")
-    mx.add_argument("--seed", type=int, default=0, help="episode draw order (default: %(default)s)")
+    mx.add_argument("--seed", type=seed, default=0, help="episode draw order (default: %(default)s)")
     add_catalog_arg(mx)
     return p
 
 
 def cmd_demo(args) -> None:
     from rwmu_data.demo import DemoLogConfig, write_demo_log
+    from rwmu_data.errors import RwmuError
     from rwmu_data.profile import load_profile
 
+    if args.out.exists() and not args.out.is_dir():
+        raise RwmuError(f"--out {args.out} is a file; the demo writes a folder: pass a folder path")
     args.out.mkdir(parents=True, exist_ok=True)
     path = args.out / "demo_real_0.mcap"
     t = time.perf_counter()
@@ -245,6 +248,10 @@ def cmd_list(args) -> None:
     print(f"catalog {catalog.root}")
     for name in names:
         for v in catalog.versions(name):
+            broken = catalog.problems(f"{name}@v{v}")
+            if broken:
+                print(f"  {name}@v{v:<3d} BROKEN: {broken[0]} (rwmu-data validate {name}@v{v})")
+                continue
             lin = catalog.lineage(f"{name}@v{v}")
             doms = ", ".join(f"{d} {fmt_count(n)}" for d, n in lin.get("frames_by_domain", {}).items())
             print(f"  {name}@v{v:<3d} {lin['profile']['name']:12s} {lin['kind']:6s} {lin['episodes']:6d} episodes "

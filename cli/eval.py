@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from cli.common import add_catalog_arg, run_main
+from cli.common import add_catalog_arg, run_main, seed
 from rwmu_rl.behaviour.tasks import TASKS
 
 EPILOG = """examples:
@@ -31,7 +31,7 @@ def build_parser() -> argparse.ArgumentParser:
     pol.add_argument("--domain", default="sim", choices=["sim", "real"], help="sim: nominal MuJoCo; real: the gap")
     pol.add_argument("--policy", required=True, type=Path, help="policy checkpoint (.pt, weights only)")
     pol.add_argument("--episodes", type=int, default=64)
-    pol.add_argument("--seed", type=int, default=1)
+    pol.add_argument("--seed", type=seed, default=1)
     pol.add_argument("--out", type=Path, help="JSON file for the score (default: next to the policy)")
     wm = sub.add_parser("world-model", help="autoregressive error and uncertainty of a world model on a dataset",
                         description="Roll the model out for --horizon steps from --history logged frames on held-out "
@@ -47,7 +47,7 @@ def build_parser() -> argparse.ArgumentParser:
     wm.add_argument("--starts-per-episode", type=int, default=8, help="rollout starts per episode (default: %(default)s)")
     wm.add_argument("--noise-std", type=float, nargs="+", default=[0.0], metavar="STD",
                     help="Gaussian noise on the history states, normalized units; 0.0 always runs (default: 0.0)")
-    wm.add_argument("--seed", type=int, default=0, help="seed of the input noise (default: %(default)s)")
+    wm.add_argument("--seed", type=seed, default=0, help="seed of the input noise (default: %(default)s)")
     wm.add_argument("--out", type=Path, help="report folder (default: next to the checkpoint, eval-NAME-vN/)")
     add_catalog_arg(wm)
     im = sub.add_parser("imagination", help="score policies in imagination: the gate before training in it",
@@ -68,7 +68,7 @@ def build_parser() -> argparse.ArgumentParser:
     im.add_argument("--compare", choices=["sim", "real"], help="also score each policy on this MuJoCo world")
     im.add_argument("--true-episodes", type=int, default=64, help="with --compare: episodes (default: %(default)s)")
     im.add_argument("--json", type=Path, metavar="OUT", help="write {\"policies\": [...]} here")
-    im.add_argument("--seed", type=int, default=0, help="seed of starts, heads, commands (default: %(default)s)")
+    im.add_argument("--seed", type=seed, default=0, help="seed of starts, heads, commands (default: %(default)s)")
     im.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (default: %(default)s)")
     add_catalog_arg(im)
     return p
@@ -131,7 +131,6 @@ def cmd_policy(args) -> None:
 
 def cmd_world_model(args) -> None:
     from rwmu_data.catalog import Catalog
-    from rwmu_data.dataset import read_frames
     from rwmu_models.checkpoint import load_world_model
     from rwmu_models.evaluate import (
         EvalConfig,
@@ -147,7 +146,7 @@ def cmd_world_model(args) -> None:
     episodes = held_out_episodes(ckpt["lineage"], str(ref), catalog.lineage(ref)["content_hash"])
     config = EvalConfig(history=args.history, horizon=args.horizon, episodes=episodes, max_episodes=args.episodes,
                         starts_per_episode=args.starts_per_episode, noise_std=tuple(args.noise_std), seed=args.seed)
-    frames = read_frames(catalog.path(ref))
+    frames = catalog.frames(ref)
     report = evaluate_world_model(model, frames, catalog.profile(ref), config)
     report.update(checkpoint=str(args.checkpoint), dataset=str(ref),
                   termination_held_out=termination_scores(model, frames, episodes, history=args.history))

@@ -7,7 +7,7 @@ import sys
 import time
 from pathlib import Path
 
-from cli.common import add_catalog_arg, fmt_count, run_main
+from cli.common import add_catalog_arg, fmt_count, run_main, seed
 from rwmu_rl.behaviour.tasks import TASKS
 from rwmu_rl.policy_presets import ALGORITHMS
 
@@ -53,7 +53,7 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--precision", choices=["auto", "fp32", "bf16"], help="autocast (default: auto)")
     w.add_argument("--val-every", type=int, help="validate every this many iterations (default: the preset's)")
     w.add_argument("--val-windows", type=int, help="fixed validation windows (default: the preset's)")
-    w.add_argument("--seed", type=int, help="seed (default: 0)")
+    w.add_argument("--seed", type=seed, help="seed (default: 0)")
     w.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (default: %(default)s)")
     w.add_argument("--out", type=Path, help="run folder (default: runs/world-model/NAME-vN-bB-PRESET)")
     w.add_argument("--resume", action="store_true", help="continue the run in --out from its last.pt")
@@ -111,7 +111,7 @@ def build_parser() -> argparse.ArgumentParser:
                           "rwm-u.tex Algorithm 1; 0: only failures and --horizon restart (default: --steps-per-env)")
     pol.add_argument("--save-interval", type=int, default=50, help="policy checkpoint every N iterations "
                                                                    "(default: %(default)s)")
-    pol.add_argument("--seed", type=int, default=0, help="seed (default: %(default)s)")
+    pol.add_argument("--seed", type=seed, default=0, help="seed (default: %(default)s)")
     pol.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (default: %(default)s)")
     pol.add_argument("--out", type=Path, help="run folder (default: runs/policy/NAME-vN-ALGO-lambdaL)")
     pol.add_argument("--resume", action="store_true", help="PPO: continue the run in --out from its runner_last.pt")
@@ -143,7 +143,7 @@ def build_parser() -> argparse.ArgumentParser:
                                                                               "(default: %(default)s)")
     sw.add_argument("--episodes", type=int, default=32, help="scoring episodes per lambda (default: %(default)s)")
     sw.add_argument("--eval-steps", type=int, help="steps per scoring episode (default: the task's 1000)")
-    sw.add_argument("--seed", type=int, default=0)
+    sw.add_argument("--seed", type=seed, default=0)
     sw.add_argument("--device", default="cpu")
     sw.add_argument("--out", type=Path, default=Path("runs/sweep"), help="sweep folder (default: %(default)s)")
     add_catalog_arg(sw)
@@ -162,7 +162,7 @@ def build_parser() -> argparse.ArgumentParser:
     beh.add_argument("--iterations", type=int, help="PPO iterations (default: the task's recipe: 400, 800, 600)")
     beh.add_argument("--save-interval", type=int, default=25)
     beh.add_argument("--no-randomize", action="store_true", help="nominal dynamics instead of heavy randomisation")
-    beh.add_argument("--seed", type=int, default=0)
+    beh.add_argument("--seed", type=seed, default=0)
     beh.add_argument("--penalty-start", type=float,
                      help="scale of the penalty terms at iteration 0, ramped to 1 (default: the task's recipe: 0.1 "
                           "for the legged robots, 1.0 = no curriculum for the arm)")
@@ -260,7 +260,7 @@ def _world_model(args, device: str, world: int, say) -> int:
                                  else ""))
     say(f"  checkpoints -> {out} (best.pt, last.pt, run.json, tb/)")
     result = train_world_model(
-        catalog.path(ref), {"ensemble_size": args.ensemble}, config, out_dir=out, resume=args.resume,
+        catalog.checked_path(ref), {"ensemble_size": args.ensemble}, config, out_dir=out, resume=args.resume,
         lineage={"dataset": str(ref), "content_hash": lin["content_hash"], "profile": lin["profile"]["name"]},
         progress=not args.no_progress)
     m = result.metrics
@@ -348,7 +348,6 @@ def _train_sac(args, env, config, name: str, catalog, ref, steps: int, updates_p
     """MOPO / MBPO: SAC on branched rollouts plus ``--real-ratio`` dataset transitions."""
     from dataclasses import asdict
 
-    from rwmu_data.dataset import read_frames
     from rwmu_models.checkpoint import write_json
     from rwmu_rl.algorithms import SACConfig, train_branched_sac
     from rwmu_rl.offline import dataset_transitions
@@ -357,7 +356,7 @@ def _train_sac(args, env, config, name: str, catalog, ref, steps: int, updates_p
         print("note: SAC runs do not resume (they are short); starting a new run", file=sys.stderr)
     real = None
     if args.real_ratio > 0:
-        real = dataset_transitions(read_frames(catalog.path(ref)), catalog.profile(ref), config.task)
+        real = dataset_transitions(catalog.frames(ref), catalog.profile(ref), config.task)
     batch = 1024
     sac = SACConfig(action_scale=2.0, batch_size=batch, real_ratio=args.real_ratio, updates_per_step=updates_per_step,
                     learning_starts=min(batch, steps * env.num_envs), seed=args.seed)
@@ -376,13 +375,12 @@ def _train_sac(args, env, config, name: str, catalog, ref, steps: int, updates_p
 
 def _train_on_dataset(args, catalog, ref, preset) -> int:
     """cql, bc, iql: gradient steps on the dataset's transitions (scored by the task's rewards); no world model."""
-    from rwmu_data.dataset import read_frames
     from rwmu_rl.offline import dataset_transitions
     from rwmu_rl.tasks.velocity.config import VelocityTaskConfig
 
     profile = catalog.profile(ref)
     task = VelocityTaskConfig.anymal_d() if profile.name == "anymal_d" else VelocityTaskConfig.unitree_g1()
-    transitions = dataset_transitions(read_frames(catalog.path(ref)), profile, task)
+    transitions = dataset_transitions(catalog.frames(ref), profile, task)
     steps = args.steps or preset.gradient_steps
     out = args.out or Path("runs") / "policy" / f"{ref.name}-v{ref.version}-{args.algo}"
     n = transitions["obs"].shape[0]

@@ -8,7 +8,7 @@ import sys
 import time
 from pathlib import Path
 
-from cli.common import add_catalog_arg, run_main
+from cli.common import add_catalog_arg, port, run_main, seed
 
 EPILOG = """examples:
   rwmu-viz dataset anymal-real@v1 --episode 3                       # opens the viewer
@@ -24,7 +24,7 @@ def _add_output(p: argparse.ArgumentParser) -> None:
     out = p.add_mutually_exclusive_group()
     out.add_argument("--save", type=Path, metavar="FILE.rrd", help="write the recording to a file, headless")
     out.add_argument("--serve", action="store_true", help="serve on 127.0.0.1 for a viewer to connect, until Ctrl-C")
-    p.add_argument("--port", type=int, default=9876, help="gRPC port of the served recording (default: %(default)s)")
+    p.add_argument("--port", type=port, default=9876, help="gRPC port of the served recording (default: %(default)s)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -67,7 +67,7 @@ def build_parser() -> argparse.ArgumentParser:
     im.add_argument("--steps", type=int, default=500, help="at most this many steps each (default: %(default)s)")
     im.add_argument("--history", type=int, default=32, help="M, start-history frames (default: %(default)s)")
     im.add_argument("--penalty-lambda", type=float, default=1.0, help="lambda of the penalty (default: %(default)s)")
-    im.add_argument("--seed", type=int, default=0)
+    im.add_argument("--seed", type=seed, default=0)
     add_catalog_arg(im)
     _add_output(im)
     return p
@@ -75,11 +75,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def cmd_dataset(args) -> None:
     from rwmu_data.catalog import Catalog
-    from rwmu_data.dataset import read_frames
 
     catalog = Catalog(args.catalog)
     ref = catalog.resolve(args.dataset)
-    frames, profile = read_frames(catalog.path(ref)), catalog.profile(ref)
+    frames, profile = catalog.frames(ref), catalog.profile(ref)
     episode = _episode(frames, args.episode, ref)
     from cli import viz_logging as vl
 
@@ -90,13 +89,12 @@ def cmd_dataset(args) -> None:
 
 def cmd_rollout(args) -> None:
     from rwmu_data.catalog import Catalog
-    from rwmu_data.dataset import read_frames
     from rwmu_models.checkpoint import load_world_model
 
     model, _ = load_world_model(args.world_model)
     catalog = Catalog(args.catalog)
     ref = catalog.resolve(args.dataset)
-    episode = _episode(read_frames(catalog.path(ref)), args.episode, ref)
+    episode = _episode(catalog.frames(ref), args.episode, ref)
     from cli import viz_logging as vl
 
     roll = vl.rollout_episode(model, episode, start=args.start, history=args.history, horizon=args.horizon)

@@ -102,6 +102,9 @@ class Catalog:
 
     def __init__(self, root: str | Path | None = None):
         self.root = Path(root).expanduser() if root is not None else default_catalog()
+        if self.root.exists() and not self.root.is_dir():
+            raise CatalogError(f"catalog {self.root} is a file, not a folder; pass --catalog DIR (or set "
+                               f"${CATALOG_ENV}) to a folder")
 
     def names(self) -> list[str]:
         if not self.root.is_dir():
@@ -139,7 +142,66 @@ class Catalog:
         return self.root / ref.name / f"v{ref.version}"
 
     def lineage(self, ref: str | DatasetRef) -> dict:
-        return json.loads((self.path(ref) / LINEAGE_FILE).read_text())
+        path = self.path(ref) / LINEAGE_FILE
+        try:
+            return json.loads(path.read_text())
+        except (OSError, ValueError) as e:
+            raise CatalogError(f"{path} is unreadable ({type(e).__name__}); {self.resolve(ref)} is damaged: "
+                               f"`rwmu-data validate {self.resolve(ref)}` says more") from None
+
+    def problems(self, ref: str | DatasetRef) -> list[str]:
+        """Cheap checks, no hashing: the metadata parses and every data file is whole (its parquet footer).
+
+        What `list` marks, and what `mix`, training and evaluation refuse a source for; `validate` goes deeper.
+        """
+        ref = self.resolve(ref)
+        root = self.path(ref)
+        out = []
+        for rel, needs in ((LINEAGE_FILE, ("profile", "frames", "episodes", "content_hash")),
+                           ("meta/info.json", ("total_frames", "total_episodes", "features")),
+                           ("meta/stats.json", ()), ("rwmu/episodes.jsonl", None)):
+            path = root / rel
+            if not path.is_file():
+                out.append(f"{rel} is missing")
+                continue
+            if needs is None:
+                continue
+            try:
+                data = json.loads(path.read_text())
+            except (OSError, ValueError) as e:
+                out.append(f"{rel} does not parse ({type(e).__name__}: {str(e)[:80]})")
+                continue
+            lacking = [k for k in needs if not isinstance(data, dict) or k not in data]
+            if lacking:
+                out.append(f"{rel} lacks {', '.join(lacking)}")
+        parquets = sorted((root / "data").rglob("*.parquet"))
+        if not parquets:
+            out.append("data/ holds no parquet file")
+        for path in parquets:
+            with open(path, "rb") as f:
+                size = f.seek(0, os.SEEK_END)
+                f.seek(max(size - 4, 0))
+                if size < 12 or f.read(4) != b"PAR1":
+                    out.append(f"{path.relative_to(root)} is truncated ({size} bytes, no parquet footer)")
+        return out
+
+    def checked_path(self, ref: str | DatasetRef) -> Path:
+        """:meth:`path` of a version that passes :meth:`problems`.
+
+        Raises:
+            CatalogError: the version is damaged; the message names the first problem.
+        """
+        ref = self.resolve(ref)
+        found = self.problems(ref)
+        if found:
+            raise CatalogError(f"{ref} is damaged: {found[0]}" + (f" (and {len(found) - 1} more)" if len(found) > 1
+                                                                     else "") + f"; run `rwmu-data validate {ref}`, "
+                               "restore the version or use another")
+        return self.path(ref)
+
+    def frames(self, ref: str | DatasetRef, keys: list[str] | None = None):
+        """The columns of a healthy version (:func:`rwmu_data.dataset.read_frames`)."""
+        return read_frames(self.checked_path(ref), keys=keys)
 
     def profile(self, ref: str | DatasetRef) -> Profile:
         """The exact profile a version was written with (saved in its lineage)."""
@@ -157,8 +219,9 @@ class Catalog:
                                "(at most 64, starting with a letter or digit; no '@': the version is added for you)")
         folder = self.root / name
         folder.mkdir(parents=True, exist_ok=True)
+        _remove_orphans(folder)
         version = (self.versions(name) or [0])[-1] + 1
-        tmp = folder / f".v{version}.tmp-{uuid.uuid4().hex[:8]}"
+        tmp = folder / f".v{version}.tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}"
         summary = _Summary()
         try:
             frames = write_lerobot(tmp, profile, summary.watch(episodes), repo_id=f"rwmu/{name}")
@@ -188,6 +251,8 @@ class Catalog:
                 (tmp / LINEAGE_FILE).write_text(json.dumps(full, indent=2, sort_keys=True, default=_json_default))
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)
+            if not any(folder.iterdir()):  # a failed first version leaves no empty dataset folder
+                folder.rmdir()
             raise
         _make_read_only(final)
         return DatasetRef(name, version)
@@ -195,7 +260,7 @@ class Catalog:
     def info(self, ref: str | DatasetRef) -> dict:
         """Features, episode and frame counts per domain and tier, lineage and stats of a version."""
         ref = self.resolve(ref)
-        root = self.path(ref)
+        root = self.checked_path(ref)
         info = json.loads((root / "meta" / "info.json").read_text())
         stats = json.loads((root / "meta" / "stats.json").read_text())
         lin = self.lineage(ref)
@@ -210,6 +275,15 @@ class Catalog:
         """Re-hash a version and check its frames and stats. Returns the problems found (empty: valid)."""
         ref = self.resolve(ref)
         root = self.path(ref)
+        problems = self.problems(ref)
+        if problems:
+            return problems
+        try:
+            return self._validate_deep(ref, root)
+        except Exception as e:  # noqa: BLE001 - whatever a damaged file raises is the finding
+            return [f"cannot read the version ({type(e).__name__}: {str(e)[:160]})"]
+
+    def _validate_deep(self, ref: DatasetRef, root: Path) -> list[str]:
         problems = []
         lin = self.lineage(ref)
         actual = content_hash(root)
@@ -258,6 +332,8 @@ class Catalog:
         out = []
         for name in self.names():
             ref = self.resolve(name)
+            if self.problems(ref):  # a damaged version is never picked for the user
+                continue
             lin = self.lineage(ref)
             if profile and lin["profile"]["name"] != profile:
                 continue
@@ -284,6 +360,25 @@ class _Summary:
 
     def by(self, field: str) -> dict[str, int]:
         return {v: n for (f, v), n in sorted(self.frames.items()) if f == field}
+
+
+def _remove_orphans(folder: Path) -> None:
+    """Delete ``.vN.tmp-PID-*`` folders whose writer process is gone (killed with -9, or a crashed machine)."""
+    for tmp in folder.glob(".v*.tmp-*"):
+        m = re.fullmatch(r"\.v\d+\.tmp-(\d+)-[0-9a-f]+", tmp.name)
+        if m is None:  # an older rwmu's temporary (no pid): nobody can still be writing it after a day
+            alive = dt.datetime.now().timestamp() - tmp.stat().st_mtime < 86400
+        else:
+            try:
+                os.kill(int(m[1]), 0)
+                alive = True
+            except ProcessLookupError:
+                alive = False
+            except PermissionError:  # another user's live process
+                alive = True
+        if not alive:
+            log.warning("removing %s, left by a writer that is gone", tmp)
+            shutil.rmtree(tmp, ignore_errors=True)
 
 
 def _make_read_only(root: Path) -> None:

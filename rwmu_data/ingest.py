@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import logging
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -43,8 +44,8 @@ class IngestConfig:
     def __post_init__(self):
         if self.timeline not in ("header", "log"):
             raise IngestError(f"`timeline` must be 'header' or 'log', got {self.timeline!r}")
-        if self.gap_s <= 0:
-            raise IngestError(f"`gap_s` must be > 0, got {self.gap_s}")
+        if not (math.isfinite(self.gap_s) and self.gap_s > 0):
+            raise IngestError(f"`gap_s` (--gap-s) must be a finite number of seconds > 0, got {self.gap_s}")
         if self.min_frames < 1:
             raise IngestError(f"`min_frames` must be >= 1, got {self.min_frames}")
 
@@ -342,11 +343,22 @@ def ingest_logs(files: list[str | Path], profile: Profile, *, domain: str, name:
     for p in paths:  # fail before writing anything
         if not p.is_file():
             raise IngestError(f"{p}: no such file")
+    seen: dict[Path, Path] = {}
+    for p in paths:
+        if p.resolve() in seen:
+            raise IngestError(f"{p} is given twice (also as {seen[p.resolve()]}): each log would become duplicate "
+                              "episodes; name each file once")
+        seen[p.resolve()] = p
     reports: list[FileReport] = []
 
     def episodes():
+        hashes: dict[str, str] = {}
         for p in paths:
             eps, rep = read_log(p, profile, config)
+            if rep.sha256 in hashes:
+                raise IngestError(f"{p} has the same content as {hashes[rep.sha256]} (sha256 {rep.sha256[:12]}): "
+                                  "a copy of one log would become duplicate episodes; drop one of them")
+            hashes[rep.sha256] = str(p)
             reports.append(rep)
             if on_file is not None:
                 on_file(rep)

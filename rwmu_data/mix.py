@@ -15,7 +15,7 @@ from fractions import Fraction
 import numpy as np
 
 from rwmu_data.catalog import Catalog, DatasetRef
-from rwmu_data.dataset import DONE_KEY, Episode, read_frames
+from rwmu_data.dataset import DONE_KEY, Episode
 from rwmu_data.errors import MixError
 
 log = logging.getLogger(__name__)
@@ -69,6 +69,8 @@ class MixConfig:
     seed: int = 0
 
     def __post_init__(self):
+        if not isinstance(self.seed, int) or self.seed < 0:
+            raise MixError(f"`seed` (--seed) must be a whole number >= 0, got {self.seed!r}")
         if not self.budgets:
             raise MixError("a mix needs at least one budget, e.g. --sim 800k --real 200k or --tier expert=250k")
         fields = {b.field for b in self.budgets}
@@ -101,7 +103,7 @@ def mix(catalog: Catalog, config: MixConfig) -> MixResult:
     if len({repr(p["toml"]) for p in profiles.values()}) > 1:
         raise MixError(f"sources use different versions of profile {names.pop()!r}; their layouts may differ")
     profile = catalog.profile(sources[0])
-    frames_of = {str(r): read_frames(catalog.path(r)) for r in sources}
+    frames_of = {str(r): catalog.frames(r) for r in sources}
 
     plan: list[tuple[Budget, list[tuple[str, int, int]]]] = []  # (source, episode, frames to take)
     trimmed: list[str] = []

@@ -20,12 +20,14 @@ Each ``.pt`` holds::
     best_val          best validation loss so far
     metrics           latest validation metrics (str -> float)
     lineage           dataset name@vN, content hash, episodes of each split, tool versions
+    model_sha256      sha256 over the model's tensors (names and bytes), checked on load: flipped bytes fail
 
 Files are written to a temporary name and renamed: a crash never leaves a half checkpoint.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import uuid
@@ -53,9 +55,27 @@ def atomic_write_bytes(path: Path, write) -> None:
         tmp.unlink(missing_ok=True)
 
 
+def tensors_sha256(tensors: dict[str, torch.Tensor]) -> str:
+    """sha256 over a state dict's names and raw bytes, in name order: what a checkpoint's weights hash to."""
+    h = hashlib.sha256()
+    for name in sorted(tensors):
+        t = tensors[name].detach().cpu().contiguous()
+        h.update(name.encode() + b"\0" + str(t.dtype).encode() + str(tuple(t.shape)).encode() + b"\0")
+        h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes())
+    return h.hexdigest()
+
+
+def check_sha256(path: Path, tensors: dict[str, torch.Tensor], recorded: str | None, error: type[Exception]) -> None:
+    """Raise ``error`` when the tensors do not hash to what the file recorded (files without a hash pass)."""
+    if recorded is not None and tensors_sha256(tensors) != recorded:
+        raise error(f"{path}: its weights do not match the sha256 recorded when it was saved (the file was damaged "
+                    "or edited); restore it or train it again")
+
+
 def save_checkpoint(path: str | Path, payload: dict[str, Any]) -> None:
-    """Write a checkpoint dict (see the module docstring) atomically."""
-    atomic_write_bytes(Path(path), lambda tmp: torch.save({"format": FORMAT, **payload}, tmp))
+    """Write a checkpoint dict (see the module docstring) atomically, with the hash of its model's weights."""
+    extra = {"model_sha256": tensors_sha256(payload["model"])} if "model" in payload else {}
+    atomic_write_bytes(Path(path), lambda tmp: torch.save({"format": FORMAT, **payload, **extra}, tmp))
 
 
 def write_json(path: str | Path, data: dict[str, Any]) -> None:
@@ -89,6 +109,15 @@ def load_world_model(path: str | Path, map_location: str | torch.device = "cpu")
         (model, checkpoint dict) — the dict carries ``lineage``, ``train_config``, ``metrics``.
     """
     ckpt = load_checkpoint(path, map_location)
-    model = WorldModel(WorldModelConfig.from_dict(ckpt["model_config"]))
-    model.load_state_dict(ckpt["model"])
+    missing = [k for k in ("model_config", "model") if k not in ckpt]
+    if missing:
+        raise ModelError(f"{path}: a world-model checkpoint without {', '.join(missing)}; it was not written by "
+                         "`rwmu-train world-model` (or was cut short): train again or use its best.pt / last.pt")
+    check_sha256(Path(path), ckpt["model"], ckpt.get("model_sha256"), ModelError)
+    try:
+        model = WorldModel(WorldModelConfig.from_dict(ckpt["model_config"]))
+        model.load_state_dict(ckpt["model"])
+    except (KeyError, TypeError, ValueError, RuntimeError) as e:
+        raise ModelError(f"{path}: its model_config and weights do not build a world model ({type(e).__name__}: "
+                         f"{str(e)[:200]})") from None
     return model.to(map_location).eval(), ckpt

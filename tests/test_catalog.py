@@ -54,7 +54,7 @@ def test_failed_write_leaves_nothing(catalog):
     with pytest.raises(RuntimeError):
         catalog.create("robot", prof, episodes(), {"kind": "ingest", "sources": []})
     assert catalog.versions("robot") == []
-    assert list((catalog.root / "robot").iterdir()) == []  # no temporary folder left behind
+    assert not (catalog.root / "robot").exists()  # no temporary folder, no empty dataset folder left behind
 
 
 def test_lineage_and_info(catalog):

@@ -408,9 +408,10 @@ def test_log_timeline_ignores_header_stamps(tmp_path, anymal):
 
 
 @pytest.mark.parametrize("kwargs, field", [({"timeline": "wall"}, "timeline"), ({"gap_s": 0}, "gap_s"),
+                                           ({"gap_s": float("nan")}, "gap_s"), ({"gap_s": float("inf")}, "gap_s"),
                                            ({"min_frames": 0}, "min_frames")])
 def test_ingest_config_is_validated(kwargs, field):
-    with pytest.raises(IngestError, match=f"`{field}` must be"):
+    with pytest.raises(IngestError, match=f"`{field}`.* must be"):
         IngestConfig(**kwargs)
 
 

@@ -397,19 +397,19 @@ def save_sac_policy(path: str | Path, sac: SAC, meta: dict | None = None) -> Non
     obs_dim = sac.storage.obs.shape[1]
     full = {"algorithm": "sac", "obs_dim": obs_dim, "num_actions": sac.action_dim, "sac": asdict(sac.cfg),
             **(meta or {})}
+    from rwmu_models.checkpoint import tensors_sha256
+
     tmp = path.with_suffix(path.suffix + ".tmp")
-    torch.save({"actor": {k: v.detach().cpu() for k, v in sac.actor.state_dict().items()},
-                "meta": json.dumps(full)}, tmp)
+    weights = {k: v.detach().cpu() for k, v in sac.actor.state_dict().items()}
+    torch.save({"actor": weights, "meta": json.dumps(full), "sha256": tensors_sha256(weights)}, tmp)
     os.replace(tmp, path)
 
 
 def load_sac_policy(path: str | Path, device: str = "cpu") -> SACPolicy:
     """Load a checkpoint written by :func:`save_sac_policy` (``torch.load(weights_only=True)``)."""
-    path = Path(path)
-    if not path.is_file():
-        raise SACError(f"{path}: no such SAC policy checkpoint")
-    blob = torch.load(path, map_location=device, weights_only=True)
-    meta = json.loads(blob["meta"])
+    from rwmu_rl.behaviour.ppo import read_policy_file
+
+    blob, meta = read_policy_file(path, device)
     if meta.get("algorithm") != "sac":
         raise SACError(f"{path}: not a SAC policy checkpoint (algorithm {meta.get('algorithm')!r})")
     actor = SquashedGaussianActor(meta["obs_dim"], meta["num_actions"], SACConfig(**meta["sac"]))

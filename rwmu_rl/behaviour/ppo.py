@@ -106,26 +106,62 @@ def _actor(obs_dim: int, num_actions: int, ppo: PPOConfig) -> torch.nn.Module:
 
 
 def save_policy(path: Path, actor: torch.nn.Module, meta: dict) -> None:
-    """Write a policy checkpoint (tensors + JSON-able metadata) atomically."""
+    """Write a policy checkpoint (tensors + JSON-able metadata + the tensors' sha256) atomically."""
+    from rwmu_models.checkpoint import tensors_sha256
+
     path = Path(path)
     tmp = path.with_suffix(path.suffix + ".tmp")
-    torch.save({"actor": {k: v.detach().cpu() for k, v in actor.state_dict().items()}, "meta": json.dumps(meta)}, tmp)
+    weights = {k: v.detach().cpu() for k, v in actor.state_dict().items()}
+    torch.save({"actor": weights, "meta": json.dumps(meta), "sha256": tensors_sha256(weights)}, tmp)
     os.replace(tmp, path)
+
+
+def read_policy_file(path: str | Path, device: str = "cpu") -> tuple[dict, dict]:
+    """The (blob, meta) of a policy checkpoint, checked: readable as data, of the policy kind, intact.
+
+    Raises:
+        PolicyError: missing, truncated, not a policy (e.g. a world-model checkpoint), or damaged weights.
+    """
+    from rwmu_models.checkpoint import check_sha256
+
+    path = Path(path)
+    if not path.is_file():
+        raise PolicyError(f"{path}: no such policy checkpoint")
+    try:
+        blob = torch.load(path, map_location=device, weights_only=True)
+    except Exception as e:  # noqa: BLE001 - torch raises many types for damaged or foreign files
+        raise PolicyError(f"{path} is not a readable policy checkpoint ({type(e).__name__}: {str(e)[:160]}); "
+                          "it may be truncated or not a torch file: point to a policy.pt written by rwmu-train") \
+            from None
+    if isinstance(blob, dict) and blob.get("format", "").startswith("rwmu-world-model"):
+        raise PolicyError(f"{path} is a world-model checkpoint, not a policy: pass it as --world-model, and a "
+                          "policy.pt (rwmu-train policy / behaviour) as --policy")
+    if not isinstance(blob, dict) or not isinstance(blob.get("meta"), str) or not isinstance(blob.get("actor"), dict):
+        raise PolicyError(f"{path} is not an rwmu policy checkpoint (it needs 'actor' weights and 'meta'); point "
+                          "to a policy.pt written by rwmu-train")
+    try:
+        meta = json.loads(blob["meta"])
+        for key in ("obs_dim", "num_actions"):
+            int(meta[key])
+    except (ValueError, KeyError, TypeError) as e:
+        raise PolicyError(f"{path}: its metadata is damaged ({type(e).__name__}: {e}); restore the file") from None
+    check_sha256(path, blob["actor"], blob.get("sha256"), PolicyError)
+    return blob, meta
 
 
 def load_policy(path: str | Path, device: str = "cpu") -> Policy:
     """Load a policy checkpoint written by :func:`save_policy` (weights only, no code)."""
-    path = Path(path)
-    if not path.is_file():
-        raise PolicyError(f"{path}: no such policy checkpoint")
-    blob = torch.load(path, map_location=device, weights_only=True)
-    meta = json.loads(blob["meta"])
+    blob, meta = read_policy_file(path, device)
     if meta.get("algorithm") == "sac":  # an off-policy actor (MOPO/MBPO-SAC): same call, other network
         from rwmu_rl.algorithms.sac import load_sac_policy
 
         return load_sac_policy(path, device)
-    actor = _actor(meta["obs_dim"], meta["num_actions"], PPOConfig(**_tuples(meta["ppo"])))
-    actor.load_state_dict(blob["actor"])
+    try:
+        actor = _actor(meta["obs_dim"], meta["num_actions"], PPOConfig(**_tuples(meta["ppo"])))
+        actor.load_state_dict(blob["actor"])
+    except (KeyError, TypeError, ValueError, RuntimeError) as e:
+        raise PolicyError(f"{path}: its metadata and weights do not build a policy ({type(e).__name__}: "
+                          f"{str(e)[:200]})") from None
     actor.eval()
     return Policy(actor.to(device), meta)
 

@@ -250,7 +250,7 @@ class ImaginationEnv:
 
                 catalog = Catalog(c.catalog)
                 self.dataset_ref = str(catalog.resolve(c.dataset))
-                root = catalog.path(c.dataset)
+                root = catalog.checked_path(c.dataset)
                 profile = profile or catalog.profile(c.dataset)
                 frames = read_frames(Path(root), keys=[STATE_KEY, ACTION_KEY, PRIVILEGED_KEY])
             histories = StartHistories.from_frames(frames, c.history, self.device)
