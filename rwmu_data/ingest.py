@@ -64,6 +64,8 @@ class FileReport:
     clock_offset_ms: dict[str, float] = field(default_factory=dict)
     """Median log_time - header stamp per header-stamped stream."""
     truncation: str | None = None
+    corrupt_chunks: list[str] = field(default_factory=list)
+    """"corrupt chunk at offset N (reason)" for each damaged chunk skipped mid-file."""
     segments: int = 0
     episodes: int = 0
     frames: int = 0
@@ -134,6 +136,7 @@ def read_log(path: str | Path, profile: Profile, config: IngestConfig | None = N
     report.messages = counts
     if mlog.truncation is not None:
         report.truncation = mlog.truncation.describe()
+    report.corrupt_chunks = [f"corrupt chunk at offset {off} ({why})" for off, why in mlog.corrupt_chunks]
     if decode_errors:
         report.rejected["decode"] = decode_errors
 

@@ -66,6 +66,8 @@ class McapInspection:
     """Sorted by topic, then channel id."""
     truncation: Truncation | None = None
     """Set when the file has no footer (a recording that crashed); everything before the cut was read."""
+    corrupt_chunks: list[tuple[int, str]] = field(default_factory=list)
+    """(byte offset, reason) of damaged chunks skipped mid-file; the chunks after them were read."""
 
     @property
     def message_count(self) -> int:
@@ -158,7 +160,7 @@ def inspect_mcap(path: str | Path) -> McapInspection:
             _get_decoder(decoders, channel, schema, s)
     return McapInspection(
         path=log.path, size_bytes=log.path.stat().st_size, profile=header.profile if header else None,
-        library=header.library if header else None, truncation=log.truncation,
+        library=header.library if header else None, truncation=log.truncation, corrupt_chunks=log.corrupt_chunks,
         channels=sorted(summaries.values(), key=lambda c: (c.topic, c.channel_id)))
 
 
@@ -181,6 +183,7 @@ def format_inspection(insp: McapInspection) -> str:
         else "writer:    (no MCAP header)",
         f"messages:  {insp.message_count:,} on {n} channel{'s' if n != 1 else ''}, log_time span {dur}",
         f"truncated: {insp.truncation.describe() if insp.truncation else 'no'}",
+        *(f"corrupt chunk at offset {off:,} ({why}): its messages were skipped" for off, why in insp.corrupt_chunks),
         "",
     ]
     head = ("topic", "type", "encoding", "count", "rate Hz", "decodes")

@@ -17,8 +17,8 @@ from pathlib import Path
 from typing import Any
 
 from mcap.exceptions import EndOfFile, InvalidMagic, McapError
-from mcap.records import Channel, Footer, Message, Schema
-from mcap.stream_reader import StreamReader
+from mcap.records import Channel, Chunk, Footer, Message, Schema
+from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoderFactory
 from mcap_ros2.decoder import DecoderFactory as Ros2DecoderFactory
 
@@ -156,32 +156,35 @@ class McapLog:
         self.channels: dict[int, Channel] = {}
         self.schemas: dict[int, Schema] = {}
         self.truncation: Truncation | None = None
+        self.corrupt_chunks: list[tuple[int, str]] = []
+        """(byte offset, reason) of each chunk whose data would not decompress or failed its CRC: skipped."""
 
     def messages(self, topics: set[str] | None = None) -> Iterator[tuple[Channel, Message]]:
         """Yield ``(channel, message)`` in file order, for ``topics`` only if given."""
         size = os.path.getsize(self.path)
         with open(self.path, "rb") as f:
-            reader = StreamReader(f, record_size_limit=size + 1)
+            # Chunks are opened here, one at a time: a chunk whose bytes are damaged mid-file (its length field
+            # intact) is skipped and reported, and the chunks after it are still read.
+            reader = StreamReader(f, record_size_limit=size + 1, emit_chunks=True)
             wanted: dict[int, bool] = {}
             good = 0
             footer = False
             try:
-                for record in reader.records:
-                    if isinstance(record, Message):
-                        keep = wanted.get(record.channel_id)
-                        if keep is None:
-                            ch = self.channels.get(record.channel_id)
-                            if ch is None:
-                                raise McapError(f"message on unknown channel id {record.channel_id}")
-                            keep = wanted[record.channel_id] = topics is None or ch.topic in topics
-                        if keep:
-                            yield self.channels[record.channel_id], record
-                    elif isinstance(record, Channel):
-                        self.channels[record.id] = record
-                    elif isinstance(record, Schema):
-                        self.schemas[record.id] = record
-                    elif isinstance(record, Footer):
-                        footer = True
+                for outer in reader.records:
+                    if isinstance(outer, Chunk):
+                        try:
+                            inner = breakup_chunk(outer, validate_crc=True)
+                        except Exception as e:  # noqa: BLE001 - zstd, lz4 and CRC errors all mean a bad chunk
+                            self.corrupt_chunks.append((good, f"{type(e).__name__}: {str(e)[:80]}"))
+                            log.warning("%s: corrupt chunk at offset %d (%s): its messages are skipped, the "
+                                        "chunks after it are read", self.path, good, type(e).__name__)
+                            good = f.tell()
+                            continue
+                    else:
+                        inner = [outer]
+                    for record in inner:
+                        yield from self._route(record, wanted, topics)
+                        footer = footer or isinstance(record, Footer)
                     good = f.tell()
             except (EndOfFile, McapError, InvalidMagic, ValueError, EOFError, struct.error) as e:
                 # A crash leaves a partial record (usually a chunk) at the end; all before it is good.
@@ -194,6 +197,22 @@ class McapLog:
             if not footer:
                 self.truncation = Truncation(file_bytes=size, good_bytes=good, reason="no footer")
                 log.warning("%s: %s", self.path, self.truncation.describe())
+
+    def _route(self, record, wanted: dict[int, bool], topics: set[str] | None) -> Iterator[tuple[Channel, Message]]:
+        """Keep channels and schemas; yield the messages of the wanted topics."""
+        if isinstance(record, Message):
+            keep = wanted.get(record.channel_id)
+            if keep is None:
+                ch = self.channels.get(record.channel_id)
+                if ch is None:
+                    raise McapError(f"message on unknown channel id {record.channel_id}")
+                keep = wanted[record.channel_id] = topics is None or ch.topic in topics
+            if keep:
+                yield self.channels[record.channel_id], record
+        elif isinstance(record, Channel):
+            self.channels[record.id] = record
+        elif isinstance(record, Schema):
+            self.schemas[record.id] = record
 
     def schema_of(self, channel: Channel) -> Schema | None:
         return self.schemas.get(channel.schema_id) if channel.schema_id else None

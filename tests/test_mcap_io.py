@@ -124,3 +124,23 @@ def test_fresh_decoders_per_file_when_schema_ids_are_reused(tmp_path):
     assert decoded["a.mcap", "/episode"].data == "start" and decoded["b.mcap", "/episode"].data == "end"
     assert list(decoded["a.mcap", "/action"].data) == [1.0, 2.0]
     assert list(decoded["b.mcap", "/action"].data) == [3.0, 4.0, 5.0]
+
+
+def test_a_corrupt_chunk_mid_file_is_skipped_and_the_chunks_after_it_kept(chunked_log, tmp_path):
+    spans = record_spans(chunked_log)
+    chunks = [(r, a, b) for r, a, b in spans if isinstance(r, Chunk)]
+    assert len(chunks) >= 4
+    bad, start, end = chunks[1]
+    blob = bytearray(chunked_log.read_bytes())
+    for i in range(end - 40, end - 8):  # inside the compressed records, the length fields untouched
+        blob[i] ^= 0x5A
+    damaged = tmp_path / "damaged.mcap"
+    damaged.write_bytes(bytes(blob))
+    _, full = read_all(chunked_log)
+    log, got = read_all(damaged)
+    lost = sum(isinstance(r, Message) for r in breakup_chunk(bad))
+    assert len(got) == len(full) - lost
+    assert [off for off, _ in log.corrupt_chunks] == [start] and log.truncation is None
+    # Every message of the other chunks, in order.
+    n0 = sum(isinstance(r, Message) for r in breakup_chunk(chunks[0][0]))
+    assert got[:n0] == full[:n0] and got[n0:] == full[n0 + lost:]
