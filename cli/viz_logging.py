@@ -65,9 +65,24 @@ def open_recording(app: str, *, save: Path | None = None, port: int = 9876) -> t
         Path(save).parent.mkdir(parents=True, exist_ok=True)
         rec.save(save)
         return rec, None
+    _check_port_free(port)
     sink = rr.GrpcServerSink(bind_ip="127.0.0.1", port=port)
     rec.set_sinks(sink)
     return rec, sink.uri
+
+
+def _check_port_free(port: int) -> None:
+    """Fail now, not after "serving on ..." with a server that never bound (rerun does not say)."""
+    import socket
+
+    from rwmu_data.errors import RwmuError
+
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError as e:
+            raise RwmuError(f"port {port} on 127.0.0.1 is in use ({e.strerror}); pass --port with a free one, or "
+                            "--save FILE.rrd") from None
 
 
 def _indexes(steps: np.ndarray, fps: float, timeline: str = "frame") -> list[rr.TimeColumn]:

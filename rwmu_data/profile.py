@@ -157,7 +157,11 @@ def _read_profile_text(name_or_path: str | Path) -> tuple[str, str]:
     if p.suffix == ".toml" or p.exists():
         if not p.is_file():
             raise ProfileError(f"profile file {str(p)!r} does not exist")
-        return p.read_text(), str(p)
+        try:
+            return p.read_text(), str(p)
+        except UnicodeDecodeError:
+            raise ProfileError(f"profile file {str(p)!r} is not text (a binary file?); a profile is a TOML file") \
+                from None
     name = str(name_or_path)
     if name not in builtin_profiles():
         raise ProfileError(f"unknown profile {name!r}; shipped profiles are {builtin_profiles()}, "
@@ -167,7 +171,21 @@ def _read_profile_text(name_or_path: str | Path) -> tuple[str, str]:
 
 
 def parse_profile(raw: dict, where: str = "profile") -> Profile:
-    """Validate a parsed profile TOML and build the :class:`Profile`."""
+    """Validate a parsed profile TOML and build the :class:`Profile`.
+
+    Raises:
+        ProfileError: a field is missing, of the wrong type or inconsistent; the message names it.
+    """
+    try:
+        return _parse_profile(raw, where)
+    except ProfileError:
+        raise
+    except (TypeError, ValueError, AttributeError, KeyError) as e:  # a type no check below foresaw
+        raise ProfileError(f"{where}: malformed profile ({type(e).__name__}: {e}); compare it with "
+                           "`rwmu-data profiles anymal_d`") from None
+
+
+def _parse_profile(raw: dict, where: str) -> Profile:
 
     def need(table: dict, key: str, typ: type | tuple[type, ...], ctx: str):
         if key not in table:
@@ -187,6 +205,8 @@ def parse_profile(raw: dict, where: str = "profile") -> Profile:
     if fps <= 0 or 1_000_000_000 % fps:
         raise ProfileError(f"{where}: `fps` must be a positive divisor of 1e9 (exact ns grid), got {fps}")
     joints = tuple(need(raw, "joints", list, ""))
+    if not joints:
+        raise ProfileError(f"{where}: `joints` must list at least one joint name, got []")
     _check_names(joints, f"{where}: `joints`")
 
     streams: dict[str, Stream] = {}
@@ -211,6 +231,8 @@ def parse_profile(raw: dict, where: str = "profile") -> Profile:
         if topic in topics_seen:
             raise ProfileError(f"{where}: topic {topic!r} is used by both streams {topics_seen[topic]!r} and {sname!r}")
         topics_seen[topic] = sname
+        if not isinstance(st.get("names", []), list):
+            raise ProfileError(f"{where}: `{ctx}.names` must be a list of names, got {st['names']!r}")
         names = tuple(st.get("names", ()))
         if kind == "contact_state" and not names:
             raise ProfileError(f"{where}: `{ctx}.names` must list the contact bodies for a contact_state stream")
@@ -275,12 +297,18 @@ def _parse_segment(seg: dict, ctx: str, streams: dict[str, Stream], joints: tupl
     prefix = seg.get("prefix")
     if (names is None) == (prefix is None):
         raise ProfileError(f"{where}: `{ctx}` needs exactly one of `names` (explicit) or `prefix` (+ item names)")
+    if names is not None and not isinstance(names, list):
+        raise ProfileError(f"{where}: `{ctx}.names` must be a list of dimension names, got {names!r}")
+    if prefix is not None and not isinstance(prefix, str):
+        raise ProfileError(f"{where}: `{ctx}.prefix` must be a string, got {prefix!r}")
 
     if size is None:  # named items: joints, or the stream's names
         pool = joints if stream.kind == "joint_state" else stream.names
         select = seg.get("select", list(pool))
         if select == "joints":
             select = list(joints)
+        if not isinstance(select, list):
+            raise ProfileError(f"{where}: `{ctx}.select` must be a list of names (or \"joints\"), got {select!r}")
         missing = [s for s in select if s not in pool]
         if missing:
             raise ProfileError(f"{where}: `{ctx}.select` names {missing}, which {sname!r} does not have; "

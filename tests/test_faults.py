@@ -176,3 +176,43 @@ def test_catalog_that_is_a_file(tmp_path):
     (tmp_path / "f").write_text("")
     with pytest.raises(CatalogError, match="is a file"):
         Catalog(tmp_path / "f")
+
+
+def test_serving_on_a_port_in_use_fails_at_once():
+    import socket
+
+    from cli.viz_logging import open_recording
+    from rwmu_data.errors import RwmuError
+
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        with pytest.raises(RwmuError, match="in use"):
+            open_recording("test", port=s.getsockname()[1])
+
+
+@pytest.mark.parametrize("edit, expect", [
+    (lambda t: t.replace('names = ["LF_THIGH"', 'names = 3 #', 1), "names"),
+    (lambda t: t.replace('names = ["LF_THIGH"', 'names = "xyz" #', 1), "must be a list"),
+    (lambda t: re.sub(r"joints = \[[^\]]*\]", "joints = []", t, count=1), "at least one joint"),
+    (lambda t: re.sub(r'select = \["LF_THIGH"[^\]]*\]', "select = 12", t, count=1), "select"),
+])
+def test_profile_type_errors_name_the_field(tmp_path, edit, expect):
+    from importlib import resources
+
+    from rwmu_data.errors import ProfileError
+
+    text = (resources.files("rwmu_data") / "profiles" / "anymal_d.toml").read_text()
+    changed = edit(text)
+    assert changed != text
+    (tmp_path / "p.toml").write_text(changed)
+    with pytest.raises(ProfileError, match=expect):
+        load_profile(tmp_path / "p.toml")
+
+
+def test_a_binary_profile_is_a_profile_error(tmp_path):
+    from rwmu_data.errors import ProfileError
+
+    (tmp_path / "p.toml").write_bytes(bytes(range(256)))
+    with pytest.raises(ProfileError, match="not text|not valid TOML"):
+        load_profile(tmp_path / "p.toml")
