@@ -479,3 +479,20 @@ def test_eval_imagination_cli_writes_the_policies_json(world, tmp_path, capsys):
     assert [p["policy"] for p in report["policies"]] == pols
     assert set(report["policies"][0]) >= {"policy", "normalized_return", "failure_rate", "epistemic"}
     assert "imagined" in capsys.readouterr().out
+
+
+def test_policy_training_in_imagination_never_builds_a_simulator(world, tmp_path, monkeypatch):
+    import mujoco
+
+    def no_simulator(*args, **kwargs):
+        raise AssertionError("policy training built a MuJoCo model")
+
+    for name in ("from_xml_path", "from_xml_string", "from_binary_path"):
+        monkeypatch.setattr(mujoco.MjModel, name, no_simulator, raising=False)
+    monkeypatch.setattr(mujoco.MjSpec, "from_file", no_simulator, raising=False)
+    monkeypatch.setattr(mujoco, "MjData", no_simulator)
+    config = make_config(world, num_envs=8, restart_every=5)
+    curve = train_in_imagination(config, imagination_ppo(num_steps_per_env=5), 2, tmp_path / "run")
+    assert len(curve) == 2
+    with pytest.raises(AssertionError, match="built a MuJoCo model"):  # the guard itself works
+        evaluate_policy(tmp_path / "run" / "policy.pt", "sim", episodes=1, steps=1)
