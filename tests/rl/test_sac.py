@@ -197,7 +197,9 @@ def test_save_load_round_trip(tmp_path):
     assert policy.meta["num_actions"] == 1 and policy.meta["sac"]["hidden_dims"] == [32, 32]
     save_sac_policy(tmp_path / "again.pt", sac, {"note": "x"})
     assert load_sac_policy(tmp_path / "again.pt").meta["note"] == "x"
-    with pytest.raises(SACError, match="no such"):
+    from rwmu_rl.behaviour.ppo import PolicyError
+
+    with pytest.raises(PolicyError, match="no such"):  # the one policy-file reader's error
         load_sac_policy(tmp_path / "missing.pt")
 
 

@@ -1,0 +1,67 @@
+"""Score trained policies on the "real" quadruped and write results/anymal-velocity/results.json (+ weights).
+
+Usage (after the runs of the README's "Offline results" section):
+    python bench/results_table.py --world-model runs/wm/mix-cpu/best.pt --dataset anymal-mix@v1 \
+        --row MOPO-PPO=runs/policy/mopo/policy.pt:1830 --row BC=runs/policy/bc/policy.pt:40 ...
+
+Each --row is ALGO=POLICY[:TRAIN_WALL_S]. Every policy is scored with ``rwmu-eval policy``'s function on
+"real", 64 episodes of 20 s, seed 1; the policy and the world model are copied (weights only) beside the table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+from pathlib import Path
+
+import torch
+
+from rwmu_data.catalog import Catalog
+from rwmu_models.checkpoint import load_checkpoint, save_checkpoint
+from rwmu_rl.behaviour.evaluate import evaluate_policy
+
+OUT = Path("results/anymal-velocity")
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--world-model", type=Path, required=True)
+    p.add_argument("--dataset", required=True)
+    p.add_argument("--catalog", type=Path)
+    p.add_argument("--row", action="append", required=True, metavar="ALGO=POLICY[:WALL_S]")
+    p.add_argument("--episodes", type=int, default=64)
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--threads", type=int, default=2)
+    args = p.parse_args()
+    torch.set_num_threads(args.threads)
+    catalog = Catalog(args.catalog)
+    ref = catalog.resolve(args.dataset)
+    content = catalog.lineage(ref)["content_hash"]
+    OUT.mkdir(parents=True, exist_ok=True)
+    ckpt = load_checkpoint(args.world_model)
+    wm_out = OUT / "world_model.pt"
+    save_checkpoint(wm_out, {k: ckpt[k] for k in ("model_config", "train_config", "model", "lineage", "metrics",
+                                                 "iteration") if k in ckpt})
+    path = OUT / "results.json"
+    rows = json.loads(path.read_text()) if path.exists() else []
+    for spec in args.row:
+        algo, rest = spec.split("=", 1)
+        policy, _, wall = rest.partition(":")
+        uses_wm = algo.upper().endswith("PPO") or algo.upper() in ("MOPO", "MBPO")
+        dst = OUT / f"{algo.lower()}.pt"
+        shutil.copyfile(policy, dst)
+        score = evaluate_policy(dst, "real", args.episodes, args.seed)
+        print(f"{algo}: {score.describe()}")
+        rows = [r for r in rows if r["algo"] != algo] + [{
+            "algo": algo, "policy": str(dst), "world_model": str(wm_out) if uses_wm else None,
+            "dataset": {"ref": str(ref), "content_hash": content}, "score_mean": round(score.normalized_return_mean, 4),
+            "score_std": round(score.normalized_return_std, 4), "failure_rate": round(score.failure_rate, 4),
+            "tracking_error_mps": round(score.lin_vel_error_mps, 4), "episodes": score.episodes,
+            "eval_seed": args.seed, "train_wall_s": float(wall) if wall else None}]
+        path.write_text(json.dumps(rows, indent=2) + "\n")
+    print(f"wrote {path}")
+
+
+if __name__ == "__main__":
+    main()
