@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import pytest
+import torch
 
 from rwmu_data.profile import Profile, load_profile
 
@@ -21,3 +22,12 @@ def _offline_hf_home(tmp_path_factory, monkeypatch):
 def anymal() -> Profile:
     """The shipped ``anymal_d`` profile (frozen; safe to share)."""
     return load_profile("anymal_d")
+
+
+@pytest.fixture(scope="module")
+def one_torch_thread():
+    """Torch on one thread for the module: small tensors gain nothing from two, and CI shares its cores."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)

@@ -30,12 +30,7 @@ SYNC = {"grid_frames": 31, "match_rate": 0.9677,
                                                                                        "max": 1.5}}}
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_torch_thread():
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def _episode(n: int, rng: np.random.Generator, first: int) -> Episode:

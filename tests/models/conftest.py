@@ -2,12 +2,8 @@
 job holds a core, two threads make every op wait for the busy one (10x slower, measured)."""
 
 import pytest
-import torch
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_torch_thread():
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+@pytest.fixture(autouse=True)
+def _one_thread(one_torch_thread):
+    """Every model test on one torch thread (tests/conftest.py)."""

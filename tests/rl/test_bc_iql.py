@@ -10,13 +10,7 @@ from rwmu_rl.behaviour.export import export_policy
 from rwmu_rl.behaviour.ppo import PPOConfig, load_policy
 from rwmu_rl.tasks.velocity.config import VelocityTaskConfig
 
-
-@pytest.fixture(autouse=True, scope="module")
-def _one_torch_thread():
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def bandit(n=4096, seed=0):

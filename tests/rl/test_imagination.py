@@ -33,12 +33,7 @@ EPISODE_FRAMES = 40
 FAILED_EPISODE = 2  # its last frame has next.done: no history may hold it
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_torch_thread():
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def healthy_episode(profile, n: int, rng: np.random.Generator, *, first_row: int, failed: bool) -> Episode:
