@@ -9,7 +9,7 @@ from pathlib import Path
 
 from cli.common import add_catalog_arg, fmt_count, run_main, seed
 from rwmu_rl.behaviour.tasks import TASKS
-from rwmu_rl.policy_presets import ALGORITHMS
+from rwmu_rl.policy_presets import ALGORITHMS, PENALTY_UNCERTAINTY
 
 EPILOG = """examples:
   rwmu-train world-model --dataset anymal-real@v1                 RWM-U (B = 5), CPU preset
@@ -79,9 +79,10 @@ def build_parser() -> argparse.ArgumentParser:
                           "(1024 envs x 100 x 400 for PPO; 256 branches x 100 x 200 for SAC) (default: %(default)s)")
     pol.add_argument("--lambda", dest="penalty_lambda", type=float,
                      help="uncertainty penalty weight lambda (default: 1.0 for mopo-ppo / mopo, 0 for mbpo-*)")
-    pol.add_argument("--uncertainty", metavar="STAT-REDUCE",
-                     help="epistemic definition for the penalty, e.g. var-mean (the paper's) or std-sum (the "
-                          "authors' code, ~100x larger): lambda's scale follows it (default: the checkpoint's)")
+    pol.add_argument("--uncertainty", metavar="STAT-REDUCE", default=PENALTY_UNCERTAINTY,
+                     help="epistemic definition for the penalty: std-sum (the authors' code; at lambda 1 about as "
+                          "large as the task reward on our data) or var-mean (the paper's formula, ~1000x smaller "
+                          "here): lambda's scale follows it (default: %(default)s)")
     pol.add_argument("--num-envs", type=int, help="imagined envs, or SAC branches (default: the preset's)")
     pol.add_argument("--iterations", type=int, help="PPO iterations; SAC: iterations of --steps-per-env batched "
                                                     "steps (default: the preset's)")
@@ -129,8 +130,8 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--dataset", required=True, metavar="NAME@vN", help="dataset version of the start histories")
     sw.add_argument("--preset", choices=["cpu", "paper"], default="cpu", help="PPO budget per lambda, as `policy` "
                                                                              "(default: %(default)s)")
-    sw.add_argument("--uncertainty", metavar="STAT-REDUCE", help="epistemic definition, e.g. var-mean or std-sum "
-                                                                 "(default: the checkpoint's)")
+    sw.add_argument("--uncertainty", metavar="STAT-REDUCE", default=PENALTY_UNCERTAINTY,
+                    help="epistemic definition of the penalty, e.g. std-sum or var-mean (default: %(default)s)")
     sw.add_argument("--num-envs", type=int, help="imagined envs (default: the preset's)")
     sw.add_argument("--iterations", type=int, help="PPO iterations per lambda (default: the preset's)")
     sw.add_argument("--steps-per-env", type=int, help="imagined steps per env per iteration (default: the preset's)")

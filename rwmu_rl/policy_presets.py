@@ -22,6 +22,15 @@ ALGORITHMS = {
 """``--algo`` name -> what it trains."""
 
 
+PENALTY_UNCERTAINTY = "std-sum"
+"""The epistemic definition MOPO-PPO's penalty uses by default: the head means' std, summed over the normalized
+state dimensions (the authors' code). Measured on RWM-U of the 800k:200k mix (`bench/penalty_scale.py`, 256 envs x
+100 imagined steps from dataset starts): at lambda = 1 it costs 0.015-0.023 per step against task rewards of 0.003
+(random tier) to 0.021 (expert), so lambda = 1 weighs uncertainty about as much as reward, 0.2 lets it barely
+count and 2 outweighs the reward: the paper's reading of its lambda. The paper's var-mean costs 1e-5 per step
+there, a 1000x smaller penalty: MOPO-PPO would be MBPO-PPO. ``--uncertainty var-mean`` restores it."""
+
+
 @dataclass(frozen=True, kw_only=True)
 class PolicyPreset:
     num_envs: int
@@ -56,4 +65,4 @@ def learner(algo: str) -> str:
     return algo if algo in ("cql", "bc", "iql") else "ppo" if algo.endswith("-ppo") else "sac"
 
 
-__all__ = ["ALGORITHMS", "PRESETS", "PolicyPreset", "learner"]
+__all__ = ["ALGORITHMS", "PENALTY_UNCERTAINTY", "PRESETS", "PolicyPreset", "learner"]
