@@ -159,8 +159,9 @@ def cmd_world_model(args) -> None:
     def pct(v):
         return "n/a" if v is None else f"{100 * v:.1f}%"
 
-    print(f"termination head on {t['failures']} logged failures (p > {t['threshold']:g}): recall {pct(t['recall'])}, "
-          f"precision {pct(t['precision'])}, false alarms {pct(t['false_alarm_rate'])} of {t['frames']} frames")
+    print(f"termination head on {t['failures']} held-out failures, open loop ({t['forecast']} predicted steps after "
+          f"{args.history} logged, p > {t['threshold']:g}): recall {pct(t['recall'])}, precision "
+          f"{pct(t['precision'])}, false alarms {pct(t['false_alarm_rate'])} of {t['frames']} frames")
     json_path, png_path = save_report(report, args.out or args.checkpoint.parent / f"eval-{ref.name}-v{ref.version}")
     print(f"saved {json_path}\nsaved {png_path}")
 

@@ -330,44 +330,50 @@ def save_report(report: dict[str, Any], out_dir: str | Path) -> tuple[Path, Path
 
 @torch.no_grad()
 def termination_scores(model: WorldModel, frames: Frames, episodes: list[int] | None = None, *,
-                       history: int = 32, threshold: float = 0.5, batch: int = 64) -> dict[str, Any]:
-    """How the termination head does on logged failures: recall and precision at ``threshold``.
+                       history: int = 32, forecast: int = 8, threshold: float = 0.5, negatives_per_episode: int = 8,
+                       batch: int = 256) -> dict[str, Any]:
+    """How the termination head does on logged failures, scored as imagination uses it: open loop.
 
-    Each episode is read teacher-forced from its start (the GRU sees the logged states and actions, as
-    imagination does over a start history); the head's prediction after frame t is scored against
-    ``next.done`` of frame t + 1, for every t >= ``history`` - 1 (the frames imagination predicts).
+    Windows of ``history`` logged frames and ``forecast`` predicted ones (the model's own predictions fed back,
+    ensemble mean of the heads' probabilities): every window that ends on a failure of the episodes, and
+    ``negatives_per_episode`` evenly spaced windows per episode that do not. Each forecast frame's termination
+    probability is scored against its ``next.done``. A teacher-forced read of the logged states is not the test:
+    the head is trained on, and used on, states the model predicted.
 
     Returns:
-        ``failures`` (failure frames scored), ``recall`` (share of them with p > threshold), ``precision``
-        (share of frames with p > threshold that are failures; None if none fired), ``false_alarm_rate``
-        (per scored non-failure frame), ``median_p_failure``, ``threshold``, ``frames`` scored.
+        ``failures`` (failure frames scored), ``recall`` (share of them above ``threshold``), ``precision`` (share
+        of frames above it that are failures; None if none fired), ``false_alarm_rate`` (per scored non-failure
+        frame), ``median_p_failure``, ``threshold``, ``frames`` scored.
     """
+    from rwmu_data.windows import valid_starts
+
     bounds = frames.episode_bounds()
-    ids = frames.columns["episode_index"][bounds[:, 0]]
-    pos = np.flatnonzero(np.isin(ids, episodes)) if episodes is not None else np.arange(len(bounds))
-    device = model.state_mean.device
     cols = frames.columns
+    done = np.asarray(cols[DONE_KEY], dtype=bool)
+    length = history + forecast
+    starts = valid_starts(bounds, done, length)
+    ids = cols["episode_index"]
+    if episodes is not None:
+        starts = starts[np.isin(ids[starts], episodes)]
+    ends_fail = done[starts + length - 1]
+    pick = [starts[ends_fail]]
+    for e in np.unique(ids[starts]):
+        own = starts[(ids[starts] == e) & ~ends_fail]
+        pick.append(own[np.linspace(0, len(own) - 1, min(negatives_per_episode, len(own))).astype(int)])
+    chosen = np.unique(np.concatenate(pick)) if pick else np.zeros(0, dtype=np.int64)
+    device = model.state_mean.device
     probs, targets = [], []
-    for lo in range(0, len(pos), batch):
-        part = bounds[pos[lo:lo + batch]]
-        lengths = part[:, 1] - part[:, 0]
-        t_max = int(lengths.max())
-        if t_max < 2:
-            continue
-        rows = np.minimum(part[:, :1] + np.arange(t_max)[None], part[:, 1:] - 1)  # pad with the last row
+    for lo in range(0, len(chosen), batch):
+        rows = chosen[lo:lo + batch, None] + np.arange(length)[None]
         s = torch.from_numpy(np.asarray(cols[STATE_KEY], dtype=np.float32)[rows]).to(device)
         a = torch.from_numpy(np.asarray(cols[ACTION_KEY], dtype=np.float32)[rows]).to(device)
-        out, _ = model.gru(model._inputs(model.normalize_state(s), model.normalize_action(a)))
-        p = torch.sigmoid(model._aux(out)[1]).cpu().numpy()  # (b, T): after frame t, is frame t + 1 a failure
-        done = np.asarray(cols[DONE_KEY], dtype=bool)[rows]
-        for i, n in enumerate(lengths):
-            t = np.arange(max(history - 1, 0), n - 1)
-            probs.append(p[i, t])
-            targets.append(done[i, t + 1])
+        logits = model.forecast(s, a, history=history)["termination"]  # (B, b, N)
+        probs.append(torch.sigmoid(logits).mean(dim=0).cpu().numpy().ravel())
+        targets.append(done[rows[:, history:]].ravel())
     p = np.concatenate(probs) if probs else np.zeros(0)
     y = np.concatenate(targets) if targets else np.zeros(0, dtype=bool)
     fired = p > threshold
-    return {"failures": int(y.sum()), "frames": len(y), "threshold": threshold,
+    return {"failures": int(y.sum()), "frames": len(y), "threshold": threshold, "forecast": forecast,
             "recall": float(fired[y].mean()) if y.any() else None,
             "precision": float(y[fired].mean()) if fired.any() else None,
             "false_alarm_rate": float(fired[~y].mean()) if (~y).any() else None,

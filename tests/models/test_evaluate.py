@@ -174,3 +174,22 @@ def test_cli_errors_are_one_line(catalog_run, tmp_path, capsys):
     assert eval_cli.main([*base, "--checkpoint", str(ckpt)]) == 2  # 60-frame episodes < 32 + 200
     err = capsys.readouterr().err
     assert err.startswith("error: no episode has the 232 frames") and err.count("\n") == 1
+
+
+@pytest.mark.parametrize("logit, recall, fires", [(20.0, 1.0, True), (-20.0, 0.0, False)])
+def test_termination_scores_count_failures_in_open_loop_windows(trained, logit, recall, fires):
+    import copy
+
+    from rwmu_models.evaluate import termination_scores
+
+    frames = oscillator_frames(num_episodes=4, length=60)
+    done = frames.columns["next.done"]
+    done[[59, 179]] = True  # episodes 0 and 2 end on a failure
+    model = copy.deepcopy(trained.model)
+    with torch.no_grad():
+        model.aux[-1].weight[-1].zero_()
+        model.aux[-1].bias[-1] = logit  # a head that always (or never) says "failure"
+    s = termination_scores(model, frames, history=M, forecast=4, negatives_per_episode=3)
+    # 2 failure windows + 3 others per episode, 4 forecast frames each: 2 positives among 2 * 4 + 4 * 3 * 4 = 56.
+    assert (s["failures"], s["frames"]) == (2, 56) and s["recall"] == recall
+    assert (s["precision"] == pytest.approx(2 / 56)) if fires else s["precision"] is None
