@@ -80,9 +80,9 @@ def build_parser() -> argparse.ArgumentParser:
     pol.add_argument("--lambda", dest="penalty_lambda", type=float,
                      help="uncertainty penalty weight lambda (default: 1.0 for mopo-ppo / mopo, 0 for mbpo-*)")
     pol.add_argument("--uncertainty", metavar="STAT-REDUCE", default=PENALTY_UNCERTAINTY,
-                     help="epistemic definition for the penalty: std-sum (the authors' code; at lambda 1 about as "
-                          "large as the task reward on our data) or var-mean (the paper's formula, ~1000x smaller "
-                          "here): lambda's scale follows it (default: %(default)s)")
+                     help="epistemic definition for the penalty: var-sum (at lambda 1 a fifth of a poor policy's "
+                          "reward on our data), var-mean (the paper's formula, 45x smaller) or std-sum (the authors' "
+                          "code, ~30x larger): lambda's scale follows it (default: %(default)s)")
     pol.add_argument("--num-envs", type=int, help="imagined envs, or SAC branches (default: the preset's)")
     pol.add_argument("--iterations", type=int, help="PPO iterations; SAC: iterations of --steps-per-env batched "
                                                     "steps (default: the preset's)")
@@ -110,6 +110,9 @@ def build_parser() -> argparse.ArgumentParser:
     pol.add_argument("--restart-every", type=int,
                      help="PPO: every env restarts from a fresh dataset history every this many steps, as "
                           "rwm-u.tex Algorithm 1; 0: only failures and --horizon restart (default: --steps-per-env)")
+    pol.add_argument("--init-policy", type=Path, metavar="CKPT",
+                     help="PPO: start the actor from this policy (e.g. --algo bc's policy.pt) instead of at random; "
+                          "a departure from the paper, recorded in the policy's lineage (default: random)")
     pol.add_argument("--save-interval", type=int, default=50, help="policy checkpoint every N iterations "
                                                                    "(default: %(default)s)")
     pol.add_argument("--seed", type=seed, default=0, help="seed (default: %(default)s)")
@@ -321,7 +324,7 @@ def cmd_policy(args) -> int:
 
     ppo = imagination_ppo(num_steps_per_env=steps_per_env)
     curve = train_in_imagination(config, ppo, iterations, out, save_interval=min(args.save_interval,
-                                 max(iterations, 1)), resume=args.resume, env=env)
+                                 max(iterations, 1)), resume=args.resume, env=env, init_policy=args.init_policy)
     if curve:
         c = curve[-1]
         ret = "n/a (no episode ended)" if c["imagined_return"] is None else f"{c['imagined_return']:.3f}"

@@ -46,8 +46,8 @@ def algorithm_name(env: ImaginationEnv) -> str:
 
 
 def train_in_imagination(config: ImaginationConfig, ppo: PPOConfig | None, iterations: int, out: str | Path, *,
-                         save_interval: int = 50, resume: bool = False, env: ImaginationEnv | None = None
-                         ) -> list[dict]:
+                         save_interval: int = 50, resume: bool = False, env: ImaginationEnv | None = None,
+                         init_policy: str | Path | None = None) -> list[dict]:
     """Train a policy with PPO in imagination and write policies, a curve and TensorBoard scalars to ``out``.
 
     Args:
@@ -58,6 +58,9 @@ def train_in_imagination(config: ImaginationConfig, ppo: PPOConfig | None, itera
         save_interval: a policy checkpoint every this many iterations.
         resume: continue from ``out/runner_last.pt``.
         env: an already built environment for ``config`` (tests); None: built here.
+        init_policy: a policy checkpoint of the same network (e.g. ``rwmu-train policy --algo bc``) to start the
+            actor from instead of a random one: a departure from the paper (which starts PPO from scratch), recorded
+            in the policy's metadata so that its scores are reported as their own row.
 
     Returns:
         The training curve, one record per iteration (see the module docstring).
@@ -83,6 +86,8 @@ def train_in_imagination(config: ImaginationConfig, ppo: PPOConfig | None, itera
     env = env or ImaginationEnv(config)
     env.stats = ImaginationStats(env.device, bucket_steps=ppo.num_steps_per_env)
     runner = OnPolicyRunner(env, ppo.runner_cfg(save_interval), log_dir=str(out / "tb"), device=str(env.device))
+    if init_policy is not None and not resume:
+        _warm_start(runner.alg.actor, Path(init_policy), env, ppo)
     if resume:
         state = torch.load(last, map_location=env.device, weights_only=True)  # rsl_rl's own load unpickles
         runner.alg.load(state, None, strict=True)
@@ -91,7 +96,8 @@ def train_in_imagination(config: ImaginationConfig, ppo: PPOConfig | None, itera
     lineage = {"world_model": str(Path(config.world_model).resolve()) if config.world_model else None,
                "world_model_dataset": env.model_lineage.get("dataset"),
                "world_model_content_hash": env.model_lineage.get("content_hash"),
-               "dataset": env.dataset_ref, "ensemble_size": env.ensemble_size}
+               "dataset": env.dataset_ref, "ensemble_size": env.ensemble_size,
+               "init_policy": str(init_policy) if init_policy is not None else None}
     meta_base = {"task": "anymal-velocity" if env.task.robot == "anymal_d" else f"{env.task.robot}-velocity",
                  "obs_dim": env.num_obs, "num_actions": env.num_actions, "action_scale": config.action_scale,
                  "default_pose": env.default_pose.tolist(), "ppo": asdict(ppo), "algorithm": algorithm_name(env),
@@ -136,6 +142,24 @@ def train_in_imagination(config: ImaginationConfig, ppo: PPOConfig | None, itera
             log.info("iteration %d: imagined return %s, penalty %.4g, epistemic %.4g", done_it,
                      curve[-1]["imagined_return"], curve[-1]["penalty"], curve[-1]["epistemic"])
     return curve
+
+
+def _warm_start(actor: torch.nn.Module, path: Path, env: ImaginationEnv, ppo: PPOConfig) -> None:
+    """Load a policy checkpoint's actor weights (observation normalizer included) into the PPO actor."""
+    from rwmu_rl.behaviour.ppo import read_policy_file
+
+    blob, meta = read_policy_file(path, str(env.device))
+    if (meta.get("obs_dim"), meta.get("num_actions")) != (env.num_obs, env.num_actions) or \
+            tuple(meta.get("ppo", {}).get("hidden_dims", ())) != tuple(ppo.hidden_dims):
+        raise ImaginationError(f"--init-policy {path}: a {meta.get('obs_dim')} -> {meta.get('num_actions')} actor "
+                               f"with hidden {meta.get('ppo', {}).get('hidden_dims')}; this run needs {env.num_obs} -> "
+                               f"{env.num_actions} with hidden {list(ppo.hidden_dims)}")
+    try:
+        actor.load_state_dict(blob["actor"])
+    except RuntimeError as e:
+        raise ImaginationError(f"--init-policy {path}: its weights do not fit the PPO actor ({str(e)[:160]})") \
+            from None
+    log.info("actor initialised from %s (%s)", path, meta.get("algorithm"))
 
 
 __all__ = ["IMAGINATION_STEPS_PER_ENV", "algorithm_name", "imagination_ppo", "train_in_imagination"]

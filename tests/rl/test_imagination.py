@@ -308,7 +308,7 @@ def test_train_policy_cli_on_a_tiny_budget(world, tmp_path, capsys):
             "--history-pool", "16", "--catalog", str(world["catalog"].root), "--out", str(out)]
     assert train_cli.main([*args, "--algo", "mbpo-ppo"]) == 0
     printed = capsys.readouterr().out
-    assert "training MBPO-PPO in imagination (cpu preset)" in printed and "std-sum uncertainty" in printed and "B = 3" in printed and "from tiny@v1" in printed
+    assert "training MBPO-PPO in imagination (cpu preset)" in printed and "var-sum uncertainty" in printed and "B = 3" in printed and "from tiny@v1" in printed
     assert "done: 2 iterations" in printed and "rwmu-eval policy --policy" in printed
     meta = load_policy(out / "policy.pt").meta
     assert meta["algorithm"] == "MBPO-PPO" and meta["imagination"]["penalty_lambda"] == 0.0
@@ -491,3 +491,18 @@ def test_policy_training_in_imagination_never_builds_a_simulator(world, tmp_path
     assert len(curve) == 2
     with pytest.raises(AssertionError, match="built a MuJoCo model"):  # the guard itself works
         evaluate_policy(tmp_path / "run" / "policy.pt", "sim", episodes=1, steps=1)
+
+
+def test_ppo_can_start_from_a_given_policy_and_records_it(world, tmp_path):
+    from rwmu_rl.behaviour.tiers import tier_policies
+
+    init = tier_policies("expert")[0]
+    config = make_config(world, num_envs=8, restart_every=5)
+    train_in_imagination(config, imagination_ppo(num_steps_per_env=5), 0, tmp_path / "run", init_policy=init)
+    start, expert = load_policy(tmp_path / "run" / "policy_00000.pt"), load_policy(init)
+    obs = torch.randn(4, 48)
+    torch.testing.assert_close(start(obs), expert(obs))
+    assert start.meta["lineage"]["init_policy"] == init
+    with pytest.raises(ImaginationError, match="init-policy"):
+        train_in_imagination(config, imagination_ppo(num_steps_per_env=5, hidden_dims=(32,)), 0, tmp_path / "r2",
+                             init_policy=init)
