@@ -110,7 +110,7 @@ def train_iql(transitions: dict[str, torch.Tensor], config: IQLConfig, steps: in
                 pt.lerp_(p, config.target_tau)
         for key, val in (("loss/value", loss_v), ("loss/critic", loss_q), ("loss/actor", loss_pi),
                          ("advantage/mean", adv.mean())):
-            sums[key] = sums.get(key, 0.0) + float(val)
+            sums[key] = sums.get(key, 0.0) + float(val.detach())
         count += 1
         if step % config.log_interval == 0 or step == steps:
             curve.append({"step": step, **{k: val / count for k, val in sums.items()}})
