@@ -19,6 +19,15 @@ rwmu-data mix --sim "$SIM" --real "$REAL" --sim-from e2e-sim --real-from e2e-rea
 # World model and policies in imagination.
 rwmu-train world-model --dataset e2e-mix --preset "$PRESET" --iterations "$WM_ITERS" --out "$OUT/wm" --no-progress
 rwmu-eval world-model --checkpoint "$OUT/wm/best.pt" --dataset e2e-mix --out "$OUT/wm/eval"
+# The gate: does imagination rank the shipped tiers as the "real" robot does?
+CK=rwmu_rl/behaviour/checkpoints
+rwmu-eval imagination --world-model "$OUT/wm/best.pt" --dataset e2e-mix --compare real --json "$OUT/gate.json" \
+  --policy $CK/policy_00000.pt $CK/policy_00075.pt $CK/policy_00150.pt $CK/policy_00225.pt $CK/policy_00300.pt \
+  $CK/policy_00375.pt $CK/policy_00400.pt
+for A in bc iql; do rwmu-train policy --algo "$A" --dataset e2e-mix --out "$OUT/$A"; done  # what users try first
+# MOPO-PPO started from the BC policy: a departure from the paper, its own row.
+rwmu-train policy --algo mopo-ppo --world-model "$OUT/wm/best.pt" --dataset e2e-mix --num-envs "$ENVS" \
+  --iterations "$POLICY_ITERS" --init-policy "$OUT/bc/policy.pt" --out "$OUT/mopo-ppo-bcinit"
 for A in mopo-ppo mbpo-ppo; do  # the paper's method and its no-penalty ablation, same data and budget
   rwmu-train policy --algo "$A" --world-model "$OUT/wm/best.pt" --dataset e2e-mix --num-envs "$ENVS" \
     --iterations "$POLICY_ITERS" --out "$OUT/$A"
@@ -28,7 +37,7 @@ for A in mopo mbpo; do  # SAC on 5-step branches from dataset histories, 5% real
     --iterations "$POLICY_ITERS" --out "$OUT/$A"
 done
 rwmu-train policy --algo cql --dataset e2e-mix --steps "${CQL_STEPS:-3000}" --out "$OUT/cql"  # model-free offline
-for p in "$OUT/mopo-ppo/policy.pt" "$OUT/mbpo-ppo/policy.pt" "$OUT/mopo/policy.pt" "$OUT/mbpo/policy.pt" \
-    "$OUT/cql/policy.pt" $(python -c "from rwmu_rl.behaviour.tiers import tier_policies as t; print(t('expert')[0])"); do
+for p in "$OUT/mopo-ppo/policy.pt" "$OUT/mopo-ppo-bcinit/policy.pt" "$OUT/mbpo-ppo/policy.pt" "$OUT/mopo/policy.pt" \
+    "$OUT/mbpo/policy.pt" "$OUT/cql/policy.pt" "$OUT/bc/policy.pt" "$OUT/iql/policy.pt" $(python -c "from rwmu_rl.behaviour.tiers import tier_policies as t; print(t('expert')[0])"); do
   rwmu-eval policy --domain real --policy "$p" --episodes 64
 done
