@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import shutil
 from pathlib import Path
 
@@ -48,8 +49,8 @@ def main() -> None:
     for spec in args.row:
         algo, rest = spec.split("=", 1)
         policy, _, wall = rest.partition(":")
-        uses_wm = algo.upper().endswith("PPO") or algo.upper() in ("MOPO", "MBPO")
-        dst = OUT / f"{algo.lower()}.pt"
+        uses_wm = "PPO" in algo.upper() or algo.upper() in ("MOPO", "MBPO")
+        dst = OUT / (re.sub(r"[^a-z0-9]+", "-", algo.lower()).strip("-") + ".pt")
         shutil.copyfile(policy, dst)
         score = evaluate_policy(dst, "real", args.episodes, args.seed)
         print(f"{algo}: {score.describe()}")

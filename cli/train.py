@@ -80,9 +80,10 @@ def build_parser() -> argparse.ArgumentParser:
     pol.add_argument("--lambda", dest="penalty_lambda", type=float,
                      help="uncertainty penalty weight lambda (default: 1.0 for mopo-ppo / mopo, 0 for mbpo-*)")
     pol.add_argument("--uncertainty", metavar="STAT-REDUCE", default=PENALTY_UNCERTAINTY,
-                     help="epistemic definition for the penalty: var-sum (at lambda 1 a fifth of a poor policy's "
-                          "reward on our data), var-mean (the paper's formula, 45x smaller) or std-sum (the authors' "
-                          "code, ~30x larger): lambda's scale follows it (default: %(default)s)")
+                     help="epistemic definition for the penalty: std-sum (the authors' code; at lambda 1 about as "
+                          "large as the task reward on our data), var-sum (~30x smaller: PPO exploited the model) or "
+                          "var-mean (the paper's formula, ~1000x smaller): lambda's scale follows it "
+                          "(default: %(default)s)")
     pol.add_argument("--num-envs", type=int, help="imagined envs, or SAC branches (default: the preset's)")
     pol.add_argument("--iterations", type=int, help="PPO iterations; SAC: iterations of --steps-per-env batched "
                                                     "steps (default: the preset's)")

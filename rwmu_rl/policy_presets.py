@@ -22,20 +22,20 @@ ALGORITHMS = {
 """``--algo`` name -> what it trains."""
 
 
-PENALTY_UNCERTAINTY = "var-sum"
-"""The epistemic definition MOPO-PPO's penalty uses by default: the variance of the head means, summed over the
-normalized state dimensions. Measured on RWM-U of the 800k:200k mix (`bench/penalty_scale.py`, 256 envs x 100
-imagined steps from dataset starts), the penalty at lambda = 1 per step, against the task reward per step of the
-random tier (0.003) / iteration 150 (0.010) / the expert (0.021):
+PENALTY_UNCERTAINTY = "std-sum"
+"""The epistemic definition MOPO-PPO's penalty uses by default: the std of the head means, summed over the
+normalized state dimensions (the authors' code). Measured on RWM-U of the 800k:200k mix (`bench/penalty_scale.py`,
+256 envs x 100 imagined steps from dataset starts), the penalty at lambda = 1 per step, against the task reward per
+step of the random tier (0.003) / iteration 150 (0.010) / the expert (0.021):
 
-    var-mean (the paper's formula)   1.4e-5 / 2.3e-5 / 0.9e-5   1000x below the reward: MOPO-PPO would be MBPO-PPO
-    var-sum  (default)               6.4e-4 / 1.0e-3 / 4.0e-4   a fifth of a poor policy's reward, 2% of the expert's
-    std-sum  (the authors' code)     0.018 / 0.023 / 0.015      as large as the reward
+    var-mean (the paper's formula)   1.4e-5 / 2.3e-5 / 0.9e-5   1000x below the reward: MOPO-PPO is MBPO-PPO
+    var-sum                          6.4e-4 / 1.0e-3 / 4.0e-4   2-20% of the reward
+    std-sum  (default)               0.018 / 0.023 / 0.015      as large as the reward
 
-With std-sum, lambda = 1 made every non-expert step's net reward negative, and PPO learned to fall: 100
-iterations (1024 envs x 100 steps) ended at imagined episodes of 50 steps and 100% falls within 1.4 s on "real".
-var-sum keeps a walking policy's reward positive and grows with the square of the heads' disagreement, so it
-weighs most where the model is least sure. ``--uncertainty`` sets another."""
+Trained from the BC policy for 150 iterations, var-sum let PPO exploit the model: imagined return up, and the real
+robot fell in 95% of the episodes (0.224). std-sum kept the policy where the model is right and improved on BC
+(results/anymal-velocity). From a random policy, std-sum at lambda 1 makes a poor policy's net reward negative,
+so PPO learned to fall: start from a policy that already stands (``--init-policy``), or lower lambda."""
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -308,7 +308,7 @@ def test_train_policy_cli_on_a_tiny_budget(world, tmp_path, capsys):
             "--history-pool", "16", "--catalog", str(world["catalog"].root), "--out", str(out)]
     assert train_cli.main([*args, "--algo", "mbpo-ppo"]) == 0
     printed = capsys.readouterr().out
-    assert "training MBPO-PPO in imagination (cpu preset)" in printed and "var-sum uncertainty" in printed and "B = 3" in printed and "from tiny@v1" in printed
+    assert "training MBPO-PPO in imagination (cpu preset)" in printed and "std-sum uncertainty" in printed and "B = 3" in printed and "from tiny@v1" in printed
     assert "done: 2 iterations" in printed and "rwmu-eval policy --policy" in printed
     meta = load_policy(out / "policy.pt").meta
     assert meta["algorithm"] == "MBPO-PPO" and meta["imagination"]["penalty_lambda"] == 0.0
