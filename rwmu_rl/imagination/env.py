@@ -257,7 +257,7 @@ class ImaginationEnv:
         self.histories = histories
         self.profile = profile or load_profile(task.robot)
         self._check_layout()
-        probe = torch.arange(self.model.config.state_dim, dtype=torch.float32)[None]
+        probe = torch.arange(self.model.config.state_dim, dtype=torch.float32)[None]  # column numbers as values
         self._gravity_cols = self.robot_state(probe, None).projected_gravity_b[0].long().tolist()
 
         self.num_envs = n = c.num_envs
