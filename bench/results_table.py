@@ -13,7 +13,6 @@ from __future__ import annotations
 import argparse
 import json
 import re
-import shutil
 from pathlib import Path
 
 import torch
@@ -23,6 +22,15 @@ from rwmu_models.checkpoint import load_checkpoint, save_checkpoint
 from rwmu_rl.behaviour.evaluate import evaluate_policy
 
 OUT = Path("results/anymal-velocity")
+
+
+def _copy_relative(src: Path, dst: Path) -> None:
+    """Copy a policy checkpoint, its metadata's absolute paths made relative to the repository (the weights and
+    their sha256 unchanged)."""
+    blob = torch.load(src, weights_only=True)
+    root = str(Path.cwd().resolve()) + "/"
+    blob["meta"] = blob["meta"].replace(root, "")
+    torch.save(blob, dst)
 
 
 def main() -> None:
@@ -51,7 +59,7 @@ def main() -> None:
         policy, _, wall = rest.partition(":")
         uses_wm = "PPO" in algo.upper() or algo.upper() in ("MOPO", "MBPO")
         dst = OUT / (re.sub(r"[^a-z0-9]+", "-", algo.lower()).strip("-") + ".pt")
-        shutil.copyfile(policy, dst)
+        _copy_relative(Path(policy), dst)
         score = evaluate_policy(dst, "real", args.episodes, args.seed)
         print(f"{algo}: {score.describe()}")
         rows = [r for r in rows if r["algo"] != algo] + [{
