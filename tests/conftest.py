@@ -31,3 +31,12 @@ def one_torch_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(before)
+
+
+@pytest.fixture
+def env(tmp_path, monkeypatch):
+    """A user's shell for CLI tests: its own catalog and HF home, the working directory a fresh tmp dir."""
+    monkeypatch.setenv("RWMU_CATALOG", str(tmp_path / "catalog"))
+    monkeypatch.setenv("HF_HOME", str(tmp_path / "hf"))
+    monkeypatch.chdir(tmp_path)
+    return tmp_path

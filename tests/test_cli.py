@@ -6,14 +6,6 @@ from cli import data, viz
 from rwmu_data.demo import DemoLogConfig, write_demo_log
 
 
-@pytest.fixture
-def env(tmp_path, monkeypatch):
-    monkeypatch.setenv("RWMU_CATALOG", str(tmp_path / "catalog"))
-    monkeypatch.setenv("HF_HOME", str(tmp_path / "hf"))
-    monkeypatch.chdir(tmp_path)
-    return tmp_path
-
-
 def run(capsys, *argv):
     code = data.main(list(argv))
     out = capsys.readouterr()

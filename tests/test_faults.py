@@ -23,14 +23,6 @@ from rwmu_rl.behaviour.tiers import tier_policies
 from tests.factories import make_dataset
 
 
-@pytest.fixture
-def env(tmp_path, monkeypatch):
-    monkeypatch.setenv("RWMU_CATALOG", str(tmp_path / "catalog"))
-    monkeypatch.setenv("HF_HOME", str(tmp_path / "hf"))
-    monkeypatch.chdir(tmp_path)
-    return tmp_path
-
-
 def one_line_error(capsys, code, expect: str):
     err = capsys.readouterr().err.strip().splitlines()
     assert code in (1, 2) and err and "Traceback" not in "\n".join(err), err
