@@ -18,7 +18,7 @@ rwmu-data mix --sim "$SIM" --real "$REAL" --sim-from e2e-sim --real-from e2e-rea
 
 # World model and policies in imagination.
 rwmu-train world-model --dataset e2e-mix --preset "$PRESET" --iterations "$WM_ITERS" --out "$OUT/wm" --no-progress
-rwmu-eval world-model --checkpoint "$OUT/wm/best.pt" --dataset e2e-mix --out "$OUT/wm/eval"
+rwmu-eval world-model --world-model "$OUT/wm/best.pt" --dataset e2e-mix --out "$OUT/wm/eval"
 # The gate: does imagination rank the shipped tiers as the "real" robot does?
 CK=rwmu_rl/behaviour/checkpoints
 rwmu-eval imagination --world-model "$OUT/wm/best.pt" --dataset e2e-mix --compare real --json "$OUT/gate.json" \
@@ -36,7 +36,7 @@ for A in mopo mbpo; do  # SAC on 5-step branches from dataset histories, 5% real
   rwmu-train policy --algo "$A" --world-model "$OUT/wm/best.pt" --dataset e2e-mix --num-envs 256 \
     --iterations "$POLICY_ITERS" --out "$OUT/$A"
 done
-rwmu-train policy --algo cql --dataset e2e-mix --steps "${CQL_STEPS:-3000}" --out "$OUT/cql"  # model-free offline
+rwmu-train policy --algo cql --dataset e2e-mix --gradient-steps "${CQL_STEPS:-3000}" --out "$OUT/cql"  # model-free offline
 for p in "$OUT/mopo-ppo/policy.pt" "$OUT/mopo-ppo-bcinit/policy.pt" "$OUT/mbpo-ppo/policy.pt" "$OUT/mopo/policy.pt" \
     "$OUT/mbpo/policy.pt" "$OUT/cql/policy.pt" "$OUT/bc/policy.pt" "$OUT/iql/policy.pt" $(python -c "from rwmu_rl.behaviour.tiers import tier_policies as t; print(t('expert')[0])"); do
   rwmu-eval policy --domain real --policy "$p" --episodes 64

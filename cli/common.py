@@ -12,8 +12,9 @@ from collections.abc import Callable
 from pathlib import Path
 
 
-def add_catalog_arg(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--catalog", type=Path, default=None,
+def add_catalog_arg(p: argparse.ArgumentParser, top: bool = False) -> None:
+    """``--catalog DIR``, before the command (``top``) or after it; after wins, absent leaves the top's value."""
+    p.add_argument("--catalog", type=Path, default=None if top else argparse.SUPPRESS,
                    help="catalog folder (default: $RWMU_CATALOG, else ~/.cache/rwmu/catalog)")
 
 

@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 
 from cli.common import add_catalog_arg, fmt_count, positive_seconds, run_main, seed
+from rwmu_data.dataset import MIN_EPISODE_FRAMES
 from rwmu_rl.behaviour.tasks import TASKS
 
 EPILOG = """examples:
@@ -26,6 +27,7 @@ EPILOG = """examples:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="rwmu-data", description=__doc__, epilog=EPILOG,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_catalog_arg(p, top=True)
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     d = sub.add_parser("demo", help="write a small demo robot log (MCAP) and ingest it into the catalog",
@@ -48,9 +50,10 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--name", required=True, help="dataset name; a new version name@vN is created")
     m.add_argument("--tier", choices=["random", "medium", "expert", "mixed"], help="behaviour tier, if known")
     m.add_argument("--timeline", choices=["header", "log"], default="header",
-                   help="header stamps where messages have headers (default), or log_time everywhere")
-    m.add_argument("--gap-s", type=positive_seconds, default=0.5, help="a silence longer than this splits episodes (%(default)s)")
-    m.add_argument("--min-frames", type=int, default=50, help="drop shorter episodes (default: %(default)s)")
+                   help="header: header stamps where messages have them, log_time elsewhere; log: log_time "
+                        "everywhere (default: %(default)s)")
+    m.add_argument("--gap-s", type=positive_seconds, default=0.5, help="a silence longer than this splits episodes (default: %(default)s)")
+    m.add_argument("--min-frames", type=int, default=MIN_EPISODE_FRAMES, help="drop shorter episodes (default: %(default)s)")
     m.add_argument("--topic", action="append", default=[], metavar="STREAM=/TOPIC",
                    help="override a profile topic, e.g. --topic imu=/sensors/imu (repeatable)")
     add_catalog_arg(m)
@@ -61,12 +64,14 @@ def build_parser() -> argparse.ArgumentParser:
                                    "robot's habits for real (quadruped: 400/200/100/50 Hz topics and the paper's "
                                    "safety-box commands; arm: joint states 500 Hz, end-effector pose 100 Hz; both with "
                                    "jittered stamps, 1% drops and sensor noise). With --ingest NAME the logs become a "
-                                   "dataset version. The arm has no shipped tiers: give its checkpoints with --policy.",
+                                   "dataset version. --transitions counts the control steps of episodes that ingest keeps (at least "
+                                   "--min-frames long); ingest may still drop a few frames a real robot's log lacks, "
+                                   "so ask `mix` for what `rwmu-data info` reports.",
                        epilog="examples:\n  rwmu-data collect --tier expert --domain real --transitions 200k "
                               "--out logs/real --ingest anymal-real\n  rwmu-data collect --tier mixed --domain sim "
                               "--transitions 800k --out logs/sim --ingest anymal-sim\n  rwmu-data collect --task "
-                              "reach-franka --tier expert --domain real --transitions 50k --policy "
-                              "runs/behaviour/franka_reach/policy_00800.pt --out logs/franka-real --ingest franka-real",
+                              "reach-franka --tier expert --domain real --transitions 50k --out logs/franka-real "
+                              "--ingest franka-real",
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     c.add_argument("--task", default="anymal-velocity", choices=list(TASKS),
                    help="robot and task (default: %(default)s)")
@@ -75,23 +80,26 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--transitions", required=True, help="control steps to record, e.g. 200k")
     c.add_argument("--out", required=True, type=Path, help="folder for the MCAP logs")
     c.add_argument("--policy", action="append", default=[], type=Path, metavar="CKPT",
-                   help="policy checkpoint(s), repeatable: one is drawn per episode; default: the shipped checkpoints "
-                        "of the tier (anymal-velocity only)")
+                   help="policy checkpoint(s), repeatable: one is drawn per episode (default: the task's shipped "
+                        "checkpoints of --tier)")
     c.add_argument("--num-envs", type=int, default=16, help="robots in parallel = log files (default: %(default)s)")
     c.add_argument("--randomize", action="store_true", help="sim only: heavy domain randomisation")
     c.add_argument("--deterministic", action="store_true", help="mean actions instead of sampled ones")
     c.add_argument("--seed", type=seed, default=0)
     c.add_argument("--ingest", metavar="NAME", help="ingest the logs into the catalog as NAME@vN")
-    c.add_argument("--min-frames", type=int, default=40, help="with --ingest: drop shorter episodes (%(default)s)")
+    c.add_argument("--min-frames", type=int, default=MIN_EPISODE_FRAMES,
+                   help="shorter episodes do not count towards --transitions and are not ingested (default: %(default)s)")
     add_catalog_arg(c)
 
     i = sub.add_parser("inspect", help="list a log's channels, types, counts, rates and whether each decodes")
     i.add_argument("file", type=Path)
+    i.add_argument("--json", action="store_true", help="print everything as JSON")
 
     pr = sub.add_parser("profiles", help="list robot profiles, or show one's layout")
     pr.add_argument("profile", nargs="?", help="profile name or .toml path to show")
 
     ls = sub.add_parser("list", help="datasets and versions in the catalog")
+    ls.add_argument("--json", action="store_true", help="print a list of versions as JSON")
     add_catalog_arg(ls)
 
     inf = sub.add_parser("info", help="features, episodes, frames per domain/tier, lineage and stats of a version")
@@ -200,8 +208,15 @@ def cmd_collect(args) -> None:
     policies = [str(p) for p in args.policy] or tier_policies(args.tier, task=args.task)
     config = CollectConfig(task=args.task, tier=args.tier, domain=args.domain,
                            transitions=parse_budget(args.transitions), policies=policies, num_envs=args.num_envs,
-                           deterministic=args.deterministic, randomize=args.randomize, seed=args.seed)
-    rep = collect(config, args.out)
+                           deterministic=args.deterministic, randomize=args.randomize, seed=args.seed,
+                           min_frames=args.min_frames)
+    t0 = time.perf_counter()
+
+    def progress(done: int, total: int) -> None:
+        print(f"  {done / total:4.0%}  {fmt_count(done)} of {fmt_count(total)} transitions, "
+              f"{time.perf_counter() - t0:.0f} s", flush=True)
+
+    rep = collect(config, args.out, progress)
     print(f"recorded {rep.transitions:,} transitions in {rep.episodes} episodes ({rep.failures} failures), "
           f"{rep.messages:,} messages in {len(rep.files)} files under {args.out} in {rep.seconds:.0f} s")
     if args.ingest:
@@ -212,7 +227,8 @@ def cmd_collect(args) -> None:
 def cmd_inspect(args) -> None:
     from rwmu_data.inspect_mcap import format_inspection, inspect_mcap
 
-    print(format_inspection(inspect_mcap(args.file)))
+    insp = inspect_mcap(args.file)
+    print(json.dumps(insp.to_json(), indent=2) if args.json else format_inspection(insp))
 
 
 def cmd_profiles(args) -> None:
@@ -242,6 +258,9 @@ def cmd_list(args) -> None:
 
     catalog = Catalog(args.catalog)
     names = catalog.names()
+    if args.json:
+        print(json.dumps(_list_rows(catalog, names), indent=2))
+        return
     if not names:
         print(f"no datasets in {catalog.root}")
         return
@@ -256,6 +275,24 @@ def cmd_list(args) -> None:
             doms = ", ".join(f"{d} {fmt_count(n)}" for d, n in lin.get("frames_by_domain", {}).items())
             print(f"  {name}@v{v:<3d} {lin['profile']['name']:12s} {lin['kind']:6s} {lin['episodes']:6d} episodes "
                   f"{fmt_count(lin['frames']):>7s} frames ({doms})  {lin['created']}")
+
+
+def _list_rows(catalog, names: list[str]) -> list[dict]:
+    rows = []
+    for name in names:
+        for v in catalog.versions(name):
+            ref = f"{name}@v{v}"
+            broken = catalog.problems(ref)
+            if broken:
+                rows.append({"dataset": ref, "problems": broken})
+                continue
+            lin = catalog.lineage(ref)
+            rows.append({"dataset": ref, "profile": lin["profile"]["name"], "kind": lin["kind"],
+                         "episodes": lin["episodes"], "frames": lin["frames"],
+                         "frames_by_domain": lin.get("frames_by_domain", {}),
+                         "frames_by_tier": lin.get("frames_by_tier", {}), "content_hash": lin["content_hash"],
+                         "created": lin["created"], "path": str(catalog.path(ref)), "problems": []})
+    return rows
 
 
 def cmd_info(args) -> None:
@@ -341,7 +378,12 @@ def cmd_mix(args) -> None:
         first = catalog.resolve(budgets[0].sources[0])
         name = f"{catalog.lineage(first)['profile']['name'].replace('_', '-')}-mix"
     t = time.perf_counter()
-    result = mix(catalog, MixConfig(name=name, budgets=budgets, seed=args.seed))
+    print(f"mixing into {name}: reading {len({s for b in budgets for s in b.sources})} source(s)", flush=True)
+
+    def progress(done: int, total: int) -> None:
+        print(f"  {done / total:4.0%}  {done} of {total} episodes written, {time.perf_counter() - t:.0f} s", flush=True)
+
+    result = mix(catalog, MixConfig(name=name, budgets=budgets, seed=args.seed), progress)
     for b in budgets:
         print(f"  {b.label}: {result.taken[b.label]:,} frames in {result.episodes[b.label]} episodes "
               f"from {', '.join(str(catalog.resolve(s)) for s in b.sources)}")

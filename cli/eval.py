@@ -11,8 +11,8 @@ from rwmu_rl.behaviour.tasks import TASKS
 
 EPILOG = """examples:
   rwmu-eval policy --task anymal-velocity --domain real --policy rwmu_rl/behaviour/checkpoints/policy_00400.pt
-  rwmu-eval policy --task reach-franka --domain real --policy runs/behaviour/franka_reach/policy_00800.pt
-  rwmu-eval world-model --checkpoint runs/wm/best.pt --dataset anymal-real@v1 --noise-std 0.0 0.1
+  rwmu-eval policy --domain real --policy rwmu_rl/behaviour/checkpoints/reach-franka/policy_00800.pt
+  rwmu-eval world-model --world-model runs/wm/best.pt --dataset anymal-real@v1 --noise-std 0.0 0.1
   rwmu-eval imagination --world-model runs/wm/best.pt --dataset anymal-mix@v1 --compare real \
       --policy rwmu_rl/behaviour/checkpoints/policy_00000.pt rwmu_rl/behaviour/checkpoints/policy_00400.pt
 """
@@ -21,6 +21,7 @@ EPILOG = """examples:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="rwmu-eval", description=__doc__, epilog=EPILOG,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_catalog_arg(p, top=True)
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     pol = sub.add_parser("policy", help="score a policy: normalized return, failure rate, tracking error",
                          description="Run one episode per env with the policy's mean action. Normalized return = "
@@ -28,18 +29,20 @@ def build_parser() -> argparse.ArgumentParser:
                                      "reach-franka also reports the final position and orientation errors.")
     pol.add_argument("--task", choices=list(TASKS),
                      help="robot and task; must match the policy's own (default: the policy's, from its checkpoint)")
-    pol.add_argument("--domain", default="sim", choices=["sim", "real"], help="sim: nominal MuJoCo; real: the gap")
+    pol.add_argument("--domain", default="sim", choices=["sim", "real"], help="sim: nominal MuJoCo; real: the gap (default: %(default)s)")
     pol.add_argument("--policy", required=True, type=Path, help="policy checkpoint (.pt, weights only)")
-    pol.add_argument("--episodes", type=int, default=64)
-    pol.add_argument("--seed", type=seed, default=1)
-    pol.add_argument("--out", type=Path, help="JSON file for the score (default: next to the policy)")
+    pol.add_argument("--episodes", type=int, default=64, help="episodes, one per env (default: %(default)s)")
+    pol.add_argument("--seed", type=seed, default=1, help="seed of commands and noise (default: %(default)s)")
+    pol.add_argument("--out", type=Path, help="JSON file for the score (default: POLICY.DOMAIN.score.json next to the "
+                                               "policy; for a shipped policy under runs/eval/)")
     wm = sub.add_parser("world-model", help="autoregressive error and uncertainty of a world model on a dataset",
                         description="Roll the model out for --horizon steps from --history logged frames on held-out "
                                     "episodes (the checkpoint's validation episodes on its own dataset, else all), "
                                     "feeding back its own predictions. Writes report.json (relative L1 error, "
                                     "epistemic and aleatoric uncertainty per step and feature group, their "
                                     "correlation, contact and termination accuracy, per noise level) and figure.png.")
-    wm.add_argument("--checkpoint", required=True, type=Path, help="world-model checkpoint (best.pt or last.pt)")
+    wm.add_argument("--world-model", "--checkpoint", dest="world_model", required=True, type=Path, metavar="CKPT",
+                    help="world-model checkpoint, best.pt or last.pt (--checkpoint: the old name)")
     wm.add_argument("--dataset", required=True, metavar="NAME@vN", help="dataset version in the catalog")
     wm.add_argument("--horizon", type=int, default=200, help="predicted steps (default: %(default)s)")
     wm.add_argument("--history", type=int, default=32, help="M, logged history frames (default: %(default)s)")
@@ -124,9 +127,19 @@ def cmd_policy(args) -> None:
 
     score = evaluate_policy(args.policy, args.domain, args.episodes, args.seed, task=args.task)
     print(score.describe())
-    out = args.out or args.policy.with_name(f"{args.policy.stem}.{args.domain}.score.json")
+    out = args.out or _score_path(args.policy, args.domain)
     save_score(score, out, str(args.policy))
     print(f"saved {out}")
+
+
+def _score_path(policy: Path, domain: str) -> Path:
+    """Next to the policy, except for the shipped ones: the installed package is not a place to write."""
+    from rwmu_rl.behaviour.tiers import shipped_dir
+
+    name = f"{policy.stem}.{domain}.score.json"
+    if shipped_dir().resolve() in policy.resolve().parents:
+        return Path("runs/eval") / name
+    return policy.with_name(name)
 
 
 def cmd_world_model(args) -> None:
@@ -140,7 +153,7 @@ def cmd_world_model(args) -> None:
         termination_scores,
     )
 
-    model, ckpt = load_world_model(args.checkpoint)
+    model, ckpt = load_world_model(args.world_model)
     catalog = Catalog(args.catalog)
     ref = catalog.resolve(args.dataset)
     episodes = held_out_episodes(ckpt["lineage"], str(ref), catalog.lineage(ref)["content_hash"])
@@ -148,7 +161,7 @@ def cmd_world_model(args) -> None:
                         starts_per_episode=args.starts_per_episode, noise_std=tuple(args.noise_std), seed=args.seed)
     frames = catalog.frames(ref)
     report = evaluate_world_model(model, frames, catalog.profile(ref), config)
-    report.update(checkpoint=str(args.checkpoint), dataset=str(ref),
+    report.update(checkpoint=str(args.world_model), dataset=str(ref),
                   termination_held_out=termination_scores(model, frames, episodes, history=args.history))
     which = "the checkpoint's validation episodes" if episodes is not None else "all episodes (not its training data)"
     print(f"{ref}, {which}: {len(report['episodes'])} episode(s), {report['num_starts']} starts, "
@@ -162,7 +175,7 @@ def cmd_world_model(args) -> None:
     print(f"termination head on {t['failures']} held-out failures, open loop ({t['forecast']} predicted steps after "
           f"{args.history} logged, p > {t['threshold']:g}): recall {pct(t['recall'])}, precision "
           f"{pct(t['precision'])}, false alarms {pct(t['false_alarm_rate'])} of {t['frames']} frames")
-    json_path, png_path = save_report(report, args.out or args.checkpoint.parent / f"eval-{ref.name}-v{ref.version}")
+    json_path, png_path = save_report(report, args.out or args.world_model.parent / f"eval-{ref.name}-v{ref.version}")
     print(f"saved {json_path}\nsaved {png_path}")
 
 

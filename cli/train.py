@@ -32,6 +32,7 @@ EPILOG = """examples:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="rwmu-train", description=__doc__, epilog=EPILOG,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_catalog_arg(p, top=True)
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
 
     w = sub.add_parser("world-model", help="train an RWM / RWM-U world model on a dataset version",
@@ -99,8 +100,8 @@ def build_parser() -> argparse.ArgumentParser:
                      help="mopo / mbpo: share of each SAC batch from the dataset's transitions (default: 0.05)")
     pol.add_argument("--updates-per-step", type=int, help="mopo / mbpo: SAC updates per batched step (default: "
                                                           "the preset's)")
-    pol.add_argument("--steps", type=int, help="cql / bc / iql: gradient steps (default: the preset's; cpu: cql 20000, "
-                                               "bc 10000, iql 30000)")
+    pol.add_argument("--gradient-steps", "--steps", dest="gradient_steps", type=int,
+                     help="cql / bc / iql: gradient steps (default: the preset's; cpu: cql 20000, bc 10000, iql 30000)")
     pol.add_argument("--cql-alpha", type=float, default=5.0, help="cql: conservative weight (default: %(default)s)")
     pol.add_argument("--batch-size", type=int, default=256, help="cql / iql: transitions per step (default: %(default)s)")
     pol.add_argument("--head-mode", choices=["random_per_env", "ensemble_mean"], default="random_per_env",
@@ -149,7 +150,7 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--episodes", type=int, default=32, help="scoring episodes per lambda (default: %(default)s)")
     sw.add_argument("--eval-steps", type=int, help="steps per scoring episode (default: the task's 1000)")
     sw.add_argument("--seed", type=seed, default=0)
-    sw.add_argument("--device", default="cpu")
+    sw.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (default: %(default)s)")
     sw.add_argument("--out", type=Path, default=Path("runs/sweep"), help="sweep folder (default: %(default)s)")
     add_catalog_arg(sw)
 
@@ -165,7 +166,8 @@ def build_parser() -> argparse.ArgumentParser:
                                               "runs/behaviour/franka_reach or runs/behaviour/g1_velocity)")
     beh.add_argument("--num-envs", type=int, help="envs (default: the task's recipe: 1024 quadruped, 512 arm, 256 G1)")
     beh.add_argument("--iterations", type=int, help="PPO iterations (default: the task's recipe: 400, 800, 600)")
-    beh.add_argument("--save-interval", type=int, default=25)
+    beh.add_argument("--save-interval", type=int, default=25,
+                     help="policy checkpoint every N iterations, the tiers' candidates (default: %(default)s)")
     beh.add_argument("--no-randomize", action="store_true", help="nominal dynamics instead of heavy randomisation")
     beh.add_argument("--seed", type=seed, default=0)
     beh.add_argument("--penalty-start", type=float,
@@ -181,10 +183,12 @@ def build_parser() -> argparse.ArgumentParser:
                                        "initial, expert = final, medium = nearest half the expert's score, mixed = "
                                        "spread over the run), copy them and write tiers.json with their sim and real "
                                        "scores.")
-    tiers.add_argument("--run", type=Path, required=True)
-    tiers.add_argument("--out", type=Path, default=Path("rwmu_rl/behaviour/checkpoints"))
-    tiers.add_argument("--episodes", type=int, default=32)
-    tiers.add_argument("--steps", type=int, default=500, help="steps per scoring episode (default: %(default)s)")
+    tiers.add_argument("--run", type=Path, required=True, help="a `rwmu-train behaviour` run folder")
+    tiers.add_argument("--out", type=Path, default=Path("rwmu_rl/behaviour/checkpoints"),
+                       help="folder for the tiers' checkpoints and tiers.json (default: %(default)s)")
+    tiers.add_argument("--episodes", type=int, default=32, help="scoring episodes per checkpoint (default: %(default)s)")
+    tiers.add_argument("--eval-steps", "--steps", dest="eval_steps", type=int, default=500,
+                       help="steps per scoring episode, as `sweep --eval-steps` (default: %(default)s)")
     return p
 
 
@@ -212,8 +216,8 @@ def cmd_tiers(args) -> int:
     from rwmu_rl.behaviour.tiers import select_tiers
 
     command = (f"rwmu-train tiers --run {args.run} --out {args.out} --episodes {args.episodes} "
-               f"--steps {args.steps}")
-    index = select_tiers(args.run, args.out, episodes=args.episodes, steps=args.steps, command=command)
+               f"--eval-steps {args.eval_steps}")
+    index = select_tiers(args.run, args.out, episodes=args.episodes, steps=args.eval_steps, command=command)
     for tier, names in index["tiers"].items():
         shown = ", ".join(f"{n} (sim {index['sim_score'][n]:.3f})" for n in names)
         print(f"  {tier:7s} {shown}")
@@ -386,7 +390,7 @@ def _train_on_dataset(args, catalog, ref, preset) -> int:
     profile = catalog.profile(ref)
     task = VelocityTaskConfig.anymal_d() if profile.name == "anymal_d" else VelocityTaskConfig.unitree_g1()
     transitions = dataset_transitions(catalog.frames(ref), profile, task)
-    steps = args.steps or preset.gradient_steps
+    steps = args.gradient_steps or preset.gradient_steps
     out = args.out or Path("runs") / "policy" / f"{ref.name}-v{ref.version}-{args.algo}"
     n = transitions["obs"].shape[0]
     print(f"training {args.algo.upper()} on {ref}: {fmt_count(n)} transitions, {int(transitions['terminated'].sum())} "

@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import os
 import subprocess
 import sys
 import time
 from pathlib import Path
 
 from cli.common import add_catalog_arg, port, run_main, seed
+from rwmu_data.errors import RwmuError
 
 EPILOG = """examples:
   rwmu-viz dataset anymal-real@v1 --episode 3                       # opens the viewer
@@ -30,6 +32,7 @@ def _add_output(p: argparse.ArgumentParser) -> None:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="rwmu-viz", description=__doc__, epilog=EPILOG,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_catalog_arg(p, top=True)
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     ds = sub.add_parser("dataset", help="one episode: every feature over time, its sync report, the robot in 3D",
                         description="Every feature of an episode as time series named as the profile names them "
@@ -66,8 +69,9 @@ def build_parser() -> argparse.ArgumentParser:
     im.add_argument("--episodes", type=int, default=4, help="imagined episodes (default: %(default)s)")
     im.add_argument("--steps", type=int, default=500, help="at most this many steps each (default: %(default)s)")
     im.add_argument("--history", type=int, default=32, help="M, start-history frames (default: %(default)s)")
-    im.add_argument("--penalty-lambda", type=float, default=1.0, help="lambda of the penalty (default: %(default)s)")
-    im.add_argument("--seed", type=seed, default=0)
+    im.add_argument("--lambda", "--penalty-lambda", dest="penalty_lambda", type=float, default=1.0,
+                    help="lambda of the uncertainty penalty, as in `rwmu-train policy` (default: %(default)s)")
+    im.add_argument("--seed", type=seed, default=0, help="seed of starts and commands (default: %(default)s)")
     add_catalog_arg(im)
     _add_output(im)
     return p
@@ -105,7 +109,6 @@ def cmd_rollout(args) -> None:
 
 
 def cmd_imagine(args) -> None:
-    from rwmu_data.errors import RwmuError
     from rwmu_models.checkpoint import load_checkpoint
     from rwmu_rl.behaviour.ppo import load_policy
     from rwmu_rl.imagination.env import ImaginationConfig, ImaginationEnv
@@ -131,12 +134,18 @@ def cmd_imagine(args) -> None:
 
 
 def _episode(frames, k: int, ref):
-    from rwmu_data.errors import RwmuError
-
     n = len(frames.episode_bounds())
     if not 0 <= k < n:
         raise RwmuError(f"{ref} has {n} episode(s) (0..{n - 1}); --episode {k} is not one of them")
     return frames.episode(k)
+
+
+def _check_viewer(args) -> None:
+    """Fail before the work when the viewer cannot open: no display on Linux and neither --save nor --serve."""
+    has_display = any(os.environ.get(k) for k in ("DISPLAY", "WAYLAND_DISPLAY"))
+    if not (args.save or args.serve or has_display or sys.platform in ("darwin", "win32")):
+        raise RwmuError("no display to open the rerun viewer on (DISPLAY and WAYLAND_DISPLAY are unset): "
+                        "use --save FILE.rrd and open it elsewhere with `rerun FILE.rrd`, or --serve")
 
 
 def _finish(rec, url: str | None, args) -> None:
@@ -154,7 +163,10 @@ def _finish(rec, url: str | None, args) -> None:
                 time.sleep(1.0)
         else:
             # The viewer's own gRPC server also stays on 127.0.0.1; --new: a fresh viewer on a free port.
-            subprocess.run([sys.executable, "-m", "rerun_cli", "--bind", "127.0.0.1", "--new", url], check=False)
+            done = subprocess.run([sys.executable, "-m", "rerun_cli", "--bind", "127.0.0.1", "--new", url], check=False)
+            if done.returncode != 0:
+                raise RwmuError(f"the rerun viewer exited with code {done.returncode}; without a display use "
+                                "--save FILE.rrd (open it elsewhere) or --serve")
     except KeyboardInterrupt:
         print("stopped serving")
     finally:
@@ -163,7 +175,13 @@ def _finish(rec, url: str | None, args) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    return run_main(lambda: {"dataset": cmd_dataset, "rollout": cmd_rollout, "imagine": cmd_imagine}[args.command](args))
+    command = {"dataset": cmd_dataset, "rollout": cmd_rollout, "imagine": cmd_imagine}[args.command]
+
+    def run() -> None:
+        _check_viewer(args)
+        command(args)
+
+    return run_main(run)
 
 
 if __name__ == "__main__":

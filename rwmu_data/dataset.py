@@ -28,6 +28,9 @@ from rwmu_data.profile import Profile
 log = logging.getLogger(__name__)
 
 DONE_KEY = "next.done"
+MIN_EPISODE_FRAMES = 50
+"""The shortest episode worth keeping, for ingest, collect and mix alike: one M=32 + N=8 training window and
+some slack. Shorter ones train nothing and are dropped (ingest, collect) or never cut (mix)."""
 EPISODES_FILE = "rwmu/episodes.jsonl"
 LEROBOT_DEFAULT_KEYS = ("timestamp", "frame_index", "episode_index", "index", "task_index")
 

@@ -17,7 +17,7 @@ from typing import Literal
 
 import numpy as np
 
-from rwmu_data.dataset import Episode
+from rwmu_data.dataset import MIN_EPISODE_FRAMES, Episode
 from rwmu_data.errors import IngestError
 from rwmu_data.mcap_io import ChannelDecoders, McapLog
 from rwmu_data.profile import Profile
@@ -37,8 +37,8 @@ class IngestConfig:
     """Header stamps where a message has a header (log_time otherwise), or log_time everywhere."""
     gap_s: float = 0.5
     """A silence longer than this on every stream starts a new episode."""
-    min_frames: int = 50
-    """Episodes shorter than this are dropped (and counted). 40 = one M=32 + N=8 training window."""
+    min_frames: int = MIN_EPISODE_FRAMES
+    """Episodes shorter than this are dropped (and counted)."""
     marker_topic: str = MARKER_TOPIC
 
     def __post_init__(self):
@@ -247,7 +247,7 @@ def _segment_episodes(profile: Profile, streams: dict, a: int, b: int, outcome: 
             return []
         t0 = int(after[0]) - lead
     t_end = min(int(s[-1]) for s, _ in sel.values())
-    if outcome == "failure":
+    if anchors or outcome == "failure":
         # Up to the last action frame: as-of streams serve it from their last sample within its max age (the
         # command of the last control tick sits a ms before that frame). The validity mask drops staler ones.
         t_end = min(b, min(int(s[-1]) + (0 if profile.streams[name].method == "next" else

@@ -10,7 +10,8 @@ import contextlib
 import io
 import os
 import struct
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
+from datetime import UTC, datetime
 from pathlib import Path
 
 from mcap.exceptions import McapError
@@ -68,6 +69,27 @@ class McapInspection:
     """Set when the file has no footer (a recording that crashed); everything before the cut was read."""
     corrupt_chunks: list[tuple[int, str]] = field(default_factory=list)
     """(byte offset, reason) of damaged chunks skipped mid-file; the chunks after them were read."""
+    chunks: dict[str, int] = field(default_factory=dict)
+    """Chunks per compression (``zstd``, ``lz4``, ``none``); empty for an unchunked file."""
+
+    @property
+    def start_ns(self) -> int | None:
+        """Earliest ``log_time``; None without messages."""
+        return min((c.first_log_time_ns for c in self.channels if c.message_count), default=None)
+
+    @property
+    def end_ns(self) -> int | None:
+        """Latest ``log_time``; None without messages."""
+        return max((c.last_log_time_ns for c in self.channels if c.message_count), default=None)
+
+    def to_json(self) -> dict:
+        """Everything :func:`format_inspection` shows, as plain JSON types (``rwmu-data inspect --json``)."""
+        return {"path": str(self.path), "size_bytes": self.size_bytes, "library": self.library,
+                "profile": self.profile, "messages": self.message_count, "start_ns": self.start_ns,
+                "end_ns": self.end_ns, "duration_s": self.duration_s, "chunks": self.chunks,
+                "truncation": self.truncation.describe() if self.truncation else None,
+                "corrupt_chunks": [{"offset": o, "reason": r} for o, r in self.corrupt_chunks],
+                "channels": [{**asdict(c), "rate_hz": c.rate_hz} for c in self.channels]}
 
     @property
     def message_count(self) -> int:
@@ -80,9 +102,7 @@ class McapInspection:
     @property
     def duration_s(self) -> float | None:
         """Span of ``log_time`` over all messages; None without messages."""
-        firsts = [c.first_log_time_ns for c in self.channels if c.message_count]
-        lasts = [c.last_log_time_ns for c in self.channels if c.message_count]
-        return (max(lasts) - min(firsts)) / 1e9 if firsts else None
+        return (self.end_ns - self.start_ns) / 1e9 if self.start_ns is not None else None
 
     def channel(self, topic: str) -> ChannelSummary:
         """The first channel on ``topic``.
@@ -161,6 +181,7 @@ def inspect_mcap(path: str | Path) -> McapInspection:
     return McapInspection(
         path=log.path, size_bytes=log.path.stat().st_size, profile=header.profile if header else None,
         library=header.library if header else None, truncation=log.truncation, corrupt_chunks=log.corrupt_chunks,
+        chunks=log.chunks,
         channels=sorted(summaries.values(), key=lambda c: (c.topic, c.channel_id)))
 
 
@@ -172,6 +193,13 @@ def _decodes_cell(c: ChannelSummary) -> str:
     return f"NO: {c.decode_error}"
 
 
+def _stamp(t_ns: int | None) -> str:
+    """``log_time`` as UTC date and time, with the raw nanoseconds (robot clocks may not be wall time)."""
+    if t_ns is None:
+        return "-"
+    return f"{datetime.fromtimestamp(t_ns / 1e9, UTC).isoformat(timespec='milliseconds')} ({t_ns} ns)"
+
+
 def format_inspection(insp: McapInspection) -> str:
     """A few header lines and a fixed-width table of channels, for a terminal."""
     dur = f"{insp.duration_s:.3f} s" if insp.duration_s is not None else "-"
@@ -181,7 +209,11 @@ def format_inspection(insp: McapInspection) -> str:
         f"size:      {insp.size_bytes:,} bytes",
         f"writer:    library {insp.library!r}, profile {insp.profile!r}" if insp.library is not None
         else "writer:    (no MCAP header)",
-        f"messages:  {insp.message_count:,} on {n} channel{'s' if n != 1 else ''}, log_time span {dur}",
+        f"messages:  {insp.message_count:,} on {n} channel{'s' if n != 1 else ''}",
+        f"start:     {_stamp(insp.start_ns)}",
+        f"end:       {_stamp(insp.end_ns)}",
+        f"duration:  {dur}",
+        "chunks:    " + (", ".join(f"{k} {v:,}" for k, v in sorted(insp.chunks.items())) or "none (unchunked)"),
         f"truncated: {insp.truncation.describe() if insp.truncation else 'no'}",
         *(f"corrupt chunk at offset {off:,} ({why}): its messages were skipped" for off, why in insp.corrupt_chunks),
         "",

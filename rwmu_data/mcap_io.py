@@ -158,6 +158,8 @@ class McapLog:
         self.truncation: Truncation | None = None
         self.corrupt_chunks: list[tuple[int, str]] = []
         """(byte offset, reason) of each chunk whose data would not decompress or failed its CRC: skipped."""
+        self.chunks: dict[str, int] = {}
+        """Chunks read, per compression (``zstd``, ``lz4``, ``none`` for uncompressed)."""
 
     def messages(self, topics: set[str] | None = None) -> Iterator[tuple[Channel, Message]]:
         """Yield ``(channel, message)`` in file order, for ``topics`` only if given."""
@@ -172,6 +174,8 @@ class McapLog:
             try:
                 for outer in reader.records:
                     if isinstance(outer, Chunk):
+                        kind = outer.compression or "none"
+                        self.chunks[kind] = self.chunks.get(kind, 0) + 1
                         try:
                             inner = breakup_chunk(outer, validate_crc=True)
                         except Exception as e:  # noqa: BLE001 - zstd, lz4 and CRC errors all mean a bad chunk

@@ -2,20 +2,23 @@
 
 Each budget selects episodes from its sources by domain or tier, draws them in a seeded random
 order, takes whole episodes and trims the last one so the budget is met exactly. A trimmed
-episode loses its failure flag (the failure happened in the part cut off).
+episode loses its failure flag (the failure happened in the part cut off). No piece is cut shorter
+than ``min_episode_frames`` (it would fit no training window): when the rest of a budget is smaller,
+the previous episode gives up the difference.
 """
 
 from __future__ import annotations
 
 import logging
 import re
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from fractions import Fraction
 
 import numpy as np
 
 from rwmu_data.catalog import Catalog, DatasetRef
-from rwmu_data.dataset import DONE_KEY, Episode
+from rwmu_data.dataset import DONE_KEY, MIN_EPISODE_FRAMES, Episode
 from rwmu_data.errors import MixError
 
 log = logging.getLogger(__name__)
@@ -67,6 +70,8 @@ class MixConfig:
     """Output dataset name (a new version is created)."""
     budgets: list[Budget]
     seed: int = 0
+    min_episode_frames: int = MIN_EPISODE_FRAMES
+    """No episode is trimmed below this many frames."""
 
     def __post_init__(self):
         if not isinstance(self.seed, int) or self.seed < 0:
@@ -90,8 +95,9 @@ class MixResult:
     trimmed: list[str]
 
 
-def mix(catalog: Catalog, config: MixConfig) -> MixResult:
-    """Create a new version of ``config.name`` from the budgets' sources."""
+def mix(catalog: Catalog, config: MixConfig, progress: Callable[[int, int], None] | None = None) -> MixResult:
+    """Create a new version of ``config.name`` from the budgets' sources; ``progress(episodes written, of)`` is
+    called every 10% of the episodes."""
     sources = sorted({catalog.resolve(s) for b in config.budgets for s in b.sources}, key=str)
     if not sources:
         raise MixError("no source datasets; give --sim-from/--real-from/--from, or ingest some first")
@@ -121,27 +127,24 @@ def mix(catalog: Catalog, config: MixConfig) -> MixResult:
             raise MixError(f"asked for {b.frames:,} frames of {b.label} but the sources hold {have:,} ({per}); "
                            f"lower the budget or add sources")
         order = np.random.default_rng([config.seed, i]).permutation(len(pool))
-        take, total = [], 0
-        for j in order:
-            r, e, n = pool[j]
-            k = min(n, b.frames - total)
-            take.append((r, e, k))
-            total += k
-            if k < n:
-                trimmed.append(f"{b.label}: episode {e} of {r} trimmed from {n} to {k} frames to meet the budget")
-            if total == b.frames:
-                break
+        take = _draw([pool[j] for j in order], b.frames, config.min_episode_frames, b.label)
+        full = {(r, e): n for r, e, n in pool}
+        trimmed += [f"{b.label}: episode {e} of {r} trimmed from {full[r, e]} to {k} frames to meet the budget"
+                    for r, e, k in take if k < full[r, e]]
         plan.append((b, take))
 
+    count = sum(len(take) for _, take in plan)
+
     def episodes():
-        for _, take in plan:
-            for r, e, k in take:
-                ep = frames_of[r].episode(e)
-                data = {key: v[:k] for key, v in ep.data.items()}
-                if k < len(ep):
-                    data[DONE_KEY] = data[DONE_KEY].copy()
-                    data[DONE_KEY][-1] = False
-                yield Episode(data=data, meta={**ep.meta, "parent": {"dataset": r, "episode_index": e, "frames": k}})
+        for n, (r, e, k) in enumerate((x for _, take in plan for x in take), 1):
+            if progress and (n == count or n % max(1, count // 10) == 0):
+                progress(n, count)
+            ep = frames_of[r].episode(e)
+            data = {key: v[:k] for key, v in ep.data.items()}
+            if k < len(ep):
+                data[DONE_KEY] = data[DONE_KEY].copy()
+                data[DONE_KEY][-1] = False
+            yield Episode(data=data, meta={**ep.meta, "parent": {"dataset": r, "episode_index": e, "frames": k}})
 
     lineage = {
         "kind": "mix",
@@ -156,6 +159,32 @@ def mix(catalog: Catalog, config: MixConfig) -> MixResult:
                      episodes={b.label: len(t) for b, t in plan}, trimmed=trimmed)
 
 
+def _draw(pool: list[tuple[str, int, int]], budget: int, shortest: int, label: str) -> list[tuple[str, int, int]]:
+    """Whole episodes in pool order until ``budget`` is met exactly; at most two are trimmed, none below ``shortest``.
+
+    When the remainder r is under ``shortest``, the last whole episode taken gives up ``shortest - r`` frames and
+    the next one is cut to ``shortest``.
+    """
+    take, total = [], 0
+    for r, e, n in pool:
+        need = budget - total
+        if n <= need:
+            take.append((r, e, n))
+        elif need >= shortest:
+            take.append((r, e, need))
+        elif n >= shortest and take and take[-1][2] - (shortest - need) >= shortest:
+            pr, pe, pk = take[-1]
+            take[-1] = (pr, pe, pk - (shortest - need))
+            take.append((r, e, shortest))
+        else:
+            continue
+        total = sum(k for _, _, k in take)
+        if total == budget:
+            return take
+    raise MixError(f"{label}: no whole or trimmed episodes of at least {shortest} frames add up to exactly "
+                   f"{budget:,} frames; raise the budget to {shortest} or more, or add episodes")
+
+
 def default_sources(catalog: Catalog, domain: str, profile: str | None) -> list[str]:
     """The latest single-domain dataset of ``domain`` for the profile, if exactly one exists."""
     found = catalog.find(profile=profile, domain=domain)
@@ -164,5 +193,6 @@ def default_sources(catalog: Catalog, domain: str, profile: str | None) -> list[
     if not found:
         raise MixError(f"no {domain}-only dataset in {catalog.root}" + (f" for profile {profile!r}" if profile else "")
                        + f"; pass --{domain}-from NAME@vN")
+    profiles = {catalog.lineage(r)["profile"]["name"] for r in found}
     raise MixError(f"several {domain}-only datasets could serve: {', '.join(map(str, found))}; "
-                   f"choose with --{domain}-from NAME@vN" + ("" if profile else " or --profile"))
+                   f"choose with --{domain}-from NAME@vN" + ("" if profile or len(profiles) == 1 else " or --profile"))

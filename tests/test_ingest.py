@@ -194,14 +194,14 @@ def habits(tmp_path_factory, anymal):
 def test_grid_is_anchored_before_the_first_action_and_gaps_split_episodes(habits):
     episodes, report = habits
     # First span: as-of streams start at max(-0.125, 0, 0, 0, 0) = 0 ms; the first action at or after
-    # 0 + 2 ms lead is the one at 3 ms -> t0 = 3 - 2 = 1 ms. The grid ends at the earliest last stamp,
-    # min(joint 119.875, imu 120, odom 120, contacts 120, command 120, action 123) = 119.875:
-    # frames 1, 21, 41, 61, 81, 101 (121 > 119.875) -> 6 frames, exactly min_frames (kept).
-    # Second span (silence 123 -> 1200 ms > gap 0.5 s): t0 = 1203 - 2 = 1201, ends at min(1320, 1323):
-    # frames 1201 .. 1301 -> 6 frames.
-    assert [len(e) for e in episodes] == [6, 6]
+    # 0 + 2 ms lead is the one at 3 ms -> t0 = 3 - 2 = 1 ms. The grid ends at the last action frame, the
+    # last action (123) less the lead: frames 1, 21, ..., 121 -> 7 frames, one per action; the as-of streams
+    # serve frame 121 from their last samples (joint 119.875, imu, odometry, contacts and command at 120).
+    # Second span (silence 123 -> 1200 ms > gap 0.5 s): t0 = 1203 - 2 = 1201, last action 1323:
+    # frames 1201 .. 1321 -> 7 frames.
+    assert [len(e) for e in episodes] == [7, 7]
     assert [e.meta["t0_ns"] for e in episodes] == [T0_NS + 1 * NS_PER_MS, T0_NS + 1201 * NS_PER_MS]
-    assert (report.segments, report.episodes, report.frames, report.dropped_short_episodes) == (2, 2, 12, 0)
+    assert (report.segments, report.episodes, report.frames, report.dropped_short_episodes) == (2, 2, 14, 0)
     assert report.dropped_frames == {}
     for e in episodes:
         assert not e.data["next.done"].any() and e.data["next.done"].dtype == bool
@@ -211,12 +211,12 @@ def test_grid_is_anchored_before_the_first_action_and_gaps_split_episodes(habits
 def test_state_takes_the_as_of_sample_of_every_stream(habits):
     ep = habits[0][0]
     # Samples at or before each frame (ms); see write_habits_log:
-    #   frame:    1       21      41      61      81      101
-    #   odom:     0       20      40      60*     80      100     (* the re-sent copy: x = 60.25)
-    #   imu:      0       20      40      60      77.5**  100     (** 80.0 is stamped 81.5: after frame 81)
-    #   orient:   id      id      id      roll    roll    pitch
-    #   joints:  -0.125   20.125  37.375  59.875  80.125  100.0   (jitter -0.125, +0.125 (k=8), 40.0 lost
-    #                                                              -> 37.5 - 0.125 (k=15); 41.0 rejected)
+    #   frame:    1       21      41      61      81      101     121
+    #   odom:     0       20      40      60*     80      100     120   (* the re-sent copy: x = 60.25)
+    #   imu:      0       20      40      60      77.5**  100     120   (** 80.0 is stamped 81.5: after frame 81)
+    #   orient:   id      id      id      roll    roll    pitch   pitch
+    #   joints:  -0.125   20.125  37.375  59.875  80.125  100.0   119.875 (jitter -0.125, +0.125 (k=8), 40.0
+    #                                                               lost -> 37.5 - 0.125 (k=15); 41.0 rejected)
     # Projected gravity R^T (0, 0, -1): identity -> (0, 0, -1); roll +90: R^T = [[1,0,0],[0,0,1],[0,-1,0]]
     # -> (0, -1, 0); pitch +90: R^T = [[0,0,-1],[0,1,0],[1,0,0]] -> (1, 0, 0).
     down, roll, pitch = (0, 0, -1), (0, -1, 0), (1, 0, 0)
@@ -227,6 +227,7 @@ def test_state_takes_the_as_of_sample_of_every_stream(habits):
         state_row(60, 60, roll, 59.875, odom_x=60.25),
         state_row(80, 77.5, roll, 80.125),
         state_row(100, 100, pitch, 100.0),
+        state_row(120, 120, pitch, 119.875),
     ])
     assert ep.data["observation.state"].dtype == np.float32
     assert_state_equal(ep.data["observation.state"], expected)
@@ -247,15 +248,16 @@ def test_contacts_are_any_within_the_frame_interval(habits):
     #   frame 61:  (41, 61]  = {50, 60}        -> none
     #   frame 81:  (61, 81]  = {70, 80}        -> RH_FOOT
     #   frame 101: (81, 101] = {} (90, 100 lost) -> latest, 80 (age 21 ms <= 30) -> RH_FOOT
+    #   frame 121: (101, 121] = {110, 120}     -> none
     expected = np.float32([contact_row("LH_THIGH"), contact_row("RF_FOOT"), contact_row("LF_FOOT"),
-                           contact_row(), contact_row("RH_FOOT"), contact_row("RH_FOOT")])
+                           contact_row(), contact_row("RH_FOOT"), contact_row("RH_FOOT"), contact_row()])
     assert_array_equal(ep.data["observation.privileged"], expected)
 
 
 def test_command_and_action(habits):
     ep = habits[0][0]
     # Command, latest (frame f uses the one stamped f - 1): planar = (lin.x, lin.y, ang.z) = (s, s + .25, s + .5)
-    s = np.array([0, 20, 40, 60, 80, 100], dtype=np.float64)[:, None]
+    s = np.array([0, 20, 40, 60, 80, 100, 120], dtype=np.float64)[:, None]
     assert_array_equal(ep.data["observation.command"], np.hstack([s, s + 0.25, s + 0.5]).astype(np.float32))
     # Action, next (frame f uses the one logged at f + 2): data j = (f + 2) + j/16, in profile joint order.
     assert_array_equal(ep.data["action"], (s + 3 + J16).astype(np.float32))
@@ -266,7 +268,7 @@ def test_second_episode_after_the_gap(habits):
     # Frame 1201: joints, IMU, odometry stamped 1200 (no jitter in this span), action logged at 1203.
     assert_state_equal(ep.data["observation.state"][:1], state_row(1200, 1200, (0, 0, -1), 1200)[None])
     assert_array_equal(ep.data["action"][0], np.float32(1203 + J16))
-    assert_array_equal(ep.data["observation.command"][-1], np.float32([1300, 1300.25, 1300.5]))
+    assert_array_equal(ep.data["observation.command"][-1], np.float32([1320, 1320.25, 1320.5]))
 
 
 def test_report_counts_sorting_duplicates_rejections_and_timelines(habits):
@@ -289,17 +291,17 @@ def test_report_counts_sorting_duplicates_rejections_and_timelines(habits):
 
 def test_sync_report_of_the_habits_episode(habits):
     sync = habits[0][0].meta["sync"]
-    assert sync["grid_frames"] == 6 and sync["match_rate"] == 1.0
+    assert sync["grid_frames"] == 7 and sync["match_rate"] == 1.0
     st = sync["staleness_ms"]
     # Contacts: in-interval frames are fresh (0); frame 101 fell back to the 80 ms sample: 21 ms.
-    # [0, 0, 0, 0, 0, 21]: p50 0; p95 at rank 0.95 * 5 = 4.75: 0 + 0.75 * (21 - 0) = 15.75; max 21.
-    assert st["contacts"] == {"p50": 0.0, "p95": 15.75, "max": 21.0}
-    # IMU ages: 1, 1, 1, 1, 81 - 77.5 = 3.5, 1 -> p50 1; p95 1 + 0.75 * (3.5 - 1) = 2.875; max 3.5.
-    assert st["imu"] == {"p50": 1.0, "p95": 2.875, "max": 3.5}
-    # Joints: 1 + .125, 21 - 20.125, 41 - 37.375, 61 - 59.875, 81 - 80.125, 101 - 100
-    #       = 1.125, 0.875, 3.625, 1.125, 0.875, 1.0; sorted .875 .875 1 1.125 1.125 3.625:
-    # p50 (1 + 1.125) / 2 = 1.0625; p95 1.125 + 0.75 * (3.625 - 1.125) = 3.0; max 3.625.
-    assert st["joint_states"] == {"p50": pytest.approx(1.0625, abs=1e-3), "p95": 3.0, "max": 3.625}
+    # [0, 0, 0, 0, 0, 21, 0]: p50 0; p95 at rank 0.95 * 6 = 5.7: 0 + 0.7 * (21 - 0) = 14.7; max 21.
+    assert st["contacts"] == {"p50": 0.0, "p95": pytest.approx(14.7, abs=1e-3), "max": 21.0}
+    # IMU ages: 1, 1, 1, 1, 81 - 77.5 = 3.5, 1, 1 -> p50 1; p95 1 + 0.7 * (3.5 - 1) = 2.75; max 3.5.
+    assert st["imu"] == {"p50": 1.0, "p95": pytest.approx(2.75, abs=1e-3), "max": 3.5}
+    # Joints: 1 + .125, 21 - 20.125, 41 - 37.375, 61 - 59.875, 81 - 80.125, 101 - 100, 121 - 119.875
+    #       = 1.125, 0.875, 3.625, 1.125, 0.875, 1.0, 1.125; sorted .875 .875 1 1.125 1.125 1.125 3.625:
+    # p50 1.125; p95 1.125 + 0.7 * (3.625 - 1.125) = 2.875; max 3.625.
+    assert st["joint_states"] == {"p50": 1.125, "p95": pytest.approx(2.875, abs=1e-3), "max": 3.625}
     # Actions come 2 ms after every frame; odometry and command are 1 ms old at every frame.
     assert st["action"] == {"p50": 2.0, "p95": 2.0, "max": 2.0}
     assert st["odometry"] == st["command"] == {"p50": 1.0, "p95": 1.0, "max": 1.0}
@@ -316,7 +318,7 @@ def test_episode_markers_set_done_on_the_last_frame_of_a_failed_episode_only(tmp
                          (450, "failure")):
         rec.marker(log_ms, text)
     episodes, report = read_log(rec.save(tmp_path / "markers.mcap"), anymal, IngestConfig(min_frames=3))
-    # [0, 110] "end":     t0 = 3 - 2 = 1; ends at min(110, command 100, action 103) = 100: frames 1 .. 81 -> 5
+    # [0, 110] "end":     t0 = 3 - 2 = 1; runs to the last action frame, 103 - 2: frames 1 .. 101 -> 6
     # [130, 330] failure: as-of streams start at max(130, command 140) = 140; action 143 -> t0 = 141; a failed
     #                     span's grid runs to its last action frame: min(330, action 323, as-of streams' last
     #                     sample + max age) = 323: frames 141 .. 321 -> 10, of which frame 201 is stale (joint
@@ -325,14 +327,14 @@ def test_episode_markers_set_done_on_the_last_frame_of_a_failed_episode_only(tmp
     #                     the last action (341) lies past it and the failure sits on frame 321.
     # [400, 450] failure: t0 = 403 - 2 = 401; last action 443: frames 401, 421, 441 -> 3, kept, failed
     # Nothing between 110 and 130 or 330 and 400 (outside start/end pairs) is used.
-    assert [len(e) for e in episodes] == [5, 3, 6, 3]
+    assert [len(e) for e in episodes] == [6, 3, 6, 3]
     assert [e.meta["t0_ns"] for e in episodes] == [T0_NS + ms * NS_PER_MS for ms in (1, 141, 221, 401)]
     assert [e.meta["outcome"] for e in episodes] == ["end", "cut", "failure", "failure"]
-    assert_array_equal(episodes[0].data["next.done"], [False] * 5)
+    assert_array_equal(episodes[0].data["next.done"], [False] * 6)
     assert_array_equal(episodes[1].data["next.done"], [False] * 3)
     assert_array_equal(episodes[2].data["next.done"], [False] * 5 + [True])
     assert_array_equal(episodes[3].data["next.done"], [False, False, True])
-    assert (report.segments, report.episodes, report.frames) == (3, 4, 17)
+    assert (report.segments, report.episodes, report.frames) == (3, 4, 18)
     assert report.dropped_short_episodes == 0
     assert report.dropped_frames == {"joint_states stale (> 20 ms)": 1}
     assert report.messages["/episode"] == 6
@@ -363,18 +365,18 @@ def test_stale_frame_splits_an_episode_and_the_sync_report_counts_it(tmp_path, a
     # Joint states fall silent between 40 and 70 ms (42.5 .. 67.5 lost); everything else is regular.
     regular(rec, 0, 220, drop=lambda name, s: name == "joint_states" and 40 < s < 70)
     episodes, report = read_log(rec.save(tmp_path / "stale.mcap"), anymal, IngestConfig(min_frames=4))
-    # Grid: t0 = 1, ends at min(220, action 223) = 220: frames 1, 21, ..., 201 -> 11.
+    # Grid: t0 = 1, up to the last action frame (223 - 2): frames 1, 21, ..., 221 -> 12.
     # Frame 61: the latest joint state is 40.0, 21 ms old > 20 ms -> invalid (frames 41 and 81 are fine).
-    # Runs of valid frames: [1, 21, 41] (3 < 4: dropped) and [81 .. 201] (7 frames).
-    assert [len(e) for e in episodes] == [7]
+    # Runs of valid frames: [1, 21, 41] (3 < 4: dropped) and [81 .. 221] (8 frames).
+    assert [len(e) for e in episodes] == [8]
     ep = episodes[0]
     assert ep.meta["t0_ns"] == T0_NS + 81 * NS_PER_MS
     assert ep.meta["outcome"] == "cut"
-    # 10 of 11 grid frames had every stream fresh: 10 / 11 = 0.90909 -> 0.9091.
-    assert ep.meta["sync"]["grid_frames"] == 11 and ep.meta["sync"]["match_rate"] == 0.9091
+    # 11 of 12 grid frames had every stream fresh: 11 / 12 = 0.91667 -> 0.9167.
+    assert ep.meta["sync"]["grid_frames"] == 12 and ep.meta["sync"]["match_rate"] == 0.9167
     assert report.dropped_frames == {"joint_states stale (> 20 ms)": 1, "episode shorter than 4 frames": 3}
     assert report.dropped_short_episodes == 1
-    # Kept frames 81 .. 201 use joint states 80 .. 200: 1 ms old each.
+    # Kept frames 81 .. 221 use joint states 80 .. 220: 1 ms old each.
     assert ep.meta["sync"]["staleness_ms"]["joint_states"] == {"p50": 1.0, "p95": 1.0, "max": 1.0}
     assert_state_equal(ep.data["observation.state"][:1], state_row(80, 80, (0, 0, -1), 80)[None])
 
@@ -389,8 +391,8 @@ def test_plain_twist_command_uses_log_time(tmp_path, anymal):
     episodes, report = read_log(rec.save(tmp_path / "twist.mcap"), anymal, IngestConfig(min_frames=5))
     assert report.timeline["command"] == "log"
     # Frame 1 (t0 = 3 - 2 ms, as-of streams start at max(0, ..., command 0.5) = 0.5): the command logged at 0.5.
-    # Frames 1 .. 201: each uses the command logged 0.5 ms after its tick, 20k + 0.5 <= 20k + 1.
-    s = np.arange(11, dtype=np.float64)[:, None] * 20
+    # Frames 1 .. 221: each uses the command logged 0.5 ms after its tick, 20k + 0.5 <= 20k + 1.
+    s = np.arange(12, dtype=np.float64)[:, None] * 20
     assert_array_equal(episodes[0].data["observation.command"], np.hstack([s, s + 0.25, s + 0.5]).astype(np.float32))
     assert episodes[0].meta["sync"]["staleness_ms"]["command"] == {"p50": 0.5, "p95": 0.5, "max": 0.5}
 
@@ -402,7 +404,7 @@ def test_log_timeline_ignores_header_stamps(tmp_path, anymal):
     assert set(report.timeline.values()) == {"log"}
     # Every sensor message is logged 0.5 ms after its stamp: at frame 20k + 1 the latest is logged at 20k + 0.5
     # (stamped 20k), so the values match the header timeline and every as-of age is 1 - 0.5 = 0.5 ms.
-    assert ep.meta["t0_ns"] == T0_NS + 1 * NS_PER_MS and len(ep) == 11
+    assert ep.meta["t0_ns"] == T0_NS + 1 * NS_PER_MS and len(ep) == 12
     assert_state_equal(ep.data["observation.state"][1:2], state_row(20, 20, (0, 0, -1), 20)[None])
     assert ep.meta["sync"]["staleness_ms"]["joint_states"] == {"p50": 0.5, "p95": 0.5, "max": 0.5}
 
@@ -507,7 +509,7 @@ def test_undecodable_channels_are_skipped_and_the_rest_ingests(tmp_path, anymal)
     assert "no decoder for message encoding 'wrong_format'" in report.skipped_channels["/imu"]
     # 89 IMU messages (0 .. 220 every 2.5 ms) from the good channel; the 10 undecodable ones are not counted.
     assert report.messages["/imu"] == 89 and "/episode" not in report.messages
-    assert [len(e) for e in episodes] == [len(e) for e in expected] == [11]
+    assert [len(e) for e in episodes] == [len(e) for e in expected] == [12]
     for key in expected[0].data:
         assert_array_equal(episodes[0].data[key], expected[0].data[key])
 
@@ -552,7 +554,7 @@ def test_json_encoded_command_is_decoded_and_used(tmp_path, anymal, schema, nsec
     episodes, report = read_log(path, anymal, IngestConfig(min_frames=5))
     assert report.skipped_channels == {} and report.messages["/cmd_vel"] == 12
     assert report.timeline["command"] == "header"
-    assert [len(e) for e in episodes] == [len(e) for e in reference] == [11]
+    assert [len(e) for e in episodes] == [len(e) for e in reference] == [12]
     # Frame 1 uses the command stamped 0: planar (0, 0.25, 0.5); every feature equals the CDR log's.
     assert_array_equal(episodes[0].data["observation.command"][0], np.float32([0, 0.25, 0.5]))
     for key in reference[0].data:
@@ -593,8 +595,8 @@ def test_truncated_file_ingests_up_to_its_last_complete_chunk(tmp_path, anymal):
     full_path = rec.save(tmp_path / "full.mcap", chunk_size=8 * 1024)  # ~30 small chunks
     (full,), full_report = read_log(full_path, anymal, IngestConfig(min_frames=5))
     assert full_report.truncation is None
-    # Frames 1, 21, ..., 981 (t_end = min(1000, action 1003)): 50.
-    assert len(full) == 50
+    # Frames 1, 21, ..., 1001 (up to the last action frame, 1003 - 2): 51, one per action.
+    assert len(full) == 51
 
     data = full_path.read_bytes()
     cut = tmp_path / "crashed.mcap"

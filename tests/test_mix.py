@@ -89,7 +89,8 @@ def test_tiers(tmp_path, monkeypatch):
     cat = Catalog(tmp_path / "c")
     make_dataset(cat, "tiers", [60, 60, 60, 60], tiers=["random", "expert", "random", "expert"])
     res = mix(cat, MixConfig(name="re", budgets=[Budget(field="tier", value="random", frames=90, sources=["tiers"]),
-                                                 Budget(field="tier", value="expert", frames=120, sources=["tiers"])]))
+                                                 Budget(field="tier", value="expert", frames=120, sources=["tiers"])],
+                             min_episode_frames=20))
     fr = read_frames(cat.path(res.ref))
     assert [e["tier"] for e in fr.episodes] == ["random", "random", "expert", "expert"]
     assert cat.lineage(res.ref)["frames_by_tier"] == {"expert": 120, "random": 90}
@@ -117,3 +118,15 @@ def test_a_source_given_twice_is_refused(catalog):
     with pytest.raises(MixError, match="more than once"):
         mix(catalog, MixConfig(name="dup", budgets=budgets))
     assert catalog.versions("dup") == []
+
+
+def test_no_piece_shorter_than_a_training_window(tmp_path, monkeypatch):
+    # 100 + 100 leaves 1 frame of a 201 budget: the second episode gives up 49 frames, the third is cut to 50.
+    monkeypatch.setenv("HF_HOME", str(tmp_path / "hf"))
+    cat = Catalog(tmp_path / "c")
+    make_dataset(cat, "s", [100, 100, 100], domain="sim")
+    res = mix(cat, MixConfig(name="m", budgets=[Budget(field="domain", value="sim", frames=201, sources=["s"])]))
+    lengths = sorted(e["parent"]["frames"] for e in read_frames(cat.path(res.ref)).episodes)
+    assert lengths == [50, 51, 100] and len(res.trimmed) == 2
+    with pytest.raises(MixError, match="at least 50 frames add up to exactly 30 frames"):
+        mix(cat, MixConfig(name="m", budgets=[Budget(field="domain", value="sim", frames=30, sources=["s"])]))

@@ -221,7 +221,7 @@ def test_imagine_recording_logs_each_episodes_terms_penalty_and_uncertainty(worl
     out = tmp_path / "imagine.rrd"
     steps = 8
     assert viz.main(["imagine", "--policy", str(world["policy"]), "--world-model", str(world["wm"]),
-                     "--episodes", "2", "--steps", str(steps), "--history", str(M), "--penalty-lambda", "2.0",
+                     "--episodes", "2", "--steps", str(steps), "--history", str(M), "--lambda", "2.0",
                      "--catalog", str(world["catalog"].root), "--save", str(out)]) == 0
     rec = read_recording(out)
     for e in range(2):

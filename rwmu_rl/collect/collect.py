@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -19,6 +20,7 @@ from typing import Literal
 import numpy as np
 import torch
 
+from rwmu_data.dataset import MIN_EPISODE_FRAMES
 from rwmu_data.errors import RwmuError
 from rwmu_data.profile import load_profile
 from rwmu_data.robot_log import RobotLogWriter
@@ -47,7 +49,8 @@ class CollectConfig:
     """The behaviour tier the episodes are labelled with."""
     domain: Literal["sim", "real"]
     transitions: int
-    """Control steps to record, over all envs."""
+    """Control steps to record, over all envs, counting only episodes of at least ``min_frames`` (ingest drops
+    shorter ones), so the budget is about what a dataset gets."""
     policies: list[str]
     """Policy checkpoints; one per env episode is drawn uniformly (one for random/medium/expert, several for mixed)."""
     num_envs: int = 16
@@ -61,6 +64,8 @@ class CollectConfig:
     """Logging habits; default: clean for sim, robot-like for real."""
     trace: bool = False
     """Keep the simulator's true state and reward at every control tick in the report (for tests)."""
+    min_frames: int = MIN_EPISODE_FRAMES
+    """Episodes shorter than this do not count towards ``transitions``."""
 
     def __post_init__(self):
         if self.task not in TASKS:
@@ -70,8 +75,8 @@ class CollectConfig:
             raise CollectError(f"`tier` must be random, medium, expert or mixed, got {self.tier!r}")
         if self.domain not in ("sim", "real"):
             raise CollectError(f"`domain` must be 'sim' or 'real', got {self.domain!r}")
-        if self.transitions < 1 or self.num_envs < 1:
-            raise CollectError("`transitions` and `num_envs` must be >= 1")
+        if self.transitions < 1 or self.num_envs < 1 or self.min_frames < 1:
+            raise CollectError("`transitions`, `num_envs` and `min_frames` must be >= 1")
         if not self.policies:
             raise CollectError("give at least one policy checkpoint")
 
@@ -97,6 +102,32 @@ class CollectReport:
     that follows."""
 
 
+class StepBudget:
+    """Counts the control steps of episodes long enough to keep; ``met`` once they reach the budget."""
+
+    def __init__(self, config: CollectConfig, progress: Callable[[int, int], None] | None):
+        self.total, self.shortest, self.progress = config.transitions, config.min_frames, progress
+        self.length = np.zeros(config.num_envs, dtype=np.int64)
+        self.kept = self.shown = 0
+
+    @property
+    def counted(self) -> int:
+        return self.kept + int(self.length[self.length >= self.shortest].sum())
+
+    def step(self, dones: torch.Tensor) -> None:
+        self.length += 1
+        for i in dones.nonzero().squeeze(-1).tolist():
+            self.kept += int(self.length[i]) if self.length[i] >= self.shortest else 0
+            self.length[i] = 0
+        if self.progress and self.counted >= self.shown + max(1, self.total // 20):
+            self.shown = self.counted
+            self.progress(min(self.counted, self.total), self.total)
+
+    @property
+    def met(self) -> bool:
+        return self.counted >= self.total
+
+
 class _EnvLog:
     """The events of one env's current episode, written sorted by log time when the episode ends."""
 
@@ -112,12 +143,13 @@ class _EnvLog:
         return n
 
 
-def collect(config: CollectConfig, out: Path) -> CollectReport:
-    """Run the behaviour policies and write one MCAP log per env under ``out``."""
+def collect(config: CollectConfig, out: Path, progress: Callable[[int, int], None] | None = None) -> CollectReport:
+    """Run the behaviour policies and write one MCAP log per env under ``out``; ``progress(done, total)`` is called
+    every 5% of the budget."""
     if config.task == "reach-franka":
         from rwmu_rl.collect.reach import collect_reach
 
-        return collect_reach(config, out)
+        return collect_reach(config, out, progress)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     habits = config.log_habits
@@ -190,7 +222,8 @@ def collect(config: CollectConfig, out: Path) -> CollectReport:
     for i in range(config.num_envs):
         start_episode(i)
     global_sub = np.zeros(config.num_envs, dtype=np.int64)  # physics steps since the episode start
-    while rep.transitions < config.transitions:
+    budget = StepBudget(config, progress)
+    while not budget.met:
         obs = env.get_observations()["policy"]
         actions = torch.zeros(config.num_envs, 12)
         for k, pol in enumerate(policies):
@@ -231,7 +264,7 @@ def collect(config: CollectConfig, out: Path) -> CollectReport:
             global_sub[i] += dec
             if not dones[i]:
                 trace_tick(i)
-        rep.transitions += n
+        budget.step(dones)
         finished = dones.nonzero().squeeze(-1).tolist()
         for i in finished:
             lg = logs[i]
@@ -249,7 +282,7 @@ def collect(config: CollectConfig, out: Path) -> CollectReport:
         rep.messages += lg.flush()
         rep.episodes += 1
         writers[i].close()
-    rep.seconds = time.perf_counter() - t_start
+    rep.transitions, rep.seconds = budget.counted, time.perf_counter() - t_start
     return rep
 
 

@@ -22,14 +22,14 @@ from rwmu_data.profile import load_profile
 from rwmu_data.robot_log import RobotLogWriter
 from rwmu_rl.behaviour.ppo import PolicyError, load_policy
 from rwmu_rl.behaviour.tasks import resolve_task
-from rwmu_rl.collect.collect import NS, CollectConfig, CollectError, CollectReport, _act, _EnvLog
+from rwmu_rl.collect.collect import NS, CollectConfig, CollectError, CollectReport, StepBudget, _act, _EnvLog
 from rwmu_rl.envs.reach_env import ReachEnv, reach_world_config
 from rwmu_rl.tasks.reach.rewards import TOOL_DOWN
 
 ARM_SENSORS = ("joint_states", "ee_pose")
 
 
-def collect_reach(config: CollectConfig, out: Path) -> CollectReport:
+def collect_reach(config: CollectConfig, out: Path, progress=None) -> CollectReport:
     """Run arm behaviour policies and write one MCAP log per env under ``out`` (see the module docstring).
 
     Raises:
@@ -112,7 +112,8 @@ def collect_reach(config: CollectConfig, out: Path) -> CollectReport:
     for i in range(n):
         start_episode(i)
     substep = np.zeros(n, dtype=np.int64)  # physics steps since each env's episode start
-    while rep.transitions < config.transitions:
+    budget = StepBudget(config, progress)
+    while not budget.met:
         obs = env.get_observations()["policy"]
         actions = torch.zeros(n, 7)
         for k, pol in enumerate(policies):
@@ -141,7 +142,7 @@ def collect_reach(config: CollectConfig, out: Path) -> CollectReport:
             if not dones[i]:
                 trace_tick(i)
         substep += robot.decimation
-        rep.transitions += n
+        budget.step(dones)
         for i in dones.nonzero().squeeze(-1).tolist():
             end_episode(i)
             logs[i].t_ns += NS  # the arm is reset: one second without data
@@ -151,7 +152,7 @@ def collect_reach(config: CollectConfig, out: Path) -> CollectReport:
     for i in range(n):  # episodes still running end as time-outs
         end_episode(i)
         writers[i].close()
-    rep.seconds = time.perf_counter() - t_start
+    rep.transitions, rep.seconds = budget.counted, time.perf_counter() - t_start
     return rep
 
 

@@ -153,7 +153,7 @@ def catalog_run(tmp_path, monkeypatch):
 
 def test_cli_writes_report_and_figure(catalog_run, tmp_path, capsys):
     catalog, ckpt, val = catalog_run
-    code = eval_cli.main(["world-model", "--checkpoint", str(ckpt), "--dataset", "tiny@v1", "--catalog",
+    code = eval_cli.main(["world-model", "--world-model", str(ckpt), "--dataset", "tiny@v1", "--catalog",
                           str(catalog.root), "--history", "8", "--horizon", "20", "--noise-std", "0.1"])
     printed = capsys.readouterr()
     assert code == 0, printed.err
@@ -168,10 +168,10 @@ def test_cli_writes_report_and_figure(catalog_run, tmp_path, capsys):
 def test_cli_errors_are_one_line(catalog_run, tmp_path, capsys):
     catalog, ckpt, _ = catalog_run
     base = ["world-model", "--dataset", "tiny@v1", "--catalog", str(catalog.root)]
-    assert eval_cli.main([*base, "--checkpoint", str(tmp_path / "missing.pt")]) == 2
+    assert eval_cli.main([*base, "--world-model", str(tmp_path / "missing.pt")]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: no checkpoint at") and err.count("\n") == 1
-    assert eval_cli.main([*base, "--checkpoint", str(ckpt)]) == 2  # 60-frame episodes < 32 + 200
+    assert eval_cli.main([*base, "--world-model", str(ckpt)]) == 2  # 60-frame episodes < 32 + 200
     err = capsys.readouterr().err
     assert err.startswith("error: no episode has the 232 frames") and err.count("\n") == 1
 

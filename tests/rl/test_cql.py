@@ -130,7 +130,7 @@ def test_cql_cli_trains_and_the_policy_loads(tmp_path, capsys):
     catalog = Catalog(tmp_path / "catalog")
     ref = make_dataset(catalog, "tiny", [6, 5], failed=[False, True])
     out = tmp_path / "cql"
-    assert main(["policy", "--algo", "cql", "--dataset", str(ref), "--steps", "3", "--batch-size", "8", "--out", str(out),
+    assert main(["policy", "--algo", "cql", "--dataset", str(ref), "--gradient-steps", "3", "--batch-size", "8", "--out", str(out),
                  "--catalog", str(catalog.root)]) == 0
     assert "9 transitions" in capsys.readouterr().out
     policy = load_policy(out / "policy.pt")

@@ -64,7 +64,7 @@ def test_behaviour_then_tiers_cli(tmp_path, capsys):
                            "--save-interval", "1"]) == 0
     assert sorted(p.name for p in run.glob("policy_*.pt")) == ["policy_00000.pt", "policy_00001.pt",
                                                                "policy_00002.pt"]
-    assert train_cli.main(["tiers", "--run", str(run), "--out", str(ship), "--episodes", "2", "--steps", "10"]) == 0
+    assert train_cli.main(["tiers", "--run", str(run), "--out", str(ship), "--episodes", "2", "--eval-steps", "10"]) == 0
     index = json.loads((ship / "tiers.json").read_text())
     assert index["tiers"]["random"] == ["policy_00000.pt"] and index["tiers"]["expert"] == ["policy_00002.pt"]
     assert index["tiers"]["medium"][0] != "policy_00002.pt" and "real_score" in index and len(index["curve"]) == 2

@@ -137,7 +137,7 @@ def test_ingested_states_are_the_simulators_states_at_50_hz(sim_run):
     profile = load_profile("franka_reach")
     for i, path in enumerate(sim_run.files):
         episodes, report = read_log(path, profile, IngestConfig(min_frames=40))
-        assert report.dropped_frames == {} and len(episodes) == 1 and len(episodes[0]) == 119
+        assert report.dropped_frames == {} and len(episodes) == 1 and len(episodes[0]) == 120
         trace = {t["t_ns"]: t["state"] for t in sim_run.trace[i]}
         for ep in episodes:
             # Frames sit 2 ms (anchor lead) before the action, published 3 ms after its tick: t_frame = t_tick + 1 ms.
@@ -211,10 +211,10 @@ def test_tiers_of_an_arm_run_never_replace_the_quadrupeds(run, tmp_path, capsys)
     shipped.mkdir()
     for name in ("tiers.json", "policy_00000.pt"):
         shutil.copy2(shipped_dir() / name, shipped / name)
-    assert train_cli.main(["tiers", "--run", str(run), "--out", str(shipped), "--episodes", "2", "--steps", "5"]) == 2
+    assert train_cli.main(["tiers", "--run", str(run), "--out", str(shipped), "--episodes", "2", "--eval-steps", "5"]) == 2
     assert "holds the tiers of task 'anymal-velocity', this run is 'reach-franka'" in capsys.readouterr().err
     ours = tmp_path / "ours"
-    assert train_cli.main(["tiers", "--run", str(run), "--out", str(ours), "--episodes", "2", "--steps", "5"]) == 0
+    assert train_cli.main(["tiers", "--run", str(run), "--out", str(ours), "--episodes", "2", "--eval-steps", "5"]) == 0
     index = json.loads((ours / "tiers.json").read_text())
     assert index["task"] == "reach-franka" and index["tiers"]["random"] == ["policy_00000.pt"]
 
@@ -230,7 +230,8 @@ def test_bad_configs_give_clear_errors(policy, anymal_policy, tmp_path, capsys):
                               policies=[str(anymal_policy)], num_envs=1), tmp_path)
     # Without --policy the task's shipped tiers drive the arm.
     assert data_cli.main(["collect", "--task", "reach-franka", "--tier", "expert", "--domain", "sim",
-                          "--transitions", "10", "--num-envs", "1", "--out", str(tmp_path / "logs")]) == 0
+                          "--transitions", "10", "--min-frames", "5", "--num-envs", "1",
+                          "--out", str(tmp_path / "logs")]) == 0
     assert "recorded 10 transitions" in capsys.readouterr().out
     with pytest.raises(CollectError, match="`task` must be one of"):
         CollectConfig(task="reach-panda", tier="random", domain="sim", transitions=1, policies=[str(policy)])
