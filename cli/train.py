@@ -9,7 +9,7 @@ from pathlib import Path
 
 from cli.common import add_catalog_arg, fmt_count, run_main, seed
 from rwmu_rl.behaviour.tasks import TASKS
-from rwmu_rl.policy_presets import ALGORITHMS, PENALTY_UNCERTAINTY
+from rwmu_rl.policy_presets import ALGORITHMS, PENALTY_REFERENCE, PENALTY_UNCERTAINTY
 
 EPILOG = """examples:
   rwmu-train world-model --dataset anymal-real@v1                 RWM-U (B = 5), CPU preset
@@ -85,6 +85,10 @@ def build_parser() -> argparse.ArgumentParser:
                           "large as the task reward on our data), var-sum (~30x smaller: PPO exploited the model) or "
                           "var-mean (the paper's formula, ~1000x smaller): lambda's scale follows it "
                           "(default: %(default)s)")
+    pol.add_argument("--penalty-reference", choices=["data", "none"], default=PENALTY_REFERENCE,
+                     help="data: charge only uncertainty above the model's own on the data's actions, lambda * "
+                          "r_max * max(0, u / u_data - 1), so that staying near the data is never worth less than "
+                          "falling; none: lambda * u * dt, the paper's (default: %(default)s)")
     pol.add_argument("--num-envs", type=int, help="imagined envs, or SAC branches (default: the preset's)")
     pol.add_argument("--iterations", type=int, help="PPO iterations; SAC: iterations of --steps-per-env batched "
                                                     "steps (default: the preset's)")
@@ -137,6 +141,8 @@ def build_parser() -> argparse.ArgumentParser:
                                                                              "(default: %(default)s)")
     sw.add_argument("--uncertainty", metavar="STAT-REDUCE", default=PENALTY_UNCERTAINTY,
                     help="epistemic definition of the penalty, e.g. std-sum or var-mean (default: %(default)s)")
+    sw.add_argument("--penalty-reference", choices=["data", "none"], default=PENALTY_REFERENCE,
+                    help="as `rwmu-train policy --penalty-reference` (default: %(default)s)")
     sw.add_argument("--num-envs", type=int, help="imagined envs (default: the preset's)")
     sw.add_argument("--iterations", type=int, help="PPO iterations per lambda (default: the preset's)")
     sw.add_argument("--steps-per-env", type=int, help="imagined steps per env per iteration (default: the preset's)")
@@ -319,7 +325,9 @@ def cmd_policy(args) -> int:
              if kind == "sac" else f"{num_envs} envs x {steps_per_env} steps, {iterations} iterations")
     print(f"{'resuming' if args.resume else 'training'} {name} in imagination ({args.preset} preset): world model "
           f"{args.world_model} (B = {env.ensemble_size}), histories of {config.history} frames from {ref}, "
-          f"lambda {lam:g} on {env.uncertainty} uncertainty (penalty x{config.penalty_scale:g} per unit), "
+          f"lambda {lam:g} on {env.uncertainty} uncertainty ("
+          + (f"penalty x{config.penalty_scale:g} per unit" if env.u_data is None else
+             f"above its data level {env.u_data:.4g}, x{lam * env.r_max / env.u_data:.4g} per unit") + "), "
           f"{shape} on {args.device}")
     print(f"  policies -> {out} (policy.pt, curve.jsonl, config.json" + (", tb/)" if kind == "ppo" else ")"))
     if kind == "sac":
@@ -348,7 +356,7 @@ def _imagination_env(args, catalog, ref, num_envs: int, lam: float, horizon: int
                                num_envs=num_envs, history=args.history, max_episode_length=horizon,
                                restart_every=restart,
                                penalty_lambda=lam, uncertainty=args.uncertainty, obs_noise=args.obs_noise,
-                               history_pool=args.history_pool, head_mode=args.head_mode, seed=args.seed,
+                               penalty_reference=args.penalty_reference if lam > 0 else "none", history_pool=args.history_pool, head_mode=args.head_mode, seed=args.seed,
                                device=args.device)
     return ImaginationEnv(config), config
 
@@ -442,7 +450,7 @@ def cmd_sweep(args) -> int:
                                num_envs=args.num_envs or preset.num_envs, history=args.history,
                                max_episode_length=args.horizon, restart_every=ppo.num_steps_per_env,
                                obs_noise=args.obs_noise, uncertainty=args.uncertainty, seed=args.seed,
-                               device=args.device)
+                               penalty_reference=args.penalty_reference, device=args.device)
     iterations = args.iterations if args.iterations is not None else preset.iterations
     print(f"lambda sweep {', '.join(f'{v:g}' for v in args.lambdas)} on {args.world_model} / {ref}: "
           f"{config.num_envs} envs x {ppo.num_steps_per_env} steps x {iterations} iterations each, scored on "

@@ -38,6 +38,11 @@ robot fell in 95% of the episodes (0.224). std-sum kept the policy where the mod
 so PPO learned to fall: start from a policy that already stands (``--init-policy``), or lower lambda."""
 
 
+PENALTY_REFERENCE = "data"
+"""MOPO-PPO's penalty by default charges only uncertainty above the model's own on the data's actions
+(``ImaginationConfig.penalty_reference``; :mod:`rwmu_rl.imagination.penalty`)."""
+
+
 @dataclass(frozen=True, kw_only=True)
 class PolicyPreset:
     num_envs: int

@@ -32,6 +32,7 @@ from rwmu_data.dataset import DONE_KEY, Frames, read_frames
 from rwmu_data.errors import RwmuError
 from rwmu_data.profile import Profile, load_profile
 from rwmu_models.model import ACTION_KEY, PRIVILEGED_KEY, STATE_KEY, WorldModel
+from rwmu_rl.imagination.penalty import data_uncertainty, relative_penalty
 from rwmu_rl.tasks.state import RobotState, split_features
 from rwmu_rl.tasks.velocity.commands import sample_commands, sample_resample_steps, update_commands
 from rwmu_rl.tasks.velocity.config import VelocityTaskConfig
@@ -73,6 +74,11 @@ class ImaginationConfig:
     penalty_lambda: float = 1.0
     """lambda in r~ = r - lambda * u (rwm-u.tex: 1.0; 0 gives MBPO-PPO). Scaled by dt when the task scales its
     rewards by dt (``task.scale_rewards_by_dt``), as the authors' ``-1.0 * u * dt``."""
+    penalty_reference: Literal["none", "data"] = "none"
+    """``none``: r - lambda * u (* dt), the paper's. ``data``: r - lambda * r_max * max(0, u / u_data - 1), u_data the
+    model's uncertainty on the data's own actions over ``restart_every`` (else <= 100) steps, r_max the per-step
+    reward of perfect tracking: no charge for the data's own uncertainty, so lambda = 1 never makes every imagined
+    step worth less than a fall (:mod:`rwmu_rl.imagination.penalty`)."""
     head_mode: HeadMode = "random_per_env"
     """``random_per_env``: each env follows one randomly drawn head's mean until reset (the authors');
     ``ensemble_mean``: every env follows the ensemble mean."""
@@ -111,6 +117,8 @@ class ImaginationConfig:
                                    f"got {self.max_episode_length!r}")
         if not (math.isfinite(self.penalty_lambda) and self.penalty_lambda >= 0):
             raise ImaginationError(f"`penalty_lambda` must be a finite number >= 0, got {self.penalty_lambda!r}")
+        if self.penalty_reference not in ("none", "data"):
+            raise ImaginationError(f"`penalty_reference` must be 'none' or 'data', got {self.penalty_reference!r}")
         if self.head_mode not in ("random_per_env", "ensemble_mean"):
             raise ImaginationError(f"`head_mode` must be 'random_per_env' or 'ensemble_mean', got {self.head_mode!r}")
         if not 0.0 < self.termination_threshold < 1.0:
@@ -292,6 +300,24 @@ class ImaginationEnv:
         self.episode_return = torch.zeros(n, device=self.device)
         self.stats = ImaginationStats(self.device)
         self._pool_start, self._pool_hidden = self._encode_pool(c.history_pool)
+        self.u_data = None
+        """The data level of the epistemic uncertainty (``penalty_reference="data"``), else None."""
+        if c.penalty_reference == "data":
+            if self.ensemble_size < 2:
+                raise ImaginationError(f"{c.world_model} is an RWM (B = 1): it has no epistemic uncertainty to "
+                                       "penalise; train RWM-U (--ensemble 5) or set lambda 0")
+            try:
+                steps = c.restart_every or min(100, c.horizon_steps)
+                self.u_data = data_uncertainty(self.model, self.histories, history=c.history, steps=steps,
+                                               samples=1024, generator=self._gen)["mean"]
+            except ValueError as err:
+                raise ImaginationError(f"`penalty_reference` 'data': {err} (`restart_every`)") from None
+            if not self.u_data > 1e-5:  # below it: float rounding of identical heads
+                raise ImaginationError(f"the world model's heads agree exactly on the data (epistemic uncertainty "
+                                       f"{self.u_data:.2g}): "
+                                       "`penalty_reference` 'data' has nothing to measure against; use 'none'")
+            self.r_max = (task.weights.track_lin_vel_xy + task.weights.track_ang_vel_z) * (
+                task.dt_s if task.scale_rewards_by_dt else 1.0)
         self._reset(torch.ones(n, dtype=torch.bool, device=self.device))
         self._obs = self._observe()
 
@@ -380,7 +406,10 @@ class ImaginationEnv:
         self.episode_length_buf += 1
         task_reward, terms, self.timers = compute_rewards(task, state, prev_state, self.command, self.action,
                                                           self.prev_action, self.timers)
-        penalty = self.cfg.penalty_scale * epistemic
+        if self.u_data is None:
+            penalty = self.cfg.penalty_scale * epistemic
+        else:
+            penalty = self.cfg.penalty_lambda * relative_penalty(epistemic, self.u_data, self.r_max)
         reward = torch.where(finite, task_reward - penalty, 0.0)
         failed, _, why = compute_terminations(task, state, self.episode_length_buf)
         predicted = pred["termination"] > self.cfg.termination_threshold

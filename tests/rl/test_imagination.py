@@ -506,3 +506,37 @@ def test_ppo_can_start_from_a_given_policy_and_records_it(world, tmp_path):
     with pytest.raises(ImaginationError, match="init-policy"):
         train_in_imagination(config, imagination_ppo(num_steps_per_env=5, hidden_dims=(32,)), 0, tmp_path / "r2",
                              init_policy=init)
+
+
+def test_data_relative_penalty_charges_only_uncertainty_above_the_data_level(world):
+    from rwmu_rl.imagination.penalty import data_uncertainty, relative_penalty
+
+    u = torch.tensor([0.0, 0.5, 1.0, 2.0, 3.0])
+    torch.testing.assert_close(relative_penalty(u, 1.0, 0.03), torch.tensor([0.0, 0.0, 0.0, 0.03, 0.06]))
+    actions = 0.3 * torch.randn(10, 16, 12, generator=torch.Generator().manual_seed(1))
+    runs = {}
+    for lam in (0.0, 2.0):
+        env = make_env(world, penalty_lambda=lam, penalty_reference="data", restart_every=10)
+        rewards, us = [], []
+        for t in range(10):
+            _, r, _, _ = env.step(actions[t])
+            rewards.append(r)
+            us.append(env.last_prediction["epistemic"])
+        runs[lam] = (torch.stack(rewards), torch.stack(us), env.u_data)
+    (r0, u0, level), (r2, _, level2) = runs[0.0], runs[2.0]
+    assert level == level2 > 0 and env.r_max == pytest.approx(1.5 * 0.02)  # (w_lin_xy + w_yaw) * dt, ANYmal D
+    torch.testing.assert_close(r0 - r2, 2.0 * 0.03 * (u0 / level - 1).clamp(min=0), rtol=1e-5, atol=1e-7)
+    # The level is the uncertainty along the logged actions: a rollout of them, warmed up on M frames, costs
+    # nothing on average beyond it; windows never cross an episode or a failure.
+    h = env.histories
+    ref = data_uncertainty(env.model, h, history=M, steps=10, samples=256, generator=torch.Generator().manual_seed(0))
+    assert ref["median"] <= ref["p90"] and ref["windows"] == 256 and ref["mean"] > 0
+    with pytest.raises(ValueError, match="no window"):
+        data_uncertainty(env.model, h, history=M, steps=EPISODE_FRAMES, samples=4)
+    with pytest.raises(ImaginationError, match="agree exactly"):
+        ImaginationEnv(make_config(world, penalty_reference="data", restart_every=10),
+                       model=quiet_model(world, termination_logit=-20))
+    with pytest.raises(ImaginationError, match="no window of 6 \\+ 100"):
+        make_env(world, penalty_reference="data")
+    with pytest.raises(ImaginationError, match="penalty_reference"):
+        make_config(world, penalty_reference="raw")
