@@ -19,6 +19,7 @@ EPILOG = """examples:
   rwmu-data list                                   datasets in the catalog
   rwmu-data info anymal-real@v1                    features, episodes, lineage, stats
   rwmu-data validate anymal-real@v1                re-hash and check frames and stats
+  rwmu-data export transitions anymal-real@v1 --out real.npz   flat (s, a, r, s', done) for other learners
   rwmu-data mix --sim 800k --real 200k             a sim:real mixture of the latest datasets
   rwmu-data mix --tier random=250k --tier expert=250k --from anymal-tiers@v1 --name anymal-re
 """
@@ -90,6 +91,24 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--min-frames", type=int, default=MIN_EPISODE_FRAMES,
                    help="shorter episodes do not count towards --transitions and are not ingested (default: %(default)s)")
     add_catalog_arg(c)
+
+    ex = sub.add_parser("export", help="a dataset version in another shape, for other libraries' learners")
+    ex_sub = ex.add_subparsers(dest="what", required=True, metavar="WHAT")
+    tr = ex_sub.add_parser("transitions", help="flat offline-RL transitions (obs, action, reward, next obs, terminal, "
+                                               "time-out, episode) scored by the task's rewards",
+                           description="One row per in-episode pair of consecutive frames, as rwmu's own offline "
+                                       "learners see them: observations and next_observations (the task env's policy "
+                                       "observation), actions in raw policy units (joint targets = default pose + "
+                                       "action_scale * action), rewards (the task's, dt-scaled), terminals, timeouts "
+                                       "and episode_index; units, task, reward weights and the dataset's content hash "
+                                       "in the file's metadata. Load with numpy.load(FILE) or pyarrow/pandas.",
+                           epilog="example:\n  rwmu-data export transitions anymal-mix@v1 --out anymal-mix.npz\n"
+                                  "  python -c \"import numpy as np; d = np.load('anymal-mix.npz'); "
+                                  "print(d['observations'].shape, d['meta'])\"",
+                           formatter_class=argparse.RawDescriptionHelpFormatter)
+    tr.add_argument("dataset", metavar="NAME@vN", help="dataset version (velocity tasks: anymal_d, unitree_g1)")
+    tr.add_argument("--out", type=Path, required=True, help="FILE.npz or FILE.parquet; never overwritten")
+    add_catalog_arg(tr)
 
     i = sub.add_parser("inspect", help="list a log's channels, types, counts, rates and whether each decodes")
     i.add_argument("file", type=Path)
@@ -222,6 +241,17 @@ def cmd_collect(args) -> None:
     if args.ingest:
         _ingest(rep.files, load_profile(TASKS[args.task].profile), args.domain, args.ingest, args.catalog, args.tier,
                 IngestConfig(min_frames=args.min_frames).__dict__)
+
+
+def cmd_export(args) -> None:
+    from rwmu_data.catalog import Catalog
+    from rwmu_rl.offline.export import export_transitions
+
+    t = time.perf_counter()
+    meta = export_transitions(Catalog(args.catalog), args.dataset, args.out)
+    print(f"wrote {args.out}: {meta['transitions']:,} transitions of {meta['episodes']} episodes from "
+          f"{meta['dataset']} ({meta['task']} rewards) in {time.perf_counter() - t:.1f} s")
+    print(f"  actions: {meta['action_units']}; rewards: {meta['reward_units']}")
 
 
 def cmd_inspect(args) -> None:
@@ -392,7 +422,7 @@ def cmd_mix(args) -> None:
     print(f"created {result.ref} in {time.perf_counter() - t:.1f} s at {catalog.path(result.ref)}")
 
 
-COMMANDS = {"demo": cmd_demo, "collect": cmd_collect, "ingest": cmd_ingest, "inspect": cmd_inspect, "profiles": cmd_profiles,
+COMMANDS = {"demo": cmd_demo, "export": cmd_export, "collect": cmd_collect, "ingest": cmd_ingest, "inspect": cmd_inspect, "profiles": cmd_profiles,
             "list": cmd_list, "info": cmd_info, "validate": cmd_validate, "mix": cmd_mix}
 
 

@@ -1,5 +1,7 @@
 """Every command, end to end on tiny data, as a user types it."""
 
+import json
+
 import pytest
 
 from cli import data, viz
@@ -80,3 +82,36 @@ def test_every_data_command_has_help(capsys):
     with pytest.raises(SystemExit):
         data.main(["ingest", "mcap", "--help"])
     assert "--sim-from" in capsys.readouterr().out
+
+
+def test_export_transitions_round_trip(env, capsys):
+    import numpy as np
+    import pyarrow.parquet as pq
+
+    from rwmu_data.catalog import Catalog
+    from rwmu_rl.offline import dataset_transitions
+    from rwmu_rl.tasks.velocity.config import VelocityTaskConfig
+
+    write_demo_log(env / "r.mcap", "anymal_d", DemoLogConfig(duration_s=6, habits="real", seed=2))
+    assert run(capsys, "ingest", "mcap", str(env / "r.mcap"), "--profile", "anymal_d", "--domain", "real",
+               "--name", "r")[0] == 0
+    code, out, err = run(capsys, "export", "transitions", "r@v1", "--out", str(env / "r.npz"))
+    assert code == 0, err
+    d = np.load(env / "r.npz")
+    cat = Catalog()
+    frames = cat.frames("r@v1")
+    tr = dataset_transitions(frames, cat.profile("r@v1"), VelocityTaskConfig.anymal_d())
+    n = len(frames) - len(frames.episode_bounds())  # n - 1 pairs per episode
+    assert d["observations"].shape == (n, 48) and d["actions"].shape == (n, 12) and d["episode_index"].shape == (n,)
+    np.testing.assert_array_equal(d["rewards"], tr["reward"].numpy())
+    inside = ~(d["timeouts"] | d["terminals"])[:-1]  # a pair that does not end its episode is followed by the next
+    np.testing.assert_array_equal(d["next_observations"][:-1][inside], d["observations"][1:][inside])
+    meta = json.loads(str(d["meta"]))
+    assert meta["dataset"] == "r@v1" and meta["action_scale"] == 0.5 and meta["dt_s"] == 0.02 and meta["transitions"] == n
+    assert f"{n:,} transitions" in out
+    assert run(capsys, "export", "transitions", "r@v1", "--out", str(env / "r.parquet"))[0] == 0
+    table = pq.read_table(env / "r.parquet")
+    assert table.num_rows == n and json.loads(table.schema.metadata[b"rwmu"])["task"] == "anymal-velocity"
+    np.testing.assert_array_equal(np.stack(table["observations"].to_numpy(zero_copy_only=False)), d["observations"])
+    code, _, err = run(capsys, "export", "transitions", "r@v1", "--out", str(env / "r.npz"))
+    assert code == 2 and "exists" in err

@@ -267,3 +267,12 @@ def test_rerun_is_imported_only_by_the_viewer():
     code = ("import sys, rwmu_data.catalog, rwmu_data.dataset, rwmu_models.checkpoint, rwmu_rl.imagination, cli.viz;"
             "viz = cli.viz.build_parser(); assert 'rerun' not in sys.modules, 'rerun imported'")
     subprocess.run([sys.executable, "-c", code], check=True, cwd=Path(__file__).parents[1])
+
+
+def test_without_a_display_the_viewer_is_refused_before_any_work(monkeypatch, capsys, tmp_path):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    monkeypatch.setattr(sys, "platform", "linux")
+    code = viz.main(["dataset", "missing@v1", "--catalog", str(tmp_path)])  # the dataset is never looked up
+    err = capsys.readouterr().err
+    assert code == 2 and "no display" in err and "--save FILE.rrd" in err and "--serve" in err

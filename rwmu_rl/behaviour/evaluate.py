@@ -23,13 +23,14 @@ Each of the ``episodes`` envs runs exactly one episode, with seeded commands.
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import torch
 
-from rwmu_rl.behaviour.ppo import Policy, load_policy
-from rwmu_rl.behaviour.tasks import resolve_task
+from rwmu_rl.behaviour.ppo import Policy, PolicyError, load_policy
+from rwmu_rl.behaviour.tasks import TASKS, resolve_task
 from rwmu_rl.envs.velocity_env import VelocityEnv, g1_world_config, world_config
 
 _VELOCITY_WORLDS = {"anymal-velocity": world_config, "g1-velocity": g1_world_config}
@@ -77,18 +78,33 @@ class ReachScore:
                 f"{1e3 * self.mean_position_error_m:.1f} mm, length {self.mean_length_s:.1f} s")
 
 
-def evaluate_policy(policy_path: str | Path, domain: str = "sim", episodes: int = 64, seed: int = 1,
-                    steps: int | None = None, task: str | None = None) -> PolicyScore | ReachScore:
+def evaluate_policy(policy: str | Path | Callable[[torch.Tensor], torch.Tensor], domain: str = "sim",
+                    episodes: int = 64, seed: int = 1, steps: int | None = None,
+                    task: str | None = None) -> PolicyScore | ReachScore:
     """Run ``episodes`` episodes with the policy's mean action on its task's robot and score them.
 
     Args:
-        task: the task to run on; None: the checkpoint's own ``meta["task"]``.
+        policy: a checkpoint path, or any callable from a batch of observations (episodes, obs_dim) to actions
+            (episodes, num_actions) in the task's raw policy units, e.g. another library's policy wrapped::
+
+                evaluate_policy(lambda obs: torch.as_tensor(algo.predict(obs.numpy())), "real",
+                                task="anymal-velocity")
+        task: the task to run on; None: the checkpoint's own ``meta["task"]`` (required for a callable).
 
     Raises:
         PolicyError: no such checkpoint, ``task`` differs from the checkpoint's, or its task has no robot here.
     """
-    policy = load_policy(policy_path)
-    task_name = resolve_task(policy.meta, task, policy_path)
+    if isinstance(policy, (str, Path)):
+        path = policy
+        policy = load_policy(path)
+        task_name = resolve_task(policy.meta, task, path)
+    else:
+        if task is None:
+            raise PolicyError("a policy callable carries no task: pass task='anymal-velocity' (or another of "
+                              f"{sorted(TASKS)})")
+        if task not in TASKS:
+            raise PolicyError(f"task {task!r} has no MuJoCo robot here; the tasks are {sorted(TASKS)}")
+        task_name = task
     if task_name == "reach-franka":
         return evaluate_reach(policy, domain, episodes, seed, steps)
     env = VelocityEnv(_VELOCITY_WORLDS[task_name](domain, num_envs=episodes, seed=seed, safe_commands=False))
@@ -106,7 +122,7 @@ def evaluate_policy(policy_path: str | Path, domain: str = "sim", episodes: int 
     obs = env.get_observations()["policy"]
     for _ in range(length):
         command = env.command.clone()
-        obs, reward, dones, _ = env.step(policy(obs))
+        obs, reward, dones, _ = env.step(torch.as_tensor(policy(obs), dtype=torch.float32))
         obs = obs["policy"]
         state = env.last_state
         ret += torch.where(alive, reward, 0.0)
@@ -127,7 +143,7 @@ def evaluate_policy(policy_path: str | Path, domain: str = "sim", episodes: int 
                        mean_length_s=float(alive_steps.mean() * task.dt_s))
 
 
-def evaluate_reach(policy: Policy, domain: str = "sim", episodes: int = 64, seed: int = 1,
+def evaluate_reach(policy: Policy | Callable[[torch.Tensor], torch.Tensor], domain: str = "sim", episodes: int = 64, seed: int = 1,
                    steps: int | None = None) -> ReachScore:
     """Score an arm policy on ``episodes`` reach episodes (see the module docstring)."""
     from rwmu_rl.envs.reach_env import ReachEnv, reach_world_config
@@ -143,7 +159,7 @@ def evaluate_reach(policy: Policy, domain: str = "sim", episodes: int = 64, seed
     obs = env.get_observations()["policy"]
     for k in range(1, length + 1):
         command = env.command.clone()
-        obs, reward, _, _ = env.step(policy(obs))
+        obs, reward, _, _ = env.step(torch.as_tensor(policy(obs), dtype=torch.float32))
         obs = obs["policy"]
         ret += reward
         pos_err = position_error_l2(env.last_state.ee_pos_w, command[:, :3])

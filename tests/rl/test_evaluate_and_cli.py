@@ -93,3 +93,20 @@ def test_export_matches_the_policy(policy, tmp_path, capsys, fmt):
     layout = json.loads((tmp_path / (out.name + ".json")).read_text())
     assert layout["obs_dim"] == 48 and layout["observation"]["last_action"] == [36, 48]
     assert layout["action_scale"] == 0.5 and "exported" in capsys.readouterr().out
+
+
+def test_any_policy_callable_scores_like_its_checkpoint():
+    """A policy from another library is scored by passing a callable (observations -> actions) and the task."""
+    import numpy as np
+
+    from rwmu_rl.behaviour.ppo import PolicyError, load_policy
+    from rwmu_rl.behaviour.tiers import tier_policies
+
+    path = tier_policies("expert")[0]
+    by_path = evaluate_policy(path, "real", episodes=4, steps=30)
+    policy = load_policy(path)
+    as_numpy = evaluate_policy(lambda obs: np.asarray(policy(obs)), "real", episodes=4, steps=30,
+                               task="anymal-velocity")  # e.g. a d3rlpy algo's predict on numpy arrays
+    assert as_numpy == by_path
+    with pytest.raises(PolicyError, match="carries no task"):
+        evaluate_policy(lambda obs: obs[:, :12] * 0, "sim", episodes=1, steps=1)
