@@ -15,6 +15,7 @@ One loop (:func:`run_ppo`) trains every task; a task only says how its batched e
 
 from __future__ import annotations
 
+import functools
 import json
 import logging
 import os
@@ -313,6 +314,55 @@ def train_behaviour(config: BehaviourConfig, out: Path, resume: bool = False) ->
                    meta_base=meta_base, before_chunk=before_chunk)
 
 
+@functools.cache
+def _runner_class():
+    from rsl_rl.runners import OnPolicyRunner
+
+    class Runner(OnPolicyRunner):
+        """rsl_rl's on-policy runner without its own checkpoints (``tb/model_N.pt`` at every save interval and at
+        the end of each ``learn``): rwmu writes each policy once (``policy_N.pt``) and the resumable state once
+        (:meth:`checkpoint`). Only the public ``save`` hook is overridden."""
+
+        writing = False
+
+        def save(self, path: str, infos: dict | None = None) -> None:
+            if self.writing:
+                super().save(path, infos)
+
+        def checkpoint(self, path: Path) -> None:
+            """The runner state to resume from, written atomically."""
+            from rwmu_models.checkpoint import atomic_write_bytes
+
+            self.writing = True
+            try:
+                atomic_write_bytes(Path(path), lambda tmp: super(Runner, self).save(str(tmp)))
+            finally:
+                self.writing = False
+
+        def record_hparams(self, hparams: dict, metrics: dict) -> None:
+            """Hyperparameters (flattened, as TensorBoard's HPARAMS tab shows them) with the run's final metrics."""
+            from torch.utils.tensorboard import SummaryWriter
+
+            flat = {k: v if isinstance(v, (int, float, str, bool)) else json.dumps(v) for k, v in _flatten(hparams)}
+            with SummaryWriter(self.logger.log_dir) as w:
+                w.add_hparams(flat, {k: v for k, v in metrics.items() if v is not None}, run_name=".")
+
+    return Runner
+
+
+def make_runner(env, ppo: PPOConfig, save_interval: int, log_dir: Path, device: str):
+    """The on-policy runner every PPO loop here uses (behaviour in MuJoCo, MOPO-PPO in imagination)."""
+    return _runner_class()(env, ppo.runner_cfg(save_interval), log_dir=str(log_dir), device=device)
+
+
+def _flatten(d: dict, prefix: str = ""):
+    for k, v in d.items():
+        if isinstance(v, dict):
+            yield from _flatten(v, f"{prefix}{k}/")
+        elif v is not None:
+            yield f"{prefix}{k}", v
+
+
 def run_ppo(env, ppo: PPOConfig, out: Path, *, iterations: int, save_interval: int, resume: bool, meta_base: dict,
             before_chunk: Callable[[int], None] | None = None) -> list[dict]:
     """The shared PPO loop: ``save_interval`` iterations of rsl_rl at a time, then a checkpoint and a curve line.
@@ -330,10 +380,8 @@ def run_ppo(env, ppo: PPOConfig, out: Path, *, iterations: int, save_interval: i
     Returns:
         The whole training curve (a resumed run's earlier lines included).
     """
-    from rsl_rl.runners import OnPolicyRunner
-
     out = Path(out)
-    runner = OnPolicyRunner(env, ppo.runner_cfg(save_interval), log_dir=str(out / "tb"), device="cpu")
+    runner = make_runner(env, ppo, save_interval, out / "tb", "cpu")
     last = out / "runner_last.pt"
     if resume and last.exists():
         state = torch.load(last, weights_only=True)  # rsl_rl's own load unpickles; this is data only
@@ -362,6 +410,9 @@ def run_ppo(env, ppo: PPOConfig, out: Path, *, iterations: int, save_interval: i
         with open(curve_path, "a") as f:
             f.write(json.dumps(rec) + "\n")
         save_policy(out / f"policy_{done_it:05d}.pt", runner.alg.get_policy(), meta_base | {"iteration": done_it})
-        runner.save(str(last))
+        runner.checkpoint(last)
         log.info("iteration %d: mean return %.3f, length %.0f", done_it, rec["mean_return"], rec["mean_length"])
+    if curve:
+        runner.record_hparams(meta_base | {"iterations": iterations},
+                              {"final/mean_return": curve[-1]["mean_return"], "final/mean_length": curve[-1]["mean_length"]})
     return curve

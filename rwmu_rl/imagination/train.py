@@ -26,7 +26,7 @@ from pathlib import Path
 import torch
 
 from rwmu_models.checkpoint import write_json
-from rwmu_rl.behaviour.ppo import PPOConfig, save_policy
+from rwmu_rl.behaviour.ppo import PPOConfig, make_runner, save_policy
 from rwmu_rl.imagination.env import ImaginationConfig, ImaginationEnv, ImaginationError, ImaginationStats
 
 log = logging.getLogger(__name__)
@@ -68,7 +68,6 @@ def train_in_imagination(config: ImaginationConfig, ppo: PPOConfig | None, itera
     Raises:
         ImaginationError: bad budgets, nothing to resume, or a run already in ``out``.
     """
-    from rsl_rl.runners import OnPolicyRunner
 
     ppo = ppo or imagination_ppo()
     for name, value, low in (("iterations", iterations, 0), ("save_interval", save_interval, 1)):
@@ -85,7 +84,7 @@ def train_in_imagination(config: ImaginationConfig, ppo: PPOConfig | None, itera
     torch.manual_seed(config.seed)
     env = env or ImaginationEnv(config)
     env.stats = ImaginationStats(env.device, bucket_steps=ppo.num_steps_per_env)
-    runner = OnPolicyRunner(env, ppo.runner_cfg(save_interval), log_dir=str(out / "tb"), device=str(env.device))
+    runner = make_runner(env, ppo, save_interval, out / "tb", str(env.device))
     if init_policy is not None and not resume:
         _warm_start(runner.alg.actor, Path(init_policy), env, ppo)
     if resume:
@@ -137,10 +136,14 @@ def train_in_imagination(config: ImaginationConfig, ppo: PPOConfig | None, itera
         save_policy(name, runner.alg.get_policy(), meta_base | {"iteration": done_it})
         shutil.copyfile(name, out / ".policy.pt.tmp")
         (out / ".policy.pt.tmp").replace(out / "policy.pt")
-        runner.save(str(last))
+        runner.checkpoint(last)
         if curve:
             log.info("iteration %d: imagined return %s, penalty %.4g, epistemic %.4g", done_it,
                      curve[-1]["imagined_return"], curve[-1]["penalty"], curve[-1]["epistemic"])
+    if curve:
+        runner.record_hparams(meta_base | {"iterations": iterations},
+                              {"final/imagined_return": curve[-1]["imagined_return"],
+                               "final/step_reward": curve[-1]["step_reward"], "final/penalty": curve[-1]["penalty"]})
     return curve
 
 

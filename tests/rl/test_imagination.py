@@ -293,6 +293,13 @@ def test_ppo_in_imagination_writes_loadable_policies_and_resumes(world, tmp_path
     with torch.inference_mode():
         assert policy(torch.zeros(2, 48)).shape == (2, 12)
     assert json.loads((out / "config.json").read_text())["lineage"]["dataset"] == world["ref"]
+    # Each policy is written once (no rsl_rl tb/model_N.pt copies); TensorBoard holds the run's hyperparameters.
+    assert not list((out / "tb").glob("*.pt")) and (out / "runner_last.pt").is_file()
+    from tensorboard.backend.event_processing.event_file_loader import EventFileLoader
+
+    plugins = {v.metadata.plugin_data.plugin_name for f in (out / "tb").rglob("events.out.tfevents.*")
+               for e in EventFileLoader(str(f)).Load() for v in e.summary.value}
+    assert "hparams" in plugins
     score = evaluate_policy(out / "policy.pt", "sim", episodes=2, steps=5)  # what `rwmu-eval policy` runs
     assert math.isfinite(score.normalized_return_mean)
     with pytest.raises(ImaginationError, match="already holds a run"):
