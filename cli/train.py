@@ -367,6 +367,7 @@ def _train_sac(args, env, config, name: str, catalog, ref, steps: int, updates_p
 
     from rwmu_models.checkpoint import write_json
     from rwmu_rl.algorithms import SACConfig, train_branched_sac
+    from rwmu_rl.behaviour.tasks import task_of_profile
     from rwmu_rl.offline import dataset_transitions
 
     if args.resume:
@@ -378,6 +379,8 @@ def _train_sac(args, env, config, name: str, catalog, ref, steps: int, updates_p
     sac = SACConfig(action_scale=2.0, batch_size=batch, real_ratio=args.real_ratio, updates_per_step=updates_per_step,
                     learning_starts=min(batch, steps * env.num_envs), seed=args.seed)
     meta = {"baseline": name.split()[0], "imagination": asdict(config), "rollout_length": env.max_episode_length,
+            "task": task_of_profile(env.task.robot), "action_scale": config.action_scale,
+            "default_pose": env.default_pose.tolist(),
             "lineage": {"world_model": str(Path(args.world_model).resolve()), "dataset": str(ref),
                         "ensemble_size": env.ensemble_size}}
     _, curve = train_branched_sac(env, real, sac, steps, out=out, meta=meta)
@@ -392,12 +395,17 @@ def _train_sac(args, env, config, name: str, catalog, ref, steps: int, updates_p
 
 def _train_on_dataset(args, catalog, ref, preset) -> int:
     """cql, bc, iql: gradient steps on the dataset's transitions (scored by the task's rewards); no world model."""
+    from rwmu_rl.behaviour.tasks import TASKS, task_of_profile
     from rwmu_rl.offline import dataset_transitions
     from rwmu_rl.tasks.velocity.config import VelocityTaskConfig
 
     profile = catalog.profile(ref)
+    task_name = task_of_profile(profile.name)
     task = VelocityTaskConfig.anymal_d() if profile.name == "anymal_d" else VelocityTaskConfig.unitree_g1()
-    transitions = dataset_transitions(catalog.frames(ref), profile, task)
+    scale = TASKS[task_name].action_scale
+    transitions = dataset_transitions(catalog.frames(ref), profile, task, action_scale=scale)
+    # Every policy file names its task, action scale and default pose, whichever learner wrote it.
+    layout = {"task": task_name, "action_scale": scale, "default_pose": list(task.default_joint_pos)}
     steps = args.gradient_steps or preset.gradient_steps
     out = args.out or Path("runs") / "policy" / f"{ref.name}-v{ref.version}-{args.algo}"
     n = transitions["obs"].shape[0]
@@ -410,14 +418,14 @@ def _train_on_dataset(args, catalog, ref, preset) -> int:
 
         config = CQLConfig(sac=SACConfig(action_scale=2.0, batch_size=args.batch_size, seed=args.seed),
                            cql_alpha=args.cql_alpha)
-        curve = train_cql(transitions, config, steps, out=out, device=args.device, meta={"dataset": str(ref)})
+        curve = train_cql(transitions, config, steps, out=out, device=args.device,
+                          meta={"dataset": str(ref), **layout,
+                                "lineage": {"dataset": str(ref), "content_hash": catalog.lineage(ref)["content_hash"]}})
     else:
         from rwmu_rl.algorithms.bc import BCConfig, policy_meta, train_bc
         from rwmu_rl.algorithms.iql import IQLConfig, train_iql
         from rwmu_rl.behaviour.ppo import PPOConfig
 
-        task_name = "anymal-velocity" if profile.name == "anymal_d" else "g1-velocity"
-        scale = 0.5 if profile.name == "anymal_d" else 0.25
         meta = policy_meta(task_name, transitions["obs"].shape[1], transitions["action"].shape[1], scale,
                            list(task.default_joint_pos), PPOConfig(), args.algo.upper(),
                            {"lineage": {"dataset": str(ref), "content_hash": catalog.lineage(ref)["content_hash"]}})

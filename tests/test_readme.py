@@ -14,7 +14,7 @@ README = Path(__file__).resolve().parents[1] / "README.md"
 
 def session_lines() -> list[str]:
     text = README.read_text()
-    block = re.search(r"A session from logs to a mixture.*?```bash\n(.*?)```", text, re.S)
+    block = re.search(r"A session from logs to a mixture.*?```bash\n(.*?)```", text, re.DOTALL)
     assert block, "README: the session block is gone"
     return [line.split("  #")[0].strip() for line in block.group(1).splitlines() if line.strip()]
 

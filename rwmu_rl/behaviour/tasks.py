@@ -24,19 +24,36 @@ class TaskInfo:
     """Policy observation size."""
     num_actions: int
     """Joint position targets per step."""
+    action_scale: float
+    """Joint target offset (rad) per unit of policy action: targets = default pose + action_scale * action."""
     default_out: str
     """Default run folder of ``rwmu-train behaviour``."""
 
 
 TASKS: dict[str, TaskInfo] = {
-    "anymal-velocity": TaskInfo(profile="anymal_d", obs_dim=48, num_actions=12,
+    "anymal-velocity": TaskInfo(profile="anymal_d", obs_dim=48, num_actions=12, action_scale=0.5,
                                 default_out="runs/behaviour/anymal_sim_dr"),
-    "g1-velocity": TaskInfo(profile="unitree_g1", obs_dim=99, num_actions=29,
+    "g1-velocity": TaskInfo(profile="unitree_g1", obs_dim=99, num_actions=29, action_scale=0.25,
                             default_out="runs/behaviour/g1_velocity"),
-    "reach-franka": TaskInfo(profile="franka_reach", obs_dim=35, num_actions=7,
+    "reach-franka": TaskInfo(profile="franka_reach", obs_dim=35, num_actions=7, action_scale=0.5,
                              default_out="runs/behaviour/franka_reach"),
 }
 """Tasks with a MuJoCo robot, by the name ``--task`` takes."""
+
+
+def task_of_profile(profile: str) -> str:
+    """The task whose logs follow robot profile ``profile`` (e.g. ``unitree_g1`` -> ``g1-velocity``).
+
+    Raises:
+        PolicyError: no task uses that profile.
+    """
+    from rwmu_rl.behaviour.ppo import PolicyError
+
+    for name, info in TASKS.items():
+        if info.profile == profile:
+            return name
+    raise PolicyError(f"no task uses robot profile {profile!r}; the tasks' profiles are "
+                      f"{sorted(i.profile for i in TASKS.values())}")
 
 
 def check_task(task: str) -> str:
@@ -76,4 +93,4 @@ def resolve_task(meta: dict, requested: str | None, path: str | Path) -> str:
     return trained
 
 
-__all__ = ["TASKS", "TaskInfo", "TaskName", "check_task", "resolve_task"]
+__all__ = ["TASKS", "TaskInfo", "TaskName", "check_task", "resolve_task", "task_of_profile"]

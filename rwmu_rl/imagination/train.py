@@ -27,6 +27,7 @@ import torch
 
 from rwmu_models.checkpoint import write_json
 from rwmu_rl.behaviour.ppo import PPOConfig, make_runner, save_policy
+from rwmu_rl.behaviour.tasks import task_of_profile
 from rwmu_rl.imagination.env import ImaginationConfig, ImaginationEnv, ImaginationError, ImaginationStats
 
 log = logging.getLogger(__name__)
@@ -97,7 +98,7 @@ def train_in_imagination(config: ImaginationConfig, ppo: PPOConfig | None, itera
                "world_model_content_hash": env.model_lineage.get("content_hash"),
                "dataset": env.dataset_ref, "ensemble_size": env.ensemble_size,
                "init_policy": str(init_policy) if init_policy is not None else None}
-    meta_base = {"task": "anymal-velocity" if env.task.robot == "anymal_d" else f"{env.task.robot}-velocity",
+    meta_base = {"task": task_of_profile(env.task.robot),
                  "obs_dim": env.num_obs, "num_actions": env.num_actions, "action_scale": config.action_scale,
                  "default_pose": env.default_pose.tolist(), "ppo": asdict(ppo), "algorithm": algorithm_name(env),
                  "imagination": config.to_dict(), "lineage": lineage}

@@ -26,13 +26,12 @@ import numpy as np
 from rwmu_data.catalog import Catalog
 from rwmu_data.errors import RwmuError
 from rwmu_models.checkpoint import atomic_write_bytes
-from rwmu_rl.envs.velocity_env import G1_ACTION_SCALE
-from rwmu_rl.offline.transitions import ACTION_SCALE, dataset_transitions
+from rwmu_rl.behaviour.tasks import TASKS, task_of_profile
+from rwmu_rl.offline.transitions import dataset_transitions
 from rwmu_rl.tasks.velocity.config import VelocityTaskConfig
 
-VELOCITY_TASKS = {"anymal_d": ("anymal-velocity", VelocityTaskConfig.anymal_d, ACTION_SCALE),
-                  "unitree_g1": ("g1-velocity", VelocityTaskConfig.unitree_g1, G1_ACTION_SCALE)}
-"""Profile -> (task name, its velocity-task config, action scale): the datasets whose transitions can be scored."""
+VELOCITY_TASKS = {"anymal_d": VelocityTaskConfig.anymal_d, "unitree_g1": VelocityTaskConfig.unitree_g1}
+"""Profile -> its velocity-task config: the datasets whose transitions can be scored."""
 
 
 def transitions_table(catalog: Catalog, dataset: str) -> tuple[dict[str, np.ndarray], dict]:
@@ -46,8 +45,9 @@ def transitions_table(catalog: Catalog, dataset: str) -> tuple[dict[str, np.ndar
     if profile.name not in VELOCITY_TASKS:
         raise RwmuError(f"{ref}: transitions are scored by a velocity task; profile {profile.name!r} has none "
                         f"(supported: {', '.join(sorted(VELOCITY_TASKS))})")
-    task_name, make_task, scale = VELOCITY_TASKS[profile.name]
-    task = make_task()
+    task_name = task_of_profile(profile.name)
+    scale = TASKS[task_name].action_scale
+    task = VELOCITY_TASKS[profile.name]()
     frames = catalog.frames(ref)
     tr = dataset_transitions(frames, profile, task, action_scale=scale)
     bounds = frames.episode_bounds()
@@ -57,7 +57,7 @@ def transitions_table(catalog: Catalog, dataset: str) -> tuple[dict[str, np.ndar
             "timeouts": tr["truncated"].numpy(), "episode_index": episode.astype(np.int64)}
     lin = catalog.lineage(ref)
     meta = {"dataset": str(ref), "content_hash": lin["content_hash"], "task": task_name,
-            "transitions": int(len(episode)), "episodes": int(len(bounds)),
+            "transitions": len(episode), "episodes": len(bounds),
             "action_units": f"raw policy units: joint targets = default pose + {scale} * action (rad)",
             "action_scale": scale, "default_joint_pos": list(task.default_joint_pos),
             "reward_units": f"task reward per step, every term scaled by dt = {task.dt_s} s"
