@@ -1,7 +1,8 @@
 """Does lambda = 1 reward staying near the data and punish leaving it? Epistemic uncertainty against its data level.
 
-u_data is the world model's epistemic uncertainty when it imagines the data's own behaviour: open-loop
-rollouts of the logged actions from dataset starts, --steps long (one MOPO-PPO iteration). Each policy is
+u_data is the world model's epistemic uncertainty on the data's own frames: each logged frame predicted from the
+logged frames before it, over windows of --steps (one MOPO-PPO iteration); the open-loop level (the model's own
+predictions fed back under the logged actions) is printed beside it. Each policy is
 then imagined as MOPO-PPO's iterations do (fresh dataset starts, --steps steps, observation noise). Printed
 per policy: the task reward per step, u / u_data, and the per-step reward at lambda = 1 under the raw penalty
 (lambda * u * dt, the authors') and the data-relative one (lambda * r_max * max(0, u / u_data - 1), r_max the
@@ -42,6 +43,10 @@ def main() -> None:
     base = ImaginationEnv(cfg)
     model, task = base.model, cfg.task
     model.config = replace(model.config, uncertainty=UncertaintyConfig.parse(args.uncertainty))
+    loop = data_uncertainty(model, base.histories, history=cfg.history, steps=args.steps, samples=args.envs,
+                            feed="open-loop")
+    print(f"{args.uncertainty}: open-loop logged actions u {loop['mean']:.4g} (median {loop['median']:.4g}, "
+          f"p90 {loop['p90']:.4g})")
     ref = data_uncertainty(model, base.histories, history=cfg.history, steps=args.steps, samples=args.envs)
     r_max = (task.weights.track_lin_vel_xy + task.weights.track_ang_vel_z) * task.dt_s
     print(f"{args.uncertainty}: u_data {ref['mean']:.4g} (median {ref['median']:.4g}, p90 {ref['p90']:.4g}) over "

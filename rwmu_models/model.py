@@ -230,6 +230,25 @@ class WorldModel(nn.Module):
         return spread.mean(dim=-1) if u.reduce == "mean" else spread.sum(dim=-1)
 
     @torch.no_grad()
+    def teacher_forced(self, states: torch.Tensor, actions: torch.Tensor) -> dict[str, torch.Tensor]:
+        """One-step predictions along logged frames: frame t+1 from the true frames 0..t (one GRU pass).
+
+        Args:
+            states: raw states, shape (batch, T, state_dim).
+            actions: raw actions applied at those states, shape (batch, T, action_dim).
+
+        Returns:
+            :meth:`step`'s keys (ensemble mean) with a time axis after the batch axis: predictions of frames 1..T,
+            e.g. ``epistemic`` (batch, T), ``state`` (batch, T, state_dim).
+        """
+        b, t, _ = states.shape
+        state_n = self.normalize_state(states)
+        out, _ = self.gru(self._inputs(state_n, self.normalize_action(actions)))
+        pred = self._predict(out.reshape(b * t, -1), state_n.reshape(b * t, -1), None)
+        return {k: v.reshape(v.shape[0], b, t, *v.shape[2:]) if k == "head_states" else v.reshape(b, t, *v.shape[1:])
+                for k, v in pred.items()}
+
+    @torch.no_grad()
     def rollout(self, history_states: torch.Tensor, history_actions: torch.Tensor, future_actions: torch.Tensor,
                 head: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
         """Autoregressive open-loop rollout from a history, feeding back the ``state`` prediction.

@@ -38,9 +38,12 @@ robot fell in 95% of the episodes (0.224). std-sum kept the policy where the mod
 so PPO learned to fall: start from a policy that already stands (``--init-policy``), or lower lambda."""
 
 
-PENALTY_REFERENCE = "data"
-"""MOPO-PPO's penalty by default charges only uncertainty above the model's own on the data's actions
-(``ImaginationConfig.penalty_reference``; :mod:`rwmu_rl.imagination.penalty`)."""
+PENALTY_REFERENCE = "none"
+"""MOPO-PPO's penalty by default is the paper's lambda * u * dt. ``data`` (charge only uncertainty above the model's
+own on the logged frames, :mod:`rwmu_rl.imagination.penalty`) is a setting: on RWM-U of the 800k:200k mix the
+model is more uncertain on the logged frames (std-sum 1.13 teacher-forced, 1.21 open loop under the logged
+actions) than in its own closed-loop imagination (expert 0.75, BC 0.76, a policy that exploits the model 0.86),
+because logged states carry sensor noise and the mixed tier's falls; relative to that level nothing pays."""
 
 
 @dataclass(frozen=True, kw_only=True)
