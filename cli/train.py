@@ -87,10 +87,12 @@ def build_parser() -> argparse.ArgumentParser:
                           "large as the task reward on our data), var-sum (~30x smaller: PPO exploited the model) or "
                           "var-mean (the paper's formula, ~1000x smaller): lambda's scale follows it "
                           "(default: %(default)s)")
-    pol.add_argument("--penalty-reference", choices=["data", "none"], default=PENALTY_REFERENCE,
-                     help="data: charge only uncertainty above the model's own on the data's actions, lambda * "
-                          "r_max * max(0, u / u_data - 1), so that staying near the data is never worth less than "
-                          "falling; none: lambda * u * dt, the paper's (default: %(default)s)")
+    pol.add_argument("--penalty-reference", metavar="none|data|CKPT", default=PENALTY_REFERENCE,
+                     help="none: lambda * u * dt, the paper's; otherwise charge only uncertainty above a reference "
+                          "level, lambda * r_max * max(0, u / u_ref - 1), so that behaving like the data is never "
+                          "worth less than falling: data (the model on the logged frames) or a policy checkpoint "
+                          "imitating the data (e.g. --algo bc's policy.pt, run in this imagination) "
+                          "(default: %(default)s)")
     pol.add_argument("--num-envs", type=int, help="imagined envs, or SAC branches (default: the preset's)")
     pol.add_argument("--iterations", type=int, help="PPO iterations; SAC: iterations of --steps-per-env batched "
                                                     "steps (default: the preset's)")
@@ -143,7 +145,7 @@ def build_parser() -> argparse.ArgumentParser:
                                                                              "(default: %(default)s)")
     sw.add_argument("--uncertainty", metavar="STAT-REDUCE", default=PENALTY_UNCERTAINTY,
                     help="epistemic definition of the penalty, e.g. std-sum or var-mean (default: %(default)s)")
-    sw.add_argument("--penalty-reference", choices=["data", "none"], default=PENALTY_REFERENCE,
+    sw.add_argument("--penalty-reference", metavar="none|data|CKPT", default=PENALTY_REFERENCE,
                     help="as `rwmu-train policy --penalty-reference` (default: %(default)s)")
     sw.add_argument("--num-envs", type=int, help="imagined envs (default: the preset's)")
     sw.add_argument("--iterations", type=int, help="PPO iterations per lambda (default: the preset's)")
@@ -329,7 +331,8 @@ def cmd_policy(args) -> int:
           f"{args.world_model} (B = {env.ensemble_size}), histories of {config.history} frames from {ref}, "
           f"lambda {lam:g} on {env.uncertainty} uncertainty ("
           + (f"penalty x{config.penalty_scale:g} per unit" if env.u_data is None else
-             f"above its data level {env.u_data:.4g}, x{lam * env.r_max / env.u_data:.4g} per unit") + "), "
+             f"above the level {env.u_data:.4g} of {config.penalty_reference}, "
+             f"x{lam * env.r_max / env.u_data:.4g} per unit") + "), "
           f"{shape} on {args.device}")
     print(f"  policies -> {out} (policy.pt, curve.jsonl, config.json" + (", tb/)" if kind == "ppo" else ")"))
     if kind == "sac":

@@ -74,11 +74,13 @@ class ImaginationConfig:
     penalty_lambda: float = 1.0
     """lambda in r~ = r - lambda * u (rwm-u.tex: 1.0; 0 gives MBPO-PPO). Scaled by dt when the task scales its
     rewards by dt (``task.scale_rewards_by_dt``), as the authors' ``-1.0 * u * dt``."""
-    penalty_reference: Literal["none", "data"] = "none"
-    """``none``: r - lambda * u (* dt), the paper's. ``data``: r - lambda * r_max * max(0, u / u_data - 1), u_data the
-    model's uncertainty on the data's own actions over ``restart_every`` (else <= 100) steps, r_max the per-step
-    reward of perfect tracking: no charge for the data's own uncertainty, so lambda = 1 never makes every imagined
-    step worth less than a fall (:mod:`rwmu_rl.imagination.penalty`)."""
+    penalty_reference: str = "none"
+    """``none``: r - lambda * u (* dt), the paper's. Otherwise r - lambda * r_max * max(0, u / u_ref - 1), r_max the
+    per-step reward of perfect tracking, u_ref the uncertainty of behaving like the data, measured before training
+    over ``restart_every`` (else <= 100) steps: ``data``, the model predicting the logged frames from the logged
+    frames before them; a policy checkpoint path (e.g. BC's, which imitates the data), that policy in this very
+    imagination, closed loop. Behaving like the reference costs about nothing, so lambda = 1 never makes every
+    imagined step worth less than a fall (:mod:`rwmu_rl.imagination.penalty`)."""
     head_mode: HeadMode = "random_per_env"
     """``random_per_env``: each env follows one randomly drawn head's mean until reset (the authors');
     ``ensemble_mean``: every env follows the ensemble mean."""
@@ -117,8 +119,9 @@ class ImaginationConfig:
                                    f"got {self.max_episode_length!r}")
         if not (math.isfinite(self.penalty_lambda) and self.penalty_lambda >= 0):
             raise ImaginationError(f"`penalty_lambda` must be a finite number >= 0, got {self.penalty_lambda!r}")
-        if self.penalty_reference not in ("none", "data"):
-            raise ImaginationError(f"`penalty_reference` must be 'none' or 'data', got {self.penalty_reference!r}")
+        if self.penalty_reference not in ("none", "data") and not Path(self.penalty_reference).is_file():
+            raise ImaginationError(f"`penalty_reference` must be 'none', 'data' or a policy checkpoint, got "
+                                   f"{self.penalty_reference!r} (no such file)")
         if self.head_mode not in ("random_per_env", "ensemble_mean"):
             raise ImaginationError(f"`head_mode` must be 'random_per_env' or 'ensemble_mean', got {self.head_mode!r}")
         if not 0.0 < self.termination_threshold < 1.0:
@@ -301,25 +304,48 @@ class ImaginationEnv:
         self.stats = ImaginationStats(self.device)
         self._pool_start, self._pool_hidden = self._encode_pool(c.history_pool)
         self.u_data = None
-        """The data level of the epistemic uncertainty (``penalty_reference="data"``), else None."""
-        if c.penalty_reference == "data":
+        """The reference level of the epistemic uncertainty (``penalty_reference``), None for the raw penalty."""
+        if c.penalty_reference != "none":
             if self.ensemble_size < 2:
                 raise ImaginationError(f"{c.world_model} is an RWM (B = 1): it has no epistemic uncertainty to "
                                        "penalise; train RWM-U (--ensemble 5) or set lambda 0")
-            try:
-                steps = c.restart_every or min(100, c.horizon_steps)
-                self.u_data = data_uncertainty(self.model, self.histories, history=c.history, steps=steps,
-                                               samples=1024, generator=self._gen)["mean"]
-            except ValueError as err:
-                raise ImaginationError(f"`penalty_reference` 'data': {err} (`restart_every`)") from None
+            steps = c.restart_every or min(100, c.horizon_steps)
+            if c.penalty_reference == "data":
+                try:
+                    self.u_data = data_uncertainty(self.model, self.histories, history=c.history, steps=steps,
+                                                   samples=1024, generator=self._gen)["mean"]
+                except ValueError as err:
+                    raise ImaginationError(f"`penalty_reference` 'data': {err} (`restart_every`)") from None
+            else:
+                self._reset(torch.ones(n, dtype=torch.bool, device=self.device))
+                self.u_data = self._policy_uncertainty(Path(c.penalty_reference), steps)
             if not self.u_data > 1e-5:  # below it: float rounding of identical heads
                 raise ImaginationError(f"the world model's heads agree exactly on the data (epistemic uncertainty "
                                        f"{self.u_data:.2g}): "
-                                       "`penalty_reference` 'data' has nothing to measure against; use 'none'")
+                                       "`penalty_reference` has nothing to measure against; use 'none'")
             self.r_max = (task.weights.track_lin_vel_xy + task.weights.track_ang_vel_z) * (
                 task.dt_s if task.scale_rewards_by_dt else 1.0)
         self._reset(torch.ones(n, dtype=torch.bool, device=self.device))
         self._obs = self._observe()
+
+    @torch.no_grad()
+    def _policy_uncertainty(self, path: Path, steps: int) -> float:
+        """Mean epistemic uncertainty of ``path``'s mean action in this imagination for ``steps`` steps (the
+        penalty's reference level); the envs and statistics are left fresh for training."""
+        from rwmu_rl.behaviour.ppo import load_policy
+
+        policy = load_policy(path, device=str(self.device))
+        if policy.meta.get("obs_dim") != self.num_obs or policy.meta.get("num_actions") != self.num_actions:
+            raise ImaginationError(f"`penalty_reference` {path}: a policy for {policy.meta.get('obs_dim')} -> "
+                                   f"{policy.meta.get('num_actions')}, this imagination needs {self.num_obs} -> "
+                                   f"{self.num_actions}")
+        obs, total = self._observe()["policy"], 0.0
+        for _ in range(steps):
+            obs = self.step(policy(obs))[0]["policy"]
+            total += float(self.last_prediction["epistemic"].mean())
+        self.stats = ImaginationStats(self.device)
+        self.steps_since_restart = 0
+        return total / steps
 
     # ------------------------------------------------------------------------------------------- layout
     def _check_layout(self) -> None:

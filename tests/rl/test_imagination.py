@@ -547,3 +547,19 @@ def test_data_relative_penalty_charges_only_uncertainty_above_the_data_level(wor
         make_env(world, penalty_reference="data")
     with pytest.raises(ImaginationError, match="penalty_reference"):
         make_config(world, penalty_reference="raw")
+
+
+def test_penalty_reference_can_be_a_policy_in_this_imagination(world, tmp_path):
+    from rwmu_rl.behaviour.ppo import PPOConfig, _actor, save_policy
+
+    from dataclasses import asdict
+
+    ppo = PPOConfig(hidden_dims=(8,))
+    ref = tmp_path / "ref.pt"
+    save_policy(ref, _actor(48, 12, ppo), {"task": "anymal-velocity", "obs_dim": 48, "num_actions": 12,
+                                           "action_scale": 0.5, "default_pose": [0.0] * 12, "ppo": asdict(ppo)})
+    env = make_env(world, penalty_reference=str(ref), restart_every=5)
+    # The level is that policy's mean epistemic uncertainty over 5 steps here; training starts afresh after it.
+    assert env.u_data > 0 and env.stats.drain()["steps"] == 0 and int(env.episode_length_buf.max()) == 0
+    with pytest.raises(ImaginationError, match="no such file"):
+        make_config(world, penalty_reference=str(tmp_path / "missing.pt"))
