@@ -550,9 +550,9 @@ def test_data_relative_penalty_charges_only_uncertainty_above_the_data_level(wor
 
 
 def test_penalty_reference_can_be_a_policy_in_this_imagination(world, tmp_path):
-    from rwmu_rl.behaviour.ppo import PPOConfig, _actor, save_policy
-
     from dataclasses import asdict
+
+    from rwmu_rl.behaviour.ppo import PPOConfig, _actor, save_policy
 
     ppo = PPOConfig(hidden_dims=(8,))
     ref = tmp_path / "ref.pt"
