@@ -244,6 +244,7 @@ def log_dataset(rec: rr.RecordingStream, episode: Episode, profile: Profile, tit
         tabs.append(rrb.Grid(*[rrb.TimeSeriesView(origin=g.path, name=g.path) for g in groups],
                              name=FEATURE_ROOTS.get(key, key)))
     _series(rec, "done", steps, episode.data["next.done"].astype(np.float64), fps, names=["next.done"])
+    tabs = _tracking_and_gait(rec, episode, profile, steps, fps) + tabs
     rec.log("sync", rr.TextDocument(sync_markdown(episode.meta), media_type="text/markdown"), static=True)
     meta = {k: v for k, v in episode.meta.items() if k != "sync"}
     rec.log("episode", rr.TextDocument(f"**{title}**, {n} frames at {fps} Hz\n\n```json\n"
@@ -257,6 +258,40 @@ def log_dataset(rec: rr.RecordingStream, episode: Episode, profile: Profile, tit
     return rrb.Blueprint(rrb.Horizontal(rrb.Vertical(*left, row_shares=[3, 1, 1][:len(left)]),
                                         rrb.Tabs(*tabs), column_shares=[2, 3]),
                          rrb.TimePanel(state="expanded"), collapse_panels=True)
+
+
+def _tracking_and_gait(rec: rr.RecordingStream, episode: Episode, profile: Profile, steps: np.ndarray,
+                       fps: int) -> list:
+    """The two views a velocity-tracking user reads first: each commanded velocity over the measured one, and a gait
+    diagram (one lane per binary contact channel, lane i at height i, 0.8 high while in contact)."""
+    views = []
+    names = {k: list(f.names) for k, f in profile.features.items()}
+    state, command = episode.data.get(STATE_KEY), episode.data.get("observation.command")
+    pairs = [("cmd_lin_vel_x_b", "base_lin_vel_x_b", "forward velocity (m/s)"),
+             ("cmd_lin_vel_y_b", "base_lin_vel_y_b", "lateral velocity (m/s)"),
+             ("cmd_ang_vel_z_b", "base_ang_vel_z_b", "yaw rate (rad/s)")]
+    tracking = []
+    for cmd, meas, label in pairs:
+        if state is None or command is None or cmd not in names.get("observation.command", []) \
+                or meas not in names.get(STATE_KEY, []):
+            continue
+        path = f"tracking/{meas}"
+        both = np.stack([command[:, names["observation.command"].index(cmd)],
+                         state[:, names[STATE_KEY].index(meas)]], 1)
+        _series(rec, path, steps, both, fps, names=["command", "measured"], colors=[(255, 170, 0), (80, 170, 255)],
+                widths=[2.0, 1.5])
+        tracking.append(rrb.TimeSeriesView(origin=path, name=label))
+    if tracking:
+        views.append(rrb.Grid(*tracking, name="tracking"))
+    priv = episode.data.get(PRIVILEGED_KEY)
+    if priv is not None and PRIVILEGED_KEY in profile.features:
+        binary = [i for i in range(priv.shape[1]) if np.isin(priv[:, i], (0.0, 1.0)).all()]
+        if binary:
+            lanes = np.stack([j + 0.8 * priv[:, i] for j, i in enumerate(binary)], 1)
+            _series(rec, "gait", steps, lanes, fps, names=[names[PRIVILEGED_KEY][i] for i in binary])
+            views.append(rrb.TimeSeriesView(origin="gait", name="gait (lane per contact, high = touching)",
+                                            plot_legend=rrb.PlotLegend(visible=False)))
+    return views
 
 
 # ----------------------------------------------------------------------------------------------- rollout
@@ -326,7 +361,7 @@ def log_rollout(rec: rr.RecordingStream, roll: Rollout, profile: Profile, state_
         views = []
         for d, name in zip(range(g.dims.start, g.dims.stop), g.names, strict=True):
             base = f"rollout/{g.name}/{name}"
-            _series(rec, f"{base}/truth", t_all, roll.truth[:, d], fps, names=["truth"], colors=[(20, 20, 20)],
+            _series(rec, f"{base}/truth", t_all, roll.truth[:, d], fps, names=["truth (log)"], colors=[(235, 235, 235)],
                     widths=[2.0])
             _series(rec, f"{base}/prediction", t_pred, roll.prediction[:, d], fps, names=["prediction"],
                     colors=[(30, 120, 255)], widths=[2.0])
@@ -350,8 +385,10 @@ def log_rollout(rec: rr.RecordingStream, roll: Rollout, profile: Profile, state_
     _series(rec, "uncertainty/aleatoric", t_pred, np.stack([alea[:, g.dims].mean(1) for g in groups], 1), fps,
             names=group_names)
     _series(rec, "termination", t_pred, roll.termination, fps, names=["p(failure)"])
+    # Epistemic (~1e-3) and aleatoric (~1) uncertainty differ by orders of magnitude: one axis each.
     summary = [rrb.TimeSeriesView(origin="error", name="error (normalized |pred - truth|)"),
-               rrb.TimeSeriesView(origin="uncertainty", name="uncertainty")]
+               rrb.TimeSeriesView(origin="uncertainty/epistemic", name="epistemic (head disagreement)"),
+               rrb.TimeSeriesView(origin="uncertainty/aleatoric", name="aleatoric (normalized predicted std)")]
     if roll.privileged.shape[1]:
         names = list(profile.features[PRIVILEGED_KEY].names)
         _series(rec, "contacts/prediction", t_pred, roll.privileged, fps, names=[f"{n} predicted" for n in names])

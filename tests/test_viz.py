@@ -148,6 +148,12 @@ def test_dataset_recording_has_named_feature_groups_sync_report_and_robot(world,
                         ("/action/joint_pos_target", "action")):
         np.testing.assert_allclose(scalars(rec, entity)[1], episode.data[key], rtol=1e-6)
         assert names(rec, entity) == profile.features[key].names
+    # Command over measured velocity, and the gait diagram: contact channel i as lane i, 0.8 high in contact.
+    _, vx = scalars(rec, "/tracking/base_lin_vel_x_b")
+    expected_vx = np.stack([episode.data["observation.command"][:, 0], episode.data["observation.state"][:, 0]], 1)
+    np.testing.assert_allclose(vx, expected_vx, rtol=1e-6)
+    _, lanes = scalars(rec, "/gait")
+    np.testing.assert_allclose(lanes, np.arange(8) + 0.8 * episode.data["observation.privileged"], rtol=1e-6)
     np.testing.assert_allclose(rec["/state/joint_pos"]["time"][3].total_seconds(), 3 / 50)  # duration timeline
     sync = rec["/sync"]["TextDocument:text"][0][0]
     assert "0.9677" in sync and "| imu | 1.25 | 2.5 | 3.0 |" in sync
