@@ -16,6 +16,7 @@ from typing import Literal
 
 import numpy as np
 
+from rwmu_data.errors import ConfigError
 from rwmu_data.profile import Profile, load_profile
 from rwmu_data.robot_log import RobotLogWriter
 
@@ -34,9 +35,9 @@ class DemoLogConfig:
 
     def __post_init__(self):
         if self.duration_s <= 0:
-            raise ValueError(f"`duration_s` must be > 0, got {self.duration_s}")
+            raise ConfigError(f"`duration_s` must be > 0, got {self.duration_s}")
         if self.habits not in ("sim", "real"):
-            raise ValueError(f"`habits` must be 'sim' or 'real', got {self.habits!r}")
+            raise ConfigError(f"`habits` must be 'sim' or 'real', got {self.habits!r}")
 
 
 class DemoMotion:

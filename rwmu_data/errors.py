@@ -19,3 +19,7 @@ class CatalogError(RwmuError):
 
 class MixError(RwmuError):
     """A mixing recipe cannot be satisfied by its sources."""
+
+
+class ConfigError(RwmuError, ValueError):
+    """A setting out of range or of the wrong kind (a ValueError too, for callers that catch those)."""

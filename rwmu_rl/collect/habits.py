@@ -13,6 +13,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from rwmu_data.errors import ConfigError
+
 SENSOR_TOPICS = ("joint_states", "imu", "odometry", "contacts", "ee_pose")
 
 
@@ -34,9 +36,9 @@ class LogHabits:
     def __post_init__(self):
         for name, hz in self.rates_hz.items():
             if name not in SENSOR_TOPICS or hz <= 0:
-                raise ValueError(f"`rates_hz` takes positive rates for {SENSOR_TOPICS}, got {name}={hz}")
+                raise ConfigError(f"`rates_hz` takes positive rates for {SENSOR_TOPICS}, got {name}={hz}")
         if not 0 <= self.drop_prob < 1:
-            raise ValueError(f"`drop_prob` must be in [0, 1), got {self.drop_prob}")
+            raise ConfigError(f"`drop_prob` must be in [0, 1), got {self.drop_prob}")
 
     @classmethod
     def clean(cls) -> LogHabits:
@@ -56,11 +58,11 @@ class LogHabits:
     def every(self, stream: str, physics_hz: float) -> int:
         """Publish ``stream`` every this many physics steps."""
         if stream not in self.rates_hz:
-            raise ValueError(f"`rates_hz` has no rate for {stream!r} (it has {sorted(self.rates_hz)}); add one")
+            raise ConfigError(f"`rates_hz` has no rate for {stream!r} (it has {sorted(self.rates_hz)}); add one")
         n = physics_hz / self.rates_hz[stream]
         if abs(n - round(n)) > 1e-9 or round(n) < 1:
-            raise ValueError(f"{stream} at {self.rates_hz[stream]} Hz does not divide the physics rate "
-                             f"{physics_hz:g} Hz; pick a rate that does or change the robot's timestep")
+            raise ConfigError(f"{stream} at {self.rates_hz[stream]} Hz does not divide the physics rate "
+                              f"{physics_hz:g} Hz; pick a rate that does or change the robot's timestep")
         return round(n)
 
     def stamps_and_logs(self, t_ns: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

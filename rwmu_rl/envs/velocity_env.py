@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 import torch
 from tensordict import TensorDict
 
+from rwmu_data.errors import ConfigError
 from rwmu_rl.envs.batched import EnvError, QuadrupedEnv, QuadrupedEnvConfig
 from rwmu_rl.envs.humanoid_env import HumanoidEnv, HumanoidEnvConfig
 from rwmu_rl.tasks.state import RobotState
@@ -205,7 +206,7 @@ def world_config(domain: str, *, num_envs: int, randomize: bool = False, seed: i
     from rwmu_rl.robots.quadruped import QuadrupedModel
 
     if domain not in ("sim", "real"):
-        raise ValueError(f"`domain` must be 'sim' or 'real', got {domain!r}")
+        raise ConfigError(f"`domain` must be 'sim' or 'real', got {domain!r}")
     real = domain == "real"
     robot = QuadrupedModel(timestep_s=0.0025, decimation=8) if real else QuadrupedModel()
     dyn = real_domain() if real else sim_domain(randomize=randomize)

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import torch
 
+from rwmu_data.errors import ConfigError
 from rwmu_models.model import WorldModel
 
 
@@ -44,7 +45,7 @@ def data_uncertainty(model: WorldModel, histories, *, history: int, steps: int, 
     if steps > 1:
         long = long[starts[steps - 1:] == long + steps - 1]  # the next steps - 1 starts are consecutive rows
     if not len(long):
-        raise ValueError(f"no window of {m} + {steps} failure-free frames in the data; lower `steps`")
+        raise ConfigError(f"no window of {m} + {steps} failure-free frames in the data; lower `steps`")
     pick = long[torch.randint(len(long), (samples,), generator=generator, device=long.device)]
     rows = pick[:, None] + torch.arange(m + steps - 1, device=long.device)
     states, actions = histories.state[rows], histories.action[rows]
@@ -54,7 +55,7 @@ def data_uncertainty(model: WorldModel, histories, *, history: int, steps: int, 
         head = torch.randint(model.config.ensemble_size, (samples,), generator=generator, device=long.device)
         u = model.rollout(states[:, :m], actions[:, :m], actions[:, m:], head=head)["epistemic"]
     else:
-        raise ValueError(f"`feed` must be 'logged' or 'open-loop', got {feed!r}")
+        raise ConfigError(f"`feed` must be 'logged' or 'open-loop', got {feed!r}")
     u = u.flatten().float()
     return {"mean": float(u.mean()), "median": float(u.median()), "p90": float(u.quantile(0.9)),
             "windows": int(samples)}
