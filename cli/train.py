@@ -49,10 +49,11 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--history", type=int, help="M, history frames (default: 32)")
     w.add_argument("--forecast", type=int, help="N, forecast frames (default: 8)")
     w.add_argument("--lr", type=float, help="learning rate (default: the preset's)")
-    w.add_argument("--loss", choices=["nll", "mse"], help="state loss (default: nll)")
+    w.add_argument("--loss", choices=["nll", "mse"], help="state loss: mse of the fed-back sample (the authors'; best "
+                                                          "measured here) or Gaussian nll (default: mse)")
     w.add_argument("--nll-beta", type=float, help="beta-NLL (Seitzer et al. 2022): each NLL term times sg(sigma^(2 "
-                                                  "beta)); 0 plain NLL, 1 MSE-like; with --loss nll (default: 0)")
-    w.add_argument("--feedback", choices=["mean", "sample"], help="fed back in the forecast (default: mean)")
+                                                  "beta)); 0 plain NLL, 1 MSE-like; with --loss nll (default: 0.0)")
+    w.add_argument("--feedback", choices=["mean", "sample"], help="fed back in the forecast (default: sample)")
     w.add_argument("--precision", choices=["auto", "fp32", "bf16"], help="autocast (default: auto)")
     w.add_argument("--val-every", type=int, help="validate every this many iterations (default: the preset's)")
     w.add_argument("--val-windows", type=int, help="fixed validation windows (default: the preset's)")

@@ -148,14 +148,19 @@ class TrainConfig:
     """Adam L2 weight decay."""
     grad_clip: float = 1.0
     """Max global gradient norm; 0 disables clipping."""
-    loss: Literal["nll", "mse"] = "nll"
-    """State loss. "nll": Gaussian negative log-likelihood of the target under each head's (mu, sigma),
-    which is what trains sigma into an aleatoric estimate. "mse": squared error of the fed-back
-    prediction (the authors' choice; with ``feedback="sample"`` it pushes sigma to its lower bound)."""
+    loss: Literal["nll", "mse"] = "mse"
+    """State loss. "mse" (default): squared error of the fed-back prediction, the authors' choice (with
+    ``feedback="sample"`` it pushes sigma to its lower bound, so sigma is no aleatoric estimate). "nll": Gaussian
+    negative log-likelihood of the target under each head's (mu, sigma), which trains sigma into an aleatoric
+    estimate but lets hard dimensions hide in it. Measured on the 800k:200k quadruped mix, cpu preset cut to 1500
+    iterations, held-out relative L1 at steps 1 / 50 / 200: mse + sample 0.316 / 0.362 / 0.558, nll + mean 0.377 /
+    0.414 / 2.404; both rank the seven shipped tiers in imagination as the real robot does (Spearman 1.0), largest
+    fall-rate gap 16.8 (mse) vs 20.7 points (nll); epistemic-error Pearson 0.51 (mse) vs 0.67 (nll)."""
     nll_beta: float = 0.0
     """beta-NLL (Seitzer et al. 2022): scale each NLL term by sg(sigma^(2 beta)); 0 is plain NLL, 1 is MSE-like."""
-    feedback: Literal["mean", "sample"] = "mean"
-    """What is fed back in the forecast: the head's mean (as imagination uses) or a reparameterized sample."""
+    feedback: Literal["mean", "sample"] = "sample"
+    """What is fed back in the forecast: a reparameterized sample (default, with ``loss="mse"`` as the authors) or
+    the head's mean (as imagination uses; validation always feeds the mean)."""
     bootstrap: bool = True
     """Per-head Poisson(1) bootstrap weights over each batch (only with ensemble_size > 1)."""
     log_std_bound_weight: float = 0.01

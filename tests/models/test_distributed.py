@@ -31,8 +31,9 @@ TIMEOUT_S = 60  # a collective that waits longer fails the worker instead of han
 
 
 def small_config(**kw) -> TrainConfig:
+    # Mean feedback: no sample noise, so one rank's step can be redone by hand bit for bit.
     base = {"iterations": 4, "batch_size": 16, "history": M, "forecast": N, "lr": 3e-3, "val_windows": 32,
-            "val_every": 2, "checkpoint_every": 2, "precision": "fp32"}
+            "val_every": 2, "checkpoint_every": 2, "precision": "fp32", "feedback": "mean"}
     return TrainConfig(**{**base, **kw})
 
 

@@ -15,8 +15,9 @@ SMALL = {"ensemble_size": 3, "gru_hidden": 32, "head_hidden": (32,)}
 
 
 def small_config(**kw) -> TrainConfig:
+    # NLL with mean feedback: these tests check the aleatoric std and the machinery; the default (mse) has its own.
     base = {"iterations": 300, "batch_size": 64, "history": M, "forecast": N, "lr": 3e-3, "val_windows": 256,
-            "val_every": 100, "checkpoint_every": 100, "precision": "fp32"}
+            "val_every": 100, "checkpoint_every": 100, "precision": "fp32", "loss": "nll", "feedback": "mean"}
     return TrainConfig(**{**base, **kw})
 
 
@@ -26,6 +27,19 @@ def trained():
     trainer = build_trainer(oscillator_frames(), dict(SMALL), small_config())
     trainer.run(progress=False)
     return trainer
+
+
+def test_the_default_mse_loss_learns_the_oscillator_too():
+    assert (TrainConfig().loss, TrainConfig().feedback) == ("mse", "sample")  # the authors', best measured here
+    trainer = build_trainer(oscillator_frames(), dict(SMALL), small_config(loss="mse", feedback="sample"))
+    trainer.run(progress=False)
+    vb, model = trainer.val_batch, trainer.model
+    states, actions = vb["observation.state"], vb["action"]
+    with torch.no_grad():
+        roll = model.rollout(states[:, :M], actions[:, :M], actions[:, M:M + N - 1])
+    model_mse = float((roll["state"] - states[:, M:]).square().mean())
+    constant_mse = float((states[:, M - 1:M] - states[:, M:]).square().mean())
+    assert model_mse < 0.1 * constant_mse, (model_mse, constant_mse)
 
 
 def test_learns_damped_oscillator_far_below_constant_state_baseline(trained):
