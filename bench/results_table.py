@@ -42,6 +42,7 @@ def main() -> None:
     p.add_argument("--episodes", type=int, default=64)
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--wm-name", default="world_model.pt", help="file name of the world model's copy in results/")
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     catalog = Catalog(args.catalog)
@@ -49,7 +50,7 @@ def main() -> None:
     content = catalog.lineage(ref)["content_hash"]
     OUT.mkdir(parents=True, exist_ok=True)
     ckpt = load_checkpoint(args.world_model)
-    wm_out = OUT / "world_model.pt"
+    wm_out = OUT / args.wm_name
     save_checkpoint(wm_out, {k: ckpt[k] for k in ("model_config", "train_config", "model", "lineage", "metrics",
                                                  "iteration") if k in ckpt})
     path = OUT / "results.json"
