@@ -116,9 +116,9 @@ class StepBudget:
 
     def step(self, dones: torch.Tensor) -> None:
         self.length += 1
-        for i in dones.nonzero().squeeze(-1).tolist():
-            self.kept += int(self.length[i]) if self.length[i] >= self.shortest else 0
-            self.length[i] = 0
+        done = dones.numpy().astype(bool)
+        self.kept += int(self.length[done & (self.length >= self.shortest)].sum())
+        self.length[done] = 0
         if self.progress and self.counted >= self.shown + max(1, self.total // 20):
             self.shown = self.counted
             self.progress(min(self.counted, self.total), self.total)
