@@ -170,15 +170,17 @@ def _draw(pool: list[tuple[str, int, int]], budget: int, shortest: int, label: s
         need = budget - total
         if n <= need:
             take.append((r, e, n))
+            total += n
         elif need >= shortest:
             take.append((r, e, need))
+            total = budget
         elif n >= shortest and take and take[-1][2] - (shortest - need) >= shortest:
             pr, pe, pk = take[-1]
             take[-1] = (pr, pe, pk - (shortest - need))
             take.append((r, e, shortest))
+            total = budget
         else:
             continue
-        total = sum(k for _, _, k in take)
         if total == budget:
             return take
     raise MixError(f"{label}: no whole or trimmed episodes of at least {shortest} frames add up to exactly "

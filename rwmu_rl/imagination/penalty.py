@@ -1,14 +1,14 @@
-"""The uncertainty penalty's data level: how uncertain the world model is when it imagines the data's own actions.
+"""Reference levels for the uncertainty penalty: how uncertain the world model is on data-like behaviour.
 
-MOPO subtracts ``lambda * u`` from every imagined reward. Its scale decides whether lambda = 1 means anything:
-on our quadruped data the authors' ``std-sum`` costs about as much per step as a walking expert earns, so every
-imagined step is worth <= 0 and a fall, which ends the episode at value 0, is the best a policy can do. The
-data-relative penalty ``lambda * r_max * max(0, u / u_data - 1)`` charges nothing for the uncertainty the model
-has on the data itself, and at lambda = 1 charges a state twice as uncertain as the data what perfect tracking
-earns (``r_max``). ``u_data`` is the model's uncertainty predicting the logged frames from the logged frames
-before them (teacher forcing), over windows of one imagination iteration from the same dataset starts.
-Open-loop rollouts of the logged actions are not the data's level: those actions ignore the imagined state, the
-rollout drifts, and it is about twice as uncertain as a closed-loop expert (measured, bench/penalty_reference.py).
+MOPO subtracts ``lambda * u`` from every imagined reward. At lambda = 1 the authors' ``std-sum`` costs the walking
+expert 0.015 of its 0.022 per step on our quadruped data and a poor policy more than it earns (-0.014 net), so
+for a policy that does not yet walk a fall, which ends the episode at value 0, beats staying up. The relative
+penalty ``lambda * r_max * max(0, u / u_ref - 1)`` charges nothing up to a reference level and, at lambda = 1,
+charges a state twice as uncertain what perfect tracking earns (``r_max``). The level comes from the logged frames
+(:func:`data_uncertainty`, teacher-forced) or from a reference policy such as BC's run in the same imagination
+(``ImaginationEnv``). Measured (bench/penalty_reference.py): the logged frames are *more* uncertain to the model
+(1.13; open loop under the logged actions 1.21) than any closed-loop policy (expert 0.75, BC 0.76), because logged
+states carry sensor noise and the mixed tier's falls, so ``data`` charges almost nothing; a BC reference does not.
 """
 
 from __future__ import annotations
