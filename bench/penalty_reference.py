@@ -22,6 +22,7 @@ import torch
 from rwmu_models.config import UncertaintyConfig
 from rwmu_rl.behaviour.ppo import load_policy
 from rwmu_rl.imagination import ImaginationConfig, ImaginationEnv
+from rwmu_rl.imagination.env import HEAD_MODES
 from rwmu_rl.imagination.penalty import data_uncertainty
 
 
@@ -35,11 +36,13 @@ def main() -> None:
     p.add_argument("--envs", type=int, default=512)
     p.add_argument("--steps", type=int, default=100)
     p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--head-mode", default="random_per_env", choices=HEAD_MODES,
+                   help="how imagination uses the heads (ImaginationConfig.head_mode)")
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     cfg = ImaginationConfig(world_model=args.world_model, dataset=args.dataset, catalog=args.catalog,
                             num_envs=args.envs, penalty_lambda=0.0, obs_noise=1.0, max_episode_length=args.steps,
-                            restart_every=args.steps, uncertainty=args.uncertainty)
+                            restart_every=args.steps, uncertainty=args.uncertainty, head_mode=args.head_mode)
     base = ImaginationEnv(cfg)
     model, task = base.model, cfg.task
     model.config = replace(model.config, uncertainty=UncertaintyConfig.parse(args.uncertainty))

@@ -113,8 +113,11 @@ def build_parser() -> argparse.ArgumentParser:
                      help="cql / bc / iql: gradient steps (default: the preset's; cpu: cql 20000, bc 10000, iql 30000)")
     pol.add_argument("--cql-alpha", type=float, default=5.0, help="cql: conservative weight (default: %(default)s)")
     pol.add_argument("--batch-size", type=int, default=256, help="cql / iql: transitions per step (default: %(default)s)")
-    pol.add_argument("--head-mode", choices=["random_per_env", "ensemble_mean"], default="random_per_env",
-                     help="one random head per env until reset, or the ensemble mean (default: %(default)s)")
+    pol.add_argument("--head-mode", choices=["random_per_env", "ensemble_mean", "head_trajectories"], default="random_per_env",
+                     help="random_per_env: one random head per env until reset, u the heads' one-step spread; "
+                          "ensemble_mean: the heads' mean; head_trajectories: every head on its own fed-back "
+                          "trajectory (as in training), u their spread, which grows as they part; 3.3x the "
+                          "step time (default: %(default)s)")
     pol.add_argument("--obs-noise", type=float, default=1.0,
                      help="observation noise on the policy's inputs in imagination, in units of the real robot's "
                           "sensor noise (a policy meant for the robot must bear it); 0: clean (default: %(default)s)")
@@ -154,6 +157,8 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--history", type=int, default=32, help="M (default: 32)")
     sw.add_argument("--horizon", type=int, help="imagined episode length in steps (default: 1000); every env "
                                                 "restarts from the dataset every --steps-per-env steps regardless")
+    sw.add_argument("--head-mode", choices=["random_per_env", "ensemble_mean", "head_trajectories"],
+                    default="random_per_env", help="as `rwmu-train policy --head-mode` (default: %(default)s)")
     sw.add_argument("--obs-noise", type=float, default=1.0, help="observation noise in units of the real robot's "
                                                                   "(default: %(default)s)")
     sw.add_argument("--domain", choices=["sim", "real"], default="real", help="true dynamics to score on "
@@ -362,7 +367,8 @@ def _imagination_env(args, catalog, ref, num_envs: int, lam: float, horizon: int
                                num_envs=num_envs, history=args.history, max_episode_length=horizon,
                                restart_every=restart,
                                penalty_lambda=lam, uncertainty=args.uncertainty, obs_noise=args.obs_noise,
-                               penalty_reference=args.penalty_reference if lam > 0 else "none", history_pool=args.history_pool, head_mode=args.head_mode, seed=args.seed,
+                               penalty_reference=args.penalty_reference if lam > 0 else "none",
+                               history_pool=args.history_pool, head_mode=args.head_mode, seed=args.seed,
                                device=args.device)
     return ImaginationEnv(config), config
 
@@ -464,7 +470,8 @@ def cmd_sweep(args) -> int:
                                num_envs=args.num_envs or preset.num_envs, history=args.history,
                                max_episode_length=args.horizon, restart_every=ppo.num_steps_per_env,
                                obs_noise=args.obs_noise, uncertainty=args.uncertainty, seed=args.seed,
-                               penalty_reference=args.penalty_reference, device=args.device)
+                               penalty_reference=args.penalty_reference, head_mode=args.head_mode,
+                               device=args.device)
     iterations = args.iterations if args.iterations is not None else preset.iterations
     print(f"lambda sweep {', '.join(f'{v:g}' for v in args.lambdas)} on {args.world_model} / {ref}: "
           f"{config.num_envs} envs x {ppo.num_steps_per_env} steps x {iterations} iterations each, scored on "

@@ -197,6 +197,40 @@ class WorldModel(nn.Module):
         out, hidden = self.gru(self._inputs(state_n, self.normalize_action(action))[:, None], hidden)
         return self._predict(out[:, 0], state_n, head), hidden
 
+    def step_heads(self, states: torch.Tensor, action: torch.Tensor,
+                   hidden: torch.Tensor) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
+        """Advance B trajectories, one per head, each fed back its own head's mean, under the same action.
+
+        This is imagination as the heads were trained (:meth:`forecast`: every head on its own fed-back
+        trajectory): head b's GRU state comes only from head b's predictions, so the heads' disagreement
+        compounds along the rollout instead of being re-measured from one shared state every step.
+
+        Args:
+            states: raw current state of every head's trajectory, shape (B, batch, state_dim).
+            action: raw action applied in all of them, shape (batch, action_dim).
+            hidden: GRU states, head-major, shape (gru_layers, B * batch, gru_hidden).
+
+        Returns:
+            (prediction, new_hidden). Prediction keys (raw units), per head:
+
+            - ``head_states``: head b's next-state mean on its own trajectory. (B, batch, state_dim)
+            - ``aleatoric_std``: (B, batch, state_dim); ``privileged``: (B, batch, P); ``termination``: (B, batch)
+            - ``epistemic``: spread of the B next states per ``config.uncertainty``. (batch,)
+        """
+        e, b, _ = states.shape
+        state_n = self.normalize_state(states)
+        x = self._inputs(state_n, self.normalize_action(action).expand(e, b, -1)).reshape(e * b, 1, -1)
+        out, hidden = self.gru(x, hidden)
+        features = out[:, 0].reshape(e, b, -1)
+        delta, log_std = self._heads(features)
+        means_n = state_n.float() + delta
+        p_logit, t_logit = self._aux(features)
+        privileged = torch.where(self.privileged_binary, torch.sigmoid(p_logit),
+                                 p_logit * self.privileged_std + self.privileged_mean)
+        return {"head_states": self.denormalize_state(means_n), "aleatoric_std": log_std.exp() * self.state_std,
+                "epistemic": self.epistemic(means_n), "privileged": privileged,
+                "termination": torch.sigmoid(t_logit)}, hidden
+
     def _predict(self, features: torch.Tensor, state_n: torch.Tensor,
                  head: torch.Tensor | None) -> dict[str, torch.Tensor]:
         delta, log_std = self._heads(features)

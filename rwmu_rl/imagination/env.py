@@ -42,7 +42,8 @@ from rwmu_rl.tasks.velocity.terminations import compute_terminations
 
 log = logging.getLogger(__name__)
 
-HeadMode = Literal["random_per_env", "ensemble_mean"]
+HeadMode = Literal["random_per_env", "ensemble_mean", "head_trajectories"]
+HEAD_MODES = ("random_per_env", "ensemble_mean", "head_trajectories")
 
 
 class ImaginationError(RwmuError):
@@ -82,8 +83,11 @@ class ImaginationConfig:
     imagination, closed loop. Behaving like the reference costs about nothing, so lambda = 1 never makes every
     imagined step worth less than a fall (:mod:`rwmu_rl.imagination.penalty`)."""
     head_mode: HeadMode = "random_per_env"
-    """``random_per_env``: each env follows one randomly drawn head's mean until reset (the authors');
-    ``ensemble_mean``: every env follows the ensemble mean."""
+    """``random_per_env``: each env follows one randomly drawn head's mean until reset (the authors'); the heads
+    are read from that one trajectory's GRU state, and u is their one-step disagreement. ``ensemble_mean``: every
+    env follows the ensemble mean. ``head_trajectories``: every head runs its own trajectory under the env's
+    actions, fed back its own predictions as in training (``WorldModel.step_heads``; B times the GRU work); the
+    env shows one randomly drawn head's, and u is the spread of the B trajectories, which grows as they part."""
     history_pool: int = 0
     """0: every reset warms the GRU up on its freshly drawn history (M - 1 GRU steps per reset). P > 0: encode
     P histories drawn once at start (the same GRU states, exactly) and let resets draw from them: no GRU work
@@ -122,8 +126,8 @@ class ImaginationConfig:
         if self.penalty_reference not in ("none", "data") and not Path(self.penalty_reference).is_file():
             raise ImaginationError(f"`penalty_reference` must be 'none', 'data' or a policy checkpoint, got "
                                    f"{self.penalty_reference!r} (no such file)")
-        if self.head_mode not in ("random_per_env", "ensemble_mean"):
-            raise ImaginationError(f"`head_mode` must be 'random_per_env' or 'ensemble_mean', got {self.head_mode!r}")
+        if self.head_mode not in HEAD_MODES:
+            raise ImaginationError(f"`head_mode` must be one of {', '.join(HEAD_MODES)}, got {self.head_mode!r}")
         if not 0.0 < self.termination_threshold < 1.0:
             raise ImaginationError(f"`termination_threshold` must be in (0, 1), got {self.termination_threshold!r}")
         if not self.action_scale > 0:
@@ -292,7 +296,13 @@ class ImaginationEnv:
         self._gen = torch.Generator(device=self.device).manual_seed(c.seed)
         mc = self.model.config
         self.state = torch.zeros(n, mc.state_dim, device=self.device)
-        self.hidden = self.model.init_hidden(n)
+        self.trajectories = c.head_mode == "head_trajectories"
+        e = self.ensemble_size if self.trajectories else 1
+        self.hidden = self.model.init_hidden(e * n)
+        """GRU states (gru_layers, num_envs, gru_hidden); head-major (gru_layers, B * num_envs, gru_hidden) for
+        ``head_trajectories``."""
+        self.head_state = torch.zeros(e, n, mc.state_dim, device=self.device)
+        """Each head's current raw state (B, num_envs, state_dim) for ``head_trajectories``."""
         self.head = torch.zeros(n, dtype=torch.long, device=self.device)
         self.history_start = torch.zeros(n, dtype=torch.long, device=self.device)
         self.action = torch.zeros(n, self.num_actions, device=self.device)
@@ -415,9 +425,12 @@ class ImaginationEnv:
         self.prev_action = self.action
         self.action = actions.detach().to(self.device).clamp(-10.0, 10.0)
         prev_state = self.robot_state(self.state, None)
-        head = self.head if self.cfg.head_mode == "random_per_env" else None
-        pred, self.hidden = self.model.step(self.state, self.joint_targets(self.action), self.hidden, head)
-        next_state, contacts = pred["state"], pred["privileged"]
+        if self.trajectories:
+            pred, next_state, contacts = self._step_heads()
+        else:
+            head = self.head if self.cfg.head_mode == "random_per_env" else None
+            pred, self.hidden = self.model.step(self.state, self.joint_targets(self.action), self.hidden, head)
+            next_state, contacts = pred["state"], pred["privileged"]
         if contacts.shape[-1] == 0:
             contacts = None
         finite = torch.isfinite(next_state).all(dim=1)
@@ -467,6 +480,17 @@ class ImaginationEnv:
         self._obs = self._observe()
         return self._obs, reward, dones, extras
 
+    def _step_heads(self) -> tuple[dict[str, torch.Tensor], torch.Tensor, torch.Tensor]:
+        """``head_trajectories``: step every head's trajectory; the prediction of the head each env follows."""
+        pred, self.hidden = self.model.step_heads(self.head_state, self.joint_targets(self.action), self.hidden)
+        heads = pred["head_states"]
+        ok = torch.isfinite(heads).all(dim=-1, keepdim=True)
+        self.head_state = torch.where(ok, self._unit_gravity(heads.flatten(0, 1)).view_as(heads), self.head_state)
+        rows = torch.arange(self.num_envs, device=self.device)
+        pick = {k: pred[k][self.head, rows] for k in ("head_states", "aleatoric_std", "privileged", "termination")}
+        pred = {"state": pick.pop("head_states"), "head_states": heads, "epistemic": pred["epistemic"], **pick}
+        return pred, pred["state"], pred["privileged"]
+
     # ------------------------------------------------------------------------------------------- resets
     def _history_rows(self, start: torch.Tensor) -> torch.Tensor:
         """Dataset rows of the histories starting at ``start`` (k,). Shape: (k, M)."""
@@ -498,17 +522,21 @@ class ImaginationEnv:
         rows = self._history_rows(start)  # (k, M)
         states, targets = h.state[rows], h.action[rows]  # (k, M, S), (k, M, A)
         # GRU state after frames 0..M-2; frame M-1 is stepped with the policy's action (WorldModel.warmup).
-        if self._pool_start is None:
-            self.hidden[:, ids] = self.model.warmup(states[:, :-1], targets[:, :-1])
+        warm = self.model.warmup(states[:, :-1], targets[:, :-1]) if self._pool_start is None \
+            else self._pool_hidden[:, pick]
+        if self.trajectories:  # every head's trajectory starts from the same encoded history
+            layers, _, width = self.hidden.shape
+            self.hidden.view(layers, self.ensemble_size, self.num_envs, width)[:, :, ids] = warm[:, None]
+            self.head_state[:, ids] = states[:, -1]
         else:
-            self.hidden[:, ids] = self._pool_hidden[:, pick]
+            self.hidden[:, ids] = warm
         self.state[ids] = states[:, -1]
         self.history_start[ids] = start
         # The action that led into frame M-1, in policy units: what the observation's last action shows.
         last = (targets[:, -2] - self.default_pose) / self.cfg.action_scale
         self.action[ids] = last.clamp(-10.0, 10.0)
         self.prev_action[ids] = self.action[ids]
-        if self.cfg.head_mode == "random_per_env":
+        if self.cfg.head_mode != "ensemble_mean":
             self.head[ids] = torch.randint(self.ensemble_size, (len(ids),), generator=self._gen, device=self.device)
         self.timers = self.timers.reset(mask)
         if self.task.weights.feet_air_time and h.privileged is not None and self.task.foot_ids:
@@ -569,5 +597,5 @@ class ImaginationStats:
         return out
 
 
-__all__ = ["HeadMode", "ImaginationConfig", "ImaginationEnv", "ImaginationError", "ImaginationStats",
+__all__ = ["HEAD_MODES", "HeadMode", "ImaginationConfig", "ImaginationEnv", "ImaginationError", "ImaginationStats",
            "StartHistories"]

@@ -239,6 +239,41 @@ def test_head_modes(world):
     torch.testing.assert_close(env.last_prediction["state"], env.last_prediction["head_states"].mean(dim=0))
 
 
+def test_head_trajectories_run_each_head_on_its_own_feedback(world):
+    # Each head's trajectory is the one an env following only that head imagines (random_per_env with every env on
+    # head h), the env shows its drawn head's, and u starts as the one-step spread and then measures the B parted
+    # trajectories.
+    steps = 3
+    model = quiet_model(world, termination_logit=-20.0)
+    fresh, _ = load_world_model(world["ckpt"])
+    with torch.no_grad():  # small residuals that differ per head: the robot stays up, the heads part slowly
+        model.head_out.weight.copy_(0.05 * fresh.head_out.weight)
+        model.head_out.bias.copy_(0.05 * fresh.head_out.bias)
+    traj = make_env(world, model=model, head_mode="head_trajectories")
+    shared = make_env(world, model=model)
+    assert torch.equal(traj.head, shared.head) and torch.equal(traj.state, shared.state)
+    singles = []
+    for h in range(3):
+        env = make_env(world, model=model)
+        env.head.fill_(h)
+        singles.append(env)
+    alive = torch.ones(16, dtype=torch.bool)
+    for t in range(steps):
+        for env in (traj, shared, *singles):
+            env.step(torch.full((16, 12), 0.3))
+            alive &= ~(env.last_terminated | env.last_truncated)
+        if t == 0:
+            torch.testing.assert_close(traj.last_prediction["epistemic"], shared.last_prediction["epistemic"])
+    assert alive.sum() >= 4
+    for h, env in enumerate(singles):
+        torch.testing.assert_close(traj.head_state[h, alive], env.state[alive], rtol=1e-4, atol=1e-5)
+    torch.testing.assert_close(traj.state[alive], shared.state[alive], rtol=1e-4, atol=1e-5)
+    parted = traj.model.normalize_state(torch.stack([env.last_prediction["state"] for env in singles]))
+    expected = traj.model.epistemic(parted)
+    torch.testing.assert_close(traj.last_prediction["epistemic"][alive], expected[alive], rtol=1e-4, atol=1e-6)
+    assert not torch.allclose(traj.last_prediction["epistemic"][alive], shared.last_prediction["epistemic"][alive])
+
+
 def test_time_outs_and_terminations_are_apart(world):
     # Never failing: every env times out exactly at the horizon, and is bootstrapped (time_outs).
     env = make_env(world, model=quiet_model(world, termination_logit=-20.0), max_episode_length=4)
