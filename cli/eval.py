@@ -30,7 +30,8 @@ def build_parser() -> argparse.ArgumentParser:
     pol.add_argument("--task", choices=list(TASKS),
                      help="robot and task; must match the policy's own (default: the policy's, from its checkpoint)")
     pol.add_argument("--domain", default="sim", choices=["sim", "real"], help="sim: nominal MuJoCo; real: the gap (default: %(default)s)")
-    pol.add_argument("--policy", required=True, type=Path, help="policy checkpoint (.pt, weights only)")
+    pol.add_argument("--policy", required=True, type=Path, help="policy checkpoint (.pt, weights only), or random:STD[:TASK] for Gaussian "
+                                                                 "actions of that std (the floor of a ranking)")
     pol.add_argument("--episodes", type=int, default=64, help="episodes, one per env (default: %(default)s)")
     pol.add_argument("--seed", type=seed, default=1, help="seed of commands and noise (default: %(default)s)")
     pol.add_argument("--out", type=Path, help="JSON file for the score (default: POLICY.DOMAIN.score.json next to the "
@@ -62,12 +63,16 @@ def build_parser() -> argparse.ArgumentParser:
                                     "imagination is fit to train in when it ranks policies as the true robot does.")
     im.add_argument("--world-model", required=True, type=Path, metavar="CKPT", help="world-model checkpoint")
     im.add_argument("--dataset", required=True, metavar="NAME@vN", help="dataset version of the start histories")
-    im.add_argument("--policy", required=True, type=Path, nargs="+", metavar="P", help="policy checkpoints")
+    im.add_argument("--policy", required=True, type=Path, nargs="+", metavar="P",
+                    help="policy checkpoints, or random:STD for Gaussian actions of that std (the gate's random policy)")
     im.add_argument("--episodes", type=int, default=256, help="imagined episodes per policy (default: %(default)s)")
     im.add_argument("--steps", type=int, help="steps per imagined episode (default: the task's, 1000 = 20 s)")
     im.add_argument("--history", type=int, default=32, help="M, dataset frames per start (default: %(default)s)")
     im.add_argument("--obs-noise", type=float, default=1.0,
                     help="observation noise in units of the real robot's sensor noise (default: %(default)s)")
+    im.add_argument("--head-mode", choices=["random_per_env", "ensemble_mean", "head_trajectories"],
+                    default="random_per_env", help="as `rwmu-train policy --head-mode`; it changes only the epistemic "
+                                                   "column (default: %(default)s)")
     im.add_argument("--compare", choices=["sim", "real"], help="also score each policy on this MuJoCo world")
     im.add_argument("--true-episodes", type=int, default=64, help="with --compare: episodes (default: %(default)s)")
     im.add_argument("--json", type=Path, metavar="OUT", help="write {\"policies\": [...]} here")
@@ -91,7 +96,7 @@ def cmd_imagination(args) -> None:
     ref = catalog.resolve(args.dataset)
     config = ImaginationConfig(world_model=str(args.world_model), dataset=str(ref), catalog=str(catalog.root),
                                num_envs=args.episodes, history=args.history, obs_noise=args.obs_noise,
-                               seed=args.seed, device=args.device)
+                               head_mode=args.head_mode, seed=args.seed, device=args.device)
     scores = evaluate_in_imagination([str(p) for p in args.policy], config, episodes=args.episodes, steps=args.steps)
     rows = [asdict(s) for s in scores]
     if args.compare:
@@ -136,6 +141,8 @@ def _score_path(policy: Path, domain: str) -> Path:
     """Next to the policy, except for the shipped ones: the installed package is not a place to write."""
     from rwmu_rl.behaviour.tiers import shipped_dir
 
+    if str(policy).startswith("random:"):
+        return Path("runs/eval") / f"{str(policy).replace(':', '-')}.{domain}.score.json"
     name = f"{policy.stem}.{domain}.score.json"
     if shipped_dir().resolve() in policy.resolve().parents:
         return Path("runs/eval") / name

@@ -97,6 +97,43 @@ class Policy(torch.nn.Module):
         return self.actor(td)
 
 
+RANDOM_POLICY = "random:"
+"""Prefix of a random-policy spec, ``random:STD[:TASK]``, accepted wherever a policy checkpoint is."""
+
+
+class RandomPolicy(torch.nn.Module):
+    """Gaussian actions of std ``std`` about zero, whatever the observation: the floor of a policy ranking (the gate's
+    random policy). Seeded, so that two scorings of it draw the same actions."""
+
+    def __init__(self, std: float, task: str = "anymal-velocity", seed: int = 0):
+        super().__init__()
+        from rwmu_rl.behaviour.tasks import TASKS, check_task
+
+        info = TASKS[check_task(task)]
+        self.std, self.seed, self._gen = std, seed, None
+        self.meta = {"algorithm": "random", "std": std, "task": task, "obs_dim": info.obs_dim,
+                     "num_actions": info.num_actions, "action_scale": info.action_scale}
+
+    @classmethod
+    def parse(cls, spec: str) -> RandomPolicy:
+        """``random:STD[:TASK]``, e.g. ``random:1.0`` (the quadruped) or ``random:0.5:g1-velocity``."""
+        parts = spec[len(RANDOM_POLICY):].split(":")
+        try:
+            std = float(parts[0])
+        except ValueError:
+            std = -1.0
+        if len(parts) > 2 or not std > 0:
+            raise PolicyError(f"random policy {spec!r}: write random:STD[:TASK] with STD > 0, e.g. random:1.0")
+        return cls(std, *parts[1:])
+
+    @torch.no_grad()
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        if self._gen is None or self._gen.device != obs.device:
+            self._gen = torch.Generator(device=obs.device).manual_seed(self.seed)
+        shape = (obs.shape[0], self.meta["num_actions"])
+        return self.std * torch.randn(shape, generator=self._gen, device=obs.device)
+
+
 def _actor(obs_dim: int, num_actions: int, ppo: PPOConfig) -> torch.nn.Module:
     from rsl_rl.models import MLPModel
 
@@ -150,8 +187,11 @@ def read_policy_file(path: str | Path, device: str = "cpu") -> tuple[dict, dict]
     return blob, meta
 
 
-def load_policy(path: str | Path, device: str = "cpu") -> Policy:
-    """Load a policy checkpoint written by :func:`save_policy` (weights only, no code)."""
+def load_policy(path: str | Path, device: str = "cpu") -> Policy | RandomPolicy:
+    """Load a policy checkpoint written by :func:`save_policy` (weights only, no code), or make the random policy of
+    a ``random:STD[:TASK]`` spec (:class:`RandomPolicy`)."""
+    if str(path).startswith(RANDOM_POLICY):
+        return RandomPolicy.parse(str(path))
     blob, meta = read_policy_file(path, device)
     if meta.get("algorithm") == "sac":  # an off-policy actor (MOPO/MBPO-SAC): same call, other network
         from rwmu_rl.algorithms.sac import load_sac_policy

@@ -110,3 +110,24 @@ def test_any_policy_callable_scores_like_its_checkpoint():
     assert as_numpy == by_path
     with pytest.raises(PolicyError, match="carries no task"):
         evaluate_policy(lambda obs: obs[:, :12] * 0, "sim", episodes=1, steps=1)
+
+
+def test_random_policy_spec_scores_as_the_floor_of_a_ranking():
+    """``random:STD`` stands for a policy anywhere a checkpoint does: seeded Gaussian actions of that std."""
+    import torch
+
+    from rwmu_rl.behaviour.ppo import PolicyError, RandomPolicy
+    from rwmu_rl.behaviour.tiers import tier_policies
+
+    p = load_policy("random:1.0")
+    assert isinstance(p, RandomPolicy) and p.meta["task"] == "anymal-velocity" and p.meta["num_actions"] == 12
+    a = p(torch.zeros(4096, 48))
+    assert a.shape == (4096, 12) and abs(float(a.std()) - 1.0) < 0.02 and abs(float(a.mean())) < 0.02
+    torch.testing.assert_close(load_policy("random:1.0")(torch.zeros(4096, 48)), a)  # seeded: the same draws
+    assert load_policy("random:0.5:g1-velocity").meta["num_actions"] == 29
+    for bad in ("random:0", "random:x", "random:1:no-such-task", "random:1:a:b"):
+        with pytest.raises(PolicyError):
+            load_policy(bad)
+    random = evaluate_policy("random:1.0", "sim", episodes=4, steps=100)
+    expert = evaluate_policy(tier_policies("expert")[0], "sim", episodes=4, steps=100)
+    assert random.normalized_return_mean < expert.normalized_return_mean

@@ -507,7 +507,7 @@ def test_eval_imagination_cli_writes_the_policies_json(world, tmp_path, capsys):
     from rwmu_rl.behaviour.tiers import tier_policies
 
     out = tmp_path / "gate.json"
-    pols = [tier_policies("random")[0], tier_policies("expert")[0]]
+    pols = [tier_policies("random")[0], tier_policies("expert")[0], "random:1.0"]
     rc = eval_cli.main(["imagination", "--world-model", str(world["ckpt"]), "--dataset", world["ref"],
                         "--catalog", str(world["catalog"].root), "--policy", *pols, "--episodes", "4",
                         "--steps", "10", "--history", str(M), "--json", str(out)])
