@@ -36,6 +36,10 @@ def build_parser() -> argparse.ArgumentParser:
     pol.add_argument("--seed", type=seed, default=1, help="seed of commands and noise (default: %(default)s)")
     pol.add_argument("--out", type=Path, help="JSON file for the score (default: POLICY.DOMAIN.score.json next to the "
                                                "policy; for a shipped policy under runs/eval/)")
+    pol.add_argument("--rrd", type=Path, metavar="FILE.rrd",
+                     help="also record the first --rrd-episodes episodes for rerun: the robot in 3D at its true base "
+                          "pose, commanded vs measured velocity, reward terms, falls (open with `rerun FILE.rrd`)")
+    pol.add_argument("--rrd-episodes", type=int, default=4, help="episodes in --rrd (default: %(default)s)")
     wm = sub.add_parser("world-model", help="autoregressive error and uncertainty of a world model on a dataset",
                         description="Roll the model out for --horizon steps from --history logged frames on held-out "
                                     "episodes (the checkpoint's validation episodes on its own dataset, else all), "
@@ -130,11 +134,37 @@ def cmd_imagination(args) -> None:
 def cmd_policy(args) -> None:
     from rwmu_rl.behaviour.evaluate import evaluate_policy, save_score
 
-    score = evaluate_policy(args.policy, args.domain, args.episodes, args.seed, task=args.task)
+    recorder = None
+    if args.rrd:
+        from cli.viz_logging import TrueEpisodeRecorder
+        from rwmu_data.errors import RwmuError
+        from rwmu_rl.behaviour.ppo import load_policy
+        from rwmu_rl.behaviour.tasks import resolve_task
+
+        args.task = resolve_task(load_policy(args.policy).meta, args.task, args.policy)
+        if args.task == "reach-franka":
+            raise RwmuError(f"--rrd: {args.policy} is an arm policy, and the reach task has no episode recording "
+                            "yet; leave --rrd out (rwmu-viz dataset shows logged arm episodes)")
+        recorder = TrueEpisodeRecorder(min(args.rrd_episodes, args.episodes))
+    score = evaluate_policy(args.policy, args.domain, args.episodes, args.seed, task=args.task, observer=recorder)
     print(score.describe())
+    if recorder is not None:
+        _save_rrd(args, recorder, score)
     out = args.out or _score_path(args.policy, args.domain)
     save_score(score, out, str(args.policy))
     print(f"saved {out}")
+
+
+def _save_rrd(args, recorder, score) -> None:
+    from cli.viz_logging import log_true_episodes, open_recording
+    from rwmu_data.profile import load_profile
+
+    rec, _ = open_recording("eval", save=args.rrd)
+    title = f"{args.policy} on {args.domain}: {score.describe()}"
+    rec.send_blueprint(log_true_episodes(rec, recorder, load_profile(TASKS[args.task].profile), title))
+    rec.flush()
+    rec.disconnect()
+    print(f"saved {args.rrd}: {recorder.k} episode(s) (open it with `rerun {args.rrd}`)")
 
 
 def _score_path(policy: Path, domain: str) -> Path:

@@ -1,4 +1,5 @@
-"""Rerun recordings for ``rwmu-viz``: a dataset episode, a world-model rollout, imagined policy episodes.
+"""Rerun recordings for ``rwmu-viz`` and ``rwmu-eval policy --rrd``: a dataset episode, a world-model rollout,
+imagined policy episodes, a policy's episodes on the true (MuJoCo) dynamics.
 
 The only module of rwmu that imports rerun; the ``rwmu-viz`` commands import it when they run. Time series
 go out with ``send_columns`` (whole arrays, one call per entity); only the robot's forward kinematics loops
@@ -14,6 +15,8 @@ dimension's profile name, e.g. ``joint_pos.LF_HAA``)::
                  robot/truth/<geom>  robot/predicted/<geom>    the predicted "ghost" stands 1 m to the left
     imagine      episode_i/{state/G,action,command,reward/<term>,reward/total,penalty,
                  uncertainty/{epistemic,aleatoric},robot/<geom>}  info   robot i stands 1.5 i m along y
+    eval policy  episode_i/{tracking/{forward,lateral}_velocity,tracking/yaw_rate (command, measured),
+                 reward/<term>,reward/total,robot/<geom>}  info   MuJoCo's base pose; robot i starts 1.5 i m along y
 
 Timelines: ``frame`` (frame index in the episode; ``step`` for imagination) and ``time`` (seconds). Each
 ``log_*`` function returns the command's default layout (a blueprint) for ``RecordingStream.send_blueprint``.
@@ -168,16 +171,22 @@ class RobotPoser:
         self.data = mujoco.MjData(m)
         self.geoms = [g for g in range(m.ngeom) if m.geom_bodyid[g] != 0]  # not the world's (floor)
 
-    def poses(self, joint_pos: np.ndarray, gravity_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Geom positions (T, G, 3) and quaternions (T, G, 4) as x, y, z, w, world frame."""
+    def poses(self, joint_pos: np.ndarray, gravity_b: np.ndarray, base_pos: np.ndarray | None = None,
+              base_quat: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Geom positions (T, G, 3) and quaternions (T, G, 4) as x, y, z, w, world frame.
+
+        ``base_pos`` (T, 3) and ``base_quat`` (T, 4, w x y z) place the base where a simulator had it; without them
+        it stands at the model's standing height with the roll and pitch of ``gravity_b``."""
         r, m, d = self.robot, self.robot.model, self.data
-        quat_base = base_quat_from_gravity(gravity_b)
+        quat_base = base_quat_from_gravity(gravity_b) if base_quat is None else base_quat
         pos = np.zeros((len(joint_pos), len(self.geoms), 3))
         quat = np.zeros((len(joint_pos), len(self.geoms), 4))
         q = np.zeros(4)
         for t in range(len(joint_pos)):
             d.qpos[:] = r.default_qpos
             d.qpos[r.root_qpos_adr + 3:r.root_qpos_adr + 7] = quat_base[t]
+            if base_pos is not None:
+                d.qpos[r.root_qpos_adr:r.root_qpos_adr + 3] = base_pos[t]
             d.qpos[r.qpos_adr] = joint_pos[t]
             mujoco.mj_kinematics(m, d)
             for i, g in enumerate(self.geoms):
@@ -188,12 +197,13 @@ class RobotPoser:
 
     def log(self, rec: rr.RecordingStream, root: str, steps: np.ndarray, fps: float, joint_pos: np.ndarray,
             gravity_b: np.ndarray, *, rgba: Sequence[int] | None = None, offset: Sequence[float] | None = None,
-            timeline: str = "frame") -> None:
+            timeline: str = "frame", base_pos: np.ndarray | None = None,
+            base_quat: np.ndarray | None = None) -> None:
         """Log every geom as a static primitive under ``root/<geom>`` and its pose over time."""
         m = self.robot.model
         if offset is not None:
             rec.log(root, rr.Transform3D(translation=offset), static=True)
-        pos, quat = self.poses(joint_pos, gravity_b)
+        pos, quat = self.poses(joint_pos, gravity_b, base_pos, base_quat)
         for i, g in enumerate(self.geoms):
             path = f"{root}/{m.geom(g).name or f'geom_{g}'}"
             color = rgba if rgba is not None else tuple(int(255 * c) for c in m.geom_rgba[g])
@@ -524,5 +534,83 @@ def log_imagined(rec: rr.RecordingStream, im: Imagined, profile: Profile, title:
                          rrb.TimePanel(state="expanded"), collapse_panels=True)
 
 
-__all__ = ["Group", "Imagined", "RobotPoser", "Rollout", "base_quat_from_gravity", "feature_groups", "imagine",
-           "log_dataset", "log_imagined", "log_rollout", "open_recording", "rollout_episode", "sync_markdown"]
+# ----------------------------------------------------------------------------------------------- true episodes
+class TrueEpisodeRecorder:
+    """The first ``episodes`` envs of a MuJoCo evaluation (``evaluate_policy``'s observer), each to its first end.
+
+    Per step: the base pose, joint positions and gravity the robot reached, the command, the measured base
+    velocities, every reward term. An env's pose is read after its step; on the step it ends, the simulator has
+    already reset it, so that frame repeats the pose before it (its joints and gravity are the fallen ones).
+    """
+
+    def __init__(self, episodes: int = 4):
+        self.k = episodes
+        self.rows: dict[str, list[np.ndarray]] = {}
+        self.terms: dict[str, list[np.ndarray]] = {}
+        self.failed = np.zeros(episodes, dtype=bool)
+
+    def __call__(self, env, command: torch.Tensor, reward: torch.Tensor, alive: torch.Tensor) -> None:
+        k, s = self.k, env.last_state
+        ended = (env.last_terminated | env.last_truncated)[:k].numpy()
+        pos, quat = env.robot.base_pos_w[:k].numpy().copy(), env.robot.base_quat_w[:k].numpy().copy()
+        if self.rows:
+            pos[ended], quat[ended] = self.rows["base_pos"][-1][ended], self.rows["base_quat"][-1][ended]
+        for key, value in (("base_pos", pos), ("base_quat", quat), ("joint_pos", s.joint_pos[:k]),
+                           ("gravity", s.projected_gravity_b[:k]), ("command", command[:k]),
+                           ("lin_vel_b", s.base_lin_vel_b[:k]), ("ang_vel_b", s.base_ang_vel_b[:k]),
+                           ("reward", reward[:k]), ("alive", alive[:k])):
+            self.rows.setdefault(key, []).append(np.asarray(value))
+        for name, value in env.last_terms.items():
+            self.terms.setdefault(name, []).append(np.asarray(value[:k]))
+        self.failed |= np.asarray(alive[:k]) & env.last_terminated[:k].numpy()
+
+    def arrays(self) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray], np.ndarray]:
+        """(fields (T, k, ...), reward terms (T, k), steps each episode ran (k,))."""
+        rows = {key: np.stack(v) for key, v in self.rows.items()}
+        lengths = rows["alive"].sum(axis=0).astype(int)
+        return rows, {key: np.stack(v) for key, v in self.terms.items()}, lengths
+
+
+def log_true_episodes(rec: rr.RecordingStream, recorder: TrueEpisodeRecorder, profile: Profile,
+                      title: str) -> rrb.Blueprint:
+    """The recorded episodes under ``episode_i/``: the robot in 3D at its true base pose, commanded vs measured
+    base velocity, every reward term; robot i starts 1.5 i m along y. Returns the default layout."""
+    rows, terms, lengths = recorder.arrays()
+    fps, poser = profile.fps, _poser(profile)
+    tracking = (("forward velocity (m/s)", 0, "lin_vel_b", 0), ("lateral velocity (m/s)", 1, "lin_vel_b", 1),
+                ("yaw rate (rad/s)", 2, "ang_vel_b", 2))
+    tabs, robots = [], []
+    for e, n in enumerate(lengths):
+        root, steps = f"episode_{e}", np.arange(n)
+        for label, c, key, d in tracking:
+            path = f"{root}/tracking/{label.split(' (')[0].replace(' ', '_')}"
+            values = np.stack([rows["command"][:n, e, c], rows[key][:n, e, d]], axis=1)
+            _series(rec, path, steps, values, fps, names=["command", "measured"],
+                    colors=[(255, 160, 40), (80, 170, 255)], timeline="step")
+        for name, v in terms.items():
+            _series(rec, f"{root}/reward/{name}", steps, v[:n, e], fps, names=[name], timeline="step")
+        _series(rec, f"{root}/reward/total", steps, rows["reward"][:n, e], fps, names=["total"], timeline="step")
+        views = [rrb.TimeSeriesView(origin=f"{root}/tracking/{label.split(' (')[0].replace(' ', '_')}", name=label)
+                 for label, *_ in tracking]
+        views.append(rrb.TimeSeriesView(origin=f"{root}/reward", name="reward terms (per step)"))
+        end = "fell" if recorder.failed[e] else "time-out"
+        tabs.append(rrb.Grid(*views, name=f"episode {e} ({n / fps:.1f} s, {end})"))
+        if poser is not None:
+            poser.log(rec, f"{root}/robot", steps, fps, rows["joint_pos"][:n, e], rows["gravity"][:n, e],
+                      offset=(0.0, EPISODE_SPACING_M * e, 0.0), timeline="step", base_pos=rows["base_pos"][:n, e],
+                      base_quat=rows["base_quat"][:n, e])
+            robots.append(f"{root}/robot/**")
+    summary = ", ".join(f"{n / fps:.1f} s ({'fell' if f else 'time-out'})" for n, f in zip(lengths, recorder.failed))
+    rec.log("info", rr.TextDocument(f"**{title}**\n\nrecorded episodes: {summary}", media_type="text/markdown"),
+            static=True)
+    top = [rrb.TextDocumentView(origin="info", name="info")]
+    if robots:
+        top.insert(0, rrb.Spatial3DView(origin="/", contents=robots, name="robots (true dynamics)"))
+    return rrb.Blueprint(rrb.Vertical(rrb.Horizontal(*top, column_shares=[3, 1][:len(top)]), rrb.Tabs(*tabs),
+                                      row_shares=[2, 3]),
+                         rrb.TimePanel(state="expanded"), collapse_panels=True)
+
+
+__all__ = ["Group", "Imagined", "RobotPoser", "Rollout", "TrueEpisodeRecorder", "base_quat_from_gravity",
+           "feature_groups", "imagine", "log_dataset", "log_imagined", "log_rollout", "log_true_episodes",
+           "open_recording", "rollout_episode", "sync_markdown"]

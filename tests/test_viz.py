@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import socket
 import subprocess
 import sys
@@ -282,3 +283,25 @@ def test_without_a_display_the_viewer_is_refused_before_any_work(monkeypatch, ca
     code = viz.main(["dataset", "missing@v1", "--catalog", str(tmp_path)])  # the dataset is never looked up
     err = capsys.readouterr().err
     assert code == 2 and "no display" in err and "--save FILE.rrd" in err and "--serve" in err
+
+
+def test_eval_policy_rrd_records_true_episodes_with_base_pose_tracking_and_falls(tmp_path, capsys):
+    from cli import eval as eval_cli
+
+    out, score = tmp_path / "eval.rrd", tmp_path / "score.json"
+    assert eval_cli.main(["policy", "--policy", "random:1.0", "--domain", "real", "--episodes", "3",
+                          "--rrd", str(out), "--rrd-episodes", "2", "--out", str(score)]) == 0
+    assert "saved" in capsys.readouterr().out
+    rec = read_recording(out)
+    result = json.loads(score.read_text())
+    for e in range(2):
+        steps, vx = scalars(rec, f"/episode_{e}/tracking/forward_velocity")
+        assert names(rec, f"/episode_{e}/tracking/forward_velocity") == ["command", "measured"]
+        assert vx.shape == (len(steps), 2) and steps.tolist() == list(range(len(steps)))
+        _, total = scalars(rec, f"/episode_{e}/reward/total")
+        assert len(total) == len(steps)
+        base = np.asarray(rec[f"/episode_{e}/robot/base"]["Transform3D:translation"])[:, 0]
+        assert len(base) == len(steps) and abs(base[0, 2] - 0.585) < 0.1  # MuJoCo's base, starting near standing
+    info = rec["/info"]["TextDocument:text"][0][0]
+    assert ("fell" in info) == (result["failure_rate"] > 0)
+    assert {("3D", "/"), ("TimeSeries", "episode_0/tracking/forward_velocity")} <= blueprint_views(out)

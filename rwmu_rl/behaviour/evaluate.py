@@ -80,7 +80,7 @@ class ReachScore:
 
 def evaluate_policy(policy: str | Path | Callable[[torch.Tensor], torch.Tensor], domain: str = "sim",
                     episodes: int = 64, seed: int = 1, steps: int | None = None,
-                    task: str | None = None) -> PolicyScore | ReachScore:
+                    task: str | None = None, observer: Callable[..., None] | None = None) -> PolicyScore | ReachScore:
     """Run ``episodes`` episodes with the policy's mean action on its task's robot and score them.
 
     Args:
@@ -90,6 +90,8 @@ def evaluate_policy(policy: str | Path | Callable[[torch.Tensor], torch.Tensor],
                 evaluate_policy(lambda obs: torch.as_tensor(algo.predict(obs.numpy())), "real",
                                 task="anymal-velocity")
         task: the task to run on; None: the checkpoint's own ``meta["task"]`` (required for a callable).
+        observer: velocity tasks: called after every step as ``observer(env, command, reward, alive)``, ``alive``
+            the episodes still running before the step (e.g. ``rwmu-eval policy --rrd``'s recorder).
 
     Raises:
         PolicyError: no such checkpoint, ``task`` differs from the checkpoint's, or its task has no robot here.
@@ -125,6 +127,8 @@ def evaluate_policy(policy: str | Path | Callable[[torch.Tensor], torch.Tensor],
         obs, reward, dones, _ = env.step(torch.as_tensor(policy(obs), dtype=torch.float32))
         obs = obs["policy"]
         state = env.last_state
+        if observer is not None:
+            observer(env, command, reward, alive.clone())
         ret += torch.where(alive, reward, 0.0)
         err = (command[:, :2] - state.base_lin_vel_b[:, :2]).norm(dim=1)
         lin_err += torch.where(alive, err, 0.0)
