@@ -31,6 +31,18 @@ STREAM_FIELDS: dict[str, dict[str, int | None | str]] = {
     "pose": {"position": 3, "orientation": 4},
     "array": {"data": "array"},
 }
+STREAM_UNITS: dict[str, dict[str, str | tuple[str, ...]]] = {
+    "joint_state": {"position": "rad", "velocity": "rad/s", "effort": "N m"},
+    "imu": {"angular_velocity": "rad/s", "linear_acceleration": "m/s^2", "orientation": "quaternion",
+            "projected_gravity": "g"},
+    "odometry": {"linear_velocity": "m/s", "angular_velocity": "rad/s", "position": "m", "orientation": "quaternion",
+                 "projected_gravity": "g"},
+    "contact_state": {"in_contact": "0/1", "normal_force": "N"},
+    "twist": {"linear": "m/s", "angular": "rad/s", "planar": ("m/s", "m/s", "rad/s")},
+    "pose": {"position": "m", "orientation": "quaternion"},
+}
+"""The unit of each field's dimensions (one for all, or one per positional dimension); joint states as revolute
+joints. An ``array`` field's unit is its robot's (e.g. joint targets in rad): not fixed here."""
 STREAM_METHODS = ("latest", "any", "next")
 # Features a profile may define. `observation.state` and `action` are required.
 FEATURE_KEYS = ("observation.state", "observation.privileged", "observation.command", "action")
@@ -121,6 +133,18 @@ class Profile:
     def topics(self) -> dict[str, str]:
         """Topic -> stream name."""
         return {s.topic: s.name for s in self.streams.values()}
+
+    def units(self, key: str) -> list[str | None]:
+        """The unit of each dimension of feature ``key`` (:data:`STREAM_UNITS`), None where its field fixes none."""
+        out: list[str | None] = []
+        for seg in self.features[key].segments:
+            unit = STREAM_UNITS.get(self.streams[seg.stream].kind, {}).get(seg.field)
+            if isinstance(unit, tuple):
+                out += list(unit[seg.offset:seg.offset + seg.dim]) if len(unit) >= seg.offset + seg.dim \
+                    else [None] * seg.dim
+            else:
+                out += [unit] * seg.dim
+        return out
 
 
 def builtin_profiles() -> list[str]:

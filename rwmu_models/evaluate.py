@@ -266,7 +266,8 @@ def evaluate_world_model(model: WorldModel, frames: Frames, profile: Profile, co
             batch = {k: torch.as_tensor(cols[k][rows[lo:lo + config.batch_size]], device=device) for k in keys}
             part = _rollout_metrics(model, batch, members.to(device), config.history, noise_std, generator)
             if example is None:
-                example = _example(batch[STATE_KEY][0], part["roll"], groups, names, config)
+                example = _example(batch[STATE_KEY][0], part["roll"], groups, names, config,
+                                   profile.units(STATE_KEY))
                 example.update(episode=int(start_eps[0]), start_frame=int(cols["frame_index"][starts[0]]))
             part.pop("roll")
             parts.append({k: v.cpu().double().numpy() for k, v in part.items()})
@@ -294,13 +295,14 @@ def evaluate_world_model(model: WorldModel, frames: Frames, profile: Profile, co
 
 
 def _example(states: torch.Tensor, roll: dict[str, torch.Tensor], groups: dict[str, list[int]], names: list[str],
-             config: EvalConfig) -> dict[str, Any]:
+             config: EvalConfig, units: list[str | None]) -> dict[str, Any]:
     """The first start's truth (M + H, k), prediction and +-2 std head band (H, k) for k figure dims."""
     picks = np.unique(np.linspace(0, len(groups) - 1, min(config.figure_dims, len(groups))).round().astype(int))
     truth = states.cpu().double().numpy()
     dims = [max(dims, key=lambda d: truth[:, d].std()) for g, dims in enumerate(groups.values()) if g in picks]
     head_std = roll["head_states"][:, 0].std(dim=0, unbiased=False).cpu().double().numpy()
-    return {"dims": [names[d] for d in dims], "history": config.history, "truth": truth[:, dims],
+    return {"dims": [names[d] for d in dims], "units": [units[d] for d in dims], "history": config.history,
+            "truth": truth[:, dims],
             "pred": roll["state"][0].cpu().double().numpy()[:, dims], "band": 2 * head_std[:, dims]}
 
 

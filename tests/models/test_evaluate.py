@@ -126,16 +126,41 @@ def test_held_out_episodes_only_on_the_training_dataset():
     assert held_out_episodes(lineage, "d@v2", "abc") is None and held_out_episodes(lineage, "d@v1", "xyz") is None
 
 
-def test_figure_is_a_png_with_every_panel(tmp_path):
+def test_figure_is_a_png_with_every_panel_units_and_noise_levels(tmp_path, monkeypatch):
+    import matplotlib.pyplot as plt
+
     from rwmu_models.figures import write_figure
 
+    shown = []
+    monkeypatch.setattr(plt, "close", shown.append)  # keep the figure to read its axes
     steps = list(range(1, 11))
     report = {"example": {"truth": np.zeros((14, 2)).tolist(), "pred": np.ones((10, 2)).tolist(),
-                          "band": np.full((10, 2), 0.1).tolist(), "history": 4, "dims": ["a", "b"]},
-              "results": [{k: {"all": [0.1 * s for s in steps]} for k in ("error", "epistemic", "aleatoric")}],
-              "steps": steps, "fps": 50}
+                          "band": np.full((10, 2), 0.1).tolist(), "history": 4, "dims": ["a", "b"],
+                          "units": ["m/s", None]},
+              "results": [{"noise_std": sigma, **{k: {"all": [(0.1 + sigma) * s for s in steps]}
+                                                  for k in ("error", "epistemic", "aleatoric")}}
+                          for sigma in (0.0, 0.1)],
+              "uncertainty": {"stat": "std", "reduce": "sum", "space": "normalized"}, "steps": steps, "fps": 50}
     write_figure(report, tmp_path / "f.png")
     assert (tmp_path / "f.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    (fig,) = shown
+    left_a, left_b, right = fig.axes
+    assert left_a.get_ylabel() == "a (m/s)" and left_b.get_ylabel() == "b"
+    assert "std of head means" in right.get_ylabel() and "normalized units, sum over dims" in right.get_ylabel()
+    assert len(right.get_lines()) == 6  # error, epistemic, aleatoric at each of the two noise levels
+    assert "history noise 0.1" in [t.get_text() for t in right.get_legend().get_texts()]
+
+
+def test_profile_units_follow_the_stream_kind_and_field():
+    from rwmu_data.profile import load_profile
+
+    anymal, arm = load_profile("anymal_d"), load_profile("franka_reach")
+    units = anymal.units("observation.state")
+    assert units[:9] == ["m/s"] * 3 + ["rad/s"] * 3 + ["g"] * 3
+    assert units[9:] == ["rad"] * 12 + ["rad/s"] * 12 + ["N m"] * 12
+    assert anymal.units("observation.command") == ["m/s", "m/s", "rad/s"]
+    assert set(anymal.units("action")) == {None}  # an array: its robot's unit, not fixed by the field
+    assert "m" in arm.units("observation.command")  # a pose's position is in m, a joint state's in rad
 
 
 
