@@ -142,7 +142,7 @@ def cmd_policy(args) -> None:
         from rwmu_rl.behaviour.tasks import resolve_task
 
         args.task = resolve_task(load_policy(args.policy).meta, args.task, args.policy)
-        if args.task == "reach-franka":
+        if TASKS[args.task].kind == "reach":
             raise RwmuError(f"--rrd: {args.policy} is an arm policy, and the reach task has no episode recording "
                             "yet; leave --rrd out (rwmu-viz dataset shows logged arm episodes)")
         recorder = TrueEpisodeRecorder(min(args.rrd_episodes, args.episodes))

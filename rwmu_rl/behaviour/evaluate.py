@@ -31,10 +31,7 @@ import torch
 
 from rwmu_rl.behaviour.ppo import Policy, PolicyError, load_policy
 from rwmu_rl.behaviour.tasks import TASKS, resolve_task
-from rwmu_rl.envs.velocity_env import VelocityEnv, g1_world_config, world_config
-
-_VELOCITY_WORLDS = {"anymal-velocity": world_config, "g1-velocity": g1_world_config}
-"""Velocity task -> its world builder (same ``domain`` / ``num_envs`` / ``seed`` / ``safe_commands`` arguments)."""
+from rwmu_rl.envs.velocity_env import VelocityEnv
 
 
 @dataclass
@@ -107,9 +104,10 @@ def evaluate_policy(policy: str | Path | Callable[[torch.Tensor], torch.Tensor],
         if task not in TASKS:
             raise PolicyError(f"task {task!r} has no MuJoCo robot here; the tasks are {sorted(TASKS)}")
         task_name = task
-    if task_name == "reach-franka":
+    if TASKS[task_name].kind == "reach":
         return evaluate_reach(policy, domain, episodes, seed, steps)
-    env = VelocityEnv(_VELOCITY_WORLDS[task_name](domain, num_envs=episodes, seed=seed, safe_commands=False))
+    world = TASKS[task_name].resolve("world")
+    env = VelocityEnv(world(domain, num_envs=episodes, seed=seed, safe_commands=False))
     task = env.task
     length = steps or task.episode_length_steps
     best = (task.weights.track_lin_vel_xy + task.weights.track_ang_vel_z) * length

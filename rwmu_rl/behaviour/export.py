@@ -18,6 +18,7 @@ from typing import Literal
 import torch
 
 from rwmu_rl.behaviour.ppo import PolicyError, load_policy
+from rwmu_rl.behaviour.tasks import TASKS
 from rwmu_rl.tasks.velocity.observations import observation_slices
 
 REACH_OBSERVATION = {"joint_pos": slice(0, 7), "joint_vel": slice(7, 14), "ee_pos_w": slice(14, 17),
@@ -66,7 +67,8 @@ def export_policy(policy_path: str | Path, out: str | Path, fmt: Literal["onnx",
         torch.onnx.export(model, (torch.zeros(1, obs_dim),), str(tmp), input_names=["obs"], output_names=["actions"],
                           dynamic_axes={"obs": {0: "batch"}, "actions": {0: "batch"}}, dynamo=False)
     os.replace(tmp, out)
-    slices = REACH_OBSERVATION if policy.meta.get("task") == "reach-franka" else observation_slices(num_actions)
+    task = TASKS.get(policy.meta.get("task", "anymal-velocity"))
+    slices = REACH_OBSERVATION if task is not None and task.kind == "reach" else observation_slices(num_actions)
     layout = {"input": "obs", "output": "actions", "obs_dim": obs_dim, "num_actions": num_actions,
               "observation": {k: [v.start, v.stop] for k, v in slices.items()},
               "targets": "default_pose + action_scale * actions (rad, profile joint order)",

@@ -7,9 +7,10 @@ policy on a robot it was not trained for.
 
 from __future__ import annotations
 
+import importlib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 TaskName = Literal["anymal-velocity", "g1-velocity", "reach-franka"]
 
@@ -18,6 +19,8 @@ TaskName = Literal["anymal-velocity", "g1-velocity", "reach-franka"]
 class TaskInfo:
     """What a task's MuJoCo robot and policy look like."""
 
+    kind: Literal["velocity", "reach"]
+    """Which task family: base-velocity tracking (legged robots) or end-effector pose reaching (arms)."""
     profile: str
     """The robot profile its logs and datasets follow."""
     obs_dim: int
@@ -28,15 +31,34 @@ class TaskInfo:
     """Joint target offset (rad) per unit of policy action: targets = default pose + action_scale * action."""
     default_out: str
     """Default run folder of ``rwmu-train behaviour``."""
+    world: str
+    """``module:function`` building the env config of a domain: ``f(domain, *, num_envs, seed, ...)``."""
+    task_config: str
+    """``module:function`` building the task's reward, termination and command config (``f()``)."""
+
+    def resolve(self, name: str) -> Any:
+        """The object a ``module:function`` field names, imported only now (the simulator stays unloaded until
+        a task is run)."""
+        module, path = getattr(self, name).split(":")
+        obj = importlib.import_module(module)
+        for attr in path.split("."):
+            obj = getattr(obj, attr)
+        return obj
 
 
 TASKS: dict[str, TaskInfo] = {
-    "anymal-velocity": TaskInfo(profile="anymal_d", obs_dim=48, num_actions=12, action_scale=0.5,
-                                default_out="runs/behaviour/anymal_sim_dr"),
-    "g1-velocity": TaskInfo(profile="unitree_g1", obs_dim=99, num_actions=29, action_scale=0.25,
-                            default_out="runs/behaviour/g1_velocity"),
-    "reach-franka": TaskInfo(profile="franka_reach", obs_dim=35, num_actions=7, action_scale=0.5,
-                             default_out="runs/behaviour/franka_reach"),
+    "anymal-velocity": TaskInfo(kind="velocity", profile="anymal_d", obs_dim=48, num_actions=12, action_scale=0.5,
+                                default_out="runs/behaviour/anymal_sim_dr",
+                                world="rwmu_rl.envs.velocity_env:world_config",
+                                task_config="rwmu_rl.tasks.velocity.config:VelocityTaskConfig.anymal_d"),
+    "g1-velocity": TaskInfo(kind="velocity", profile="unitree_g1", obs_dim=99, num_actions=29, action_scale=0.25,
+                            default_out="runs/behaviour/g1_velocity",
+                            world="rwmu_rl.envs.velocity_env:g1_world_config",
+                            task_config="rwmu_rl.tasks.velocity.config:VelocityTaskConfig.unitree_g1"),
+    "reach-franka": TaskInfo(kind="reach", profile="franka_reach", obs_dim=35, num_actions=7, action_scale=0.5,
+                             default_out="runs/behaviour/franka_reach",
+                             world="rwmu_rl.envs.reach_env:reach_world_config",
+                             task_config="rwmu_rl.tasks.reach.config:ReachTaskConfig"),
 }
 """Tasks with a MuJoCo robot, by the name ``--task`` takes."""
 

@@ -28,10 +28,6 @@ from rwmu_data.errors import RwmuError
 from rwmu_models.checkpoint import atomic_write_bytes
 from rwmu_rl.behaviour.tasks import TASKS, task_of_profile
 from rwmu_rl.offline.transitions import dataset_transitions
-from rwmu_rl.tasks.velocity.config import VelocityTaskConfig
-
-VELOCITY_TASKS = {"anymal_d": VelocityTaskConfig.anymal_d, "unitree_g1": VelocityTaskConfig.unitree_g1}
-"""Profile -> its velocity-task config: the datasets whose transitions can be scored."""
 
 
 def transitions_table(catalog: Catalog, dataset: str) -> tuple[dict[str, np.ndarray], dict]:
@@ -42,12 +38,13 @@ def transitions_table(catalog: Catalog, dataset: str) -> tuple[dict[str, np.ndar
     """
     ref = catalog.resolve(dataset)
     profile = catalog.profile(ref)
-    if profile.name not in VELOCITY_TASKS:
+    velocity = {info.profile for info in TASKS.values() if info.kind == "velocity"}
+    if profile.name not in velocity:
         raise RwmuError(f"{ref}: transitions are scored by a velocity task; profile {profile.name!r} has none "
-                        f"(supported: {', '.join(sorted(VELOCITY_TASKS))})")
+                        f"(supported: {', '.join(sorted(velocity))})")
     task_name = task_of_profile(profile.name)
     scale = TASKS[task_name].action_scale
-    task = VELOCITY_TASKS[profile.name]()
+    task = TASKS[task_name].resolve("task_config")()
     frames = catalog.frames(ref)
     tr = dataset_transitions(frames, profile, task, action_scale=scale)
     bounds = frames.episode_bounds()
