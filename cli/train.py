@@ -118,6 +118,9 @@ def build_parser() -> argparse.ArgumentParser:
                           "ensemble_mean: the heads' mean; head_trajectories: every head on its own fed-back "
                           "trajectory (as in training), u their spread, which grows as they part; 3.3x the "
                           "step time (default: %(default)s)")
+    pol.add_argument("--feedback", choices=["mean", "sample"], default="mean",
+                     help="PPO: the next imagined state is the head's mean, or a draw from its predicted Gaussian, so "
+                          "that the policy must hold up where the model says the robot scatters (default: %(default)s)")
     pol.add_argument("--obs-noise", type=float, default=1.0,
                      help="observation noise on the policy's inputs in imagination, in units of the real robot's "
                           "sensor noise (a policy meant for the robot must bear it); 0: clean (default: %(default)s)")
@@ -368,7 +371,8 @@ def _imagination_env(args, catalog, ref, num_envs: int, lam: float, horizon: int
                                restart_every=restart,
                                penalty_lambda=lam, uncertainty=args.uncertainty, obs_noise=args.obs_noise,
                                penalty_reference=args.penalty_reference if lam > 0 else "none",
-                               history_pool=args.history_pool, head_mode=args.head_mode, seed=args.seed,
+                               history_pool=args.history_pool, head_mode=args.head_mode, feedback=args.feedback,
+                               seed=args.seed,
                                device=args.device)
     return ImaginationEnv(config), config
 

@@ -88,6 +88,10 @@ class ImaginationConfig:
     env follows the ensemble mean. ``head_trajectories``: every head runs its own trajectory under the env's
     actions, fed back its own predictions as in training (``WorldModel.step_heads``; B times the GRU work); the
     env shows one randomly drawn head's, and u is the spread of the B trajectories, which grows as they part."""
+    feedback: Literal["mean", "sample"] = "mean"
+    """What the next imagined state is: the followed head's mean, or a draw from its predicted Gaussian
+    (``mean + std * eps``, as the model is trained with ``--feedback sample``): imagined states then scatter as the
+    model says the robot's do, and a policy must hold up under that."""
     history_pool: int = 0
     """0: every reset warms the GRU up on its freshly drawn history (M - 1 GRU steps per reset). P > 0: encode
     P histories drawn once at start (the same GRU states, exactly) and let resets draw from them: no GRU work
@@ -126,6 +130,8 @@ class ImaginationConfig:
         if self.penalty_reference not in ("none", "data") and not Path(self.penalty_reference).is_file():
             raise ImaginationError(f"`penalty_reference` must be 'none', 'data' or a policy checkpoint, got "
                                    f"{self.penalty_reference!r} (no such file)")
+        if self.feedback not in ("mean", "sample"):
+            raise ImaginationError(f"`feedback` must be 'mean' or 'sample', got {self.feedback!r}")
         if self.head_mode not in HEAD_MODES:
             raise ImaginationError(f"`head_mode` must be one of {', '.join(HEAD_MODES)}, got {self.head_mode!r}")
         if not 0.0 < self.termination_threshold < 1.0:
@@ -431,6 +437,9 @@ class ImaginationEnv:
             head = self.head if self.cfg.head_mode == "random_per_env" else None
             pred, self.hidden = self.model.step(self.state, self.joint_targets(self.action), self.hidden, head)
             next_state, contacts = pred["state"], pred["privileged"]
+            if self.cfg.feedback == "sample":
+                next_state = next_state + pred["aleatoric_std"] * torch.randn(
+                    next_state.shape, generator=self._gen, device=self.device)
         if contacts.shape[-1] == 0:
             contacts = None
         finite = torch.isfinite(next_state).all(dim=1)
@@ -484,12 +493,15 @@ class ImaginationEnv:
         """``head_trajectories``: step every head's trajectory; the prediction of the head each env follows."""
         pred, self.hidden = self.model.step_heads(self.head_state, self.joint_targets(self.action), self.hidden)
         heads = pred["head_states"]
+        if self.cfg.feedback == "sample":
+            heads = heads + pred["aleatoric_std"] * torch.randn(heads.shape, generator=self._gen, device=self.device)
         ok = torch.isfinite(heads).all(dim=-1, keepdim=True)
         self.head_state = torch.where(ok, self._unit_gravity(heads.flatten(0, 1)).view_as(heads), self.head_state)
         rows = torch.arange(self.num_envs, device=self.device)
         pick = {k: pred[k][self.head, rows] for k in ("head_states", "aleatoric_std", "privileged", "termination")}
-        pred = {"state": pick.pop("head_states"), "head_states": heads, "epistemic": pred["epistemic"], **pick}
-        return pred, pred["state"], pred["privileged"]
+        pred = {"state": pick.pop("head_states"), "head_states": pred["head_states"], "epistemic": pred["epistemic"],
+                **pick}
+        return pred, heads[self.head, rows], pred["privileged"]
 
     # ------------------------------------------------------------------------------------------- resets
     def _history_rows(self, start: torch.Tensor) -> torch.Tensor:

@@ -239,16 +239,39 @@ def test_head_modes(world):
     torch.testing.assert_close(env.last_prediction["state"], env.last_prediction["head_states"].mean(dim=0))
 
 
+def calm_model(world) -> WorldModel:
+    """The checkpoint's heads with residuals scaled to 5%: they differ per head, but the robot stays up (no contact,
+    no predicted failure) and the heads part slowly."""
+    model = quiet_model(world, termination_logit=-20.0)
+    fresh, _ = load_world_model(world["ckpt"])
+    with torch.no_grad():
+        model.head_out.weight.copy_(0.05 * fresh.head_out.weight)
+        model.head_out.bias.copy_(0.05 * fresh.head_out.bias)
+    return model
+
+
+@pytest.mark.parametrize("head_mode", ["random_per_env", "head_trajectories"])
+def test_sample_feedback_draws_the_next_state_from_the_followed_heads_gaussian(world, head_mode):
+    env = make_env(world, model=calm_model(world), head_mode=head_mode, feedback="sample", num_envs=256)
+    env.step(torch.zeros(256, 12))
+    assert not (env.last_terminated | env.last_truncated).any()
+    pred = env.last_prediction
+    cols = [c for c in range(45) if c not in env._gravity_cols]  # gravity is put back on the unit sphere after
+    z = ((env.state - pred["state"]) / pred["aleatoric_std"])[:, cols]
+    assert abs(float(z.mean())) < 0.05 and abs(float(z.std()) - 1.0) < 0.05
+    mean = make_env(world, model=calm_model(world), head_mode=head_mode, num_envs=256)
+    mean.step(torch.zeros(256, 12))
+    torch.testing.assert_close(mean.state[:, cols], mean.last_prediction["state"][:, cols])
+    with pytest.raises(ImaginationError, match="`feedback`"):
+        make_config(world, feedback="median")
+
+
 def test_head_trajectories_run_each_head_on_its_own_feedback(world):
     # Each head's trajectory is the one an env following only that head imagines (random_per_env with every env on
     # head h), the env shows its drawn head's, and u starts as the one-step spread and then measures the B parted
     # trajectories.
     steps = 3
-    model = quiet_model(world, termination_logit=-20.0)
-    fresh, _ = load_world_model(world["ckpt"])
-    with torch.no_grad():  # small residuals that differ per head: the robot stays up, the heads part slowly
-        model.head_out.weight.copy_(0.05 * fresh.head_out.weight)
-        model.head_out.bias.copy_(0.05 * fresh.head_out.bias)
+    model = calm_model(world)
     traj = make_env(world, model=model, head_mode="head_trajectories")
     shared = make_env(world, model=model)
     assert torch.equal(traj.head, shared.head) and torch.equal(traj.state, shared.state)
