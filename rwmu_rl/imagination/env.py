@@ -87,7 +87,9 @@ class ImaginationConfig:
     are read from that one trajectory's GRU state, and u is their one-step disagreement. ``ensemble_mean``: every
     env follows the ensemble mean. ``head_trajectories``: every head runs its own trajectory under the env's
     actions, fed back its own predictions as in training (``WorldModel.step_heads``; B times the GRU work); the
-    env shows one randomly drawn head's, and u is the spread of the B trajectories, which grows as they part."""
+    env shows one randomly drawn head's, and u is the spread of the B trajectories, which grows as they part.
+    Measured (README, 2026-12-17): it ranks two policies that fall on "real" 1.4-1.8x above BC, where the shared
+    state ranked one below; yet PPO from BC still found actions whose imagined u is lower than BC's and fell."""
     feedback: Literal["mean", "sample"] = "mean"
     """What the next imagined state is: the followed head's mean, or a draw from its predicted Gaussian
     (``mean + std * eps``, as the model is trained with ``--feedback sample``): imagined states then scatter as the
