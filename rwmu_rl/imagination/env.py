@@ -5,9 +5,9 @@ failure in it), re-encoded into the GRU state on every reset: the model warms up
 (state, action) pairs and the M-th state is stepped with the policy's action, which equals a
 teacher-forced pass over the M frames (``WorldModel.warmup``). The authors' code restarts from one frame;
 we do not. Every step predicts the next state for all envs in one batched ``model.step`` (one head per
-env until reset, as the authors, or the ensemble mean), scores it with the task's own reward and
-termination functions on the predicted state and contact probabilities, and subtracts the uncertainty
-penalty ``lambda * u`` (times dt when the task scales its rewards by dt, as the authors' ``-1.0 * u * dt``):
+env until reset, as the authors, the ensemble mean, or every head on its own trajectory: ``head_mode``), scores
+it with the task's own reward and termination functions on the predicted state and contact probabilities, and
+subtracts the uncertainty penalty ``lambda * u`` (times dt when the task scales its rewards by dt, as the authors' ``-1.0 * u * dt``):
 
     r~ = sum_i w_i f_i(s') * dt - lambda * u * dt        (rwm-u.tex, MOPO-PPO; dt per ``scale_rewards_by_dt``)
 
@@ -22,7 +22,7 @@ import logging
 import math
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, get_args
 
 import numpy as np
 import torch
@@ -43,7 +43,7 @@ from rwmu_rl.tasks.velocity.terminations import compute_terminations
 log = logging.getLogger(__name__)
 
 HeadMode = Literal["random_per_env", "ensemble_mean", "head_trajectories"]
-HEAD_MODES = ("random_per_env", "ensemble_mean", "head_trajectories")
+HEAD_MODES: tuple[str, ...] = get_args(HeadMode)
 
 
 class ImaginationError(RwmuError):
