@@ -30,8 +30,9 @@ def build_parser() -> argparse.ArgumentParser:
     pol.add_argument("--task", choices=list(TASKS),
                      help="robot and task; must match the policy's own (default: the policy's, from its checkpoint)")
     pol.add_argument("--domain", default="sim", choices=["sim", "real"], help="sim: nominal MuJoCo; real: the gap (default: %(default)s)")
-    pol.add_argument("--policy", required=True, type=Path, help="policy checkpoint (.pt, weights only), or random:STD[:TASK] for Gaussian "
-                                                                 "actions of that std (the floor of a ranking)")
+    pol.add_argument("--policy", required=True, type=Path,
+                     help="policy checkpoint (.pt, weights only), or random:STD[:TASK] for Gaussian actions of that "
+                          "std (the floor of a ranking)")
     pol.add_argument("--episodes", type=int, default=64, help="episodes, one per env (default: %(default)s)")
     pol.add_argument("--seed", type=seed, default=1, help="seed of commands and noise (default: %(default)s)")
     pol.add_argument("--out", type=Path, help="JSON file for the score (default: POLICY.DOMAIN.score.json next to the "
@@ -171,9 +172,10 @@ def _save_rrd(args, recorder, score) -> None:
 
 def _score_path(policy: Path, domain: str) -> Path:
     """Next to the policy, except for the shipped ones: the installed package is not a place to write."""
+    from rwmu_rl.behaviour.ppo import RANDOM_POLICY
     from rwmu_rl.behaviour.tiers import shipped_dir
 
-    if str(policy).startswith("random:"):
+    if str(policy).startswith(RANDOM_POLICY):
         return Path("runs/eval") / f"{str(policy).replace(':', '-')}.{domain}.score.json"
     name = f"{policy.stem}.{domain}.score.json"
     if shipped_dir().resolve() in policy.resolve().parents:
