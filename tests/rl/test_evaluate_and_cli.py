@@ -131,3 +131,18 @@ def test_random_policy_spec_scores_as_the_floor_of_a_ranking():
     random = evaluate_policy("random:1.0", "sim", episodes=4, steps=100)
     expert = evaluate_policy(tier_policies("expert")[0], "sim", episodes=4, steps=100)
     assert random.normalized_return_mean < expert.normalized_return_mean
+
+
+def test_every_task_names_builders_that_exist_and_fit_its_family():
+    from rwmu_rl.behaviour.tasks import TASKS
+    from rwmu_rl.tasks.reach.config import ReachTaskConfig
+    from rwmu_rl.tasks.velocity.config import VelocityTaskConfig
+
+    family = {"velocity": VelocityTaskConfig, "reach": ReachTaskConfig}
+    for name, info in TASKS.items():
+        task = info.resolve("task_config")()
+        assert isinstance(task, family[info.kind]), name
+        if info.kind == "velocity":
+            assert task.robot == info.profile, name  # its rewards read the profile's layout
+        world = info.resolve("world")("real", num_envs=1, seed=0)
+        assert type(world).__name__.endswith("EnvConfig"), name
