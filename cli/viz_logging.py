@@ -526,9 +526,14 @@ def log_imagined(rec: rr.RecordingStream, im: Imagined, profile: Profile, title:
     rec.log("info", rr.TextDocument(
         f"**{title}**: {len(im.lengths)} imagined episode(s), lengths {im.lengths.tolist()} steps; each follows "
         f"one env from its start history until it first ends.", media_type="text/markdown"), static=True)
+    return _robots_over_tabs(robots, tabs, "imagined robots")
+
+
+def _robots_over_tabs(robots: list[str], tabs: list, name: str) -> rrb.Blueprint:
+    """The episodes' layout: the robots in 3D (if any) beside the info pane, over one tab per episode."""
     top = [rrb.TextDocumentView(origin="info", name="info")]
     if robots:
-        top.insert(0, rrb.Spatial3DView(origin="/", contents=robots, name="imagined robots"))
+        top.insert(0, rrb.Spatial3DView(origin="/", contents=robots, name=name))
     return rrb.Blueprint(rrb.Vertical(rrb.Horizontal(*top, column_shares=[3, 1][:len(top)]), rrb.Tabs(*tabs),
                                       row_shares=[2, 3]),
                          rrb.TimePanel(state="expanded"), collapse_panels=True)
@@ -603,12 +608,7 @@ def log_true_episodes(rec: rr.RecordingStream, recorder: TrueEpisodeRecorder, pr
     summary = ", ".join(f"{n / fps:.1f} s ({'fell' if f else 'time-out'})" for n, f in zip(lengths, recorder.failed))
     rec.log("info", rr.TextDocument(f"**{title}**\n\nrecorded episodes: {summary}", media_type="text/markdown"),
             static=True)
-    top = [rrb.TextDocumentView(origin="info", name="info")]
-    if robots:
-        top.insert(0, rrb.Spatial3DView(origin="/", contents=robots, name="robots (true dynamics)"))
-    return rrb.Blueprint(rrb.Vertical(rrb.Horizontal(*top, column_shares=[3, 1][:len(top)]), rrb.Tabs(*tabs),
-                                      row_shares=[2, 3]),
-                         rrb.TimePanel(state="expanded"), collapse_panels=True)
+    return _robots_over_tabs(robots, tabs, "robots (true dynamics)")
 
 
 __all__ = ["Group", "Imagined", "RobotPoser", "Rollout", "TrueEpisodeRecorder", "base_quat_from_gravity",
