@@ -41,6 +41,19 @@ class Recorder:
 
 
 @torch.no_grad()
+def head_trajectories(model, states: torch.Tensor, actions: torch.Tensor, future: torch.Tensor) -> torch.Tensor:
+    """Every head on its own fed-back trajectory (``WorldModel.step_heads``, as ``head_trajectories`` imagines)
+    from a true history (n, M, .) under true future actions (n, H - 1, A): the heads' last states (B, n, S)."""
+    e, n = model.config.ensemble_size, states.shape[0]
+    hidden = model.warmup(states[:, :-1], actions[:, :-1]).repeat(1, e, 1)  # head-major rows
+    heads = states[:, -1].expand(e, n, -1)
+    for action in (actions[:, -1], *future.unbind(1)):
+        pred, hidden = model.step_heads(heads, action, hidden)
+        heads = pred["head_states"]
+    return heads
+
+
+@torch.no_grad()
 def score(model, rec: Recorder, history: int, horizon: int) -> dict[str, float]:
     states, targets = torch.stack(rec.states, 1), torch.stack(rec.targets, 1)  # (E, T, S), (E, T, A)
     alive = torch.stack(rec.alive, 1)  # the frame is a running step of the env's first episode
@@ -61,11 +74,7 @@ def score(model, rec: Recorder, history: int, horizon: int) -> dict[str, float]:
             continue
         hs, ha = s[rows, t0:t0 + history], a[rows, t0:t0 + history]
         fa, tru = a[rows, t0 + history:t0 + window - 1], s[rows, t0 + history:t0 + window]
-        heads = []
-        for h in range(model.config.ensemble_size):
-            head = torch.full((int(rows.sum()),), h, dtype=torch.long)
-            heads.append(model.rollout(hs, ha, fa, head=head)["state"][:, -1])
-        heads = torch.stack(heads)  # (B, n, S)
+        heads = head_trajectories(model, hs, ha, fa)  # (B, n, S): each head's prediction of the last frame
         mean = heads.mean(0)
         errs.append(((mean - tru[:, -1]).abs().sum(-1) / tru[:, -1].abs().sum(-1)).mean().item())
         spreads.append(model.epistemic(model.normalize_state(heads)).mean().item())
