@@ -130,6 +130,14 @@ def build_parser() -> argparse.ArgumentParser:
     pol.add_argument("--init-policy", type=Path, metavar="CKPT",
                      help="PPO: start the actor from this policy (e.g. --algo bc's policy.pt) instead of at random; "
                           "a departure from the paper, recorded in the policy's lineage (default: random)")
+    pol.add_argument("--behaviour-policy", type=Path, metavar="CKPT",
+                     help="PPO / SAC in imagination: also charge each step behaviour-weight * r_max * the mean squared "
+                          "distance of the action from this policy's (e.g. --algo bc's policy.pt) on the same "
+                          "observation, keeping the policy near the data's actions; a departure from the paper "
+                          "(default: off)")
+    pol.add_argument("--behaviour-weight", type=float, default=1.0,
+                     help="weight of --behaviour-policy's term: at 1 an RMS deviation of one action unit costs what "
+                          "perfect tracking earns (default: %(default)s)")
     pol.add_argument("--save-interval", type=int, default=50, help="policy checkpoint every N iterations "
                                                                    "(default: %(default)s)")
     pol.add_argument("--seed", type=seed, default=0, help="seed (default: %(default)s)")
@@ -343,6 +351,9 @@ def cmd_policy(args) -> int:
              f"above the level {env.u_data:.4g} of {config.penalty_reference}, "
              f"x{lam * env.r_max / env.u_data:.4g} per unit") + "), "
           f"{shape} on {args.device}")
+    if config.behaviour_policy:
+        print(f"  behaviour term (departure): {config.behaviour_weight:g} x r_max {env.r_max:.4g} x mean squared "
+              f"action distance from {config.behaviour_policy}")
     print(f"  policies -> {out} (policy.pt, curve.jsonl, config.json" + (", tb/)" if kind == "ppo" else ")"))
     if kind == "sac":
         return _train_sac(args, env, config, name, catalog, ref, steps_per_env * iterations,
@@ -372,7 +383,8 @@ def _imagination_env(args, catalog, ref, num_envs: int, lam: float, horizon: int
                                penalty_lambda=lam, uncertainty=args.uncertainty, obs_noise=args.obs_noise,
                                penalty_reference=args.penalty_reference if lam > 0 else "none",
                                history_pool=args.history_pool, head_mode=args.head_mode, feedback=args.feedback,
-                               seed=args.seed,
+                               behaviour_policy=str(args.behaviour_policy) if args.behaviour_policy else None,
+                               behaviour_weight=args.behaviour_weight, seed=args.seed,
                                device=args.device)
     return ImaginationEnv(config), config
 

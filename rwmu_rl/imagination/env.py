@@ -82,6 +82,15 @@ class ImaginationConfig:
     frames before them; a policy checkpoint path (e.g. BC's, which imitates the data), that policy in this very
     imagination, closed loop. Behaving like the reference costs about nothing, so lambda = 1 never makes every
     imagined step worth less than a fall (:mod:`rwmu_rl.imagination.penalty`)."""
+    behaviour_policy: str | None = None
+    """A policy checkpoint that imitates the data (``rwmu-train policy --algo bc``) to keep PPO near: every imagined
+    step also costs ``behaviour_weight * r_max * mean_j (a_j - a_bc_j)^2``, a_bc the checkpoint's mean action on the
+    same observation (raw action units; a behaviour-regularised reward as BRAC's value penalty, and BREMEN's BC
+    start plus trust region in spirit). A departure from the paper, which has only the uncertainty penalty: kept
+    for the case the ensemble does not see where the model is wrong (README, 2026-12-17). None: off."""
+    behaviour_weight: float = 1.0
+    """Weight of the ``behaviour_policy`` term: at 1, an RMS deviation of one action unit (``action_scale`` rad,
+    0.5 on the quadruped) costs what perfect tracking earns per step (``r_max``)."""
     head_mode: HeadMode = "random_per_env"
     """``random_per_env``: each env follows one randomly drawn head's mean until reset (the authors'); the heads
     are read from that one trajectory's GRU state, and u is their one-step disagreement. ``ensemble_mean``: every
@@ -132,6 +141,11 @@ class ImaginationConfig:
         if self.penalty_reference not in ("none", "data") and not Path(self.penalty_reference).is_file():
             raise ImaginationError(f"`penalty_reference` must be 'none', 'data' or a policy checkpoint, got "
                                    f"{self.penalty_reference!r} (no such file)")
+        if self.behaviour_policy is not None and not Path(self.behaviour_policy).is_file():
+            raise ImaginationError(f"`behaviour_policy` {self.behaviour_policy!r}: no such file; give a policy "
+                                   "checkpoint such as `rwmu-train policy --algo bc`'s policy.pt")
+        if not (math.isfinite(self.behaviour_weight) and self.behaviour_weight >= 0):
+            raise ImaginationError(f"`behaviour_weight` must be a finite number >= 0, got {self.behaviour_weight!r}")
         if self.feedback not in ("mean", "sample"):
             raise ImaginationError(f"`feedback` must be 'mean' or 'sample', got {self.feedback!r}")
         if self.head_mode not in HEAD_MODES:
@@ -321,6 +335,11 @@ class ImaginationEnv:
         self.episode_return = torch.zeros(n, device=self.device)
         self.stats = ImaginationStats(self.device)
         self._pool_start, self._pool_hidden = self._encode_pool(c.history_pool)
+        self.r_max = (task.weights.track_lin_vel_xy + task.weights.track_ang_vel_z) * (
+            task.dt_s if task.scale_rewards_by_dt else 1.0)
+        """Per-step reward of perfect tracking: the unit of the relative and behaviour penalties."""
+        self.behaviour = self._load_policy(Path(c.behaviour_policy), "behaviour_policy") \
+            if c.behaviour_policy is not None else None
         self.u_data = None
         """The reference level of the epistemic uncertainty (``penalty_reference``), None for the raw penalty."""
         if c.penalty_reference != "none":
@@ -341,8 +360,6 @@ class ImaginationEnv:
                 raise ImaginationError(f"the world model's heads agree exactly on the data (epistemic uncertainty "
                                        f"{self.u_data:.2g}): "
                                        "`penalty_reference` has nothing to measure against; use 'none'")
-            self.r_max = (task.weights.track_lin_vel_xy + task.weights.track_ang_vel_z) * (
-                task.dt_s if task.scale_rewards_by_dt else 1.0)
         self._reset(torch.ones(n, dtype=torch.bool, device=self.device))
         self._obs = self._observe()
 
@@ -350,13 +367,7 @@ class ImaginationEnv:
     def _policy_uncertainty(self, path: Path, steps: int) -> float:
         """Mean epistemic uncertainty of ``path``'s mean action in this imagination for ``steps`` steps (the
         penalty's reference level); the envs and statistics are left fresh for training."""
-        from rwmu_rl.behaviour.ppo import load_policy
-
-        policy = load_policy(path, device=str(self.device))
-        if policy.meta.get("obs_dim") != self.num_obs or policy.meta.get("num_actions") != self.num_actions:
-            raise ImaginationError(f"`penalty_reference` {path}: a policy for {policy.meta.get('obs_dim')} -> "
-                                   f"{policy.meta.get('num_actions')}, this imagination needs {self.num_obs} -> "
-                                   f"{self.num_actions}")
+        policy = self._load_policy(path, "penalty_reference")
         obs, total = self._observe()["policy"], 0.0
         for _ in range(steps):
             obs = self.step(policy(obs))[0]["policy"]
@@ -364,6 +375,17 @@ class ImaginationEnv:
         self.stats = ImaginationStats(self.device)
         self.steps_since_restart = 0
         return total / steps
+
+    def _load_policy(self, path: Path, field_name: str):
+        """A policy checkpoint that fits this imagination's observation and action widths."""
+        from rwmu_rl.behaviour.ppo import load_policy
+
+        policy = load_policy(path, device=str(self.device))
+        if policy.meta.get("obs_dim") != self.num_obs or policy.meta.get("num_actions") != self.num_actions:
+            raise ImaginationError(f"`{field_name}` {path}: a policy for {policy.meta.get('obs_dim')} -> "
+                                   f"{policy.meta.get('num_actions')}, this imagination needs {self.num_obs} -> "
+                                   f"{self.num_actions}")
+        return policy
 
     # ------------------------------------------------------------------------------------------- layout
     def _check_layout(self) -> None:
@@ -432,6 +454,9 @@ class ImaginationEnv:
         task = self.task
         self.prev_action = self.action
         self.action = actions.detach().to(self.device).clamp(-10.0, 10.0)
+        deviation = None
+        if self.behaviour is not None:  # the data-like action on the observation the policy acted on
+            deviation = (self.action - self.behaviour(self._obs["policy"])).square().mean(dim=1)
         prev_state = self.robot_state(self.state, None)
         if self.trajectories:
             pred, next_state, contacts = self._step_heads()
@@ -460,6 +485,10 @@ class ImaginationEnv:
             penalty = self.cfg.penalty_scale * epistemic
         else:
             penalty = self.cfg.penalty_lambda * relative_penalty(epistemic, self.u_data, self.r_max)
+        if deviation is not None:
+            behaviour_penalty = self.cfg.behaviour_weight * self.r_max * deviation
+            terms = terms | {"behaviour": -behaviour_penalty}
+            task_reward = task_reward - behaviour_penalty
         reward = torch.where(finite, task_reward - penalty, 0.0)
         failed, _, why = compute_terminations(task, state, self.episode_length_buf)
         predicted = pred["termination"] > self.cfg.termination_threshold

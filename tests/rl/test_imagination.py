@@ -621,3 +621,29 @@ def test_penalty_reference_can_be_a_policy_in_this_imagination(world, tmp_path):
     assert env.u_data > 0 and env.stats.drain()["steps"] == 0 and int(env.episode_length_buf.max()) == 0
     with pytest.raises(ImaginationError, match="no such file"):
         make_config(world, penalty_reference=str(tmp_path / "missing.pt"))
+
+
+def test_behaviour_term_charges_the_squared_distance_from_the_behaviour_policys_action(world):
+    from rwmu_rl.behaviour.tiers import tier_policies
+
+    bc = tier_policies("expert")[0]
+    base, anchored = make_env(world, penalty_lambda=0.0), make_env(world, penalty_lambda=0.0, behaviour_policy=bc,
+                                                                    behaviour_weight=2.0)
+    policy = load_policy(bc)
+    actions = 0.3 * torch.randn(5, 16, 12, generator=torch.Generator().manual_seed(2))
+    for t in range(5):
+        a_bc = policy(anchored.get_observations()["policy"])  # what the behaviour policy does where the actor acts
+        _, r0, _, _ = base.step(actions[t])
+        _, r1, _, extras = anchored.step(actions[t])
+        # r_max = (1.0 + 0.5) * dt: ANYmal D's two tracking weights, dt-scaled; same seed, same imagined steps
+        expected = 2.0 * 0.03 * (actions[t] - a_bc).square().mean(dim=1)
+        torch.testing.assert_close(r0 - r1, expected, rtol=1e-5, atol=1e-7)
+        assert extras["log"]["reward/behaviour"] == pytest.approx(-expected.mean().item(), rel=1e-5)
+    # Acting as the behaviour policy costs nothing.
+    env = make_env(world, penalty_lambda=0.0, behaviour_policy=bc)
+    env.step(policy(env.get_observations()["policy"]))
+    assert env.last_terms["behaviour"].abs().max() < 1e-7
+    with pytest.raises(ImaginationError, match="behaviour_policy"):
+        make_config(world, behaviour_policy="missing.pt")
+    with pytest.raises(ImaginationError, match="behaviour_weight"):
+        make_config(world, behaviour_policy=bc, behaviour_weight=-1.0)
