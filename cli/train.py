@@ -203,6 +203,8 @@ def build_parser() -> argparse.ArgumentParser:
     beh.add_argument("--penalty-ramp", type=int, help="iterations of the penalty ramp (default: 400 quadruped, 600 G1)")
     beh.add_argument("--init-std", type=float, help="initial action noise std (default: the task's recipe: 1.0 "
                                                     "quadruped and arm, 0.3 G1)")
+    beh.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N: the env's tensors and PPO (MuJoCo "
+                                                    "steps on the CPU either way) (default: %(default)s)")
     beh.add_argument("--resume", action="store_true", help="continue the run in --out")
 
     tiers = sub.add_parser("tiers", help="score a behaviour run's checkpoints and pick random/medium/expert/mixed",
@@ -223,13 +225,17 @@ def cmd_behaviour(args) -> int:
     import dataclasses
     import logging
 
-    from rwmu_rl.behaviour.ppo import BehaviourConfig, train_behaviour
+    import torch
 
+    from rwmu_rl.behaviour.ppo import BehaviourConfig, PolicyError, train_behaviour
+
+    if torch.device(args.device).type == "cuda" and not torch.cuda.is_available():
+        raise PolicyError(f"--device {args.device}: CUDA is not available here; use --device cpu")
     logging.getLogger("rwmu_rl").setLevel(logging.INFO)
     config = BehaviourConfig.for_task(args.task, num_envs=args.num_envs, iterations=args.iterations,
                                       save_interval=args.save_interval, randomize=False if args.no_randomize else None,
                                       seed=args.seed, penalty_start=args.penalty_start,
-                                      penalty_ramp_iterations=args.penalty_ramp)
+                                      penalty_ramp_iterations=args.penalty_ramp, device=args.device)
     if args.init_std is not None:
         config.ppo = dataclasses.replace(config.resolved_ppo, init_std=args.init_std)
     out = args.out or Path(TASKS[args.task].default_out)

@@ -28,7 +28,7 @@ import torch
 from tensordict import TensorDict
 
 from rwmu_data.errors import RwmuError
-from rwmu_rl.behaviour.tasks import TASKS, TaskName
+from rwmu_rl.behaviour.tasks import TASKS, TaskName, check_task
 
 log = logging.getLogger(__name__)
 
@@ -58,12 +58,6 @@ class PPOConfig:
     and PPO learned to fall within 0.3 s (two 50-iteration runs); 0.5 starts calmer."""
     obs_normalization: bool = True
     """Running mean/std normalisation of observations (saved with the policy)."""
-
-    @classmethod
-    def franka_reach(cls) -> PPOConfig:
-        """Isaac Lab's Franka reach agent (``FrankaReachPPORunnerCfg``): 64 x 64 networks, std 1.0, 8 epochs,
-        entropy 0.001; the rest as the defaults."""
-        return cls(hidden_dims=(64, 64), init_std=1.0, num_learning_epochs=8, entropy_coef=0.001)
 
     def runner_cfg(self, save_interval: int) -> dict:
         """rsl_rl 5.x runner configuration."""
@@ -240,7 +234,12 @@ class BehaviourConfig:
     term's weight is the new one (Isaac Lab's ``modify_reward_weight``). None: the task's own,
     :data:`REACH_WEIGHT_CURRICULUM` for the arm, none for the quadruped."""
     ppo: PPOConfig | None = None
-    """PPO settings; None: the task's (:meth:`PPOConfig.franka_reach` for the arm, the defaults otherwise)."""
+    """PPO settings; None: the task's recipe's (``TASKS[task].recipe["ppo"]`` over the defaults)."""
+    spread_time_outs: bool | None = None
+    """Draw each env's starting episode step at random (Isaac Lab's ``init_at_random_ep_len``, once): for a task
+    without failures (the arm), whose envs would otherwise all reset on the same step. None: the task's recipe's."""
+    device: str = "cpu"
+    """Torch device of the env's tensors and of PPO (physics is MuJoCo on the CPU)."""
 
     def __post_init__(self) -> None:
         if self.task not in TASKS:
@@ -265,61 +264,31 @@ class BehaviourConfig:
         """The PPO settings this run uses."""
         if self.ppo is not None:
             return self.ppo
-        return PPOConfig.franka_reach() if self.task == "reach-franka" else PPOConfig()
+        return PPOConfig(**TASKS[self.task].recipe.get("ppo", {}))
 
     @classmethod
     def for_task(cls, task: str, **overrides) -> BehaviourConfig:
-        """The recipe measured for each task (README "The robots"), with ``overrides`` (None values ignored).
-
-        anymal-velocity walks with it (expert 0.721 sim after 400 iterations); with Isaac Lab's defaults
-        (init std 1.0, full penalties) PPO learned to fall, with std 0.5 to stand. The G1 recipe is the best
-        of three tries and still only stands.
-        """
-        recipes = {
-            "anymal-velocity": {"num_envs": 1024, "iterations": 400, "penalty_start": 0.1,
-                                "penalty_ramp_iterations": 400, "ppo": PPOConfig(init_std=1.0)},
-            "reach-franka": {"num_envs": 512, "iterations": 800},
-            "g1-velocity": {"num_envs": 256, "iterations": 600, "randomize": False, "penalty_start": 0.1,
-                            "penalty_ramp_iterations": 600, "ppo": PPOConfig(init_std=0.3)},
-        }
-        return cls(task=task, **{**recipes.get(task, {}), **{k: v for k, v in overrides.items() if v is not None}})
+        """The task's measured recipe (``TASKS[task].recipe``), with ``overrides`` (None values ignored)."""
+        recipe = dict(TASKS[check_task(task)].recipe)
+        recipe["ppo"] = PPOConfig(**recipe.get("ppo", {}))
+        return cls(task=task, **{**recipe, **{k: v for k, v in overrides.items() if v is not None}})
 
     def penalty_scale(self, iteration: int) -> float:
         frac = min(1.0, iteration / max(self.penalty_ramp_iterations, 1))
         return self.penalty_start + (1.0 - self.penalty_start) * frac
 
 
-def _velocity_env(config: BehaviourConfig):
-    from rwmu_rl.envs.batched import QuadrupedEnvConfig
-    from rwmu_rl.envs.domains import sim_domain
-    from rwmu_rl.envs.velocity_env import VelocityEnv, VelocityEnvConfig
-
-    return VelocityEnv(VelocityEnvConfig(
-        env=QuadrupedEnvConfig(num_envs=config.num_envs, domain=sim_domain(randomize=config.randomize),
-                               seed=config.seed), seed=config.seed))
-
-
-def _g1_velocity_env(config: BehaviourConfig):
-    from rwmu_rl.envs.velocity_env import VelocityEnv, g1_world_config
-
-    return VelocityEnv(g1_world_config("sim", num_envs=config.num_envs, randomize=config.randomize, seed=config.seed))
-
-
-def _reach_env(config: BehaviourConfig):
-    from rwmu_rl.envs.reach_env import ReachEnv, reach_world_config
-
-    env = ReachEnv(reach_world_config("sim", num_envs=config.num_envs, randomize=config.randomize, seed=config.seed))
-    # Spread the time-outs over the episode (Isaac Lab's init_at_random_ep_len, drawn once: rsl_rl would redraw
-    # it at every learn() call): with no failures every arm would otherwise reset on the same step.
-    gen = torch.Generator().manual_seed(config.seed)
-    env.episode_length_buf[:] = torch.randint(env.max_episode_length, (env.num_envs,), generator=gen)
+def training_env(config: BehaviourConfig):
+    """The batched ``sim`` env ``config`` trains on, as the task registry builds it (world, then env class)."""
+    info = TASKS[config.task]
+    env = info.resolve("env")(info.resolve("world")("sim", num_envs=config.num_envs, randomize=config.randomize,
+                                                    seed=config.seed, device=config.device))
+    spread = config.spread_time_outs
+    if spread if spread is not None else info.recipe.get("spread_time_outs", False):  # drawn once here: rsl_rl would redraw it at every learn() call
+        gen = torch.Generator().manual_seed(config.seed)
+        env.episode_length_buf[:] = torch.randint(env.max_episode_length, (env.num_envs,), generator=gen).to(
+            env.episode_length_buf.device)
     return env
-
-
-_ENV_BUILDERS: dict[str, Callable[[BehaviourConfig], object]] = {"anymal-velocity": _velocity_env,
-                                                                 "g1-velocity": _g1_velocity_env,
-                                                                 "reach-franka": _reach_env}
-"""How each task's batched training env is built; the PPO loop is shared."""
 
 
 def train_behaviour(config: BehaviourConfig, out: Path, resume: bool = False) -> list[dict]:
@@ -332,7 +301,7 @@ def train_behaviour(config: BehaviourConfig, out: Path, resume: bool = False) ->
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(config.seed)
-    env = _ENV_BUILDERS[config.task](config)
+    env = training_env(config)
     info = TASKS[config.task]
     meta_base = {"task": config.task, "profile": info.profile, "obs_dim": info.obs_dim,
                  "num_actions": info.num_actions, "action_scale": env.cfg.action_scale,
@@ -421,10 +390,10 @@ def run_ppo(env, ppo: PPOConfig, out: Path, *, iterations: int, save_interval: i
         The whole training curve (a resumed run's earlier lines included).
     """
     out = Path(out)
-    runner = make_runner(env, ppo, save_interval, out / "tb", "cpu")
+    runner = make_runner(env, ppo, save_interval, out / "tb", str(env.device))
     last = out / "runner_last.pt"
     if resume and last.exists():
-        state = torch.load(last, weights_only=True)  # rsl_rl's own load unpickles; this is data only
+        state = torch.load(last, map_location=env.device, weights_only=True)  # rsl_rl's own load unpickles; this is data only
         runner.alg.load(state, None, strict=True)
         runner.current_learning_iteration = state["iter"]
         log.info("resumed from iteration %d", runner.current_learning_iteration)

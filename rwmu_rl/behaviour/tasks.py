@@ -8,7 +8,7 @@ policy on a robot it was not trained for.
 from __future__ import annotations
 
 import importlib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
@@ -35,6 +35,11 @@ class TaskInfo:
     """``module:function`` building the env config of a domain: ``f(domain, *, num_envs, seed, ...)``."""
     task_config: str
     """``module:function`` building the task's reward, termination and command config (``f()``)."""
+    env: str
+    """``module:Class`` of the batched task env (rsl_rl's VecEnv), built from a ``world`` config."""
+    recipe: dict = field(default_factory=dict)
+    """The measured online-PPO recipe of ``rwmu-train behaviour``: ``BehaviourConfig`` fields, with ``ppo`` as
+    ``PPOConfig`` overrides (README "The robots")."""
 
     def resolve(self, name: str) -> Any:
         """The object a ``module:function`` field names, imported only now (the simulator stays unloaded until
@@ -50,15 +55,29 @@ TASKS: dict[str, TaskInfo] = {
     "anymal-velocity": TaskInfo(kind="velocity", profile="anymal_d", obs_dim=48, num_actions=12, action_scale=0.5,
                                 default_out="runs/behaviour/anymal_sim_dr",
                                 world="rwmu_rl.envs.velocity_env:world_config",
-                                task_config="rwmu_rl.tasks.velocity.config:VelocityTaskConfig.anymal_d"),
+                                task_config="rwmu_rl.tasks.velocity.config:VelocityTaskConfig.anymal_d",
+                                env="rwmu_rl.envs.velocity_env:VelocityEnv",
+                                # walks (expert 0.721 sim at 400 iterations); with Isaac Lab's defaults (std 1.0,
+                                # full penalties) PPO learned to fall, with std 0.5 to stand
+                                recipe={"num_envs": 1024, "iterations": 400, "penalty_start": 0.1,
+                                        "penalty_ramp_iterations": 400, "ppo": {"init_std": 1.0}}),
     "g1-velocity": TaskInfo(kind="velocity", profile="unitree_g1", obs_dim=99, num_actions=29, action_scale=0.25,
                             default_out="runs/behaviour/g1_velocity",
                             world="rwmu_rl.envs.velocity_env:g1_world_config",
-                            task_config="rwmu_rl.tasks.velocity.config:VelocityTaskConfig.unitree_g1"),
+                            task_config="rwmu_rl.tasks.velocity.config:VelocityTaskConfig.unitree_g1",
+                            env="rwmu_rl.envs.velocity_env:VelocityEnv",
+                            # the best of three tries; it still only stands
+                            recipe={"num_envs": 256, "iterations": 600, "randomize": False, "penalty_start": 0.1,
+                                    "penalty_ramp_iterations": 600, "ppo": {"init_std": 0.3}}),
     "reach-franka": TaskInfo(kind="reach", profile="franka_reach", obs_dim=35, num_actions=7, action_scale=0.5,
                              default_out="runs/behaviour/franka_reach",
                              world="rwmu_rl.envs.reach_env:reach_world_config",
-                             task_config="rwmu_rl.tasks.reach.config:ReachTaskConfig"),
+                             task_config="rwmu_rl.tasks.reach.config:ReachTaskConfig",
+                             env="rwmu_rl.envs.reach_env:ReachEnv",
+                             # Isaac Lab's FrankaReachPPORunnerCfg; no failures, so time-outs are spread
+                             recipe={"num_envs": 512, "iterations": 800, "spread_time_outs": True,
+                                     "ppo": {"hidden_dims": (64, 64), "init_std": 1.0, "num_learning_epochs": 8,
+                                             "entropy_coef": 0.001}}),
 }
 """Tasks with a MuJoCo robot, by the name ``--task`` takes."""
 

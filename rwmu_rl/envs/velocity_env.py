@@ -195,7 +195,8 @@ class VelocityEnv:
 
 
 def world_config(domain: str, *, num_envs: int, randomize: bool = False, seed: int = 0,
-                 record_substeps: bool = False, safe_commands: bool | None = None) -> VelocityEnvConfig:
+                 record_substeps: bool = False, safe_commands: bool | None = None,
+                 device: str = "cpu") -> VelocityEnvConfig:
     """The quadruped world of a domain: ``sim`` (200 Hz physics, nominal or randomised) or ``real``.
 
     ``real`` is the fixed dynamics gap of :func:`rwmu_rl.envs.domains.real_domain`, simulated at 400 Hz
@@ -211,12 +212,13 @@ def world_config(domain: str, *, num_envs: int, randomize: bool = False, seed: i
     robot = QuadrupedModel(timestep_s=0.0025, decimation=8) if real else QuadrupedModel()
     dyn = real_domain() if real else sim_domain(randomize=randomize)
     return VelocityEnvConfig(
-        env=QuadrupedEnvConfig(num_envs=num_envs, robot=robot, domain=dyn, seed=seed, record_substeps=record_substeps),
+        env=QuadrupedEnvConfig(num_envs=num_envs, robot=robot, domain=dyn, seed=seed, record_substeps=record_substeps,
+                               device=device),
         seed=seed, safe_commands=real if safe_commands is None else safe_commands)
 
 
 def g1_world_config(domain: str, *, num_envs: int, randomize: bool = False, seed: int = 0,
-                    safe_commands: bool | None = None) -> VelocityEnvConfig:
+                    safe_commands: bool | None = None, device: str = "cpu") -> VelocityEnvConfig:
     """The Unitree G1 world of a domain, built as :func:`world_config` builds the quadruped's.
 
     ``sim``: 200 Hz physics, nominal or randomised (``sim_domain(randomize=True)``). ``real``: the same fixed gap
@@ -236,7 +238,8 @@ def g1_world_config(domain: str, *, num_envs: int, randomize: bool = False, seed
     real = domain == "real"
     robot = HumanoidModel(timestep_s=0.0025, decimation=8) if real else HumanoidModel()
     dyn = real_domain() if real else sim_domain(randomize=randomize)
-    return VelocityEnvConfig(env=HumanoidEnvConfig(num_envs=num_envs, robot=robot, domain=dyn, seed=seed),
+    return VelocityEnvConfig(env=HumanoidEnvConfig(num_envs=num_envs, robot=robot, domain=dyn, seed=seed,
+                                                   device=device),
                              task=VelocityTaskConfig.unitree_g1(), action_scale=G1_ACTION_SCALE, seed=seed,
                              safe_commands=real if safe_commands is None else safe_commands)
 

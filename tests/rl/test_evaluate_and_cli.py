@@ -146,3 +146,27 @@ def test_every_task_names_builders_that_exist_and_fit_its_family():
             assert task.robot == info.profile, name  # its rewards read the profile's layout
         world = info.resolve("world")("real", num_envs=1, seed=0)
         assert type(world).__name__.endswith("EnvConfig"), name
+
+
+def test_behaviour_training_envs_and_recipes_come_from_the_registry():
+    from rwmu_rl.behaviour.ppo import PPOConfig, training_env
+    from rwmu_rl.behaviour.tasks import TASKS
+    from rwmu_rl.envs.batched import QuadrupedEnvConfig
+    from rwmu_rl.envs.domains import sim_domain
+    from rwmu_rl.envs.velocity_env import VelocityEnvConfig, world_config
+
+    for name, info in TASKS.items():
+        env = training_env(BehaviourConfig.for_task(name, num_envs=2))
+        assert env.get_observations()["policy"].shape == (2, info.obs_dim), name
+        assert (env.num_actions, env.cfg.action_scale) == (info.num_actions, info.action_scale), name
+    # The quadruped trains on the world it always trained on (the shipped tiers' recipe), the arm on Isaac Lab's
+    # Franka reach agent with its time-outs spread.
+    assert world_config("sim", num_envs=4, randomize=True, seed=1) == VelocityEnvConfig(
+        env=QuadrupedEnvConfig(num_envs=4, domain=sim_domain(randomize=True), seed=1), seed=1)
+    quadruped = BehaviourConfig.for_task("anymal-velocity")
+    assert (quadruped.num_envs, quadruped.iterations, quadruped.penalty_start, quadruped.ppo) == (
+        1024, 400, 0.1, PPOConfig(init_std=1.0))
+    assert BehaviourConfig(task="reach-franka").resolved_ppo == PPOConfig(
+        hidden_dims=(64, 64), init_std=1.0, num_learning_epochs=8, entropy_coef=0.001)
+    arm = training_env(BehaviourConfig.for_task("reach-franka", num_envs=64))
+    assert len(set(arm.episode_length_buf.tolist())) > 16
