@@ -59,6 +59,32 @@ def build_parser() -> argparse.ArgumentParser:
                    help="override a profile topic, e.g. --topic imu=/sensors/imu (repeatable)")
     add_catalog_arg(m)
 
+    lr = ing_sub.add_parser("lerobot", help="bring an existing LeRobot v3 dataset into the catalog",
+                            description="Read a LeRobot v3 dataset folder (one edited with lerobot-edit-dataset, or "
+                                        "a robot dataset on disk), check its features against --profile (keys, "
+                                        "widths, fps) and write it as a new version. Domain, tier and source come "
+                                        "from the dataset's rwmu_* episode columns where it has them, else from "
+                                        "--domain and --tier.",
+                            epilog="example:\n  rwmu-data ingest lerobot ~/datasets/anymal-real-clean --profile "
+                                   "anymal_d --domain real --name anymal-real-clean",
+                            formatter_class=argparse.RawDescriptionHelpFormatter)
+    lr.add_argument("path", type=Path, help="the dataset's root folder (meta/info.json, data/)")
+    lr.add_argument("--profile", required=True, help="shipped profile name (see `rwmu-data profiles`) or a .toml path")
+    lr.add_argument("--name", required=True, help="dataset name; a new version name@vN is created")
+    lr.add_argument("--domain", choices=["sim", "real"],
+                    help="domain of episodes whose metadata does not say (default: required only then)")
+    lr.add_argument("--tier", choices=["random", "medium", "expert", "mixed"],
+                    help="tier of episodes whose metadata does not say (default: unknown)")
+    lr.add_argument("--rename", action="append", default=[], metavar="SOURCE=FEATURE",
+                    help="read the profile's FEATURE from the dataset's SOURCE key, e.g. "
+                         "--rename observation.state=observation.state (repeatable; default: same keys)")
+    lr.add_argument("--done", choices=["failure", "ignore"], default="failure",
+                    help="the source's next.done: rwmu's failure marker (on the last frame of a failed episode), "
+                         "or ignore it when it marks every episode end (default: %(default)s)")
+    lr.add_argument("--min-frames", type=int, default=MIN_EPISODE_FRAMES,
+                    help="drop shorter episodes (default: %(default)s)")
+    add_catalog_arg(lr)
+
     c = sub.add_parser("collect", help="drive the MuJoCo robot with behaviour policies and log it like a robot (MCAP)",
                        description="Roll out behaviour policies in the batched MuJoCo robot of --task and write one "
                                    "MCAP log per env with its profile's ROS 2 topics: clean 50 Hz logs for sim, a real "
@@ -174,6 +200,9 @@ def cmd_ingest(args) -> None:
     from rwmu_data.ingest import IngestConfig
     from rwmu_data.profile import load_profile
 
+    if args.format == "lerobot":
+        return _ingest_lerobot(args)
+
     overrides = {}
     for item in args.topic:
         if "=" not in item:
@@ -183,6 +212,33 @@ def cmd_ingest(args) -> None:
     profile = load_profile(args.profile, overrides)
     config = IngestConfig(timeline=args.timeline, gap_s=args.gap_s, min_frames=args.min_frames)
     _ingest(args.files, profile, args.domain, args.name, args.catalog, args.tier, config.__dict__)
+
+
+def _ingest_lerobot(args) -> None:
+    from rwmu_data.catalog import Catalog
+    from rwmu_data.errors import IngestError
+    from rwmu_data.ingest_lerobot import ingest_lerobot
+    from rwmu_data.profile import load_profile
+
+    rename = {}
+    for item in args.rename:
+        if "=" not in item:
+            raise IngestError(f"--rename {item!r} must be SOURCE=FEATURE, e.g. observation.state=observation.state")
+        src, dst = item.split("=", 1)
+        rename[src] = dst
+    catalog = Catalog(args.catalog)
+    t = time.perf_counter()
+    ref, rep = ingest_lerobot(args.path, load_profile(args.profile), name=args.name, catalog=catalog,
+                              domain=args.domain, tier=args.tier, rename=rename, done=args.done,
+                              min_frames=args.min_frames)
+    print(f"created {ref}: {rep.frames:,} frames in {rep.episodes} episode(s) ({rep.failures} failed) from "
+          f"{args.path} in {time.perf_counter() - t:.1f} s; domain and tier from {rep.metadata_from}")
+    if rep.dropped_short_episodes:
+        print(f"  dropped {rep.dropped_short_episodes} episode(s) under {args.min_frames} frames")
+    if rep.ignored_features:
+        print(f"  not in profile {args.profile}, left out: {', '.join(rep.ignored_features)}")
+    print(f"  at {catalog.path(ref)}")
+    print(f"  next: rwmu-data info {ref}")
 
 
 def _ingest(files, profile, domain, name, catalog_root, tier, config: dict) -> None:

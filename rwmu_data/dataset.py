@@ -9,7 +9,12 @@ A dataset version on disk::
         ├── episodes.jsonl    one line per episode: domain, tier, source, sync report
         └── lineage.json      sources, profile, tool version, parameters, seed, content hash
 
-lerobot and Hugging Face ``datasets`` read ``meta/`` and ``data/`` unchanged; ``rwmu/`` is ours.
+lerobot and Hugging Face ``datasets`` read ``meta/`` and ``data/`` unchanged; ``rwmu/`` is ours. Each episode's
+domain, tier, source log and outcome are also string columns of lerobot's own episode table
+(``meta/episodes/*.parquet``: ``rwmu_domain``, ``rwmu_tier``, ``rwmu_source``, ``rwmu_outcome``), so that LeRobot
+users can filter by them (``LeRobotDataset(...).meta.episodes``) and ``merge_datasets`` keeps them; lerobot's
+``delete_episodes`` and ``split_dataset`` rebuild that table without them (``rwmu-data ingest lerobot`` then asks
+for ``--domain``).
 """
 
 from __future__ import annotations
@@ -21,6 +26,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import pyarrow as pa
 import pyarrow.parquet as pq
 
 from rwmu_data.profile import Profile
@@ -32,6 +38,8 @@ MIN_EPISODE_FRAMES = 50
 """The shortest episode worth keeping, for ingest, collect and mix alike: one M=32 + N=8 training window and
 some slack. Shorter ones train nothing and are dropped (ingest, collect) or never cut (mix)."""
 EPISODES_FILE = "rwmu/episodes.jsonl"
+EPISODE_COLUMNS = ("domain", "tier", "source", "outcome")
+"""Per-episode metadata also written as ``rwmu_<field>`` string columns of lerobot's episode table."""
 LEROBOT_DEFAULT_KEYS = ("timestamp", "frame_index", "episode_index", "index", "task_index")
 
 
@@ -92,9 +100,33 @@ def _write(root: Path, profile: Profile, episodes, repo_id: str, LeRobotDataset)
             frames += n
     finally:
         ds.finalize()
+    metas = [json.loads(line) for line in meta_lines]
+    _tag_episode_table(root, metas)
     (root / "rwmu").mkdir(exist_ok=True)
     (root / EPISODES_FILE).write_text("\n".join(meta_lines) + ("\n" if meta_lines else ""))
     return frames
+
+
+def episode_column_value(meta: dict, name: str) -> str:
+    """An episode's ``rwmu_<name>`` value: its source log's file name, else the field as a string ("" if unset)."""
+    value = meta.get(name)
+    if name == "source" and isinstance(value, dict):
+        value = value.get("file")
+    return "" if value is None else str(value)
+
+
+def _tag_episode_table(root: Path, metas: list[dict]) -> None:
+    """Add :data:`EPISODE_COLUMNS` to every file of lerobot's episode table (one schema across files)."""
+    by_index = {m["episode_index"]: m for m in metas}
+    for path in sorted((root / "meta" / "episodes").rglob("*.parquet")):
+        table = pq.read_table(path)
+        index = table.column("episode_index").to_pylist()
+        for name in EPISODE_COLUMNS:
+            values = [episode_column_value(by_index.get(i, {}), name) for i in index]
+            table = table.append_column(pa.field(f"rwmu_{name}", pa.string()), pa.array(values, pa.string()))
+        tmp = path.with_name(path.name + ".tmp")
+        pq.write_table(table, tmp)
+        tmp.replace(path)
 
 
 @dataclass
@@ -185,7 +217,24 @@ def _quiet_datasets():
 
 
 def read_episode_meta(root: Path) -> list[dict]:
+    """Per-episode metadata: rwmu's sidecar, else what lerobot's episode table carries (index, length and any
+    ``rwmu_*`` columns, e.g. after a lerobot tool rewrote the dataset without ``rwmu/``)."""
     path = Path(root) / EPISODES_FILE
-    if not path.exists():
+    if path.exists():
+        return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    files = sorted((Path(root) / "meta" / "episodes").rglob("*.parquet"))
+    if not files:
         return []
-    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    tables = [pq.read_table(f) for f in files]
+    out = []
+    for table in tables:
+        cols = {c: table.column(c).to_pylist() for c in table.column_names
+                if c in ("episode_index", "length") or c.startswith("rwmu_")}
+        for row in range(table.num_rows):
+            meta = {"episode_index": int(cols["episode_index"][row]), "length": int(cols["length"][row])}
+            for name in EPISODE_COLUMNS:
+                value = cols.get(f"rwmu_{name}", [None] * table.num_rows)[row]
+                if value:
+                    meta[name] = value
+            out.append(meta)
+    return sorted(out, key=lambda m: m["episode_index"])
