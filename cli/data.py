@@ -136,6 +136,18 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--out", type=Path, required=True, help="FILE.npz or FILE.parquet; never overwritten")
     add_catalog_arg(tr)
 
+    rw = sub.add_parser("reward", help="a new version with next.reward: the task's reward of every logged step",
+                        description="Score every step of a dataset version with its task's reward terms (the "
+                                    "rewards rwmu's offline learners and `export transitions` use: dt-scaled, "
+                                    "the paper's weights) and write the frames plus a next.reward column as a new "
+                                    "version: at frame t the reward of the step t -> t + 1, 0 on an episode's last "
+                                    "frame. The task, weights and dt go into the lineage; the parent is untouched.",
+                        epilog="example:\n  rwmu-data reward anymal-mix@v1        # -> anymal-mix@v2 with rewards",
+                        formatter_class=argparse.RawDescriptionHelpFormatter)
+    rw.add_argument("dataset", metavar="NAME@vN", help="dataset version (velocity tasks: anymal_d, unitree_g1)")
+    rw.add_argument("--name", help="name of the new version (default: the dataset's own name, next version)")
+    add_catalog_arg(rw)
+
     i = sub.add_parser("inspect", help="list a log's channels, types, counts, rates and whether each decodes")
     i.add_argument("file", type=Path)
     i.add_argument("--json", action="store_true", help="print everything as JSON")
@@ -310,6 +322,19 @@ def cmd_export(args) -> None:
     print(f"  actions: {meta['action_units']}; rewards: {meta['reward_units']}")
 
 
+def cmd_reward(args) -> None:
+    from rwmu_data.catalog import Catalog
+    from rwmu_rl.offline.reward_column import add_rewards
+
+    catalog = Catalog(args.catalog)
+    t = time.perf_counter()
+    ref, settings = add_rewards(catalog, args.dataset, args.name)
+    lin = catalog.lineage(ref)
+    print(f"created {ref}: {lin['frames']:,} frames of {catalog.resolve(args.dataset)} with next.reward "
+          f"({settings['task']} rewards, dt {settings['dt_s']} s) in {time.perf_counter() - t:.1f} s")
+    print(f"  at {catalog.path(ref)}")
+
+
 def cmd_inspect(args) -> None:
     from rwmu_data.inspect_mcap import format_inspection, inspect_mcap
 
@@ -479,7 +504,7 @@ def cmd_mix(args) -> None:
 
 
 COMMANDS = {"demo": cmd_demo, "export": cmd_export, "collect": cmd_collect, "ingest": cmd_ingest, "inspect": cmd_inspect, "profiles": cmd_profiles,
-            "list": cmd_list, "info": cmd_info, "validate": cmd_validate, "mix": cmd_mix}
+            "list": cmd_list, "info": cmd_info, "validate": cmd_validate, "mix": cmd_mix, "reward": cmd_reward}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -19,6 +19,7 @@ for ``--domain``).
 
 from __future__ import annotations
 
+import itertools
 import json
 import logging
 from contextlib import contextmanager
@@ -29,11 +30,15 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from rwmu_data.errors import CatalogError
 from rwmu_data.profile import Profile
 
 log = logging.getLogger(__name__)
 
 DONE_KEY = "next.done"
+REWARD_KEY = "next.reward"
+"""Optional (T, 1) float32: the task's reward of the step from frame t to t + 1 (``rwmu-data reward``); 0 on the
+last frame of an episode, which has no next frame."""
 MIN_EPISODE_FRAMES = 50
 """The shortest episode worth keeping, for ingest, collect and mix alike: one M=32 + N=8 training window and
 some slack. Shorter ones train nothing and are dropped (ingest, collect) or never cut (mix)."""
@@ -54,10 +59,12 @@ class Episode:
         return len(self.data[DONE_KEY])
 
 
-def lerobot_features(profile: Profile) -> dict:
+def lerobot_features(profile: Profile, reward: bool = False) -> dict:
     """The ``features`` dict for ``LeRobotDataset.create``, with every dimension named."""
     feats = {key: {"dtype": "float32", "shape": (f.dim,), "names": f.names} for key, f in profile.features.items()}
     feats[DONE_KEY] = {"dtype": "bool", "shape": (1,), "names": None}
+    if reward:
+        feats[REWARD_KEY] = {"dtype": "float32", "shape": (1,), "names": None}
     return feats
 
 
@@ -79,21 +86,28 @@ def write_lerobot(root: Path, profile: Profile, episodes, repo_id: str, fast: bo
 
 
 def _write(root: Path, profile: Profile, episodes, repo_id: str, LeRobotDataset) -> int:
-    ds = LeRobotDataset.create(repo_id=repo_id, fps=profile.fps, features=lerobot_features(profile), root=root,
-                               robot_type=profile.robot_type, use_videos=False,
+    episodes = iter(episodes)
+    first = next(episodes, None)
+    reward = first is not None and REWARD_KEY in first.data  # the first episode decides; all must agree
+    ds = LeRobotDataset.create(repo_id=repo_id, fps=profile.fps, features=lerobot_features(profile, reward),
+                               root=root, robot_type=profile.robot_type, use_videos=False,
                                video_backend="pyav")  # no videos; skips lerobot's noisy torchcodec probe
-    keys = list(profile.features)
+    keys = list(profile.features) + ([REWARD_KEY] if reward else [])
     meta_lines = []
     frames = 0
     try:
-        for i, ep in enumerate(episodes):
+        for i, ep in enumerate(itertools.chain([first] if first is not None else [], episodes)):
+            if (REWARD_KEY in ep.data) != reward:
+                raise CatalogError(f"episode {i} {'lacks' if reward else 'has'} {REWARD_KEY!r} and episode 0 "
+                                   f"{'has' if reward else 'lacks'} it: a dataset has rewards on every episode or on "
+                                   "none (give every source `rwmu-data reward`, or none)")
             n = len(ep)
             buf = {"size": n, "task": [profile.task] * n, "episode_index": i,
                    "frame_index": np.arange(n, dtype=np.int64),
                    "timestamp": (np.arange(n, dtype=np.float64) / profile.fps).astype(np.float32),
                    "index": None, "task_index": None}
             for k in keys:
-                buf[k] = np.ascontiguousarray(ep.data[k], dtype=np.float32)
+                buf[k] = np.ascontiguousarray(ep.data[k], dtype=np.float32).reshape(n, -1)
             buf[DONE_KEY] = np.asarray(ep.data[DONE_KEY], dtype=bool)
             ds.save_episode(episode_data=buf)
             meta_lines.append(json.dumps({"episode_index": i, "length": n, **ep.meta}, sort_keys=True))
@@ -180,11 +194,18 @@ def read_frames(root: Path, keys: list[str] | None = None) -> Frames:
     for k in feats:
         col = table.column(k).combine_chunks()
         dim = info["features"][k]["shape"][0]
-        out[k] = col.values.to_numpy(zero_copy_only=False).reshape(-1, dim).astype(np.float32, copy=False)[order]
+        out[k] = column_values(col).reshape(-1, dim).astype(np.float32, copy=False)[order]
     out[DONE_KEY] = table.column(DONE_KEY).to_numpy(zero_copy_only=False).astype(bool)[order]
     out["episode_index"] = table.column("episode_index").to_numpy().astype(np.int64)[order]
     out["frame_index"] = table.column("frame_index").to_numpy().astype(np.int64)[order]
     return Frames(columns=out, episodes=read_episode_meta(root))
+
+
+def column_values(col) -> np.ndarray:
+    """A parquet column's values, flat: lerobot stores a (D,) feature as a list per row, a (1,) one as a scalar."""
+    if pa.types.is_list(col.type) or pa.types.is_fixed_size_list(col.type) or pa.types.is_large_list(col.type):
+        col = col.flatten()
+    return col.to_numpy(zero_copy_only=False)
 
 
 @contextmanager

@@ -15,11 +15,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import pyarrow as pa
 import pyarrow.parquet as pq
 
 from rwmu_data.catalog import Catalog, DatasetRef
-from rwmu_data.dataset import DONE_KEY, MIN_EPISODE_FRAMES, Episode, read_episode_meta
+from rwmu_data.dataset import DONE_KEY, MIN_EPISODE_FRAMES, Episode, column_values, read_episode_meta
 from rwmu_data.errors import IngestError
 from rwmu_data.profile import Profile
 
@@ -111,16 +110,12 @@ def ingest_lerobot(path: str | Path, profile: Profile, *, name: str, catalog: Ca
     arrays = {}
     for key, src in columns.items():
         col = table.column(src).combine_chunks()
-        arrays[key] = col.values.to_numpy(zero_copy_only=False).reshape(-1, profile.features[key].dim).astype(
-            np.float32)[order]
+        arrays[key] = column_values(col).reshape(-1, profile.features[key].dim).astype(np.float32)[order]
         if not np.isfinite(arrays[key]).all():
             raise IngestError(f"{root}: feature {src!r} holds NaN or infinite values; clean the source first")
     dones = np.zeros(len(order), dtype=bool)
     if has_done and done == "failure":
-        col = table.column(DONE_KEY).combine_chunks()
-        if pa.types.is_list(col.type) or pa.types.is_fixed_size_list(col.type):  # bool (1,) stored as a list
-            col = col.flatten()
-        dones = col.to_numpy(zero_copy_only=False).astype(bool)[order]
+        dones = column_values(table.column(DONE_KEY).combine_chunks()).astype(bool)[order]
     metas = {m["episode_index"]: m for m in read_episode_meta(root)}
     starts = np.flatnonzero(np.r_[True, episode[1:] != episode[:-1]])
     bounds = np.stack([starts, np.r_[starts[1:], len(episode)]], axis=1)

@@ -18,7 +18,7 @@ from fractions import Fraction
 import numpy as np
 
 from rwmu_data.catalog import Catalog, DatasetRef
-from rwmu_data.dataset import DONE_KEY, MIN_EPISODE_FRAMES, Episode
+from rwmu_data.dataset import DONE_KEY, MIN_EPISODE_FRAMES, REWARD_KEY, Episode
 from rwmu_data.errors import MixError
 
 log = logging.getLogger(__name__)
@@ -144,6 +144,9 @@ def mix(catalog: Catalog, config: MixConfig, progress: Callable[[int, int], None
             if k < len(ep):
                 data[DONE_KEY] = data[DONE_KEY].copy()
                 data[DONE_KEY][-1] = False
+                if REWARD_KEY in data:  # the new last frame has no next frame in this dataset
+                    data[REWARD_KEY] = data[REWARD_KEY].copy()
+                    data[REWARD_KEY][-1] = 0.0
             yield Episode(data=data, meta={**ep.meta, "parent": {"dataset": r, "episode_index": e, "frames": k}})
 
     lineage = {

@@ -130,3 +130,28 @@ def test_no_piece_shorter_than_a_training_window(tmp_path, monkeypatch):
     assert lengths == [50, 51, 100] and len(res.trimmed) == 2
     with pytest.raises(MixError, match="at least 50 frames add up to exactly 30 frames"):
         mix(cat, MixConfig(name="m", budgets=[Budget(field="domain", value="sim", frames=30, sources=["s"])]))
+
+
+def test_rewards_travel_through_a_mix_and_a_trimmed_episode_ends_on_zero(catalog):
+    from rwmu_data.dataset import REWARD_KEY
+    from rwmu_data.errors import CatalogError
+    from rwmu_rl.offline.reward_column import add_rewards
+
+    sim, _ = add_rewards(catalog, "sim@v1")  # sim@v2
+    parent = read_frames(catalog.path(sim))
+    res = mix(catalog, MixConfig(name="rm", budgets=[Budget(field="domain", value="sim", frames=250,
+                                                            sources=["sim@v2"])]))
+    fr = read_frames(catalog.path(res.ref))
+    for ep, (lo, hi) in zip(fr.episodes, fr.episode_bounds()):
+        src = ep["parent"]["episode_index"] * 100
+        expected = parent.columns[REWARD_KEY][src:src + hi - lo, 0].copy()
+        if hi - lo < 100:  # trimmed: its new last frame has no next frame here
+            assert expected[-1] != 0.0
+            expected[-1] = 0.0
+        np.testing.assert_array_equal(fr.columns[REWARD_KEY][lo:hi, 0], expected)
+    with pytest.raises(CatalogError, match="rewards on every episode or on none"):
+        mix(catalog, MixConfig(name="bad", budgets=[Budget(field="domain", value="sim", frames=200,
+                                                           sources=["sim@v2"]),
+                                                    Budget(field="domain", value="real", frames=80,
+                                                           sources=["real"])]))
+    assert catalog.versions("bad") == []  # nothing half-written is left as a version

@@ -113,3 +113,36 @@ def test_failed_episodes_end_on_a_frame_that_meets_the_termination_rule(domain, 
             assert bool(failed[-1]) == bool(ep.data["next.done"][-1]) == (ep.meta["outcome"] == "failure")
             assert not failed[:-1].any()
     assert outcomes.count("failure") == rep.failures
+
+
+def test_reward_column_holds_the_simulators_reward_of_every_step(sim_run, tmp_path, monkeypatch):
+    from rwmu_data.catalog import Catalog
+    from rwmu_data.dataset import REWARD_KEY
+    from rwmu_data.errors import RwmuError
+    from rwmu_data.ingest import ingest_logs
+    from rwmu_rl.offline.reward_column import add_rewards
+
+    monkeypatch.setenv("HF_HOME", str(tmp_path / "hf"))
+    catalog = Catalog(tmp_path / "catalog")
+    ref, _ = ingest_logs(sim_run.files, load_profile("anymal_d"), domain="sim", name="sim", catalog=catalog,
+                         config=IngestConfig(min_frames=40))
+    new, settings = add_rewards(catalog, str(ref))
+    assert str(new) == "sim@v2" and settings["task"] == "anymal-velocity"
+    lin = catalog.lineage(new)
+    assert lin["kind"] == "reward" and lin["parents"][0]["dataset"] == "sim@v1"
+    assert lin["parameters"]["reward_weights"]["track_lin_vel_xy"] == 1.0 and lin["parameters"]["dt_s"] == 0.02
+    frames = catalog.frames(new)
+    assert frames.columns[REWARD_KEY].shape == (len(frames), 1)
+    checked = 0
+    for i, (lo, hi) in enumerate(frames.episode_bounds()):
+        meta = frames.episodes[i]
+        file = sim_run.files.index(next(f for f in sim_run.files if f.name == meta["source"]["file"]))
+        trace = {t["t_ns"]: t["reward"] for t in sim_run.trace[file] if "reward" in t}
+        sim = [trace[meta["t0_ns"] - 1_000_000 + 20_000_000 * k] for k in range(hi - lo - 1)]
+        np.testing.assert_allclose(frames.columns[REWARD_KEY][lo:hi - 1, 0], sim, rtol=1e-4, atol=1e-7)
+        assert frames.columns[REWARD_KEY][hi - 1, 0] == 0.0  # the last frame has no next frame
+        checked += hi - lo - 1
+    assert checked > 100 and catalog.validate(new) == []
+    np.testing.assert_array_equal(frames.columns["observation.state"], catalog.frames(ref).columns["observation.state"])
+    with pytest.raises(RwmuError, match="already has 'next.reward'"):
+        add_rewards(catalog, str(new))
