@@ -1,4 +1,4 @@
-"""A batched MuJoCo quadruped environment: ``num_envs`` robots stepped together, torch tensors out.
+"""Batched MuJoCo legged robots (the quadruped, the humanoid): ``num_envs`` robots stepped together, torch out.
 
 All envs live in one ``mujoco.batch.Batch`` (one state row per env, a thread pool across envs, no Python loop
 over envs). One control step is one ``Batch.rollout`` of ``decimation`` physics steps, recording the contact
@@ -8,13 +8,17 @@ damping) are per-simulation model fields (``Batch.expand``), written at reset fr
 actuator latency is a ring buffer of targets, sensor noise is added to the observed state.
 
 The env is physics and sensing only; rewards, commands and terminations belong to the task, which reads
-:meth:`QuadrupedEnv.state` and the properties below.
+:meth:`LeggedEnv.state` and the properties below. :class:`LeggedEnv` holds all of it for any compiled robot
+(``actuator_ids``, ``qpos_adr``, ``dof_adr``, ``contact_adr``, ``bad_contact_adr``, ``foot_geom_ids``, the free
+joint's addresses, ``default_qpos``); :class:`QuadrupedEnv` and :class:`~rwmu_rl.envs.humanoid_env.HumanoidEnv`
+name their robot and add what is their own.
 """
 
 from __future__ import annotations
 
 import logging
 from dataclasses import dataclass, field, fields
+from typing import Any
 
 import mujoco
 import mujoco.batch
@@ -37,13 +41,14 @@ class EnvError(RwmuError):
 
 
 @dataclass(kw_only=True)
-class QuadrupedEnvConfig:
-    """A batch of quadrupeds: the robot, its dynamics domain and the batch layout."""
+class LeggedEnvConfig:
+    """A batch of legged robots: the robot, its dynamics domain and the batch layout."""
 
     num_envs: int = 64
     """Number of robots stepped together."""
-    robot: QuadrupedModel = field(default_factory=QuadrupedModel)
-    """The robot model and its name map."""
+    robot: Any = None
+    """The robot model (``QuadrupedModel``, ``HumanoidModel``): its ``compile()`` gives what :class:`LeggedEnv`
+    reads."""
     domain: DomainConfig = field(default_factory=sim_domain)
     """Dynamics and sensing parameters (``sim_domain()``, ``sim_domain(randomize=True)``, ``real_domain()``)."""
     device: str = "cpu"
@@ -64,6 +69,16 @@ class QuadrupedEnvConfig:
             raise EnvError(f"`nthread` must be >= 0, got {self.nthread}")
         if self.reset_joint_noise_rad < 0:
             raise EnvError(f"`reset_joint_noise_rad` must be >= 0, got {self.reset_joint_noise_rad}")
+        if self.robot is None:
+            raise EnvError("`robot` is required: a QuadrupedModel or a HumanoidModel")
+
+
+@dataclass(kw_only=True)
+class QuadrupedEnvConfig(LeggedEnvConfig):
+    """A batch of quadrupeds."""
+
+    robot: QuadrupedModel = field(default_factory=QuadrupedModel)
+    """The robot model and its name map."""
 
 
 def write_joint_dynamics(fields: dict[str, np.ndarray], nominal: dict[str, np.ndarray], ids: np.ndarray,
@@ -142,17 +157,18 @@ class DomainEnv:
         return value + self._noise[name].to(self.device, torch.float32) if std > 0 else value
 
 
-class QuadrupedEnv(DomainEnv):
-    """``num_envs`` quadrupeds on a flat floor, PD position targets in, :class:`RobotState` out.
+class LeggedEnv(DomainEnv):
+    """``num_envs`` legged robots on a flat floor, PD position targets in, :class:`RobotState` out.
 
     Tensors are float32 on ``config.device``; joints follow the profile's order; ``(w, x, y, z)`` quaternions
     as MuJoCo writes them. Call :meth:`reset` on the envs a task terminates; nothing resets by itself.
     """
 
-    def __init__(self, config: QuadrupedEnvConfig) -> None:
+    def __init__(self, config: LeggedEnvConfig) -> None:
         self.config = config
         self.robot = config.robot.compile()
         self.num_envs = n = config.num_envs
+        self.num_joints = nj = len(self.robot.actuator_ids)
         self.decimation = config.robot.decimation
         self.control_dt_s = config.robot.control_dt_s
         self.device = torch.device(config.device)
@@ -170,20 +186,18 @@ class QuadrupedEnv(DomainEnv):
                               "qvel": np.zeros((n, self.decimation, model.nv))}
         self._expand_domain_fields()
         self._latency = np.zeros(n, dtype=np.int64)
-        self._targets = np.zeros((n, config.domain.max_latency_steps + 1, 12))
-        """Target history, newest first: (num_envs, max_latency + 1, 12)."""
-        self._noise = {f: torch.zeros(n, 3 if f.startswith(("base", "proj")) else 12, dtype=torch.float64)
+        self._targets = np.zeros((n, config.domain.max_latency_steps + 1, nj))
+        """Target history, newest first: (num_envs, max_latency + 1, num_joints)."""
+        self._noise = {f: torch.zeros(n, 3 if f.startswith(("base", "proj")) else nj, dtype=torch.float64)
                        for f in config.domain.noise_std}
         self._step_count = np.zeros(n, dtype=np.int64)
         self._warnings = np.zeros(n, dtype=np.int64)
         self.sim_warning = torch.zeros(n, dtype=torch.bool, device=self.device)
         """(num_envs,) MuJoCo warned (e.g. unstable, auto-reset) or failed in the last step; reset these envs."""
-        self._foot_pos_prev = np.zeros((n, 4, 3))
+        self._foot_pos_prev = np.zeros((n, len(self.robot.foot_geom_ids), 3))
         self.domain_params: DomainSample = sample_domain(config.domain, n, self._gen)
         """This episode's domain draw per env, (num_envs,) each."""
         self.reset()
-
-    # ---------------------------------------------------------------- domain
 
     # ---------------------------------------------------------------- API
 
@@ -191,7 +205,7 @@ class QuadrupedEnv(DomainEnv):
         """Reset envs to the standing pose with small random joint offsets and a fresh domain draw.
 
         Args:
-            env_ids: (k,) indices of the envs to reset; None: all.
+            env_ids: (k,) indices (or a (num_envs,) bool mask) of the envs to reset; None: all.
         """
         ids = self._ids(env_ids)
         if len(ids) == 0:
@@ -204,7 +218,7 @@ class QuadrupedEnv(DomainEnv):
                 full[torch.from_numpy(ids)] = part
         self._apply_domain(ids, sample)
         self.batch.reset(ids, stage=mujoco.mjtStage.mjSTAGE_NONE.value)
-        unit = 2 * torch.rand(k, 12, generator=self._gen, dtype=torch.float64) - 1
+        unit = 2 * torch.rand(k, self.num_joints, generator=self._gen, dtype=torch.float64) - 1
         noise = self.config.reset_joint_noise_rad * unit
         qpos = np.tile(r.default_qpos, (k, 1))
         qpos[:, r.qpos_adr] += noise.numpy()
@@ -223,11 +237,15 @@ class QuadrupedEnv(DomainEnv):
         """Advance every env by one control step (``decimation`` physics steps) under PD position targets.
 
         Args:
-            joint_pos_targets: (num_envs, 12) joint angle targets (rad), profile joint order. With latency L
-                (``domain_params.latency_steps``) the actuators get the targets sent L steps ago.
+            joint_pos_targets: (num_envs, num_joints) joint angle targets (rad), profile joint order. With latency
+                L (``domain_params.latency_steps``) the actuators get the targets sent L steps ago.
+
+        Raises:
+            EnvError: the targets have the wrong shape.
         """
-        if joint_pos_targets.shape != (self.num_envs, 12):
-            raise EnvError(f"joint_pos_targets must be ({self.num_envs}, 12), got {tuple(joint_pos_targets.shape)}")
+        shape = (self.num_envs, self.num_joints)
+        if tuple(joint_pos_targets.shape) != shape:
+            raise EnvError(f"joint_pos_targets must be {shape}, got {tuple(joint_pos_targets.shape)}")
         targets = joint_pos_targets.detach().to("cpu", torch.float64).numpy()
         self._targets[:, 1:] = self._targets[:, :-1]
         self._targets[:, 0] = targets
@@ -285,7 +303,7 @@ class QuadrupedEnv(DomainEnv):
 
     def set_joint_state(self, env_ids: torch.Tensor | None = None, *, joint_pos: torch.Tensor | None = None,
                         joint_vel: torch.Tensor | None = None) -> None:
-        """Overwrite joint angles (k, 12) rad and/or velocities (k, 12) rad/s of envs, profile order."""
+        """Overwrite joint angles (k, num_joints) rad and/or velocities (k, num_joints) rad/s, profile order."""
         ids = self._ids(env_ids)
         if joint_pos is not None:
             self._qpos[ids[:, None], self.robot.qpos_adr] = _np(joint_pos)
@@ -317,17 +335,17 @@ class QuadrupedEnv(DomainEnv):
 
     @property
     def foot_pos_w(self) -> torch.Tensor:
-        """(num_envs, 4, 3) foot centres LF, RF, LH, RH, world (m)."""
+        """(num_envs, feet, 3) foot centres (quadruped LF, RF, LH, RH; humanoid sole boxes left, right), world (m)."""
         return self._t(self._geom_xpos[:, self.robot.foot_geom_ids])
 
     @property
     def foot_vel_w(self) -> torch.Tensor:
-        """(num_envs, 4, 3) foot velocities over the last control step (finite difference), world (m/s)."""
+        """(num_envs, feet, 3) foot velocities over the last control step (finite difference), world (m/s)."""
         return self._t((self._geom_xpos[:, self.robot.foot_geom_ids] - self._foot_pos_prev) / self.control_dt_s)
 
     @property
     def contacts_per_substep(self) -> torch.Tensor:
-        """(num_envs, decimation, 8) contacts (thighs, feet) before each physics step of the last control step."""
+        """(num_envs, decimation, contacts) the profile's contacts after each physics step of the last control step."""
         return self._t(self._records["sensordata"][:, :, self.robot.contact_adr] > 0)
 
     def substeps(self) -> dict[str, np.ndarray]:
@@ -336,10 +354,10 @@ class QuadrupedEnv(DomainEnv):
         Returns:
             float64 numpy arrays (num_envs, decimation, dim): ``joint_pos``, ``joint_vel``, ``joint_torque``
             (profile order), ``base_pos_w``, ``base_quat_w`` (w, x, y, z), ``base_lin_vel_w``,
-            ``base_ang_vel_b`` and ``contacts`` (0/1, thighs then feet).
+            ``base_ang_vel_b`` and ``contacts`` (0/1, the profile's contacts).
         """
         if "qpos" not in self._records:
-            raise EnvError("substeps() needs QuadrupedEnvConfig(record_substeps=True)")
+            raise EnvError("substeps() needs the env config's record_substeps=True")
         r, rec = self.robot, self._records
         qpos, qvel = rec["qpos"], rec["qvel"]
         q, v = r.root_qpos_adr, r.root_dof_adr
@@ -351,15 +369,14 @@ class QuadrupedEnv(DomainEnv):
 
     @property
     def bad_contact(self) -> torch.Tensor:
-        """(num_envs,) bool: the base or a thigh touched the ground during the last control step."""
-        sens = self._records["sensordata"]
-        base = (sens[:, :, self.robot.base_contact_adr] > 0).any(axis=1)
-        thigh = (sens[:, :, self.robot.contact_adr[:4]] > 0).any(axis=(1, 2))
-        return torch.from_numpy(base | thigh).to(self.device)
+        """(num_envs,) bool: a body that must not touch the ground (``robot.bad_contact_adr``: the quadruped's base
+        and thighs, the humanoid's pelvis and torso) touched it during the last control step."""
+        sens = self._records["sensordata"][:, :, self.robot.bad_contact_adr]
+        return torch.from_numpy((sens > 0).any(axis=(1, 2))).to(self.device)
 
     @property
     def joint_pos_targets_applied(self) -> torch.Tensor:
-        """(num_envs, 12) the targets the actuators track now (after latency), profile order (rad)."""
+        """(num_envs, num_joints) the targets the actuators track now (after latency), profile order (rad)."""
         return self._t(self._ctrl[:, self._acts])
 
     @property
@@ -406,6 +423,13 @@ class QuadrupedEnv(DomainEnv):
         return tensor.to(self.device, torch.float32)
 
 
+class QuadrupedEnv(LeggedEnv):
+    """``num_envs`` quadrupeds (:class:`QuadrupedEnvConfig`): 12 joints, contacts thighs then feet."""
+
+    def __init__(self, config: QuadrupedEnvConfig) -> None:
+        super().__init__(config)
+
+
 def env_indices(env_ids, num_envs: int) -> np.ndarray:
     """Env indices as int64 numpy: None -> all, a bool mask -> its True positions; checked against ``num_envs``.
 
@@ -443,4 +467,4 @@ def _np(tensor: torch.Tensor) -> np.ndarray:
     return tensor.detach().to("cpu", torch.float64).numpy()
 
 
-__all__ = ["EnvError", "QuadrupedEnv", "QuadrupedEnvConfig", "quat_rotate_inverse"]
+__all__ = ["EnvError", "LeggedEnv", "LeggedEnvConfig", "QuadrupedEnv", "QuadrupedEnvConfig", "quat_rotate_inverse"]

@@ -230,6 +230,11 @@ class CompiledHumanoid:
         return len(self.joint_names)
 
     @property
+    def bad_contact_adr(self) -> np.ndarray:
+        """sensordata indices of the contacts that end an episode: pelvis and torso."""
+        return self.contact_adr[self.bad_contact_ids]
+
+    @property
     def total_mass_kg(self) -> float:
         """Mass of the robot (the base's subtree), kg."""
         return float(self.model.body_subtreemass[self.base_body_id])

@@ -172,6 +172,11 @@ class CompiledQuadruped:
     default_qpos: np.ndarray
     """(nq,) standing pose: base at ``base_height_m``, level, default joint angles."""
 
+    @property
+    def bad_contact_adr(self) -> np.ndarray:
+        """sensordata indices of the contacts that end an episode: the base, then the four thighs."""
+        return np.r_[self.base_contact_adr, self.contact_adr[:4]]
+
     @classmethod
     def build(cls, config: QuadrupedModel, model: mujoco.MjModel, joints: tuple[str, ...],
               model_joints: list[str], model_geoms: list[str]) -> CompiledQuadruped:
