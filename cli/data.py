@@ -88,8 +88,8 @@ def build_parser() -> argparse.ArgumentParser:
     c = sub.add_parser("collect", help="drive the MuJoCo robot with behaviour policies and log it like a robot (MCAP)",
                        description="Roll out behaviour policies in the batched MuJoCo robot of --task and write one "
                                    "MCAP log per env with its profile's ROS 2 topics: clean 50 Hz logs for sim, a real "
-                                   "robot's habits for real (quadruped: 400/200/100/50 Hz topics and the paper's "
-                                   "safety-box commands; arm: joint states 500 Hz, end-effector pose 100 Hz; both with "
+                                   "robot's habits for real (quadruped and humanoid: 400/200/100/50 Hz topics and the paper's "
+                                   "safety-box commands; arm: joint states 500 Hz, end-effector pose 100 Hz; all with "
                                    "jittered stamps, 1% drops and sensor noise). With --ingest NAME the logs become a "
                                    "dataset version. --transitions counts the control steps of episodes that ingest keeps (at least "
                                    "--min-frames long); ingest may still drop a few frames a real robot's log lacks, "

@@ -28,7 +28,6 @@ from rwmu_rl.behaviour.ppo import Policy, load_policy
 from rwmu_rl.behaviour.tasks import TASKS
 from rwmu_rl.collect.habits import LogHabits
 from rwmu_rl.envs.batched import quat_rotate_inverse
-from rwmu_rl.envs.velocity_env import VelocityEnv, world_config
 from rwmu_rl.tasks.state import join_features
 
 log = logging.getLogger(__name__)
@@ -44,7 +43,7 @@ class CollectError(RwmuError):
 @dataclass(kw_only=True)
 class CollectConfig:
     task: str = "anymal-velocity"
-    """The robot and task: "anymal-velocity" (quadruped) or "reach-franka" (7-DoF arm)."""
+    """The robot and task: "anymal-velocity" (quadruped), "g1-velocity" (humanoid) or "reach-franka" (7-DoF arm)."""
     tier: Tier
     """The behaviour tier the episodes are labelled with."""
     domain: Literal["sim", "real"]
@@ -98,8 +97,8 @@ class CollectReport:
     messages: int
     seconds: float
     trace: list[list[dict]] = field(default_factory=list)
-    """Per env, per control tick: ``t_ns``, true ``state`` (45 quadruped, 21 arm) and the ``reward`` of the step
-    that follows."""
+    """Per env, per control tick: ``t_ns``, true ``state`` (45 quadruped, 96 humanoid, 21 arm) and the ``reward``
+    of the step that follows."""
 
 
 class StepBudget:
@@ -153,17 +152,21 @@ def collect(config: CollectConfig, out: Path, progress: Callable[[int, int], Non
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     habits = config.log_habits
-    env = VelocityEnv(world_config(config.domain, num_envs=config.num_envs, randomize=config.randomize,
-                                   seed=config.seed, record_substeps=True))
+    info = TASKS[config.task]
+    env = info.resolve("env")(info.resolve("world")(config.domain, num_envs=config.num_envs,
+                                                    randomize=config.randomize, seed=config.seed,
+                                                    record_substeps=True))
     robot, domain = env.robot.config.robot, env.robot.config.domain
     policies = [load_policy(p) for p in config.policies]
     for p, path in zip(policies, config.policies):
-        if p.meta.get("obs_dim") != 48 or p.meta.get("action_scale") != env.cfg.action_scale:
+        if p.meta.get("obs_dim") != info.obs_dim or p.meta.get("action_scale") != env.cfg.action_scale:
             raise CollectError(f"{path}: policy for obs {p.meta.get('obs_dim')} / action scale "
-                               f"{p.meta.get('action_scale')}, the task needs 48 / {env.cfg.action_scale}")
+                               f"{p.meta.get('action_scale')}, task {config.task} needs {info.obs_dim} / "
+                               f"{env.cfg.action_scale}")
     rng = np.random.default_rng(config.seed)
     which = torch.from_numpy(rng.integers(len(policies), size=config.num_envs))
-    profile = load_profile("anymal_d")
+    profile = load_profile(info.profile)
+    nj = info.num_actions
     topics = {name: s.topic for name, s in profile.streams.items()}
     contact_names = profile.streams["contacts"].names
     physics_hz = 1.0 / robot.timestep_s
@@ -194,7 +197,14 @@ def collect(config: CollectConfig, out: Path, progress: Callable[[int, int], Non
                   "base_ang_vel_b": st.base_ang_vel_b[i].double().numpy(), "contacts": st.contacts[i].double().numpy()}
         for stream in every:
             _sensor(i, stream, np.array([lg.t_ns]), {k: v[None] for k, v in sample.items()})
+        feet_tick(i)
         trace_tick(i)
+
+    def feet_tick(i: int) -> None:
+        """The humanoid's privileged ``feet`` stream (sole heights, then speeds) once per control tick."""
+        if "feet" in topics:
+            feet = torch.cat([env.robot.foot_height[i], env.robot.foot_speed[i]]).double().numpy()
+            logs[i].events.append((logs[i].t_ns, writers[i].array, (topics["feet"], logs[i].t_ns, feet)))
 
     noise = domain.noise_std
 
@@ -204,7 +214,7 @@ def collect(config: CollectConfig, out: Path, progress: Callable[[int, int], Non
         for j in np.flatnonzero(keep):
             st, lt = int(stamps[j]), int(logt[j])
             if stream == "joint_states":
-                vel = s["joint_vel"][j] + rng.normal(0, noise.get("joint_vel", 0.0), 12)
+                vel = s["joint_vel"][j] + rng.normal(0, noise.get("joint_vel", 0.0), nj)
                 lg.events.append((lt, w.joint_state, (topics[stream], st, lt, profile.joints, s["joint_pos"][j], vel,
                                                       s["joint_torque"][j])))
             elif stream == "imu":
@@ -225,7 +235,7 @@ def collect(config: CollectConfig, out: Path, progress: Callable[[int, int], Non
     budget = StepBudget(config, progress)
     while not budget.met:
         obs = env.get_observations()["policy"]
-        actions = torch.zeros(config.num_envs, 12)
+        actions = torch.zeros(config.num_envs, nj)
         for k, pol in enumerate(policies):
             m = which == k
             if m.any():
@@ -263,6 +273,7 @@ def collect(config: CollectConfig, out: Path, progress: Callable[[int, int], Non
             lg.t_ns += dt_ns
             global_sub[i] += dec
             if not dones[i]:
+                feet_tick(i)
                 trace_tick(i)
         budget.step(dones)
         finished = dones.nonzero().squeeze(-1).tolist()

@@ -218,7 +218,8 @@ def world_config(domain: str, *, num_envs: int, randomize: bool = False, seed: i
 
 
 def g1_world_config(domain: str, *, num_envs: int, randomize: bool = False, seed: int = 0,
-                    safe_commands: bool | None = None, device: str = "cpu") -> VelocityEnvConfig:
+                    record_substeps: bool = False, safe_commands: bool | None = None,
+                    device: str = "cpu") -> VelocityEnvConfig:
     """The Unitree G1 world of a domain, built as :func:`world_config` builds the quadruped's.
 
     ``sim``: 200 Hz physics, nominal or randomised (``sim_domain(randomize=True)``). ``real``: the same fixed gap
@@ -239,7 +240,7 @@ def g1_world_config(domain: str, *, num_envs: int, randomize: bool = False, seed
     robot = HumanoidModel(timestep_s=0.0025, decimation=8) if real else HumanoidModel()
     dyn = real_domain() if real else sim_domain(randomize=randomize)
     return VelocityEnvConfig(env=HumanoidEnvConfig(num_envs=num_envs, robot=robot, domain=dyn, seed=seed,
-                                                   device=device),
+                                                   record_substeps=record_substeps, device=device),
                              task=VelocityTaskConfig.unitree_g1(), action_scale=G1_ACTION_SCALE, seed=seed,
                              safe_commands=real if safe_commands is None else safe_commands)
 

@@ -146,3 +146,26 @@ def test_reward_column_holds_the_simulators_reward_of_every_step(sim_run, tmp_pa
     np.testing.assert_array_equal(frames.columns["observation.state"], catalog.frames(ref).columns["observation.state"])
     with pytest.raises(RwmuError, match="already has 'next.reward'"):
         add_rewards(catalog, str(new))
+
+
+def test_the_humanoid_collects_and_ingests_with_its_profile(tmp_path):
+    out = tmp_path / "g1-policy"
+    train_behaviour(BehaviourConfig(task="g1-velocity", num_envs=2, iterations=0), out)
+    rep = collect(CollectConfig(task="g1-velocity", tier="random", domain="sim", transitions=2 * 60,
+                                policies=[str(out / "policy_00000.pt")], num_envs=2, deterministic=True, trace=True),
+                  tmp_path / "logs")
+    profile = load_profile("unitree_g1")
+    for i, path in enumerate(rep.files):
+        episodes, report = read_log(path, profile, IngestConfig(min_frames=10))
+        assert report.dropped_frames == {} and episodes
+        trace = {t["t_ns"]: t["state"] for t in rep.trace[i]}
+        for ep in episodes:
+            t = ep.meta["t0_ns"] - 1_000_000 + 20_000_000 * np.arange(len(ep))
+            expected = np.stack([trace[int(x)] for x in t]).astype(np.float32)
+            np.testing.assert_array_equal(ep.data["observation.state"], expected)  # 96 = 3 + 3 + 3 + 3 x 29
+            priv = ep.data["observation.privileged"]
+            assert priv.shape == (len(ep), 30) and set(np.unique(priv[:, :26])) <= {0.0, 1.0}
+            assert (priv[:, 26:28] > -0.05).all() and (priv[:, 26:28] < 0.5).all()  # sole heights (m)
+    with pytest.raises(Exception, match="obs 99 / action scale 0.25, task anymal-velocity needs 48"):
+        collect(CollectConfig(tier="random", domain="sim", transitions=10, policies=[str(out / "policy_00000.pt")],
+                              num_envs=1), tmp_path / "bad")
