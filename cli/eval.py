@@ -112,7 +112,7 @@ def cmd_imagination(args) -> None:
             row["true"] = {"domain": args.compare, "normalized_return": true.normalized_return_mean,
                            "failure_rate": true.failure_rate, "episodes": true.episodes}
     print(f"imagination on {args.world_model} from {ref}, {args.episodes} episodes of "
-          f"{args.steps or config.task.episode_length_steps} steps per policy, obs noise x{args.obs_noise:g}")
+          f"{args.steps or config.resolved_task.episode_length_steps} steps per policy, obs noise x{args.obs_noise:g}")
     head = f"{'policy':<48}{'imagined':>10}{'falls':>8}{'epistemic':>11}"
     print(head + (f"{'true ' + args.compare:>11}{'falls':>8}" if args.compare else ""))
     for r in rows:
@@ -122,7 +122,7 @@ def cmd_imagination(args) -> None:
             line += f"{r['true']['normalized_return']:>11.3f}{100 * r['true']['failure_rate']:>7.1f}%"
         print(line)
     report = {"world_model": str(args.world_model), "dataset": str(ref), "episodes": args.episodes,
-              "steps": args.steps or config.task.episode_length_steps, "obs_noise": args.obs_noise, "policies": rows}
+              "steps": args.steps or config.resolved_task.episode_length_steps, "obs_noise": args.obs_noise, "policies": rows}
     if args.compare:
         rho = spearman([r["normalized_return"] for r in rows], [r["true"]["normalized_return"] for r in rows])
         gap = max(abs(r["failure_rate"] - r["true"]["failure_rate"]) for r in rows)

@@ -408,7 +408,7 @@ def _train_sac(args, env, config, name: str, catalog, ref, steps: int, updates_p
         print("note: SAC runs do not resume (they are short); starting a new run", file=sys.stderr)
     real = None
     if args.real_ratio > 0:
-        real = dataset_transitions(catalog.frames(ref), catalog.profile(ref), config.task)
+        real = dataset_transitions(catalog.frames(ref), catalog.profile(ref), config.task, action_scale=config.action_scale)
     batch = 1024
     sac = SACConfig(action_scale=2.0, batch_size=batch, real_ratio=args.real_ratio, updates_per_step=updates_per_step,
                     learning_starts=min(batch, steps * env.num_envs), seed=args.seed)

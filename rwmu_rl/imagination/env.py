@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any, Literal, get_args
 
@@ -33,7 +33,7 @@ from rwmu_data.errors import RwmuError
 from rwmu_data.profile import Profile, load_profile
 from rwmu_models.model import ACTION_KEY, PRIVILEGED_KEY, STATE_KEY, WorldModel
 from rwmu_rl.imagination.penalty import data_uncertainty, relative_penalty
-from rwmu_rl.tasks.state import RobotState, split_features
+from rwmu_rl.tasks.state import RobotState, feet_kinematics, split_features
 from rwmu_rl.tasks.velocity.commands import sample_commands, sample_resample_steps, update_commands
 from rwmu_rl.tasks.velocity.config import VelocityTaskConfig
 from rwmu_rl.tasks.velocity.observations import observation_dim, observation_noise_std, policy_observation
@@ -115,10 +115,13 @@ class ImaginationConfig:
     0.05 m/s, ang vel 0.05 rad/s, gravity 0.02, joint vel 0.1 rad/s); 0: clean. Rewards use the clean state."""
     termination_threshold: float = 0.5
     """A predicted termination probability above this ends the episode as a failure."""
-    task: VelocityTaskConfig = field(default_factory=VelocityTaskConfig.anymal_d)
-    """Reward, termination and command settings; contacts count above ``task.contact_threshold`` (0.5)."""
-    action_scale: float = 0.5
-    """Joint target offset (rad) per unit of policy action, as ``VelocityEnv`` (Isaac Lab's ANYmal setting)."""
+    task: VelocityTaskConfig | None = None
+    """Reward, termination and command settings; contacts count above ``task.contact_threshold`` (0.5). None: the
+    task of the dataset's robot in the task registry (``VelocityTaskConfig.anymal_d()`` for ``anymal_d``, the G1's
+    for ``unitree_g1``), filled in when the env is built."""
+    action_scale: float | None = None
+    """Joint target offset (rad) per unit of policy action, as ``VelocityEnv``; None: the registry's for the task
+    (0.5 quadruped, 0.25 humanoid), filled in when the env is built."""
     seed: int = 0
     """Seed of history draws, heads and commands."""
     device: str = "cpu"
@@ -152,7 +155,7 @@ class ImaginationConfig:
             raise ImaginationError(f"`head_mode` must be one of {', '.join(HEAD_MODES)}, got {self.head_mode!r}")
         if not 0.0 < self.termination_threshold < 1.0:
             raise ImaginationError(f"`termination_threshold` must be in (0, 1), got {self.termination_threshold!r}")
-        if not self.action_scale > 0:
+        if self.action_scale is not None and not self.action_scale > 0:
             raise ImaginationError(f"`action_scale` must be > 0, got {self.action_scale!r}")
         if not (math.isfinite(self.obs_noise) and self.obs_noise >= 0):
             raise ImaginationError(f"`obs_noise` must be a finite number >= 0, got {self.obs_noise!r}")
@@ -173,12 +176,18 @@ class ImaginationConfig:
     @property
     def horizon_steps(self) -> int:
         """Steps before an imagined episode times out."""
-        return self.max_episode_length or self.task.episode_length_steps
+        return self.max_episode_length or self.resolved_task.episode_length_steps
+
+    @property
+    def resolved_task(self) -> VelocityTaskConfig:
+        """``task``, or the quadruped's until an env has filled in the dataset's."""
+        return self.task if self.task is not None else VelocityTaskConfig.anymal_d()
 
     @property
     def penalty_scale(self) -> float:
         """Factor on u in the reward: lambda * dt when the task scales rewards by dt, else lambda."""
-        return self.penalty_lambda * (self.task.dt_s if self.task.scale_rewards_by_dt else 1.0)
+        task = self.resolved_task
+        return self.penalty_lambda * (task.dt_s if task.scale_rewards_by_dt else 1.0)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain data for JSON (policy metadata)."""
@@ -264,7 +273,6 @@ class ImaginationEnv:
             ImaginationError: the model, the dataset and the task disagree on widths or robot.
         """
         self.cfg = c = config
-        self.task = task = c.task
         self.device = torch.device(c.device)
         if model is None:
             from rwmu_models.checkpoint import load_world_model
@@ -292,6 +300,9 @@ class ImaginationEnv:
                 frames = read_frames(Path(root), keys=[STATE_KEY, ACTION_KEY, PRIVILEGED_KEY])
             histories = StartHistories.from_frames(frames, c.history, self.device)
         self.histories = histories
+        if c.task is None or c.action_scale is None:
+            self._fill_task(profile.name if profile is not None else "anymal_d")
+        self.task = task = c.task
         self.profile = profile or load_profile(task.robot)
         self._check_layout()
         probe = torch.arange(self.model.config.state_dim, dtype=torch.float32)[None]  # column numbers as values
@@ -375,6 +386,20 @@ class ImaginationEnv:
         self.stats = ImaginationStats(self.device)
         self.steps_since_restart = 0
         return total / steps
+
+    def _fill_task(self, robot: str) -> None:
+        """The registry's task and action scale for ``robot``, where the config leaves them to the dataset."""
+        from rwmu_rl.behaviour.tasks import TASKS, task_of_profile
+
+        name = task_of_profile(robot)
+        info = TASKS[name]
+        if info.kind != "velocity":
+            raise ImaginationError(f"{self.dataset_ref}: robot {robot!r} runs task {name!r} ({info.kind}); imagination "
+                                   "covers the velocity tasks (anymal-velocity, g1-velocity) so far")
+        if self.cfg.task is None:
+            self.cfg.task = info.resolve("task_config")()
+        if self.cfg.action_scale is None:
+            self.cfg.action_scale = info.action_scale
 
     def _load_policy(self, path: Path, field_name: str):
         """A policy checkpoint that fits this imagination's observation and action widths."""
@@ -480,7 +505,8 @@ class ImaginationEnv:
         state = self.robot_state(next_state, contacts)
         self.episode_length_buf += 1
         task_reward, terms, self.timers = compute_rewards(task, state, prev_state, self.command, self.action,
-                                                          self.prev_action, self.timers)
+                                                          self.prev_action, self.timers,
+                                                          **feet_kinematics(self.profile, contacts))
         if self.u_data is None:
             penalty = self.cfg.penalty_scale * epistemic
         else:

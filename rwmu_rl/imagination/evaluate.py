@@ -47,10 +47,11 @@ def evaluate_in_imagination(policies: list[str | Path], config: ImaginationConfi
     Raises:
         ImaginationError: a policy does not fit the task.
     """
-    length = steps or config.task.episode_length_steps
-    cfg = replace(config, num_envs=episodes, penalty_lambda=0.0, restart_every=0, max_episode_length=length)
-    base = env or ImaginationEnv(cfg)
-    task = cfg.task
+    cfg = replace(config, num_envs=episodes, penalty_lambda=0.0, restart_every=0, max_episode_length=steps)
+    base = env or ImaginationEnv(cfg)  # fills in the dataset's task where the config leaves it open
+    task = base.task
+    length = steps or task.episode_length_steps
+    cfg = replace(cfg, task=task, action_scale=base.cfg.action_scale, max_episode_length=length)
     best = (task.weights.track_lin_vel_xy + task.weights.track_ang_vel_z) * length
     if task.scale_rewards_by_dt:
         best *= task.dt_s

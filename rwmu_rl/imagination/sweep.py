@@ -60,7 +60,7 @@ def lambda_sweep(lambdas: list[float], config: ImaginationConfig, ppo: PPOConfig
                                 "penalty": r["penalty"], "epistemic": r["epistemic"]} for r in curve]})
         log.info("lambda %g: %s", lam, score.describe())
     report = {"uncertainty": env.uncertainty,
-              "penalty_per_lambda": config.task.dt_s if config.task.scale_rewards_by_dt else 1.0,
+              "penalty_per_lambda": env.task.dt_s if env.task.scale_rewards_by_dt else 1.0,
               "iterations": iterations, "num_envs": config.num_envs, "steps_per_env": ppo.num_steps_per_env,
               "world_model": config.world_model, "dataset": config.dataset,
               "eval": {"domain": domain, "episodes": episodes, "steps": eval_steps}, "runs": runs}

@@ -22,7 +22,7 @@ import torch
 
 from rwmu_data.dataset import DONE_KEY, Frames
 from rwmu_data.profile import Profile
-from rwmu_rl.tasks.state import RobotState, split_features
+from rwmu_rl.tasks.state import RobotState, feet_kinematics, split_features
 from rwmu_rl.tasks.velocity.config import TaskError, VelocityTaskConfig
 from rwmu_rl.tasks.velocity.observations import policy_observation
 from rwmu_rl.tasks.velocity.rewards import RewardTimers, compute_rewards, update_air_time
@@ -71,7 +71,9 @@ def dataset_transitions(frames: Frames, profile: Profile, task_cfg: VelocityTask
     timers = None
     if task_cfg.weights.feet_air_time:
         timers = RewardTimers(feet_air_time_s=_air_time_before(task_cfg, s_next.contacts, lengths))
-    reward, _, _ = compute_rewards(task_cfg, s_next, s, command[cur], raw[cur], prev_raw, timers)
+    privileged = frames.columns.get("observation.privileged")
+    feet = feet_kinematics(profile, torch.as_tensor(privileged[nxt]) if privileged is not None else None)
+    reward, _, _ = compute_rewards(task_cfg, s_next, s, command[cur], raw[cur], prev_raw, timers, **feet)
     done = torch.as_tensor(frames.columns[DONE_KEY][nxt])
     return {"obs": policy_observation(task_cfg, s, command[cur], prev_raw),
             "action": raw[cur],

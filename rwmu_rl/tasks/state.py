@@ -56,6 +56,21 @@ def split_features(profile: Profile, features: dict[str, torch.Tensor]) -> Robot
     return RobotState(**out)
 
 
+def feet_kinematics(profile: Profile, privileged: torch.Tensor | None) -> dict[str, torch.Tensor]:
+    """The foot-clearance inputs a profile's ``observation.privileged`` carries (the humanoid's ``feet`` stream):
+    ``{"foot_height_m": (n, feet), "foot_speed_mps": (n, feet)}`` from its ``foot_height_*`` and ``foot_speed_*``
+    dimensions, ready for ``compute_rewards(**...)``; {} when it has none (the quadruped)."""
+    feature = profile.features.get("observation.privileged")
+    if privileged is None or feature is None:
+        return {}
+    names = feature.names
+    height = [i for i, n in enumerate(names) if n.startswith("foot_height_")]
+    speed = [i for i, n in enumerate(names) if n.startswith("foot_speed_")]
+    if not height or len(height) != len(speed):
+        return {}
+    return {"foot_height_m": privileged[..., height], "foot_speed_mps": privileged[..., speed]}
+
+
 def join_features(profile: Profile, state: RobotState) -> dict[str, torch.Tensor]:
     """The inverse of :func:`split_features` for the fields the state holds."""
     out = {}

@@ -166,6 +166,23 @@ def test_the_humanoid_collects_and_ingests_with_its_profile(tmp_path):
             priv = ep.data["observation.privileged"]
             assert priv.shape == (len(ep), 30) and set(np.unique(priv[:, :26])) <= {0.0, 1.0}
             assert (priv[:, 26:28] > -0.05).all() and (priv[:, 26:28] < 0.5).all()  # sole heights (m)
+    # Its rewards, foot clearance included (from the logged sole heights and speeds), are the simulator's.
+    from rwmu_data.catalog import Catalog
+    from rwmu_data.dataset import REWARD_KEY
+    from rwmu_data.ingest import ingest_logs
+    from rwmu_rl.offline.reward_column import add_rewards
+
+    catalog = Catalog(tmp_path / "catalog")
+    ref, _ = ingest_logs(rep.files, profile, domain="sim", name="g1", catalog=catalog,
+                         config=IngestConfig(min_frames=10))
+    new, _ = add_rewards(catalog, str(ref))
+    frames = catalog.frames(new)
+    for i, (lo, hi) in enumerate(frames.episode_bounds()):
+        meta = frames.episodes[i]
+        file = [f.name for f in rep.files].index(meta["source"]["file"])
+        trace = {t["t_ns"]: t["reward"] for t in rep.trace[file] if "reward" in t}
+        sim = [trace[meta["t0_ns"] - 1_000_000 + 20_000_000 * k] for k in range(hi - lo - 1)]
+        np.testing.assert_allclose(frames.columns[REWARD_KEY][lo:hi - 1, 0], sim, rtol=1e-4, atol=1e-6)
     with pytest.raises(Exception, match="obs 99 / action scale 0.25, task anymal-velocity needs 48"):
         collect(CollectConfig(tier="random", domain="sim", transitions=10, policies=[str(out / "policy_00000.pt")],
                               num_envs=1), tmp_path / "bad")
