@@ -29,6 +29,14 @@ def positive_seconds(text: str) -> float:
     return value
 
 
+def assignment(text: str) -> tuple[str, str]:
+    """argparse type: ``NAME=VALUE`` (e.g. ``--topic imu=/sensors/imu``) -> (NAME, VALUE); collect with ``dict()``."""
+    name, sep, value = text.partition("=")
+    if not (sep and name and value):
+        raise argparse.ArgumentTypeError(f"must be NAME=VALUE, got {text!r}")
+    return name, value
+
+
 def seed(text: str) -> int:
     """argparse type: a whole number >= 0."""
     if not text.strip().isdigit():

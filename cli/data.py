@@ -8,7 +8,7 @@ import sys
 import time
 from pathlib import Path
 
-from cli.common import add_catalog_arg, fmt_count, positive_seconds, run_main, seed
+from cli.common import add_catalog_arg, assignment, fmt_count, positive_seconds, run_main, seed
 from rwmu_data.dataset import MIN_EPISODE_FRAMES
 from rwmu_rl.behaviour.tasks import TASKS
 
@@ -55,7 +55,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "everywhere (default: %(default)s)")
     m.add_argument("--gap-s", type=positive_seconds, default=0.5, help="a silence longer than this splits episodes (default: %(default)s)")
     m.add_argument("--min-frames", type=int, default=MIN_EPISODE_FRAMES, help="drop shorter episodes (default: %(default)s)")
-    m.add_argument("--topic", action="append", default=[], metavar="STREAM=/TOPIC",
+    m.add_argument("--topic", action="append", default=[], type=assignment, metavar="STREAM=/TOPIC",
                    help="override a profile topic, e.g. --topic imu=/sensors/imu (repeatable)")
     add_catalog_arg(m)
 
@@ -75,7 +75,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="domain of episodes whose metadata does not say (default: required only then)")
     lr.add_argument("--tier", choices=["random", "medium", "expert", "mixed"],
                     help="tier of episodes whose metadata does not say (default: unknown)")
-    lr.add_argument("--rename", action="append", default=[], metavar="SOURCE=FEATURE",
+    lr.add_argument("--rename", action="append", default=[], type=assignment, metavar="SOURCE=FEATURE",
                     help="read the profile's FEATURE from the dataset's SOURCE key, e.g. "
                          "--rename observation.state=observation.state (repeatable; default: same keys)")
     lr.add_argument("--done", choices=["failure", "ignore"], default="failure",
@@ -208,40 +208,25 @@ def cmd_demo(args) -> None:
 
 
 def cmd_ingest(args) -> None:
-    from rwmu_data.errors import ProfileError
     from rwmu_data.ingest import IngestConfig
     from rwmu_data.profile import load_profile
 
     if args.format == "lerobot":
         return _ingest_lerobot(args)
-
-    overrides = {}
-    for item in args.topic:
-        if "=" not in item:
-            raise ProfileError(f"--topic {item!r} must be STREAM=/TOPIC, e.g. imu=/sensors/imu")
-        k, v = item.split("=", 1)
-        overrides[k] = v
-    profile = load_profile(args.profile, overrides)
+    profile = load_profile(args.profile, dict(args.topic))
     config = IngestConfig(timeline=args.timeline, gap_s=args.gap_s, min_frames=args.min_frames)
     _ingest(args.files, profile, args.domain, args.name, args.catalog, args.tier, config.__dict__)
 
 
 def _ingest_lerobot(args) -> None:
     from rwmu_data.catalog import Catalog
-    from rwmu_data.errors import IngestError
     from rwmu_data.ingest_lerobot import ingest_lerobot
     from rwmu_data.profile import load_profile
 
-    rename = {}
-    for item in args.rename:
-        if "=" not in item:
-            raise IngestError(f"--rename {item!r} must be SOURCE=FEATURE, e.g. observation.state=observation.state")
-        src, dst = item.split("=", 1)
-        rename[src] = dst
     catalog = Catalog(args.catalog)
     t = time.perf_counter()
     ref, rep = ingest_lerobot(args.path, load_profile(args.profile), name=args.name, catalog=catalog,
-                              domain=args.domain, tier=args.tier, rename=rename, done=args.done,
+                              domain=args.domain, tier=args.tier, rename=dict(args.rename), done=args.done,
                               min_frames=args.min_frames)
     print(f"created {ref}: {rep.frames:,} frames in {rep.episodes} episode(s) ({rep.failures} failed) from "
           f"{args.path} in {time.perf_counter() - t:.1f} s; domain and tier from {rep.metadata_from}")

@@ -28,6 +28,21 @@ from rwmu_data.errors import RwmuError
 from rwmu_models.checkpoint import atomic_write_bytes
 from rwmu_rl.behaviour.tasks import TASKS, task_of_profile
 from rwmu_rl.offline.transitions import dataset_transitions
+from rwmu_rl.tasks.velocity.config import VelocityTaskConfig
+
+
+def scoring_task(dataset: str, robot: str) -> tuple[str, VelocityTaskConfig]:
+    """The registry's velocity task for a dataset's robot profile, whose rewards score its steps.
+
+    Raises:
+        RwmuError: the robot has no velocity task (the arm's reach has no offline rewards yet).
+    """
+    velocity = {info.profile for info in TASKS.values() if info.kind == "velocity"}
+    if robot not in velocity:
+        raise RwmuError(f"{dataset}: rewards are scored by a velocity task; profile {robot!r} has none "
+                        f"(supported: {', '.join(sorted(velocity))})")
+    name = task_of_profile(robot)
+    return name, TASKS[name].resolve("task_config")()
 
 
 def transitions_table(catalog: Catalog, dataset: str) -> tuple[dict[str, np.ndarray], dict]:
@@ -38,13 +53,8 @@ def transitions_table(catalog: Catalog, dataset: str) -> tuple[dict[str, np.ndar
     """
     ref = catalog.resolve(dataset)
     profile = catalog.profile(ref)
-    velocity = {info.profile for info in TASKS.values() if info.kind == "velocity"}
-    if profile.name not in velocity:
-        raise RwmuError(f"{ref}: transitions are scored by a velocity task; profile {profile.name!r} has none "
-                        f"(supported: {', '.join(sorted(velocity))})")
-    task_name = task_of_profile(profile.name)
+    task_name, task = scoring_task(str(ref), profile.name)
     scale = TASKS[task_name].action_scale
-    task = TASKS[task_name].resolve("task_config")()
     frames = catalog.frames(ref)
     tr = dataset_transitions(frames, profile, task, action_scale=scale)
     bounds = frames.episode_bounds()

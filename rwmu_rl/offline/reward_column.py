@@ -15,7 +15,8 @@ import numpy as np
 from rwmu_data.catalog import Catalog, DatasetRef
 from rwmu_data.dataset import REWARD_KEY
 from rwmu_data.errors import RwmuError
-from rwmu_rl.behaviour.tasks import TASKS, task_of_profile
+from rwmu_rl.behaviour.tasks import TASKS
+from rwmu_rl.offline.export import scoring_task
 from rwmu_rl.offline.transitions import dataset_transitions
 
 
@@ -27,13 +28,8 @@ def frame_rewards(catalog: Catalog, dataset: str) -> tuple[np.ndarray, dict]:
     """
     ref = catalog.resolve(dataset)
     profile = catalog.profile(ref)
-    velocity = {info.profile for info in TASKS.values() if info.kind == "velocity"}
-    if profile.name not in velocity:
-        raise RwmuError(f"{ref}: rewards are scored by a velocity task; profile {profile.name!r} has none "
-                        f"(supported: {', '.join(sorted(velocity))})")
-    name = task_of_profile(profile.name)
+    name, task = scoring_task(str(ref), profile.name)
     info = TASKS[name]
-    task = info.resolve("task_config")()
     frames = catalog.frames(ref)
     reward = dataset_transitions(frames, profile, task, action_scale=info.action_scale)["reward"].numpy()
     per_frame = np.zeros(len(frames), dtype=np.float32)
