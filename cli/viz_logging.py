@@ -251,8 +251,7 @@ def log_dataset(rec: rr.RecordingStream, episode: Episode, profile: Profile, tit
         groups = feature_groups(feature)
         for g in groups:
             _series(rec, g.path, steps, episode.data[key][:, g.dims], fps, names=list(g.names))
-        tabs.append(rrb.Grid(*[rrb.TimeSeriesView(origin=g.path, name=g.path) for g in groups],
-                             name=FEATURE_ROOTS.get(key, key)))
+        tabs.append(rrb.Grid(*[_series_view(g.path, len(g.names)) for g in groups], name=FEATURE_ROOTS.get(key, key)))
     _series(rec, "done", steps, episode.data["next.done"].astype(np.float64), fps, names=["next.done"])
     tabs = _tracking_and_gait(rec, episode, profile, steps, fps) + tabs
     rec.log("sync", rr.TextDocument(sync_markdown(episode.meta), media_type="text/markdown"), static=True)
@@ -260,12 +259,16 @@ def log_dataset(rec: rr.RecordingStream, episode: Episode, profile: Profile, tit
     rec.log("episode", rr.TextDocument(f"**{title}**, {n} frames at {fps} Hz\n\n```json\n"
                                        f"{json.dumps(meta, indent=1, sort_keys=True)}\n```",
                                        media_type="text/markdown"), static=True)
-    left = [rrb.TextDocumentView(origin="episode", name="episode"), rrb.TextDocumentView(origin="sync", name="sync")]
+    # One tab pane for the two texts: stacked, each got a fifth of the height and both were clipped.
+    texts = [rrb.TextDocumentView(origin="episode", name="episode"), rrb.TextDocumentView(origin="sync", name="sync")]
+    if any(type(v).__name__ == "TimeSeriesView" and v.origin == "gait" for v in tabs if hasattr(v, "origin")):
+        texts.append(rrb.TextDocumentView(origin="gait_lanes", name="gait lanes"))
+    left = [rrb.Tabs(*texts)]
     poser, inputs = _poser(profile), _robot_inputs(profile, episode.data[STATE_KEY])
     if poser is not None and inputs is not None:
         poser.log(rec, "robot", steps, fps, *inputs)
         left.insert(0, rrb.Spatial3DView(origin="robot", name="robot"))
-    return rrb.Blueprint(rrb.Horizontal(rrb.Vertical(*left, row_shares=[3, 1, 1][:len(left)]),
+    return rrb.Blueprint(rrb.Horizontal(rrb.Vertical(*left, row_shares=[3, 2][:len(left)]),
                                         rrb.Tabs(*tabs), column_shares=[2, 3]),
                          rrb.TimePanel(state="expanded"), collapse_panels=True)
 
@@ -298,10 +301,24 @@ def _tracking_and_gait(rec: rr.RecordingStream, episode: Episode, profile: Profi
         binary = [i for i in range(priv.shape[1]) if np.isin(priv[:, i], (0.0, 1.0)).all()]
         if binary:
             lanes = np.stack([j + 0.8 * priv[:, i] for j, i in enumerate(binary)], 1)
-            _series(rec, "gait", steps, lanes, fps, names=[names[PRIVILEGED_KEY][i] for i in binary])
-            views.append(rrb.TimeSeriesView(origin="gait", name="gait (lane per contact, high = touching)",
+            lane_names = [names[PRIVILEGED_KEY][i] for i in binary]
+            _series(rec, "gait", steps, lanes, fps, names=lane_names)
+            # A legend of every lane would cover the lanes: hovering names a lane, the episode text lists them.
+            rec.log("gait_lanes", rr.TextDocument("gait lanes, bottom (0) to top: " + ", ".join(
+                f"{j} {n.removeprefix('contact.').removeprefix('contact_')}" for j, n in enumerate(lane_names))),
+                static=True)
+            views.append(rrb.TimeSeriesView(origin="gait", name="gait (high = touching)",
                                             plot_legend=rrb.PlotLegend(visible=False)))
     return views
+
+
+def _series_view(path: str, series: int, legend_max: int = 6) -> rrb.TimeSeriesView:
+    """A time-series view whose legend is hidden when it would list more than ``legend_max`` series (12 joint
+    names covered half the plot); hovering still names each line."""
+    if series <= legend_max:
+        return rrb.TimeSeriesView(origin=path, name=path)
+    return rrb.TimeSeriesView(origin=path, name=f"{path} ({series}, hover for names)",
+                              plot_legend=rrb.PlotLegend(visible=False))
 
 
 # ----------------------------------------------------------------------------------------------- rollout
