@@ -312,13 +312,14 @@ def _tracking_and_gait(rec: rr.RecordingStream, episode: Episode, profile: Profi
     return views
 
 
-def _series_view(path: str, series: int, legend_max: int = 6) -> rrb.TimeSeriesView:
+def _series_view(path: str, series: int, name: str | None = None, legend_max: int = 6, **kw) -> rrb.TimeSeriesView:
     """A time-series view whose legend is hidden when it would list more than ``legend_max`` series (12 joint
     names covered half the plot); hovering still names each line."""
+    name = name or path
     if series <= legend_max:
-        return rrb.TimeSeriesView(origin=path, name=path)
-    return rrb.TimeSeriesView(origin=path, name=f"{path} ({series}, hover for names)",
-                              plot_legend=rrb.PlotLegend(visible=False))
+        return rrb.TimeSeriesView(origin=path, name=name, **kw)
+    return rrb.TimeSeriesView(origin=path, name=f"{name} ({series}, hover for names)",
+                              plot_legend=rrb.PlotLegend(visible=False), **kw)
 
 
 # ----------------------------------------------------------------------------------------------- rollout
@@ -400,7 +401,8 @@ def log_rollout(rec: rr.RecordingStream, roll: Rollout, profile: Profile, state_
             p, sd = roll.prediction[:, d], roll.aleatoric_std[:, d]
             _series(rec, f"{base}/aleatoric", t_pred, np.stack([p - sd, p + sd], 1), fps,
                     names=["aleatoric -1 std", "aleatoric +1 std"], colors=[(200, 60, 200)] * 2, widths=[1.0] * 2)
-            views.append(rrb.TimeSeriesView(origin=base, name=name))
+            # 11 lines per plot: a legend would cover half of it; the info text says which colour is which.
+            views.append(rrb.TimeSeriesView(origin=base, name=name, plot_legend=rrb.PlotLegend(visible=False)))
         tabs.append(rrb.Grid(*views, name=g.name))
     std = np.maximum(np.asarray(state_std, dtype=np.float64), 1e-12)
     err = np.abs(roll.prediction - roll.truth[m:]) / std
@@ -424,18 +426,25 @@ def log_rollout(rec: rr.RecordingStream, roll: Rollout, profile: Profile, state_
         summary.append(rrb.TimeSeriesView(origin="contacts", name="contacts"))
     rec.log("info", rr.TextDocument(
         f"**{title}**: {m} logged history frames from frame {roll.start}, then {len(t_pred)} frames predicted "
-        f"from the model's own outputs under the logged actions; {b} head(s).\n\nGrey: each head's mean; "
-        f"orange: ensemble mean -/+ 1 std of the heads; purple: prediction -/+ the predicted (aleatoric) std. "
+        f"from the model's own outputs under the logged actions; {b} head(s).\n\nWhite: the log (truth); blue: the "
+        f"prediction; grey: each head's mean; orange: ensemble mean -/+ 1 std of the heads; purple: prediction "
+        f"-/+ the predicted (aleatoric) std. "
         f"The blue robot is the prediction, the grey one the log (base at standing height, zero yaw).",
         media_type="text/markdown"), static=True)
-    left = [rrb.TextDocumentView(origin="info", name="info"), *summary]
+    # Error and epistemic side by side in front (the paper's claim: one follows the other); six stacked panes
+    # squeezed the robot to ~100 px.
+    left = [rrb.TextDocumentView(origin="info", name="info"),
+            rrb.Tabs(rrb.Vertical(*summary[:2], name="error and epistemic"), *summary[2:])]
+    shares = [1, 3]
     poser = _poser(profile)
     truth_in, pred_in = _robot_inputs(profile, roll.truth), _robot_inputs(profile, roll.prediction)
     if poser is not None and truth_in is not None:
         poser.log(rec, "robot/truth", t_all, fps, *truth_in)
         poser.log(rec, "robot/predicted", t_pred, fps, *pred_in, rgba=GHOST_RGBA, offset=GHOST_OFFSET_M)
         left.insert(0, rrb.Spatial3DView(origin="robot", name="robot"))
-    return rrb.Blueprint(rrb.Horizontal(rrb.Vertical(*left), rrb.Tabs(*tabs), column_shares=[2, 3]),
+        shares = [2, 1.3, 3]
+    return rrb.Blueprint(rrb.Horizontal(rrb.Vertical(*left, row_shares=shares), rrb.Tabs(*tabs),
+                                        column_shares=[2, 3]),
                          rrb.TimePanel(state="expanded"), collapse_panels=True)
 
 
@@ -527,13 +536,15 @@ def log_imagined(rec: rr.RecordingStream, im: Imagined, profile: Profile, title:
         for k, v in im.terms.items():
             series(f"reward/{k}", v[:, e], [k])
         series("reward/total", im.reward[:, e], ["total (penalty included)"])
-        series("penalty", -im.penalty[:, e], ["-uncertainty penalty"])
+        series("reward/uncertainty_penalty", -im.penalty[:, e], ["-uncertainty penalty"])
         series("uncertainty/epistemic", im.epistemic[:, e], ["epistemic"])
         series("uncertainty/aleatoric", im.aleatoric[:, e], ["aleatoric (normalized std)"])
-        views = [rrb.TimeSeriesView(origin=f"{root}/{g.path}", name=g.name) for g in state_groups]
-        views += [rrb.TimeSeriesView(origin=f"{root}/{p}", name=p) for p in ("action", "command", "reward")]
-        views.append(rrb.TimeSeriesView(origin=root, contents=[f"{root}/penalty", f"{root}/uncertainty/**"],
-                                        name="penalty and uncertainty"))
+        views = [_series_view(f"{root}/{g.path}", len(g.names), g.name) for g in state_groups]
+        views += [_series_view(f"{root}/action", len(action_names), "action"),
+                  _series_view(f"{root}/command", len(cmd_names), "command"),
+                  _series_view(f"{root}/reward", len(im.terms) + 2, "reward terms and -penalty (per step)")]
+        # The penalty (~0.01 per step) is a reward term; u (~1-5) gets its own axis.
+        views.append(rrb.TimeSeriesView(origin=f"{root}/uncertainty", name="uncertainty"))
         tabs.append(rrb.Grid(*views, name=f"episode {e} ({n} steps, {'failed' if im.failed[e] else 'time-out'})"))
         inputs = _robot_inputs(profile, im.state[:n, e])
         if poser is not None and inputs is not None:
@@ -614,7 +625,7 @@ def log_true_episodes(rec: rr.RecordingStream, recorder: TrueEpisodeRecorder, pr
         _series(rec, f"{root}/reward/total", steps, rows["reward"][:n, e], fps, names=["total"], timeline="step")
         views = [rrb.TimeSeriesView(origin=f"{root}/tracking/{label.split(' (')[0].replace(' ', '_')}", name=label)
                  for label, *_ in tracking]
-        views.append(rrb.TimeSeriesView(origin=f"{root}/reward", name="reward terms (per step)"))
+        views.append(_series_view(f"{root}/reward", len(terms) + 1, "reward terms (per step)"))
         end = "fell" if recorder.failed[e] else "time-out"
         tabs.append(rrb.Grid(*views, name=f"episode {e} ({n / fps:.1f} s, {end})"))
         if poser is not None:

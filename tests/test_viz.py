@@ -242,7 +242,7 @@ def test_imagine_recording_logs_each_episodes_terms_penalty_and_uncertainty(worl
         for term in ("track_lin_vel_xy", "feet_air_time", "total"):
             assert len(scalars(rec, f"{root}/reward/{term}")[1]) == n
         epistemic = scalars(rec, f"{root}/uncertainty/epistemic")[1][:, 0]
-        penalty = scalars(rec, f"{root}/penalty")[1][:, 0]
+        penalty = scalars(rec, f"{root}/reward/uncertainty_penalty")[1][:, 0]
         np.testing.assert_allclose(-penalty, 2.0 * 0.02 * epistemic, rtol=1e-5)  # lambda * dt * u
         assert f"{root}/robot/base" in rec
     views = blueprint_views(out)
