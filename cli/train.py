@@ -172,6 +172,12 @@ def build_parser() -> argparse.ArgumentParser:
                     default="random_per_env", help="as `rwmu-train policy --head-mode` (default: %(default)s)")
     sw.add_argument("--obs-noise", type=float, default=1.0, help="observation noise in units of the real robot's "
                                                                   "(default: %(default)s)")
+    sw.add_argument("--init-policy", type=Path, metavar="CKPT",
+                    help="as `rwmu-train policy --init-policy`, for every lambda (default: random)")
+    sw.add_argument("--behaviour-policy", type=Path, metavar="CKPT",
+                    help="as `rwmu-train policy --behaviour-policy`, for every lambda (default: off)")
+    sw.add_argument("--behaviour-weight", type=float, default=1.0,
+                    help="as `rwmu-train policy --behaviour-weight` (default: %(default)s)")
     sw.add_argument("--domain", choices=["sim", "real"], default="real", help="true dynamics to score on "
                                                                               "(default: %(default)s)")
     sw.add_argument("--episodes", type=int, default=32, help="scoring episodes per lambda (default: %(default)s)")
@@ -493,13 +499,14 @@ def cmd_sweep(args) -> int:
                                max_episode_length=args.horizon, restart_every=ppo.num_steps_per_env,
                                obs_noise=args.obs_noise, uncertainty=args.uncertainty, seed=args.seed,
                                penalty_reference=args.penalty_reference, head_mode=args.head_mode,
-                               device=args.device)
+                               behaviour_policy=str(args.behaviour_policy) if args.behaviour_policy else None,
+                               behaviour_weight=args.behaviour_weight, device=args.device)
     iterations = args.iterations if args.iterations is not None else preset.iterations
     print(f"lambda sweep {', '.join(f'{v:g}' for v in args.lambdas)} on {args.world_model} / {ref}: "
           f"{config.num_envs} envs x {ppo.num_steps_per_env} steps x {iterations} iterations each, scored on "
           f"{args.domain} ({args.episodes} episodes) -> {args.out}")
     report = lambda_sweep(args.lambdas, config, ppo, iterations, args.out, domain=args.domain,
-                          episodes=args.episodes, eval_steps=args.eval_steps)
+                          episodes=args.episodes, eval_steps=args.eval_steps, init_policy=args.init_policy)
     print(f"uncertainty {report['uncertainty']}; normalized return on {args.domain}:")
     for run in report["runs"]:
         last = run["curve"][-1] if run["curve"] else {}

@@ -33,8 +33,11 @@ def run_dir(out: Path, lam: float) -> Path:
 
 def lambda_sweep(lambdas: list[float], config: ImaginationConfig, ppo: PPOConfig, iterations: int, out: str | Path,
                  *, domain: str = "real", episodes: int = 32, eval_steps: int | None = None,
-                 save_interval: int = 50) -> dict:
+                 save_interval: int = 50, init_policy: str | Path | None = None) -> dict:
     """Train one MOPO-PPO policy per lambda (resuming runs already in ``out``), score each, write the report.
+
+    ``init_policy`` starts every run's actor from that checkpoint (``train_in_imagination``'s departure); the
+    config's ``behaviour_policy`` applies to every run alike.
 
     Returns:
         The report written to ``out/sweep.json``.
@@ -52,7 +55,7 @@ def lambda_sweep(lambdas: list[float], config: ImaginationConfig, ppo: PPOConfig
         env = ImaginationEnv(cfg)
         log.info("lambda %g: %s", lam, "resuming" if resume else "training")
         train_in_imagination(cfg, ppo, iterations, folder, save_interval=min(save_interval, max(iterations, 1)),
-                             resume=resume, env=env)
+                             resume=resume, env=env, init_policy=init_policy)
         curve = [json.loads(x) for x in (folder / "curve.jsonl").read_text().splitlines()]
         score = evaluate_policy(folder / "policy.pt", domain, episodes=episodes, steps=eval_steps)
         runs.append({"lambda": float(lam), "run": str(folder), "score": asdict(score),
@@ -63,6 +66,8 @@ def lambda_sweep(lambdas: list[float], config: ImaginationConfig, ppo: PPOConfig
               "penalty_per_lambda": env.task.dt_s if env.task.scale_rewards_by_dt else 1.0,
               "iterations": iterations, "num_envs": config.num_envs, "steps_per_env": ppo.num_steps_per_env,
               "world_model": config.world_model, "dataset": config.dataset,
+              "init_policy": str(init_policy) if init_policy is not None else None,
+              "behaviour_policy": config.behaviour_policy, "behaviour_weight": config.behaviour_weight,
               "eval": {"domain": domain, "episodes": episodes, "steps": eval_steps}, "runs": runs}
     write_json(out / "sweep.json", report)
     sweep_figure(report, out / "sweep.png")

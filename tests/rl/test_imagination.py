@@ -476,15 +476,25 @@ def test_lambda_sweep_writes_report_and_figure_and_resumes(world, tmp_path):
 
 
 def test_sweep_cli(world, tmp_path, capsys):
+    from rwmu_rl.behaviour.tiers import tier_policies
+
+    expert = tier_policies("expert")[0]
     out = tmp_path / "sweep"
     assert train_cli.main(["sweep", "--lambda", "0,1", "--world-model", str(world["ckpt"]), "--dataset", "tiny",
                            "--num-envs", "4", "--iterations", "1", "--steps-per-env", "3", "--history", str(M),
                            "--horizon", "5", "--domain", "sim", "--episodes", "2", "--eval-steps", "4",
                            "--uncertainty", "std-sum", "--catalog", str(world["catalog"].root),
+                           "--init-policy", expert, "--behaviour-policy", expert, "--behaviour-weight", "0.5",
                            "--out", str(out)]) == 0
     printed = capsys.readouterr().out
     assert "uncertainty std-sum" in printed and "lambda 0 " in printed and "lambda 1 " in printed
-    assert json.loads((out / "sweep.json").read_text())["uncertainty"] == "std-sum"
+    report = json.loads((out / "sweep.json").read_text())
+    assert report["uncertainty"] == "std-sum" and report["init_policy"] == expert
+    assert (report["behaviour_policy"], report["behaviour_weight"]) == (expert, 0.5)
+    start = load_policy(out / "lambda1" / "policy_00000.pt")  # every lambda's run starts from the given actor
+    obs = torch.randn(3, 48)
+    torch.testing.assert_close(start(obs), load_policy(expert)(obs))
+    assert start.meta["imagination"]["behaviour_weight"] == 0.5
 
 
 def test_every_env_restarts_from_the_dataset_every_restart_every_steps(world):
