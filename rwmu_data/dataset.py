@@ -93,7 +93,7 @@ def _write(root: Path, profile: Profile, episodes, repo_id: str, LeRobotDataset)
                                root=root, robot_type=profile.robot_type, use_videos=False,
                                video_backend="pyav")  # no videos; skips lerobot's noisy torchcodec probe
     keys = list(profile.features) + ([REWARD_KEY] if reward else [])
-    meta_lines = []
+    metas = []
     frames = 0
     try:
         for i, ep in enumerate(itertools.chain([first] if first is not None else [], episodes)):
@@ -110,14 +110,13 @@ def _write(root: Path, profile: Profile, episodes, repo_id: str, LeRobotDataset)
                 buf[k] = np.ascontiguousarray(ep.data[k], dtype=np.float32).reshape(n, -1)
             buf[DONE_KEY] = np.asarray(ep.data[DONE_KEY], dtype=bool)
             ds.save_episode(episode_data=buf)
-            meta_lines.append(json.dumps({"episode_index": i, "length": n, **ep.meta}, sort_keys=True))
+            metas.append({"episode_index": i, "length": n, **ep.meta})
             frames += n
     finally:
         ds.finalize()
-    metas = [json.loads(line) for line in meta_lines]
     _tag_episode_table(root, metas)
     (root / "rwmu").mkdir(exist_ok=True)
-    (root / EPISODES_FILE).write_text("\n".join(meta_lines) + ("\n" if meta_lines else ""))
+    (root / EPISODES_FILE).write_text("".join(json.dumps(m, sort_keys=True) + "\n" for m in metas))
     return frames
 
 
