@@ -21,14 +21,11 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from rwmu_data.errors import RwmuError
+from rwmu_rl.errors import SACError
 
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
 """Bounds of the actor's log std (cleanrl's)."""
 
-
-class SACError(RwmuError):
-    """A SAC config is invalid or a SAC policy checkpoint does not fit."""
 
 
 @dataclass(kw_only=True)

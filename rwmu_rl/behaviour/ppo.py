@@ -27,14 +27,11 @@ from pathlib import Path
 import torch
 from tensordict import TensorDict
 
-from rwmu_data.errors import RwmuError
 from rwmu_rl.behaviour.tasks import TASKS, TaskName, check_task
+from rwmu_rl.errors import PolicyError
 
 log = logging.getLogger(__name__)
 
-
-class PolicyError(RwmuError):
-    """A policy checkpoint is missing or does not fit the task."""
 
 
 @dataclass(kw_only=True)

@@ -12,6 +12,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
+from rwmu_rl.errors import PolicyError
+
 TaskName = Literal["anymal-velocity", "g1-velocity", "reach-franka"]
 
 
@@ -88,8 +90,6 @@ def task_of_profile(profile: str) -> str:
     Raises:
         PolicyError: no task uses that profile.
     """
-    from rwmu_rl.behaviour.ppo import PolicyError
-
     for name, info in TASKS.items():
         if info.profile == profile:
             return name
@@ -103,8 +103,6 @@ def check_task(task: str) -> str:
     Raises:
         PolicyError: an unknown task; the message lists the known ones.
     """
-    from rwmu_rl.behaviour.ppo import PolicyError
-
     if task not in TASKS:
         raise PolicyError(f"`task` must be one of {sorted(TASKS)}, got {task!r}")
     return task
@@ -118,8 +116,6 @@ def resolve_task(meta: dict, requested: str | None, path: str | Path) -> str:
     Raises:
         PolicyError: ``requested`` differs from the checkpoint's task, or the task has no MuJoCo robot.
     """
-    from rwmu_rl.behaviour.ppo import PolicyError
-
     trained = meta.get("task", "anymal-velocity")
     if requested is not None and requested != trained:
         raise PolicyError(f"{path}: the policy was trained for task {trained!r}, not {requested!r}; "

@@ -22,7 +22,7 @@ from rwmu_data.profile import load_profile
 from rwmu_data.robot_log import RobotLogWriter
 from rwmu_rl.behaviour.ppo import PolicyError, load_policy
 from rwmu_rl.behaviour.tasks import resolve_task
-from rwmu_rl.collect.collect import NS, CollectConfig, CollectError, CollectReport, StepBudget, _act, _EnvLog
+from rwmu_rl.collect.config import NS, CollectConfig, CollectError, CollectReport, EnvLog, StepBudget, act
 from rwmu_rl.envs.reach_env import ReachEnv, reach_world_config
 from rwmu_rl.tasks.reach.rewards import TOOL_DOWN
 
@@ -59,7 +59,7 @@ def collect_reach(config: CollectConfig, out: Path, progress=None) -> CollectRep
     noise = env.cfg.domain.noise_std
     files = [out / f"{config.domain}_{config.tier}_{i:03d}.mcap" for i in range(n)]
     writers = [RobotLogWriter(f) for f in files]
-    logs = [_EnvLog(w, config.t0_ns) for w in writers]
+    logs = [EnvLog(w, config.t0_ns) for w in writers]
     dt_phys_ns = round(robot.timestep_s * NS)
     dt_ns = dt_phys_ns * robot.decimation
     action_delay_ns = round(habits.action_delay_s * NS)
@@ -119,7 +119,7 @@ def collect_reach(config: CollectConfig, out: Path, progress=None) -> CollectRep
         for k, pol in enumerate(policies):
             m = which == k
             if m.any():
-                actions[m] = _act(pol, obs[m], config.deterministic)
+                actions[m] = act(pol, obs[m], config.deterministic)
         targets = env.joint_targets(actions.clamp(-env.cfg.action_clip, env.cfg.action_clip)).double().numpy()
         command = env.command.double().numpy()
         for i, lg in enumerate(logs):

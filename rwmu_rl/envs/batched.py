@@ -25,8 +25,8 @@ import mujoco.batch
 import numpy as np
 import torch
 
-from rwmu_data.errors import RwmuError
 from rwmu_rl.envs.domains import DomainConfig, DomainSample, sample_domain, sim_domain
+from rwmu_rl.errors import EnvError
 from rwmu_rl.robots.quadruped import QuadrupedModel
 from rwmu_rl.tasks.state import RobotState
 
@@ -35,9 +35,6 @@ logger = logging.getLogger(__name__)
 _VEL = mujoco.mjtStage.mjSTAGE_VEL.value
 _GRAVITY_W = (0.0, 0.0, -1.0)
 
-
-class EnvError(RwmuError):
-    """An environment is configured or called wrongly."""
 
 
 @dataclass(kw_only=True)

@@ -32,13 +32,10 @@ from dataclasses import dataclass
 
 import torch
 
-from rwmu_data.errors import RwmuError
+from rwmu_rl.errors import DomainError
 
 Range = tuple[float, float]
 
-
-class DomainError(RwmuError):
-    """A domain config asks for an impossible value."""
 
 
 @dataclass(kw_only=True)

@@ -29,9 +29,9 @@ import torch
 from tensordict import TensorDict
 
 from rwmu_data.dataset import DONE_KEY, Frames, read_frames
-from rwmu_data.errors import RwmuError
 from rwmu_data.profile import Profile, load_profile
 from rwmu_models.model import ACTION_KEY, PRIVILEGED_KEY, STATE_KEY, WorldModel
+from rwmu_rl.errors import ImaginationError
 from rwmu_rl.imagination.penalty import data_uncertainty, relative_penalty
 from rwmu_rl.tasks.state import RobotState, feet_kinematics, split_features
 from rwmu_rl.tasks.velocity.commands import sample_commands, sample_resample_steps, update_commands
@@ -45,9 +45,6 @@ log = logging.getLogger(__name__)
 HeadMode = Literal["random_per_env", "ensemble_mean", "head_trajectories"]
 HEAD_MODES: tuple[str, ...] = get_args(HeadMode)
 
-
-class ImaginationError(RwmuError):
-    """An imagination config is invalid, or the world model, dataset and task do not fit together."""
 
 
 @dataclass(kw_only=True)

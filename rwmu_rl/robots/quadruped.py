@@ -24,8 +24,8 @@ from typing import Literal
 import mujoco
 import numpy as np
 
-from rwmu_data.errors import RwmuError
 from rwmu_data.profile import load_profile
+from rwmu_rl.errors import RobotError
 
 ASSET_PATH = Path(__file__).parent / "assets" / "quadruped.xml"
 LEGS = ("LF", "RF", "LH", "RH")
@@ -37,9 +37,6 @@ CONTACT_NAMES = THIGH_NAMES + FOOT_NAMES
 DEFAULT_JOINT_POS = (0.0, 0.4, -0.8, 0.0, 0.4, -0.8, 0.0, -0.4, 0.8, 0.0, -0.4, 0.8)
 _SENSOR_PREFIX = "rwmu_contact_"
 
-
-class RobotError(RwmuError):
-    """A robot model is malformed or does not match its name map."""
 
 
 @dataclass(kw_only=True)

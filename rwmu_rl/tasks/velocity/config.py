@@ -11,12 +11,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, fields
 
-from rwmu_data.errors import RwmuError
 from rwmu_data.profile import load_profile
-
-
-class TaskError(RwmuError):
-    """A task config value is out of range, or a task function got inputs it cannot use."""
+from rwmu_rl.errors import TaskError
 
 
 def _check_range(name: str, value: tuple[float, float]) -> tuple[float, float]:

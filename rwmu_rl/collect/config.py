@@ -1,0 +1,138 @@
+"""What every collector shares: its config and report, the step budget, one env's event log, the policy call.
+
+:mod:`rwmu_rl.collect.collect` (legged robots) and :mod:`rwmu_rl.collect.reach` (the arm) both build on it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import torch
+
+from rwmu_data.dataset import MIN_EPISODE_FRAMES
+from rwmu_data.robot_log import RobotLogWriter
+from rwmu_rl.behaviour.ppo import Policy
+from rwmu_rl.behaviour.tasks import TASKS
+from rwmu_rl.collect.habits import LogHabits
+from rwmu_rl.errors import CollectError
+
+NS = 1_000_000_000
+Tier = Literal["random", "medium", "expert", "mixed"]
+
+
+
+@dataclass(kw_only=True)
+class CollectConfig:
+    task: str = "anymal-velocity"
+    """The robot and task: "anymal-velocity" (quadruped), "g1-velocity" (humanoid) or "reach-franka" (7-DoF arm)."""
+    tier: Tier
+    """The behaviour tier the episodes are labelled with."""
+    domain: Literal["sim", "real"]
+    transitions: int
+    """Control steps to record, over all envs, counting only episodes of at least ``min_frames`` (ingest drops
+    shorter ones), so the budget is about what a dataset gets."""
+    policies: list[str]
+    """Policy checkpoints; one per env episode is drawn uniformly (one for random/medium/expert, several for mixed)."""
+    num_envs: int = 16
+    deterministic: bool = False
+    """Use the policy's mean action; by default actions are sampled as the behaviour policy did."""
+    randomize: bool = False
+    """For sim: heavy domain randomisation instead of nominal dynamics."""
+    seed: int = 0
+    t0_ns: int = 1_700_000_000 * NS
+    habits: LogHabits | None = None
+    """Logging habits; default: clean for sim, robot-like for real."""
+    trace: bool = False
+    """Keep the simulator's true state and reward at every control tick in the report (for tests)."""
+    min_frames: int = MIN_EPISODE_FRAMES
+    """Episodes shorter than this do not count towards ``transitions``."""
+
+    def __post_init__(self):
+        if self.task not in TASKS:
+            raise CollectError(f"`task` must be one of {sorted(TASKS)} (the tasks with a MuJoCo robot), "
+                               f"got {self.task!r}")
+        if self.tier not in ("random", "medium", "expert", "mixed"):
+            raise CollectError(f"`tier` must be random, medium, expert or mixed, got {self.tier!r}")
+        if self.domain not in ("sim", "real"):
+            raise CollectError(f"`domain` must be 'sim' or 'real', got {self.domain!r}")
+        if self.transitions < 1 or self.num_envs < 1 or self.min_frames < 1:
+            raise CollectError("`transitions`, `num_envs` and `min_frames` must be >= 1")
+        if not self.policies:
+            raise CollectError("give at least one policy checkpoint")
+
+    @property
+    def log_habits(self) -> LogHabits:
+        if self.habits is not None:
+            return self.habits
+        if self.domain != "real":
+            return LogHabits.clean()
+        return LogHabits.arm_robot() if self.task == "reach-franka" else LogHabits.robot()
+
+
+@dataclass
+class CollectReport:
+    files: list[Path]
+    transitions: int
+    episodes: int
+    failures: int
+    messages: int
+    seconds: float
+    trace: list[list[dict]] = field(default_factory=list)
+    """Per env, per control tick: ``t_ns``, true ``state`` (45 quadruped, 96 humanoid, 21 arm) and the ``reward``
+    of the step that follows."""
+
+
+class StepBudget:
+    """Counts the control steps of episodes long enough to keep; ``met`` once they reach the budget."""
+
+    def __init__(self, config: CollectConfig, progress: Callable[[int, int], None] | None):
+        self.total, self.shortest, self.progress = config.transitions, config.min_frames, progress
+        self.length = np.zeros(config.num_envs, dtype=np.int64)
+        self.kept = self.shown = 0
+
+    @property
+    def counted(self) -> int:
+        return self.kept + int(self.length[self.length >= self.shortest].sum())
+
+    def step(self, dones: torch.Tensor) -> None:
+        self.length += 1
+        done = dones.numpy().astype(bool)
+        self.kept += int(self.length[done & (self.length >= self.shortest)].sum())
+        self.length[done] = 0
+        if self.progress and self.counted >= self.shown + max(1, self.total // 20):
+            self.shown = self.counted
+            self.progress(min(self.counted, self.total), self.total)
+
+    @property
+    def met(self) -> bool:
+        return self.counted >= self.total
+
+
+class EnvLog:
+    """The events of one env's current episode, written sorted by log time when the episode ends."""
+
+    def __init__(self, writer: RobotLogWriter, t_ns: int):
+        self.writer, self.t_ns, self.events = writer, t_ns, []
+
+    def flush(self) -> int:
+        self.events.sort(key=lambda e: e[0])
+        for _, fn, args in self.events:
+            fn(*args)
+        n = len(self.events)
+        self.events = []
+        return n
+
+
+def act(policy: Policy, obs: torch.Tensor, deterministic: bool) -> torch.Tensor:
+    from tensordict import TensorDict
+
+    with torch.no_grad():
+        td = TensorDict({"policy": obs}, batch_size=[obs.shape[0]])
+        return policy.actor(td, stochastic_output=not deterministic)
+
+
+__all__ = ["NS", "CollectConfig", "CollectError", "CollectReport", "EnvLog", "StepBudget", "Tier", "act"]
