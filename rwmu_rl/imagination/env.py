@@ -363,6 +363,7 @@ class ImaginationEnv:
                     raise ImaginationError(f"`penalty_reference` 'data': {err} (`restart_every`)") from None
             else:
                 self._reset(torch.ones(n, dtype=torch.bool, device=self.device))
+                self._obs = self._observe()
                 self.u_data = self._policy_uncertainty(Path(c.penalty_reference), steps)
             if not self.u_data > 1e-5:  # below it: float rounding of identical heads
                 raise ImaginationError(f"the world model's heads agree exactly on the data (epistemic uncertainty "

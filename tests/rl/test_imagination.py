@@ -653,6 +653,9 @@ def test_behaviour_term_charges_the_squared_distance_from_the_behaviour_policys_
     env = make_env(world, penalty_lambda=0.0, behaviour_policy=bc)
     env.step(policy(env.get_observations()["policy"]))
     assert env.last_terms["behaviour"].abs().max() < 1e-7
+    # With a policy's penalty reference too (its level is measured by stepping this env before training).
+    both = make_env(world, behaviour_policy=bc, penalty_reference=bc, restart_every=5)
+    assert both.u_data > 0 and both.stats.drain()["steps"] == 0
     with pytest.raises(ImaginationError, match="behaviour_policy"):
         make_config(world, behaviour_policy="missing.pt")
     with pytest.raises(ImaginationError, match="behaviour_weight"):
