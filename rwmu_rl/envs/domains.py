@@ -154,13 +154,27 @@ def sim_domain(*, randomize: bool = False) -> DomainConfig:
     )
 
 
-def real_domain() -> DomainConfig:
-    """The fixed "real" robot: the documented gap of the module docstring's table."""
-    return DomainConfig(
-        name="real", friction=(0.6, 0.6), added_base_mass_kg=(5.0, 5.0), motor_strength=(0.9, 0.9),
-        latency_steps=(1, 1), joint_friction_nm=(0.5, 0.5), added_joint_damping_nms=(0.2, 0.2),
-        noise_base_lin_vel_mps=0.05, noise_base_ang_vel_radps=0.05, noise_gravity=0.02, noise_joint_vel_radps=0.1,
-    )
+def real_domain(robot: str = "anymal_d") -> DomainConfig:
+    """The fixed "real" robot of a profile: the documented gap of the module docstring's table for the quadruped.
+
+    ``unitree_g1`` gets its own numbers, sized to the 34 kg humanoid as the quadruped's are to its 50 kg: a payload
+    of 10 % of its mass (+3.5 kg), joint friction 0.15 Nm (3 % of its weakest joints', the wrists', 5 Nm limit;
+    the quadruped's 0.5 Nm would be 10 %), added damping 0.05 Nms/rad; floor friction, motor strength, latency and
+    sensor noise as the quadruped's.
+
+    Raises:
+        DomainError: no real gap for ``robot``.
+    """
+    common = {"name": "real", "friction": (0.6, 0.6), "motor_strength": (0.9, 0.9), "latency_steps": (1, 1),
+              "noise_base_lin_vel_mps": 0.05, "noise_base_ang_vel_radps": 0.05, "noise_gravity": 0.02,
+              "noise_joint_vel_radps": 0.1}
+    gaps = {"anymal_d": {"added_base_mass_kg": (5.0, 5.0), "joint_friction_nm": (0.5, 0.5),
+                         "added_joint_damping_nms": (0.2, 0.2)},
+            "unitree_g1": {"added_base_mass_kg": (3.5, 3.5), "joint_friction_nm": (0.15, 0.15),
+                           "added_joint_damping_nms": (0.05, 0.05)}}
+    if robot not in gaps:
+        raise DomainError(f"no real gap for robot {robot!r}; the robots with one are {sorted(gaps)}")
+    return DomainConfig(**common, **gaps[robot])
 
 
 def make_domain(name: str, *, randomize: bool = False) -> DomainConfig:

@@ -2,8 +2,8 @@
 
 Physics, domains, latency, sensing and resets are :class:`~rwmu_rl.envs.batched.LeggedEnv`'s, as for the
 quadruped; the :class:`DomainConfig` applies the same way (friction, mass added to the pelvis, motor strength,
-joint friction and damping, latency, sensor noise, pushes); its presets' numbers were chosen for the 50 kg
-quadruped (``real_domain()`` adds 5 kg: 15 % of this robot).
+joint friction and damping, latency, sensor noise, pushes); ``real_domain("unitree_g1")`` is this robot's own
+gap (``real_domain()``, the quadruped's, would add 5 kg: 15 % of this robot).
 
 Beyond the profile's ``observation.state`` (:meth:`LeggedEnv.state`) it gives the 30 privileged dimensions
 (:meth:`HumanoidEnv.privileged`): its own are the sole boxes' heights and speeds. Rewards, commands and

@@ -222,10 +222,10 @@ def g1_world_config(domain: str, *, num_envs: int, randomize: bool = False, seed
                     device: str = "cpu") -> VelocityEnvConfig:
     """The Unitree G1 world of a domain, built as :func:`world_config` builds the quadruped's.
 
-    ``sim``: 200 Hz physics, nominal or randomised (``sim_domain(randomize=True)``). ``real``: the same fixed gap
-    as the quadruped's (:func:`~rwmu_rl.envs.domains.real_domain`) at 400 Hz with safety-box commands; its numbers
-    were sized for the 50 kg quadruped (the +5 kg payload is 15 % of this 34 kg robot, the 1 m/s pushes of the
-    randomised sim are hard on a biped), so it is a placeholder gap, not a measured G1 one. Actions are scaled by
+    ``sim``: 200 Hz physics, nominal or randomised (``sim_domain(randomize=True)``; its 1 m/s pushes, sized for the
+    quadruped, are hard on a biped). ``real``: the G1's own fixed gap (``real_domain("unitree_g1")``: a 3.5 kg
+    payload, joint friction and damping sized to its joints) at 400 Hz with safety-box commands; chosen, not
+    measured on a G1. Actions are scaled by
     :data:`G1_ACTION_SCALE`; rewards are the paper's G1 column (``VelocityTaskConfig.unitree_g1()``).
 
     Raises:
@@ -238,7 +238,7 @@ def g1_world_config(domain: str, *, num_envs: int, randomize: bool = False, seed
         raise EnvError(f"`domain` must be 'sim' or 'real', got {domain!r}")
     real = domain == "real"
     robot = HumanoidModel(timestep_s=0.0025, decimation=8) if real else HumanoidModel()
-    dyn = real_domain() if real else sim_domain(randomize=randomize)
+    dyn = real_domain("unitree_g1") if real else sim_domain(randomize=randomize)
     return VelocityEnvConfig(env=HumanoidEnvConfig(num_envs=num_envs, robot=robot, domain=dyn, seed=seed,
                                                    record_substeps=record_substeps, device=device),
                              task=VelocityTaskConfig.unitree_g1(), action_scale=G1_ACTION_SCALE, seed=seed,

@@ -11,7 +11,7 @@ ankle 40 Nm/rad), because there a policy balances the robot, while here fixed ta
 it up. On flat feet the robot is an inverted pendulum: the two ankles together, in series with the knees and
 hips, must be well above m g h = 34 kg x 9.81 x 0.66 m ~ 220 Nm/rad. Measured over 10 s from 64 noisy resets: the
 unitree_rl_gym gains drop all 64, ankles at 150 Nm/rad (the rest as below) drop 59, the defaults none (also none
-of 256 in ``real_domain()``).
+of 256 under the quadruped's ``real_domain()``, measured before the G1 had its own gap).
 """
 
 from __future__ import annotations

@@ -147,10 +147,18 @@ def test_reset_by_index_touches_only_those_envs():
 
 
 def test_the_real_domain_applies_to_the_humanoid():
-    sim_env, real_env = make_env(num_envs=2), make_env(num_envs=2, domain=real_domain())
+    sim_env, real_env = make_env(num_envs=2), make_env(num_envs=2, domain=real_domain("unitree_g1"))
     sim_m, real_m = sim_env.batch.get_model(1), real_env.batch.get_model(1)
-    pelvis, acts = sim_env.robot.base_body_id, sim_env.robot.actuator_ids
-    assert real_m.body_mass[pelvis] == pytest.approx(sim_m.body_mass[pelvis] + 5.0)
+    pelvis, acts, dofs = sim_env.robot.base_body_id, sim_env.robot.actuator_ids, sim_env.robot.dof_adr
+    # The G1's own gap: 10 % of its 34 kg as payload, joint friction and damping sized to its joints.
+    assert real_m.body_mass[pelvis] == pytest.approx(sim_m.body_mass[pelvis] + 3.5)
+    np.testing.assert_allclose(real_m.dof_frictionloss[dofs], sim_m.dof_frictionloss[dofs] + 0.15)
+    np.testing.assert_allclose(real_m.dof_damping[dofs], sim_m.dof_damping[dofs] + 0.05)
+    from rwmu_rl.envs.velocity_env import g1_world_config
+
+    assert g1_world_config("real", num_envs=1).env.domain == real_domain("unitree_g1")
+    with pytest.raises(Exception, match="no real gap for robot 'spot'"):
+        real_domain("spot")
     np.testing.assert_allclose(real_m.geom_friction[:, 0], 0.6)
     np.testing.assert_allclose(real_m.actuator_gainprm[acts, 0], 0.9 * sim_m.actuator_gainprm[acts, 0])
     assert real_env.domain_params.latency_steps.tolist() == [1, 1]
