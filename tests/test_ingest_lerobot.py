@@ -122,3 +122,18 @@ def test_ingest_lerobot_cli(catalog, tmp_path, capsys):
                  "--catalog", str(catalog.root)]) == 0
     out = capsys.readouterr().out
     assert "created again@v1: 60 frames in 1 episode(s) (0 failed)" in out and "dropped 1 episode(s) under 50" in out
+
+
+def test_lerobot_dataset_viz_records_a_dataset_with_rwmu_columns(catalog, tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    ref = make_dataset(catalog, "viz", [60], domain="real", tiers=["expert"])
+    env = {**os.environ, "HF_HUB_OFFLINE": "1", "OMP_NUM_THREADS": "1"}
+    run = subprocess.run([sys.executable, "-m", "lerobot.scripts.lerobot_dataset_viz", "--repo-id", "rwmu/viz",
+                          "--root", str(catalog.path(ref)), "--episode-index", "0", "--save", "1",
+                          "--output-dir", str(tmp_path / "viz"), "--num-workers", "0"],
+                         capture_output=True, text=True, env=env, timeout=300)
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert [p.suffix for p in (tmp_path / "viz").iterdir()] == [".rrd"]
