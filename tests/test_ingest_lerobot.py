@@ -134,6 +134,6 @@ def test_lerobot_dataset_viz_records_a_dataset_with_rwmu_columns(catalog, tmp_pa
     run = subprocess.run([sys.executable, "-m", "lerobot.scripts.lerobot_dataset_viz", "--repo-id", "rwmu/viz",
                           "--root", str(catalog.path(ref)), "--episode-index", "0", "--save", "1",
                           "--output-dir", str(tmp_path / "viz"), "--num-workers", "0"],
-                         capture_output=True, text=True, env=env, timeout=300)
+                         check=False, capture_output=True, text=True, env=env, timeout=300)
     assert run.returncode == 0, run.stderr[-2000:]
     assert [p.suffix for p in (tmp_path / "viz").iterdir()] == [".rrd"]
