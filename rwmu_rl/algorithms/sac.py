@@ -27,7 +27,6 @@ LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
 """Bounds of the actor's log std (cleanrl's)."""
 
 
-
 @dataclass(kw_only=True)
 class SACConfig:
     """SAC settings; networks as the paper's policies (3 x 128 ELU), the rest SAC's usual defaults."""

@@ -33,7 +33,6 @@ from rwmu_rl.errors import PolicyError
 log = logging.getLogger(__name__)
 
 
-
 @dataclass(kw_only=True)
 class PPOConfig:
     """PPO and network settings; defaults are the paper's MOPO-PPO table (rwm-u.tex, Training Parameters)."""

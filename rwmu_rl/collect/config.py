@@ -24,7 +24,6 @@ NS = 1_000_000_000
 Tier = Literal["random", "medium", "expert", "mixed"]
 
 
-
 @dataclass(kw_only=True)
 class CollectConfig:
     task: str = "anymal-velocity"

@@ -36,7 +36,6 @@ _VEL = mujoco.mjtStage.mjSTAGE_VEL.value
 _GRAVITY_W = (0.0, 0.0, -1.0)
 
 
-
 @dataclass(kw_only=True)
 class LeggedEnvConfig:
     """A batch of legged robots: the robot, its dynamics domain and the batch layout."""

@@ -37,7 +37,6 @@ from rwmu_rl.errors import DomainError
 Range = tuple[float, float]
 
 
-
 @dataclass(kw_only=True)
 class DomainConfig:
     """Per-env dynamics and sensing parameters; each range (lo, hi) is sampled uniformly per env at reset."""

@@ -46,7 +46,6 @@ HeadMode = Literal["random_per_env", "ensemble_mean", "head_trajectories"]
 HEAD_MODES: tuple[str, ...] = get_args(HeadMode)
 
 
-
 @dataclass(kw_only=True)
 class ImaginationConfig:
     """What the imagination environment runs: which world model, which start histories, which penalty."""

@@ -38,7 +38,6 @@ DEFAULT_JOINT_POS = (0.0, 0.4, -0.8, 0.0, 0.4, -0.8, 0.0, -0.4, 0.8, 0.0, -0.4, 
 _SENSOR_PREFIX = "rwmu_contact_"
 
 
-
 @dataclass(kw_only=True)
 class QuadrupedModel:
     """Where a quadruped's MJCF is and how its names map onto the profile's."""
