@@ -127,6 +127,7 @@ class EnvLog:
 
 
 def act(policy: Policy, obs: torch.Tensor, deterministic: bool) -> torch.Tensor:
+    """A behaviour policy's actions on ``obs``: sampled from its Gaussian as in training, or its mean."""
     from tensordict import TensorDict
 
     with torch.no_grad():
