@@ -280,7 +280,9 @@ def training_env(config: BehaviourConfig):
     env = info.resolve("env")(info.resolve("world")("sim", num_envs=config.num_envs, randomize=config.randomize,
                                                     seed=config.seed, device=config.device))
     spread = config.spread_time_outs
-    if spread if spread is not None else info.recipe.get("spread_time_outs", False):  # drawn once here: rsl_rl would redraw it at every learn() call
+    if spread is None:
+        spread = info.recipe.get("spread_time_outs", False)
+    if spread:  # drawn once here: rsl_rl would redraw it at every learn() call
         gen = torch.Generator().manual_seed(config.seed)
         env.episode_length_buf[:] = torch.randint(env.max_episode_length, (env.num_envs,), generator=gen).to(
             env.episode_length_buf.device)
