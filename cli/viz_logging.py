@@ -253,17 +253,16 @@ def log_dataset(rec: rr.RecordingStream, episode: Episode, profile: Profile, tit
             _series(rec, g.path, steps, episode.data[key][:, g.dims], fps, names=list(g.names))
         tabs.append(rrb.Grid(*[_series_view(g.path, len(g.names)) for g in groups], name=FEATURE_ROOTS.get(key, key)))
     _series(rec, "done", steps, episode.data["next.done"].astype(np.float64), fps, names=["next.done"])
-    tabs = _tracking_and_gait(rec, episode, profile, steps, fps) + tabs
+    front, lane_texts = _tracking_and_gait(rec, episode, profile, steps, fps)
+    tabs = front + tabs
     rec.log("sync", rr.TextDocument(sync_markdown(episode.meta), media_type="text/markdown"), static=True)
     meta = {k: v for k, v in episode.meta.items() if k != "sync"}
     rec.log("episode", rr.TextDocument(f"**{title}**, {n} frames at {fps} Hz\n\n```json\n"
                                        f"{json.dumps(meta, indent=1, sort_keys=True)}\n```",
                                        media_type="text/markdown"), static=True)
     # One tab pane for the two texts: stacked, each got a fifth of the height and both were clipped.
-    texts = [rrb.TextDocumentView(origin="episode", name="episode"), rrb.TextDocumentView(origin="sync", name="sync")]
-    if any(type(v).__name__ == "TimeSeriesView" and v.origin == "gait" for v in tabs if hasattr(v, "origin")):
-        texts.append(rrb.TextDocumentView(origin="gait_lanes", name="gait lanes"))
-    left = [rrb.Tabs(*texts)]
+    left = [rrb.Tabs(rrb.TextDocumentView(origin="episode", name="episode"),
+                     rrb.TextDocumentView(origin="sync", name="sync"), *lane_texts)]
     poser, inputs = _poser(profile), _robot_inputs(profile, episode.data[STATE_KEY])
     if poser is not None and inputs is not None:
         poser.log(rec, "robot", steps, fps, *inputs)
@@ -274,10 +273,11 @@ def log_dataset(rec: rr.RecordingStream, episode: Episode, profile: Profile, tit
 
 
 def _tracking_and_gait(rec: rr.RecordingStream, episode: Episode, profile: Profile, steps: np.ndarray,
-                       fps: int) -> list:
+                       fps: int) -> tuple[list, list]:
     """The two views a velocity-tracking user reads first: each commanded velocity over the measured one, and a gait
-    diagram (one lane per binary contact channel, lane i at height i, 0.8 high while in contact)."""
-    views = []
+    diagram (one lane per binary contact channel, lane i at height i, 0.8 high while in contact). Returns those
+    views and the text view naming the lanes (none without a gait diagram)."""
+    views, texts = [], []
     names = {k: list(f.names) for k, f in profile.features.items()}
     state, command = episode.data.get(STATE_KEY), episode.data.get("observation.command")
     pairs = [("cmd_lin_vel_x_b", "base_lin_vel_x_b", "forward velocity (m/s)"),
@@ -309,7 +309,8 @@ def _tracking_and_gait(rec: rr.RecordingStream, episode: Episode, profile: Profi
                 static=True)
             views.append(rrb.TimeSeriesView(origin="gait", name="gait (high = touching)",
                                             plot_legend=rrb.PlotLegend(visible=False)))
-    return views
+            texts.append(rrb.TextDocumentView(origin="gait_lanes", name="gait lanes"))
+    return views, texts
 
 
 def _series_view(path: str, series: int, name: str | None = None, legend_max: int = 6, **kw) -> rrb.TimeSeriesView:
