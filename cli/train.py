@@ -130,6 +130,10 @@ def build_parser() -> argparse.ArgumentParser:
     pol.add_argument("--init-policy", type=Path, metavar="CKPT",
                      help="PPO: start the actor from this policy (e.g. --algo bc's policy.pt) instead of at random; "
                           "a departure from the paper, recorded in the policy's lineage (default: random)")
+    pol.add_argument("--penalty-model", type=Path, metavar="CKPT",
+                     help="price the uncertainty with this world model's heads (e.g. one trained on the real data "
+                          "alone) along the imagined trajectory, instead of the dynamics model's; a departure from "
+                          "the paper (default: the dynamics model's)")
     pol.add_argument("--behaviour-policy", type=Path, metavar="CKPT",
                      help="PPO / SAC in imagination: also charge each step behaviour-weight * r_max * the mean squared "
                           "distance of the action from this policy's (e.g. --algo bc's policy.pt) on the same "
@@ -174,6 +178,8 @@ def build_parser() -> argparse.ArgumentParser:
                                                                   "(default: %(default)s)")
     sw.add_argument("--init-policy", type=Path, metavar="CKPT",
                     help="as `rwmu-train policy --init-policy`, for every lambda (default: random)")
+    sw.add_argument("--penalty-model", type=Path, metavar="CKPT",
+                    help="as `rwmu-train policy --penalty-model`, for every lambda (default: the dynamics model's)")
     sw.add_argument("--behaviour-policy", type=Path, metavar="CKPT",
                     help="as `rwmu-train policy --behaviour-policy`, for every lambda (default: off)")
     sw.add_argument("--behaviour-weight", type=float, default=1.0,
@@ -363,6 +369,8 @@ def cmd_policy(args) -> int:
              f"above the level {env.u_data:.4g} of {config.penalty_reference}, "
              f"x{lam * env.r_max / env.u_data:.4g} per unit") + "), "
           f"{shape} on {args.device}")
+    if config.penalty_model:
+        print(f"  uncertainty priced by {config.penalty_model}'s heads (departure)")
     if config.behaviour_policy:
         print(f"  behaviour term (departure): {config.behaviour_weight:g} x r_max {env.r_max:.4g} x mean squared "
               f"action distance from {config.behaviour_policy}")
@@ -395,6 +403,7 @@ def _imagination_env(args, catalog, ref, num_envs: int, lam: float, horizon: int
                                penalty_lambda=lam, uncertainty=args.uncertainty, obs_noise=args.obs_noise,
                                penalty_reference=args.penalty_reference if lam > 0 else "none",
                                history_pool=args.history_pool, head_mode=args.head_mode, feedback=args.feedback,
+                               penalty_model=str(args.penalty_model) if args.penalty_model and lam > 0 else None,
                                behaviour_policy=str(args.behaviour_policy) if args.behaviour_policy else None,
                                behaviour_weight=args.behaviour_weight, seed=args.seed,
                                device=args.device)
@@ -499,6 +508,7 @@ def cmd_sweep(args) -> int:
                                max_episode_length=args.horizon, restart_every=ppo.num_steps_per_env,
                                obs_noise=args.obs_noise, uncertainty=args.uncertainty, seed=args.seed,
                                penalty_reference=args.penalty_reference, head_mode=args.head_mode,
+                               penalty_model=str(args.penalty_model) if args.penalty_model else None,
                                behaviour_policy=str(args.behaviour_policy) if args.behaviour_policy else None,
                                behaviour_weight=args.behaviour_weight, device=args.device)
     iterations = args.iterations if args.iterations is not None else preset.iterations

@@ -78,6 +78,13 @@ class ImaginationConfig:
     frames before them; a policy checkpoint path (e.g. BC's, which imitates the data), that policy in this very
     imagination, closed loop. Behaving like the reference costs about nothing, so lambda = 1 never makes every
     imagined step worth less than a fall (:mod:`rwmu_rl.imagination.penalty`)."""
+    penalty_model: str | None = None
+    """A second world-model checkpoint whose heads price the uncertainty instead of the dynamics model's, e.g. one
+    trained on the target domain's data alone (``rwmu-train world-model --dataset anymal-real@v1``). It follows the
+    imagined trajectory teacher-forced (warmed up on the same histories, stepped on the same imagined states and
+    actions), and u is its heads' one-step disagreement there: how far the step lies from *its* data. The mix's model
+    is sure of dynamics off the real data because the sim data covers them (README, 2026-12-17); a real-only model
+    is not. A departure from the paper, whose u comes from the model that imagines. None: the dynamics model's."""
     behaviour_policy: str | None = None
     """A policy checkpoint that imitates the data (``rwmu-train policy --algo bc``) to keep PPO near: every imagined
     step also costs ``behaviour_weight * r_max * mean_j (a_j - a_bc_j)^2``, a_bc the checkpoint's mean action on the
@@ -140,6 +147,9 @@ class ImaginationConfig:
         if self.penalty_reference not in ("none", "data") and not Path(self.penalty_reference).is_file():
             raise ImaginationError(f"`penalty_reference` must be 'none', 'data' or a policy checkpoint, got "
                                    f"{self.penalty_reference!r} (no such file)")
+        if self.penalty_model is not None and not Path(self.penalty_model).is_file():
+            raise ImaginationError(f"`penalty_model` {self.penalty_model!r}: no such file; give a world-model checkpoint "
+                                   "such as `rwmu-train world-model`'s best.pt")
         if self.behaviour_policy is not None and not Path(self.behaviour_policy).is_file():
             raise ImaginationError(f"`behaviour_policy` {self.behaviour_policy!r}: no such file; give a policy "
                                    "checkpoint such as `rwmu-train policy --algo bc`'s policy.pt")
@@ -252,7 +262,9 @@ class ImaginationEnv:
     (num_envs,), ``device``, ``cfg``. Per-env model state lives in plain tensors: ``state``
     (num_envs, state_dim) the current raw state, ``hidden`` (gru_layers, num_envs, gru_hidden) the GRU
     state before it, ``head`` (num_envs,) the head each env follows, ``history_start`` (num_envs,) the
-    dataset row its last reset's history began at.
+    dataset row its last reset's history began at. ``last_prediction`` is the model's last :meth:`WorldModel.step`
+    output; its ``epistemic`` is the u that was priced (the ``penalty_model``'s when there is one, the dynamics
+    model's then in ``dynamics_epistemic``).
     """
 
     def __init__(self, config: ImaginationConfig, *, model: WorldModel | None = None,
@@ -283,6 +295,7 @@ class ImaginationEnv:
             from rwmu_models.config import UncertaintyConfig
 
             self.model.config = replace(self.model.config, uncertainty=UncertaintyConfig.parse(c.uncertainty))
+        self.penalty_model = self._load_penalty_model(c.penalty_model) if c.penalty_model is not None else None
         self.uncertainty = self.model.config.uncertainty.name
         if histories is None or isinstance(histories, Frames):
             frames = histories
@@ -330,6 +343,8 @@ class ImaginationEnv:
         self.hidden = self.model.init_hidden(e * n)
         """GRU states (gru_layers, num_envs, gru_hidden); head-major (gru_layers, B * num_envs, gru_hidden) for
         ``head_trajectories``."""
+        self.penalty_hidden = self.penalty_model.init_hidden(n) if self.penalty_model is not None else None
+        """The ``penalty_model``'s GRU states along the imagined trajectory (gru_layers, num_envs, its gru_hidden)."""
         self.head_state = torch.zeros(e, n, mc.state_dim, device=self.device)
         """Each head's current raw state (B, num_envs, state_dim) for ``head_trajectories``."""
         self.head = torch.zeros(n, dtype=torch.long, device=self.device)
@@ -350,7 +365,7 @@ class ImaginationEnv:
         self.u_data = None
         """The reference level of the epistemic uncertainty (``penalty_reference``), None for the raw penalty."""
         if c.penalty_reference != "none":
-            if self.ensemble_size < 2:
+            if self.ensemble_size < 2 and self.penalty_model is None:
                 raise ImaginationError(f"{c.world_model} is an RWM (B = 1): it has no epistemic uncertainty to "
                                        "penalise; train RWM-U (--ensemble 5) or set lambda 0")
             steps = c.restart_every or min(100, c.horizon_steps)
@@ -383,6 +398,24 @@ class ImaginationEnv:
         self.stats = ImaginationStats(self.device)
         self.steps_since_restart = 0
         return total / steps
+
+    def _load_penalty_model(self, path: str) -> WorldModel:
+        """The ``penalty_model``: an ensemble over the dynamics model's state and action layout, frozen here."""
+        from rwmu_models.checkpoint import load_world_model
+
+        model, _ = load_world_model(path, map_location=self.device)
+        mine, theirs = self.model.config, model.config
+        if (theirs.state_dim, theirs.action_dim) != (mine.state_dim, mine.action_dim):
+            raise ImaginationError(f"`penalty_model` {path}: state and action widths {theirs.state_dim}, "
+                                   f"{theirs.action_dim}; the dynamics model's are {mine.state_dim}, {mine.action_dim}")
+        if theirs.ensemble_size < 2:
+            raise ImaginationError(f"`penalty_model` {path} is an RWM (B = 1): it has no epistemic uncertainty; "
+                                   "train it with --ensemble 5")
+        if self.cfg.uncertainty is not None:
+            from rwmu_models.config import UncertaintyConfig
+
+            model.config = replace(theirs, uncertainty=UncertaintyConfig.parse(self.cfg.uncertainty))
+        return model.to(self.device).eval()
 
     def _fill_task(self, robot: str) -> None:
         """The registry's task and action scale for ``robot``, where the config leaves them to the dataset."""
@@ -489,6 +522,10 @@ class ImaginationEnv:
             if self.cfg.feedback == "sample":
                 next_state = next_state + pred["aleatoric_std"] * torch.randn(
                     next_state.shape, generator=self._gen, device=self.device)
+        if self.penalty_model is not None:  # its heads' disagreement on this very (state, action)
+            priced, self.penalty_hidden = self.penalty_model.step(self.state, self.joint_targets(self.action),
+                                                                  self.penalty_hidden)
+            pred = pred | {"epistemic": priced["epistemic"], "dynamics_epistemic": pred["epistemic"]}
         if contacts.shape[-1] == 0:
             contacts = None
         finite = torch.isfinite(next_state).all(dim=1)
@@ -532,6 +569,8 @@ class ImaginationEnv:
                      "termination/predicted": predicted.float().mean(),
                      "termination/nonfinite": (~finite).float().mean(),
                      "termination/time_out": truncated.float().mean()}}
+        if "dynamics_epistemic" in pred:
+            extras["log"]["uncertainty/dynamics_epistemic"] = pred["dynamics_epistemic"].mean()
         self.state = next_state
         self.last_prediction, self.last_reward, self.last_penalty = pred, reward, penalty
         self.last_terminated, self.last_truncated, self.last_terms = terminated, truncated, terms
@@ -596,6 +635,8 @@ class ImaginationEnv:
             self.head_state[:, ids] = states[:, -1]
         else:
             self.hidden[:, ids] = warm
+        if self.penalty_model is not None:
+            self.penalty_hidden[:, ids] = self.penalty_model.warmup(states[:, :-1], targets[:, :-1])
         self.state[ids] = states[:, -1]
         self.history_start[ids] = start
         # The action that led into frame M-1, in policy units: what the observation's last action shows.

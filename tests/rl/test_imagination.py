@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -660,3 +661,38 @@ def test_behaviour_term_charges_the_squared_distance_from_the_behaviour_policys_
         make_config(world, behaviour_policy="missing.pt")
     with pytest.raises(ImaginationError, match="behaviour_weight"):
         make_config(world, behaviour_policy=bc, behaviour_weight=-1.0)
+
+
+def test_penalty_model_prices_its_own_heads_disagreement_along_the_imagined_trajectory(world, tmp_path):
+    torch.manual_seed(1)  # another model over the same layout: a different size, other weights
+    config = WorldModelConfig(state_dim=45, action_dim=12, privileged_dim=8, ensemble_size=4, gru_hidden=16,
+                              gru_layers=1, head_hidden=(16,))
+    judge = WorldModel(config)
+    judge.set_normalization(normalization_stats(world["frames"].columns))
+    path = tmp_path / "judge.pt"
+    save_checkpoint(path, {"model_config": config.to_dict(), "model": judge.state_dict(), "lineage": {}})
+    # The imagining model predicts "nothing changes" and no failure, so that no env resets in between.
+    base = make_env(world, penalty_lambda=0.0, model=quiet_model(world, termination_logit=-20.0))
+    priced = make_env(world, penalty_lambda=2.0, penalty_model=str(path), model=quiet_model(world, termination_logit=-20.0))
+    h = base.histories
+    rows = priced.history_start[:, None] + torch.arange(M)
+    hidden = judge.warmup(h.state[rows][:, :-1], h.action[rows][:, :-1])
+    actions = 0.3 * torch.randn(3, 16, 12, generator=torch.Generator().manual_seed(4))
+    for t in range(3):
+        state = priced.state.clone()
+        _, r0, d0, _ = base.step(actions[t])
+        _, r1, _, extras = priced.step(actions[t])
+        assert not d0.any()
+        pred, hidden = judge.step(state, priced.joint_targets(actions[t]), hidden)
+        # The dynamics are the imagining model's (same seed, same states); only the price changes.
+        torch.testing.assert_close(priced.state, base.state, rtol=0, atol=0)
+        torch.testing.assert_close(priced.last_prediction["dynamics_epistemic"], base.last_prediction["epistemic"])
+        torch.testing.assert_close(r0 - r1, 2.0 * 0.02 * pred["epistemic"], rtol=1e-5, atol=1e-7)
+        assert extras["log"]["uncertainty/epistemic"] == pytest.approx(pred["epistemic"].mean().item(), rel=1e-5)
+    single = replace(config, ensemble_size=1)
+    save_checkpoint(tmp_path / "rwm.pt", {"model_config": single.to_dict(), "model": WorldModel(single).state_dict(),
+                                          "lineage": {}})
+    with pytest.raises(ImaginationError, match="B = 1"):
+        make_env(world, penalty_model=str(tmp_path / "rwm.pt"))
+    with pytest.raises(ImaginationError, match="penalty_model"):
+        make_config(world, penalty_model=str(tmp_path / "missing.pt"))
