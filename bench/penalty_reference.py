@@ -36,21 +36,25 @@ def main() -> None:
     p.add_argument("--envs", type=int, default=512)
     p.add_argument("--steps", type=int, default=100)
     p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--penalty-model", help="price u with this world model's heads (ImaginationConfig.penalty_model); "
+                                           "u_data is then its level on the logged frames")
     p.add_argument("--head-mode", default="random_per_env", choices=HEAD_MODES,
                    help="how imagination uses the heads (ImaginationConfig.head_mode)")
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     cfg = ImaginationConfig(world_model=args.world_model, dataset=args.dataset, catalog=args.catalog,
                             num_envs=args.envs, penalty_lambda=0.0, obs_noise=1.0, max_episode_length=args.steps,
-                            restart_every=args.steps, uncertainty=args.uncertainty, head_mode=args.head_mode)
+                            restart_every=args.steps, uncertainty=args.uncertainty, head_mode=args.head_mode,
+                            penalty_model=args.penalty_model)
     base = ImaginationEnv(cfg)
     model, task = base.model, cfg.task
-    model.config = replace(model.config, uncertainty=UncertaintyConfig.parse(args.uncertainty))
-    loop = data_uncertainty(model, base.histories, history=cfg.history, steps=args.steps, samples=args.envs,
+    judge = base.penalty_model or model
+    judge.config = replace(judge.config, uncertainty=UncertaintyConfig.parse(args.uncertainty))
+    loop = data_uncertainty(judge, base.histories, history=cfg.history, steps=args.steps, samples=args.envs,
                             feed="open-loop")
     print(f"{args.uncertainty}: open-loop logged actions u {loop['mean']:.4g} (median {loop['median']:.4g}, "
           f"p90 {loop['p90']:.4g})")
-    ref = data_uncertainty(model, base.histories, history=cfg.history, steps=args.steps, samples=args.envs)
+    ref = data_uncertainty(judge, base.histories, history=cfg.history, steps=args.steps, samples=args.envs)
     r_max = (task.weights.track_lin_vel_xy + task.weights.track_ang_vel_z) * task.dt_s
     print(f"{args.uncertainty}: u_data {ref['mean']:.4g} (median {ref['median']:.4g}, p90 {ref['p90']:.4g}) over "
           f"{args.envs} logged-action rollouts of {args.steps} steps; r_max {r_max:.4g} per step")

@@ -428,7 +428,7 @@ def _train_sac(args, env, config, name: str, catalog, ref, steps: int, updates_p
     sac = SACConfig(action_scale=2.0, batch_size=batch, real_ratio=args.real_ratio, updates_per_step=updates_per_step,
                     learning_starts=min(batch, steps * env.num_envs), seed=args.seed)
     meta = {"baseline": name.split()[0], "imagination": asdict(config), "rollout_length": env.max_episode_length,
-            "task": task_of_profile(env.task.robot), "action_scale": config.action_scale,
+            "task": task_of_profile(env.profile.name), "action_scale": config.action_scale,
             "default_pose": env.default_pose.tolist(),
             "lineage": {"world_model": str(Path(args.world_model).resolve()), "dataset": str(ref),
                         "ensemble_size": env.ensemble_size}}

@@ -33,12 +33,10 @@ from rwmu_data.profile import Profile, load_profile
 from rwmu_models.model import ACTION_KEY, PRIVILEGED_KEY, STATE_KEY, WorldModel
 from rwmu_rl.errors import ImaginationError
 from rwmu_rl.imagination.penalty import data_uncertainty, relative_penalty
-from rwmu_rl.tasks.state import RobotState, feet_kinematics, split_features
-from rwmu_rl.tasks.velocity.commands import sample_commands, sample_resample_steps, update_commands
+from rwmu_rl.imagination.tasks import ImaginedVelocity, imagined_task
+from rwmu_rl.tasks.reach.config import ReachTaskConfig
+from rwmu_rl.tasks.state import RobotState
 from rwmu_rl.tasks.velocity.config import VelocityTaskConfig
-from rwmu_rl.tasks.velocity.observations import observation_dim, observation_noise_std, policy_observation
-from rwmu_rl.tasks.velocity.rewards import RewardTimers, compute_rewards, update_air_time
-from rwmu_rl.tasks.velocity.terminations import compute_terminations
 
 log = logging.getLogger(__name__)
 
@@ -118,10 +116,10 @@ class ImaginationConfig:
     0.05 m/s, ang vel 0.05 rad/s, gravity 0.02, joint vel 0.1 rad/s); 0: clean. Rewards use the clean state."""
     termination_threshold: float = 0.5
     """A predicted termination probability above this ends the episode as a failure."""
-    task: VelocityTaskConfig | None = None
+    task: VelocityTaskConfig | ReachTaskConfig | None = None
     """Reward, termination and command settings; contacts count above ``task.contact_threshold`` (0.5). None: the
     task of the dataset's robot in the task registry (``VelocityTaskConfig.anymal_d()`` for ``anymal_d``, the G1's
-    for ``unitree_g1``), filled in when the env is built."""
+    for ``unitree_g1``, ``ReachTaskConfig()`` for ``franka_reach``), filled in when the env is built."""
     action_scale: float | None = None
     """Joint target offset (rad) per unit of policy action, as ``VelocityEnv``; None: the registry's for the task
     (0.5 quadruped, 0.25 humanoid), filled in when the env is built."""
@@ -185,7 +183,7 @@ class ImaginationConfig:
         return self.max_episode_length or self.resolved_task.episode_length_steps
 
     @property
-    def resolved_task(self) -> VelocityTaskConfig:
+    def resolved_task(self) -> VelocityTaskConfig | ReachTaskConfig:
         """``task``, or the quadruped's until an env has filled in the dataset's."""
         return self.task if self.task is not None else VelocityTaskConfig.anymal_d()
 
@@ -200,10 +198,14 @@ class ImaginationConfig:
         return asdict(self)
 
 
-def _task_from_dict(d: dict) -> VelocityTaskConfig:
+def _task_from_dict(d: dict) -> VelocityTaskConfig | ReachTaskConfig:
+    from rwmu_rl.tasks.reach.config import ReachRewardWeights, TargetConfig
     from rwmu_rl.tasks.velocity.config import CommandConfig, RewardWeights, SafeCommandConfig
 
     d = dict(d)
+    if "targets" in d:  # the reach task's (JSON turns its range tuples into lists; TargetConfig takes them back)
+        return ReachTaskConfig(**d | {"weights": ReachRewardWeights(**d.get("weights", {})),
+                                      "targets": TargetConfig(**d["targets"])})
     d["weights"] = RewardWeights(**d.get("weights", {}))
     d["commands"] = CommandConfig(**d.get("commands", {}))
     d["safe_commands"] = SafeCommandConfig(**d.get("safe_commands", {}))
@@ -312,30 +314,32 @@ class ImaginationEnv:
         if c.task is None or c.action_scale is None:
             self._fill_task(profile.name if profile is not None else "anymal_d")
         self.task = task = c.task
-        self.profile = profile or load_profile(task.robot)
-        self._check_layout()
-        probe = torch.arange(self.model.config.state_dim, dtype=torch.float32)[None]  # column numbers as values
-        self._gravity_cols = self.robot_state(probe, None).projected_gravity_b[0].long().tolist()
-
+        velocity = isinstance(task, VelocityTaskConfig)
+        self.profile = profile or load_profile(task.robot if velocity else "franka_reach")
         self.num_envs = n = c.num_envs
-        self.num_actions = task.num_joints
-        self.num_obs = observation_dim(task.num_joints)
+        self._gen = torch.Generator(device=self.device).manual_seed(c.seed)
+        self.scorer = imagined_task(task, self.profile, n, self._gen, self.device)
+        """The task's side of imagination: observation, commands, reward and failure rules (:mod:`.tasks`)."""
+        self._check_layout()
+        self.num_actions = self.scorer.num_actions
+        self.num_obs = self.scorer.num_obs
         self.obs_noise_std = None
         if c.obs_noise > 0:
-            from rwmu_rl.envs.domains import real_domain
+            if velocity:
+                from rwmu_rl.envs.domains import real_domain
 
-            real = real_domain()
-            self.obs_noise_std = c.obs_noise * observation_noise_std(
-                task.num_joints, base_lin_vel=real.noise_base_lin_vel_mps, base_ang_vel=real.noise_base_ang_vel_radps,
-                gravity=real.noise_gravity, joint_pos=real.noise_joint_pos_rad,
-                joint_vel=real.noise_joint_vel_radps).to(self.device)
+                real = real_domain(task.robot)
+            else:
+                from rwmu_rl.envs.arm_domains import arm_real_domain
+
+                real = arm_real_domain()
+            self.obs_noise_std = c.obs_noise * self.scorer.noise_std(real).to(self.device)
         self.max_episode_length = c.horizon_steps
         self.ensemble_size = self.model.config.ensemble_size
         self.episode_length_buf = torch.zeros(n, dtype=torch.long, device=self.device)
         self.steps_since_restart = 0
         """Steps since every env last restarted together (``restart_every``)."""
-        self.default_pose = torch.tensor(task.default_joint_pos, dtype=torch.float32, device=self.device)
-        self._gen = torch.Generator(device=self.device).manual_seed(c.seed)
+        self.default_pose = self.scorer.default_pose
         mc = self.model.config
         self.state = torch.zeros(n, mc.state_dim, device=self.device)
         self.trajectories = c.head_mode == "head_trajectories"
@@ -351,14 +355,10 @@ class ImaginationEnv:
         self.history_start = torch.zeros(n, dtype=torch.long, device=self.device)
         self.action = torch.zeros(n, self.num_actions, device=self.device)
         self.prev_action = torch.zeros(n, self.num_actions, device=self.device)
-        self.timers = RewardTimers.zeros(n, len(task.foot_ids), device=self.device)
-        self.command = sample_commands(task.commands, n, generator=self._gen, device=self.device)
-        self.command_steps_left = sample_resample_steps(task.commands, n, generator=self._gen, device=self.device)
         self.episode_return = torch.zeros(n, device=self.device)
         self.stats = ImaginationStats(self.device)
         self._pool_start, self._pool_hidden = self._encode_pool(c.history_pool)
-        self.r_max = (task.weights.track_lin_vel_xy + task.weights.track_ang_vel_z) * (
-            task.dt_s if task.scale_rewards_by_dt else 1.0)
+        self.r_max = self.scorer.r_max
         """Per-step reward of perfect tracking: the unit of the relative and behaviour penalties."""
         self.behaviour = self._load_policy(Path(c.behaviour_policy), "behaviour_policy") \
             if c.behaviour_policy is not None else None
@@ -421,11 +421,7 @@ class ImaginationEnv:
         """The registry's task and action scale for ``robot``, where the config leaves them to the dataset."""
         from rwmu_rl.behaviour.tasks import TASKS, task_of_profile
 
-        name = task_of_profile(robot)
-        info = TASKS[name]
-        if info.kind != "velocity":
-            raise ImaginationError(f"{self.dataset_ref}: robot {robot!r} runs task {name!r} ({info.kind}); imagination "
-                                   "covers the velocity tasks (anymal-velocity, g1-velocity) so far")
+        info = TASKS[task_of_profile(robot)]
         if self.cfg.task is None:
             self.cfg.task = info.resolve("task_config")()
         if self.cfg.action_scale is None:
@@ -444,40 +440,28 @@ class ImaginationEnv:
 
     # ------------------------------------------------------------------------------------------- layout
     def _check_layout(self) -> None:
-        mc, task, prof, h = self.model.config, self.task, self.profile, self.histories
-        if prof.name != task.robot:
-            raise ImaginationError(f"the dataset's profile is {prof.name!r} but the task is for {task.robot!r}; use "
-                                   f"the task preset of the dataset's robot")
+        mc, h = self.model.config, self.histories
+        self.scorer.check(mc, mc.state_dim)
         widths = {"state": (mc.state_dim, h.state.shape[1]), "action": (mc.action_dim, h.action.shape[1]),
                   "privileged": (mc.privileged_dim, 0 if h.privileged is None else h.privileged.shape[1])}
         for name, (model_dim, data_dim) in widths.items():
             if model_dim != data_dim:
                 raise ImaginationError(f"the world model's {name} width is {model_dim} but the dataset's is "
                                        f"{data_dim}; use a world model trained on this robot's data")
-        if mc.action_dim != task.num_joints:
-            raise ImaginationError(f"the world model acts on {mc.action_dim} joints, the task on {task.num_joints}")
-        needs_contacts = bool(task.termination_contact_ids) or task.weights.undesired_contacts or \
-            task.weights.feet_air_time
-        if needs_contacts and mc.privileged_dim == 0:
-            raise ImaginationError("the task scores contacts but the world model predicts no privileged features; "
-                                   "train it on a dataset with `observation.privileged`")
+        if mc.action_dim != self.scorer.num_actions:
+            raise ImaginationError(f"the world model acts on {mc.action_dim} joints, the task on "
+                                   f"{self.scorer.num_actions}")
 
-    def _unit_gravity(self, state: torch.Tensor) -> torch.Tensor:
-        """The state with its predicted projected gravity put back on the unit sphere.
-
-        A model free to predict any 3-vector drifts off it (norm 1.4 seen in a rollout), and then a tilt rule on
-        g_z never fires; the direction is what the model knows, the norm is physics."""
-        g = self._gravity_cols
-        out = state.clone()
-        out[:, g] = state[:, g] / state[:, g].norm(dim=1, keepdim=True).clamp_min(1e-6)
-        return out
+    @property
+    def command(self) -> torch.Tensor:
+        """The task's current commands (num_envs, command_dim): velocity (3) or target pose (7)."""
+        return self.scorer.command
 
     def robot_state(self, state: torch.Tensor, privileged: torch.Tensor | None) -> RobotState:
-        """Cut raw state (num_envs, state_dim) and privileged (num_envs, P) features into a RobotState."""
-        feats = {STATE_KEY: state}
-        if privileged is not None:
-            feats[PRIVILEGED_KEY] = privileged
-        return split_features(self.profile, feats)
+        """Cut raw state (num_envs, state_dim) and privileged (num_envs, P) features into a RobotState (legged)."""
+        if not isinstance(self.scorer, ImaginedVelocity):
+            raise ImaginationError("robot_state is the legged robots' layout; this imagination runs the reach task")
+        return self.scorer.robot_state(state, privileged)
 
     # ------------------------------------------------------------------------------------------- VecEnv
     def joint_targets(self, action: torch.Tensor) -> torch.Tensor:
@@ -485,11 +469,12 @@ class ImaginationEnv:
         return self.default_pose + self.cfg.action_scale * action
 
     def get_observations(self) -> TensorDict:
-        """The policy observation {"policy": (num_envs, 12 + 3 * num_joints)} of the current state."""
+        """The policy observation {"policy": (num_envs, num_obs)} of the current state (12 + 3 * num_joints for the
+        legged robots; state, target and last action for the arm)."""
         return self._obs
 
     def _observe(self) -> TensorDict:
-        obs = policy_observation(self.task, self.robot_state(self.state, None), self.command, self.action)
+        obs = self.scorer.observe(self.state, self.action)
         if self.obs_noise_std is not None:
             obs = obs + self.obs_noise_std * torch.randn(obs.shape, generator=self._gen, device=self.device)
         return TensorDict({"policy": obs}, batch_size=[self.num_envs], device=self.device)
@@ -506,13 +491,11 @@ class ImaginationEnv:
             (num_envs,) bool (horizon reached, not failed) and ``log`` (scalar tensors: each weighted reward
             term, the penalty, the mean epistemic uncertainty, each termination cause).
         """
-        task = self.task
         self.prev_action = self.action
         self.action = actions.detach().to(self.device).clamp(-10.0, 10.0)
         deviation = None
         if self.behaviour is not None:  # the data-like action on the observation the policy acted on
             deviation = (self.action - self.behaviour(self._obs["policy"])).square().mean(dim=1)
-        prev_state = self.robot_state(self.state, None)
         if self.trajectories:
             pred, next_state, contacts = self._step_heads()
         else:
@@ -535,12 +518,10 @@ class ImaginationEnv:
         next_state = torch.where(finite[:, None], next_state, self.state)  # a diverged env ends below
         if contacts is not None:
             contacts = torch.where(finite[:, None], contacts, 0.0)
-        next_state = self._unit_gravity(next_state)
-        state = self.robot_state(next_state, contacts)
+        next_state = self.scorer.project(next_state)
         self.episode_length_buf += 1
-        task_reward, terms, self.timers = compute_rewards(task, state, prev_state, self.command, self.action,
-                                                          self.prev_action, self.timers,
-                                                          **feet_kinematics(self.profile, contacts))
+        task_reward, terms, failed, why = self.scorer.score(self.state, next_state, contacts, self.action,
+                                                            self.prev_action, self.episode_length_buf)
         if self.u_data is None:
             penalty = self.cfg.penalty_scale * epistemic
         else:
@@ -550,7 +531,6 @@ class ImaginationEnv:
             terms = terms | {"behaviour": -behaviour_penalty}
             task_reward = task_reward - behaviour_penalty
         reward = torch.where(finite, task_reward - penalty, 0.0)
-        failed, _, why = compute_terminations(task, state, self.episode_length_buf)
         predicted = pred["termination"] > self.cfg.termination_threshold
         terminated = failed | predicted | ~finite
         truncated = (self.episode_length_buf >= self.max_episode_length) & ~terminated
@@ -563,10 +543,9 @@ class ImaginationEnv:
         self.stats.add(reward, penalty, epistemic, dones, self.episode_return, self.episode_length_buf)
         extras = {"time_outs": truncated,
                   "log": {f"reward/{k}": v.mean() for k, v in terms.items()}
-                  | {"reward/uncertainty_penalty": -penalty.mean(), "uncertainty/epistemic": epistemic.mean(),
-                     "termination/bad_contact": why["bad_contact"].float().mean(),
-                     "termination/bad_orientation": why["bad_orientation"].float().mean(),
-                     "termination/predicted": predicted.float().mean(),
+                  | {"reward/uncertainty_penalty": -penalty.mean(), "uncertainty/epistemic": epistemic.mean()}
+                  | {f"termination/{k}": v.float().mean() for k, v in why.items()}
+                  | {"termination/predicted": predicted.float().mean(),
                      "termination/nonfinite": (~finite).float().mean(),
                      "termination/time_out": truncated.float().mean()}}
         if "dynamics_epistemic" in pred:
@@ -577,8 +556,7 @@ class ImaginationEnv:
         if dones.any():
             extras["final_observations"] = self._observe()  # before resets: what off-policy learners bootstrap
             self._reset(dones)
-        self.command, self.command_steps_left, _ = update_commands(
-            task.commands, self.command, self.command_steps_left, force=dones, generator=self._gen)
+        self.scorer.advance(dones)
         self._obs = self._observe()
         return self._obs, reward, dones, extras
 
@@ -589,7 +567,7 @@ class ImaginationEnv:
         if self.cfg.feedback == "sample":
             heads = heads + pred["aleatoric_std"] * torch.randn(heads.shape, generator=self._gen, device=self.device)
         ok = torch.isfinite(heads).all(dim=-1, keepdim=True)
-        self.head_state = torch.where(ok, self._unit_gravity(heads.flatten(0, 1)).view_as(heads), self.head_state)
+        self.head_state = torch.where(ok, self.scorer.project(heads), self.head_state)
         rows = torch.arange(self.num_envs, device=self.device)
         pick = {k: pred[k][self.head, rows] for k in ("head_states", "aleatoric_std", "privileged", "termination")}
         pred = {"state": pick.pop("head_states"), "head_states": pred["head_states"], "epistemic": pred["epistemic"],
@@ -618,7 +596,7 @@ class ImaginationEnv:
     def _reset(self, mask: torch.Tensor) -> None:
         """Start the envs in ``mask`` (num_envs,) bool from fresh dataset histories, each re-encoded in full."""
         ids = mask.nonzero().squeeze(-1)
-        h, m = self.histories, self.cfg.history
+        h = self.histories
         if self._pool_start is None:
             start = h.starts[torch.randint(len(h.starts), (len(ids),), generator=self._gen, device=self.device)]
         else:
@@ -645,14 +623,7 @@ class ImaginationEnv:
         self.prev_action[ids] = self.action[ids]
         if self.cfg.head_mode != "ensemble_mean":
             self.head[ids] = torch.randint(self.ensemble_size, (len(ids),), generator=self._gen, device=self.device)
-        self.timers = self.timers.reset(mask)
-        if self.task.weights.feet_air_time and h.privileged is not None and self.task.foot_ids:
-            # Air time the feet already had at the history's end, replayed from its logged contacts.
-            air = torch.zeros(len(ids), len(self.task.foot_ids), device=self.device)
-            feet = h.privileged[rows][:, :, self.task.foot_ids] > self.task.contact_threshold  # (k, M, F)
-            for t in range(m):
-                air, _ = update_air_time(air, feet[:, t], self.task.dt_s)
-            self.timers.feet_air_time_s[ids] = air
+        self.scorer.reset(mask, ids, None if h.privileged is None else h.privileged[rows])
         self.episode_length_buf[ids] = 0
         self.episode_return[ids] = 0.0
 

@@ -52,9 +52,7 @@ def evaluate_in_imagination(policies: list[str | Path], config: ImaginationConfi
     task = base.task
     length = steps or task.episode_length_steps
     cfg = replace(cfg, task=task, action_scale=base.cfg.action_scale, max_episode_length=length)
-    best = (task.weights.track_lin_vel_xy + task.weights.track_ang_vel_z) * length
-    if task.scale_rewards_by_dt:
-        best *= task.dt_s
+    best = base.r_max * length  # the return of perfect tracking, as ``rwmu-eval policy`` normalises
     scores = []
     for path in policies:
         policy = load_policy(path, device=str(base.device))

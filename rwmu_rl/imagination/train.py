@@ -98,7 +98,7 @@ def train_in_imagination(config: ImaginationConfig, ppo: PPOConfig | None, itera
                "world_model_content_hash": env.model_lineage.get("content_hash"),
                "dataset": env.dataset_ref, "ensemble_size": env.ensemble_size,
                "init_policy": str(init_policy) if init_policy is not None else None}
-    meta_base = {"task": task_of_profile(env.task.robot),
+    meta_base = {"task": task_of_profile(env.profile.name),
                  "obs_dim": env.num_obs, "num_actions": env.num_actions, "action_scale": config.action_scale,
                  "default_pose": env.default_pose.tolist(), "ppo": asdict(ppo), "algorithm": algorithm_name(env),
                  "imagination": config.to_dict(), "lineage": lineage}

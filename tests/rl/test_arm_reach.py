@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from rwmu_data.profile import load_profile
-from rwmu_rl.envs.reach_env import ReachEnv, ReachEnvConfig, sample_target_poses
+from rwmu_rl.envs.reach_env import ReachEnv, ReachEnvConfig
 from rwmu_rl.robots.arm import ARM_DEFAULT_JOINT_POS, ArmModel
 from rwmu_rl.tasks.reach import (
     ReachState,
@@ -19,6 +19,7 @@ from rwmu_rl.tasks.reach import (
     quat_canonical,
     quat_geodesic_angle,
 )
+from rwmu_rl.tasks.reach.commands import sample_target_poses
 
 torch.set_num_threads(1)
 

@@ -214,7 +214,7 @@ def test_penalty_is_lambda_times_epistemic_times_dt(world):
 def test_rewards_are_the_task_terms_of_the_predicted_state(world):
     env = make_env(world, penalty_lambda=0.0)
     prev_state = env.robot_state(env.state.clone(), None)
-    command, prev_action, timers = env.command.clone(), env.action.clone(), env.timers
+    command, prev_action, timers = env.command.clone(), env.action.clone(), env.scorer.timers
     action = 0.1 * torch.ones(16, 12)
     _, reward, _, extras = env.step(action)
     pred = env.last_prediction
@@ -257,7 +257,7 @@ def test_sample_feedback_draws_the_next_state_from_the_followed_heads_gaussian(w
     env.step(torch.zeros(256, 12))
     assert not (env.last_terminated | env.last_truncated).any()
     pred = env.last_prediction
-    cols = [c for c in range(45) if c not in env._gravity_cols]  # gravity is put back on the unit sphere after
+    cols = [c for c in range(45) if c not in env.scorer.gravity_cols]  # gravity is put back on the unit sphere after
     z = ((env.state - pred["state"]) / pred["aleatoric_std"])[:, cols]
     assert abs(float(z.mean())) < 0.05 and abs(float(z.std()) - 1.0) < 0.05
     mean = make_env(world, model=calm_model(world), head_mode=head_mode, num_envs=256)

@@ -1,6 +1,5 @@
-"""Every velocity task through the whole pipeline at a tiny budget, as a user runs it: collect (with a real robot's
-habits) -> ingest -> world model -> MOPO-PPO in imagination -> the gate -> score on the MuJoCo "real" robot. The
-arm has no imagination path yet (README), so it is not here."""
+"""Every task through the whole pipeline at a tiny budget, as a user runs it: collect (with a real robot's habits) ->
+ingest -> world model -> MOPO-PPO in imagination -> the gate -> score on the MuJoCo "real" robot."""
 
 import json
 
@@ -13,7 +12,7 @@ from rwmu_rl.behaviour.ppo import BehaviourConfig, load_policy, train_behaviour
 from rwmu_rl.behaviour.tasks import TASKS
 
 
-@pytest.mark.parametrize("task", ["anymal-velocity", "g1-velocity"])
+@pytest.mark.parametrize("task", ["anymal-velocity", "g1-velocity", "reach-franka"])
 def test_collect_to_imagination_policy_to_real_score(task, tmp_path, monkeypatch):
     monkeypatch.setenv("RWMU_CATALOG", str(tmp_path / "catalog"))
     monkeypatch.setenv("HF_HOME", str(tmp_path / "hf"))
@@ -39,5 +38,8 @@ def test_collect_to_imagination_policy_to_real_score(task, tmp_path, monkeypatch
     assert eval_main(["policy", "--domain", "real", "--policy", "ppo/policy.pt", "--episodes", "2",
                       "--out", "score.json"]) == 0
     score = json.loads((tmp_path / "score.json").read_text())
-    assert score["domain"] == "real" and score["episodes"] == 2 and 0.0 <= score["failure_rate"] <= 1.0
-    assert score["mean_length_s"] > 0
+    assert score["domain"] == "real" and score["episodes"] == 2
+    if info.kind == "reach":  # the arm has no failures; its score says how far from the target it ends
+        assert gate["failure_rate"] == 0.0 and score["final_position_error_m"] > 0
+    else:
+        assert 0.0 <= score["failure_rate"] <= 1.0 and score["mean_length_s"] > 0

@@ -4,6 +4,7 @@ State, quaternion helpers and reward terms are pure batched functions of tensors
 and world-model imagination; quaternions are (x, y, z, w) as the franka_reach profile.
 """
 
+from rwmu_rl.tasks.reach.commands import sample_target_poses
 from rwmu_rl.tasks.reach.config import ReachRewardWeights, ReachTaskConfig, TargetConfig
 from rwmu_rl.tasks.reach.rewards import (
     ReachState,
@@ -32,4 +33,5 @@ __all__ = [
     "quat_canonical",
     "quat_geodesic_angle",
     "quat_mul",
+    "sample_target_poses",
 ]

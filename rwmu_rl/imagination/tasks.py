@@ -1,0 +1,190 @@
+"""What a task contributes to imagination: its observation, commands, reward and failure rules on predicted states.
+
+The imagination env (:mod:`rwmu_rl.imagination.env`) is the dynamics backend: histories, the world model's step, the
+uncertainty penalty, restarts. Everything that depends on which task the robot does lives in one of these classes,
+built by :func:`imagined_task` from the task registry, so that a new task family adds a class here and nothing in
+the env. Both families score predictions with the very functions their MuJoCo envs use (``rwmu_rl.tasks``).
+
+Each class draws its commands from the env's generator at the same points as before this split (construction,
+then :meth:`advance` after every step), so imagined rollouts are bit-identical to the velocity-only env's.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from rwmu_data.profile import Profile
+from rwmu_models.config import WorldModelConfig
+from rwmu_rl.errors import ImaginationError
+from rwmu_rl.tasks.reach.commands import sample_target_poses
+from rwmu_rl.tasks.reach.config import ReachTaskConfig
+from rwmu_rl.tasks.reach.rewards import ReachState, quat_canonical
+from rwmu_rl.tasks.reach.rewards import compute_rewards as reach_rewards
+from rwmu_rl.tasks.state import RobotState, feet_kinematics, split_features
+from rwmu_rl.tasks.velocity.commands import sample_commands, sample_resample_steps, update_commands
+from rwmu_rl.tasks.velocity.config import VelocityTaskConfig
+from rwmu_rl.tasks.velocity.observations import observation_dim, observation_noise_std, policy_observation
+from rwmu_rl.tasks.velocity.rewards import RewardTimers, compute_rewards, update_air_time
+from rwmu_rl.tasks.velocity.terminations import compute_terminations
+
+STATE_KEY, PRIVILEGED_KEY = "observation.state", "observation.privileged"
+
+
+class ImaginedVelocity:
+    """Base-velocity tracking (quadruped, humanoid) on predicted states and contact probabilities."""
+
+    def __init__(self, task: VelocityTaskConfig, profile: Profile, num_envs: int, generator: torch.Generator,
+                 device: torch.device):
+        self.task, self.profile, self.device, self._gen = task, profile, device, generator
+        self.num_actions = task.num_joints
+        self.num_obs = observation_dim(task.num_joints)
+        self.default_pose = torch.tensor(task.default_joint_pos, dtype=torch.float32, device=device)
+        self.r_max = (task.weights.track_lin_vel_xy + task.weights.track_ang_vel_z) * (
+            task.dt_s if task.scale_rewards_by_dt else 1.0)
+        """Per-step reward of perfect tracking: the unit of the relative and behaviour penalties, and the normaliser."""
+        self.timers = RewardTimers.zeros(num_envs, len(task.foot_ids), device=device)
+        self.command = sample_commands(task.commands, num_envs, generator=generator, device=device)
+        self.command_steps_left = sample_resample_steps(task.commands, num_envs, generator=generator, device=device)
+        self.gravity_cols: list[int] = []
+
+    def check(self, model: WorldModelConfig, state_dim: int) -> None:
+        """Refuse a world model or dataset that cannot be scored on this task."""
+        if self.profile.name != self.task.robot:
+            raise ImaginationError(f"the dataset's profile is {self.profile.name!r} but the task is for "
+                                   f"{self.task.robot!r}; use the task preset of the dataset's robot")
+        task = self.task
+        needs_contacts = bool(task.termination_contact_ids) or task.weights.undesired_contacts or \
+            task.weights.feet_air_time
+        if needs_contacts and model.privileged_dim == 0:
+            raise ImaginationError("the task scores contacts but the world model predicts no privileged features; "
+                                   "train it on a dataset with `observation.privileged`")
+        probe = torch.arange(state_dim, dtype=torch.float32)[None]  # column numbers as values
+        self.gravity_cols = self.robot_state(probe, None).projected_gravity_b[0].long().tolist()
+
+    def robot_state(self, state: torch.Tensor, privileged: torch.Tensor | None) -> RobotState:
+        """Cut raw state (num_envs, state_dim) and privileged (num_envs, P) features into a RobotState."""
+        feats = {STATE_KEY: state}
+        if privileged is not None:
+            feats[PRIVILEGED_KEY] = privileged
+        return split_features(self.profile, feats)
+
+    def project(self, state: torch.Tensor) -> torch.Tensor:
+        """The state with its predicted projected gravity put back on the unit sphere.
+
+        A model free to predict any 3-vector drifts off it (norm 1.4 seen in a rollout), and then a tilt rule on
+        g_z never fires; the direction is what the model knows, the norm is physics."""
+        g = self.gravity_cols
+        out = state.clone()
+        out[..., g] = state[..., g] / state[..., g].norm(dim=-1, keepdim=True).clamp_min(1e-6)
+        return out
+
+    def noise_std(self, real) -> torch.Tensor:
+        """Per-entry observation noise std of the ``real`` domain's sensors. Shape: (num_obs,)."""
+        return observation_noise_std(
+            self.num_actions, base_lin_vel=real.noise_base_lin_vel_mps, base_ang_vel=real.noise_base_ang_vel_radps,
+            gravity=real.noise_gravity, joint_pos=real.noise_joint_pos_rad, joint_vel=real.noise_joint_vel_radps)
+
+    def observe(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """The clean policy observation of raw states (num_envs, state_dim). Shape: (num_envs, num_obs)."""
+        return policy_observation(self.task, self.robot_state(state, None), self.command, action)
+
+    def score(self, prev: torch.Tensor, state: torch.Tensor, contacts: torch.Tensor | None, action: torch.Tensor,
+              prev_action: torch.Tensor, episode_step: torch.Tensor
+              ) -> tuple[torch.Tensor, dict[str, torch.Tensor], torch.Tensor, dict[str, torch.Tensor]]:
+        """Task reward, its weighted terms, failures and their causes for the step ``prev`` -> ``state``."""
+        now = self.robot_state(state, contacts)
+        reward, terms, self.timers = compute_rewards(self.task, now, self.robot_state(prev, None), self.command,
+                                                     action, prev_action, self.timers,
+                                                     **feet_kinematics(self.profile, contacts))
+        failed, _, why = compute_terminations(self.task, now, episode_step)
+        return reward, terms, failed, {"bad_contact": why["bad_contact"], "bad_orientation": why["bad_orientation"]}
+
+    def reset(self, mask: torch.Tensor, ids: torch.Tensor, privileged: torch.Tensor | None) -> None:
+        """Timers of the envs in ``mask``; feet air time replayed from the history's logged contacts (k, M, P)."""
+        task = self.task
+        self.timers = self.timers.reset(mask)
+        if task.weights.feet_air_time and privileged is not None and task.foot_ids:
+            air = torch.zeros(len(ids), len(task.foot_ids), device=self.device)
+            feet = privileged[:, :, task.foot_ids] > task.contact_threshold  # (k, M, F)
+            for t in range(feet.shape[1]):
+                air, _ = update_air_time(air, feet[:, t], task.dt_s)
+            self.timers.feet_air_time_s[ids] = air
+
+    def advance(self, dones: torch.Tensor) -> None:
+        """Count the command timers down; new commands where they ran out or the env was reset."""
+        self.command, self.command_steps_left, _ = update_commands(
+            self.task.commands, self.command, self.command_steps_left, force=dones, generator=self._gen)
+
+
+class ImaginedReach:
+    """End-effector pose reaching (the arm) on predicted states. No failures: episodes end by time-out only."""
+
+    def __init__(self, task: ReachTaskConfig, profile: Profile, num_envs: int, generator: torch.Generator,
+                 device: torch.device, default_pose: tuple[float, ...]):
+        self.task, self.profile, self.device, self._gen = task, profile, device, generator
+        self.num_actions = len(default_pose)
+        self.num_obs = 21 + 7 + self.num_actions  # state, target pose, last action, as ReachEnv
+        self.default_pose = torch.tensor(default_pose, dtype=torch.float32, device=device)
+        self.r_max = task.weights.position_tracking * (task.dt_s if task.scale_rewards_by_dt else 1.0)
+        """Per-step reward of the exp position kernel on target, ``rwmu-eval policy``'s normaliser for reach."""
+        self.num_envs = num_envs
+        self.command = sample_target_poses(task.targets, num_envs, generator=generator, device=device)
+        self.command_steps_left = torch.full((num_envs,), task.resample_interval_steps, dtype=torch.long,
+                                             device=device)
+
+    def check(self, model: WorldModelConfig, state_dim: int) -> None:
+        if self.profile.name != "franka_reach":
+            raise ImaginationError(f"the dataset's profile is {self.profile.name!r}; the reach task scores the "
+                                   "franka_reach layout")
+        if state_dim != 21:
+            raise ImaginationError(f"the reach task needs the 21-wide franka_reach state, the model's is {state_dim}")
+
+    def project(self, state: torch.Tensor) -> torch.Tensor:
+        """The state with its predicted end-effector quaternion made a unit, sign-canonical quaternion again."""
+        quat = state[..., 17:21]
+        quat = quat_canonical(quat / quat.norm(dim=-1, keepdim=True).clamp_min(1e-6))
+        return torch.cat([state[..., :17], quat], dim=-1)
+
+    def noise_std(self, real) -> torch.Tensor:
+        """The ``real`` arm's sensor noise on the observed state; the target and the last action stay exact."""
+        std = torch.zeros(self.num_obs)
+        for cols, value in ((slice(0, 7), real.noise_joint_pos_rad), (slice(7, 14), real.noise_joint_vel_radps),
+                            (slice(14, 17), real.noise_ee_pos_m), (slice(17, 21), real.noise_ee_quat)):
+            std[cols] = value
+        return std
+
+    def observe(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        return torch.cat([state, self.command, action], dim=-1)
+
+    def score(self, prev: torch.Tensor, state: torch.Tensor, contacts: torch.Tensor | None, action: torch.Tensor,
+              prev_action: torch.Tensor, episode_step: torch.Tensor
+              ) -> tuple[torch.Tensor, dict[str, torch.Tensor], torch.Tensor, dict[str, torch.Tensor]]:
+        reward, terms = reach_rewards(self.task, ReachState.split(state), self.command, action, prev_action)
+        return reward, terms, torch.zeros(state.shape[0], dtype=torch.bool, device=state.device), {}
+
+    def reset(self, mask: torch.Tensor, ids: torch.Tensor, privileged: torch.Tensor | None) -> None:
+        """Nothing to reset: a reset env gets a fresh target in :meth:`advance`."""
+
+    def advance(self, dones: torch.Tensor) -> None:
+        """As ``ReachEnv``: count down, redraw every target whose time is up or whose env was reset."""
+        self.command_steps_left -= 1
+        resample = (self.command_steps_left <= 0) | dones
+        fresh = sample_target_poses(self.task.targets, self.num_envs, generator=self._gen, device=self.device)
+        self.command = torch.where(resample[:, None], fresh, self.command)
+        self.command_steps_left[resample] = self.task.resample_interval_steps
+
+
+ImaginedTask = ImaginedVelocity | ImaginedReach
+
+
+def imagined_task(task: VelocityTaskConfig | ReachTaskConfig, profile: Profile, num_envs: int,
+                  generator: torch.Generator, device: torch.device) -> ImaginedTask:
+    """The imagination side of ``task`` for envs on ``device``, drawing commands from ``generator``."""
+    if isinstance(task, ReachTaskConfig):
+        from rwmu_rl.robots.arm import ArmModel
+
+        return ImaginedReach(task, profile, num_envs, generator, device, ArmModel().default_joint_pos)
+    return ImaginedVelocity(task, profile, num_envs, generator, device)
+
+
+__all__ = ["ImaginedReach", "ImaginedTask", "ImaginedVelocity", "imagined_task"]
