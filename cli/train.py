@@ -446,15 +446,16 @@ def _train_on_dataset(args, catalog, ref, preset) -> int:
     """cql, bc, iql: gradient steps on the dataset's transitions (scored by the task's rewards); no world model."""
     from rwmu_rl.behaviour.tasks import TASKS, task_of_profile
     from rwmu_rl.offline import dataset_transitions
-    from rwmu_rl.tasks.velocity.config import VelocityTaskConfig
 
     profile = catalog.profile(ref)
     task_name = task_of_profile(profile.name)
-    task = VelocityTaskConfig.anymal_d() if profile.name == "anymal_d" else VelocityTaskConfig.unitree_g1()
-    scale = TASKS[task_name].action_scale
+    info = TASKS[task_name]
+    task = info.resolve("task_config")()
+    scale = info.action_scale
+    default_pose = list(task.default_joint_pos)
     transitions = dataset_transitions(catalog.frames(ref), profile, task, action_scale=scale)
     # Every policy file names its task, action scale and default pose, whichever learner wrote it.
-    layout = {"task": task_name, "action_scale": scale, "default_pose": list(task.default_joint_pos)}
+    layout = {"task": task_name, "action_scale": scale, "default_pose": default_pose}
     steps = args.gradient_steps or preset.gradient_steps
     out = args.out or Path("runs") / "policy" / f"{ref.name}-v{ref.version}-{args.algo}"
     n = transitions["obs"].shape[0]
@@ -476,7 +477,7 @@ def _train_on_dataset(args, catalog, ref, preset) -> int:
         from rwmu_rl.behaviour.ppo import PPOConfig
 
         meta = policy_meta(task_name, transitions["obs"].shape[1], transitions["action"].shape[1], scale,
-                           list(task.default_joint_pos), PPOConfig(), args.algo.upper(),
+                           default_pose, PPOConfig(), args.algo.upper(),
                            {"lineage": {"dataset": str(ref), "content_hash": catalog.lineage(ref)["content_hash"]}})
         if args.algo == "bc":
             curve = train_bc(transitions, BCConfig(seed=args.seed), steps, meta=meta, out=out, device=args.device)

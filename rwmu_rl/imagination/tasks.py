@@ -120,11 +120,11 @@ class ImaginedReach:
     """End-effector pose reaching (the arm) on predicted states. No failures: episodes end by time-out only."""
 
     def __init__(self, task: ReachTaskConfig, profile: Profile, num_envs: int, generator: torch.Generator,
-                 device: torch.device, default_pose: tuple[float, ...]):
+                 device: torch.device):
         self.task, self.profile, self.device, self._gen = task, profile, device, generator
-        self.num_actions = len(default_pose)
+        self.num_actions = len(task.default_joint_pos)
         self.num_obs = 21 + 7 + self.num_actions  # state, target pose, last action, as ReachEnv
-        self.default_pose = torch.tensor(default_pose, dtype=torch.float32, device=device)
+        self.default_pose = torch.tensor(task.default_joint_pos, dtype=torch.float32, device=device)
         self.r_max = task.weights.position_tracking * (task.dt_s if task.scale_rewards_by_dt else 1.0)
         """Per-step reward of the exp position kernel on target, ``rwmu-eval policy``'s normaliser for reach."""
         self.num_envs = num_envs
@@ -181,9 +181,7 @@ def imagined_task(task: VelocityTaskConfig | ReachTaskConfig, profile: Profile, 
                   generator: torch.Generator, device: torch.device) -> ImaginedTask:
     """The imagination side of ``task`` for envs on ``device``, drawing commands from ``generator``."""
     if isinstance(task, ReachTaskConfig):
-        from rwmu_rl.robots.arm import ArmModel
-
-        return ImaginedReach(task, profile, num_envs, generator, device, ArmModel().default_joint_pos)
+        return ImaginedReach(task, profile, num_envs, generator, device)
     return ImaginedVelocity(task, profile, num_envs, generator, device)
 
 

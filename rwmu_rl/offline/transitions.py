@@ -1,16 +1,17 @@
-"""Logged dataset frames -> (s, a, r, s', terminated, truncated) transitions of the velocity task.
+"""Logged dataset frames -> (s, a, r, s', terminated, truncated) transitions of a task (velocity or reach).
 
 Frame t of an episode holds the state s_t, the command c_t and the joint targets a_t commanded at t
 (which drive s_t to s_{t+1}). For every consecutive pair (t, t+1) inside one episode:
 
 * obs_t      = policy_observation(s_t, c_t, last action a_{t-1})   (a_{-1} = 0, as after an env reset)
-* action_t   = (a_t - default_joint_pos) / action_scale            (raw policy units)
+* action_t   = (a_t - task default_joint_pos) / action_scale       (raw policy units)
 * reward_t   = compute_rewards(s_{t+1}, prev s_t, c_t, a_t, a_{t-1}, air-time timers before the step)
 * next_obs_t = policy_observation(s_{t+1}, c_{t+1}, a_t)
 * terminated_t = next.done of frame t+1; truncated_t = the pair ends the episode and is not terminated
   (time-out or end of the log), so it bootstraps from the true next state.
 
-This mirrors ``VelocityEnv.step``. No pair crosses an episode boundary, so an episode of n frames gives
+This mirrors ``VelocityEnv.step``; for the arm (a ``ReachTaskConfig``) obs_t = (s_t, c_t, a_{t-1}) and the reward is
+the reach terms of s_{t+1}, as ``ReachEnv.step``. No pair crosses an episode boundary, so an episode of n frames gives
 n - 1 transitions. Every reward term is computed once over all pairs; only the feet air-time timers need
 a scan over time, done with one Python loop over the step index, vectorised over episodes.
 """
@@ -22,6 +23,9 @@ import torch
 
 from rwmu_data.dataset import DONE_KEY, Frames
 from rwmu_data.profile import Profile
+from rwmu_rl.tasks.reach.config import ReachTaskConfig
+from rwmu_rl.tasks.reach.rewards import ReachState
+from rwmu_rl.tasks.reach.rewards import compute_rewards as reach_rewards
 from rwmu_rl.tasks.state import RobotState, feet_kinematics, split_features
 from rwmu_rl.tasks.velocity.config import TaskError, VelocityTaskConfig
 from rwmu_rl.tasks.velocity.observations import policy_observation
@@ -36,7 +40,7 @@ def _state(profile: Profile, frames: Frames, rows: np.ndarray) -> RobotState:
     return split_features(profile, feats)
 
 
-def dataset_transitions(frames: Frames, profile: Profile, task_cfg: VelocityTaskConfig,
+def dataset_transitions(frames: Frames, profile: Profile, task_cfg: VelocityTaskConfig | ReachTaskConfig,
                         action_scale: float = ACTION_SCALE) -> dict[str, torch.Tensor]:
     """Every in-episode consecutive frame pair of ``frames`` as a transition scored by the task's rewards.
 
@@ -66,6 +70,13 @@ def dataset_transitions(frames: Frames, profile: Profile, task_cfg: VelocityTask
     prev_raw = torch.where(torch.as_tensor(step > 0)[:, None], raw[np.maximum(cur - 1, 0)],
                            torch.zeros(len(cur), raw.shape[1]))
     command = torch.as_tensor(frames.columns["observation.command"])
+    done = torch.as_tensor(frames.columns[DONE_KEY][nxt])
+    if isinstance(task_cfg, ReachTaskConfig):
+        state = torch.as_tensor(frames.columns["observation.state"])
+        reward, _ = reach_rewards(task_cfg, ReachState.split(state[nxt]), command[cur], raw[cur], prev_raw)
+        return {"obs": torch.cat([state[cur], command[cur], prev_raw], dim=-1), "action": raw[cur],
+                "reward": reward.float(), "next_obs": torch.cat([state[nxt], command[nxt], raw[cur]], dim=-1),
+                "terminated": done.clone(), "truncated": torch.as_tensor(is_last) & ~done}
     s, s_next = _state(profile, frames, cur), _state(profile, frames, nxt)
 
     timers = None
@@ -74,7 +85,6 @@ def dataset_transitions(frames: Frames, profile: Profile, task_cfg: VelocityTask
     privileged = frames.columns.get("observation.privileged")
     feet = feet_kinematics(profile, torch.as_tensor(privileged[nxt]) if privileged is not None else None)
     reward, _, _ = compute_rewards(task_cfg, s_next, s, command[cur], raw[cur], prev_raw, timers, **feet)
-    done = torch.as_tensor(frames.columns[DONE_KEY][nxt])
     return {"obs": policy_observation(task_cfg, s, command[cur], prev_raw),
             "action": raw[cur],
             "reward": reward.float(),

@@ -161,6 +161,26 @@ def test_rewards_from_the_ingested_episode_equal_the_simulators(sim_run):
     np.testing.assert_allclose(ours.numpy(), sim, rtol=1e-4, atol=1e-7)
 
 
+def test_offline_transitions_of_the_arm_are_the_simulators_rewards_and_observations(sim_run):
+    from rwmu_data.dataset import Frames
+    from rwmu_rl.offline import dataset_transitions
+
+    episodes, _ = read_log(sim_run.files[0], load_profile("franka_reach"), IngestConfig(min_frames=40))
+    ep, trace = episodes[0], {t["t_ns"]: t for t in sim_run.trace[0]}
+    n = len(ep)
+    frames = Frames(columns=dict(ep.data) | {"episode_index": np.zeros(n, dtype=np.int64)}, episodes=[{}])
+    tr = dataset_transitions(frames, load_profile("franka_reach"), ReachTaskConfig(), action_scale=0.5)
+    sim = [trace[ep.meta["t0_ns"] - 1_000_000 + 20_000_000 * k]["reward"] for k in range(n - 1)]
+    np.testing.assert_allclose(tr["reward"].numpy(), sim, rtol=1e-4, atol=1e-7)
+    state, command = ep.data["observation.state"], ep.data["observation.command"]
+    raw = (ep.data["action"] - np.asarray(ReachTaskConfig().default_joint_pos, dtype=np.float32)) / 0.5
+    # obs = (state, target, last action) as ReachEnv observes; the first one's last action is zero (a reset)
+    np.testing.assert_allclose(tr["obs"][0].numpy(), np.concatenate([state[0], command[0], np.zeros(7)]), atol=1e-6)
+    np.testing.assert_allclose(tr["next_obs"][3].numpy(), np.concatenate([state[4], command[4], raw[3]]), atol=1e-6)
+    np.testing.assert_allclose(tr["action"].numpy(), raw[:-1], atol=1e-6)
+    assert not tr["terminated"].any() and tr["truncated"].sum() == 1 and bool(tr["truncated"][-1])
+
+
 def test_real_logs_have_robot_habits_and_ingest(policy, tmp_path):
     rep = collect(CollectConfig(task="reach-franka", tier="expert", domain="real", transitions=2 * 60,
                                 policies=[str(policy)], num_envs=2), tmp_path)

@@ -31,6 +31,9 @@ def test_collect_to_imagination_policy_to_real_score(task, tmp_path, monkeypatch
     policy = load_policy(tmp_path / "ppo" / "policy.pt")
     assert policy.meta["task"] == task and policy.meta["action_scale"] == info.action_scale
     assert (policy.meta["obs_dim"], policy.meta["num_actions"]) == (info.obs_dim, info.num_actions)
+    assert train_main(["policy", "--algo", "bc", "--dataset", "data@v1", "--gradient-steps", "5", "--out", "bc"]) == 0
+    bc = load_policy(tmp_path / "bc" / "policy.pt")  # the dataset learners read the same registry
+    assert (bc.meta["task"], bc.meta["action_scale"], bc.meta["obs_dim"]) == (task, info.action_scale, info.obs_dim)
     assert eval_main(["imagination", "--world-model", "wm/best.pt", "--dataset", "data@v1", "--policy",
                       "ppo/policy.pt", "--episodes", "4", "--steps", "10", "--history", "8", "--json", "gate.json"]) == 0
     gate = json.loads((tmp_path / "gate.json").read_text())["policies"][0]

@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, fields
 
+from rwmu_rl.robots.arm import ARM_DEFAULT_JOINT_POS
 from rwmu_rl.tasks.velocity.config import TaskError
 
 
@@ -71,6 +72,8 @@ class ReachTaskConfig:
 
     weights: ReachRewardWeights = field(default_factory=ReachRewardWeights)
     targets: TargetConfig = field(default_factory=TargetConfig)
+    default_joint_pos: tuple[float, ...] = ARM_DEFAULT_JOINT_POS
+    """Joint angles (rad) that a zero action commands: ``joint target = default + action_scale * action``."""
     position_tracking_sigma_m2: float = 0.01
     """sigma of the position exp kernel (m^2): 0.1 m error scores exp(-1)."""
     dt_s: float = 0.02
@@ -81,6 +84,7 @@ class ReachTaskConfig:
     """Multiply each weighted term by dt, as Isaac Lab's reward manager does."""
 
     def __post_init__(self) -> None:
+        self.default_joint_pos = tuple(float(q) for q in self.default_joint_pos)
         for name in ("position_tracking_sigma_m2", "dt_s", "episode_length_s"):
             if not getattr(self, name) > 0:
                 raise TaskError(f"`{name}` must be > 0, got {getattr(self, name)!r}")
