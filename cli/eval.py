@@ -110,7 +110,8 @@ def cmd_imagination(args) -> None:
         for row in rows:
             true = evaluate_policy(row["policy"], args.compare, args.true_episodes)
             row["true"] = {"domain": args.compare, "normalized_return": true.normalized_return_mean,
-                           "failure_rate": true.failure_rate, "episodes": true.episodes}
+                           "failure_rate": getattr(true, "failure_rate", 0.0),  # the arm's episodes only time out
+                           "episodes": true.episodes}
     print(f"imagination on {args.world_model} from {ref}, {args.episodes} episodes of "
           f"{args.steps or config.resolved_task.episode_length_steps} steps per policy, obs noise x{args.obs_noise:g}")
     head = f"{'policy':<48}{'imagined':>10}{'falls':>8}{'epistemic':>11}"

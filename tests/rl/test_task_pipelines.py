@@ -35,9 +35,11 @@ def test_collect_to_imagination_policy_to_real_score(task, tmp_path, monkeypatch
     bc = load_policy(tmp_path / "bc" / "policy.pt")  # the dataset learners read the same registry
     assert (bc.meta["task"], bc.meta["action_scale"], bc.meta["obs_dim"]) == (task, info.action_scale, info.obs_dim)
     assert eval_main(["imagination", "--world-model", "wm/best.pt", "--dataset", "data@v1", "--policy",
-                      "ppo/policy.pt", "--episodes", "4", "--steps", "10", "--history", "8", "--json", "gate.json"]) == 0
+                      "ppo/policy.pt", "--episodes", "4", "--steps", "10", "--history", "8", "--json", "gate.json",
+                      "--compare", "real", "--true-episodes", "2"]) == 0
     gate = json.loads((tmp_path / "gate.json").read_text())["policies"][0]
     assert 0.0 <= gate["failure_rate"] <= 1.0 and gate["epistemic"] > 0
+    assert gate["true"]["domain"] == "real" and 0.0 <= gate["true"]["failure_rate"] <= 1.0
     assert eval_main(["policy", "--domain", "real", "--policy", "ppo/policy.pt", "--episodes", "2",
                       "--out", "score.json"]) == 0
     score = json.loads((tmp_path / "score.json").read_text())
