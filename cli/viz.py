@@ -36,8 +36,9 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     ds = sub.add_parser("dataset", help="one episode: every feature over time, its sync report, the robot in 3D",
                         description="Every feature of an episode as time series named as the profile names them "
-                                    "(grouped by segment), the sync report, and the robot in 3D from the logged "
-                                    "joint positions and the base orientation implied by projected gravity (zero "
+                                    "(grouped by segment), the sync report, and the robot in 3D (quadruped, "
+                                    "humanoid or arm, by the dataset's profile) from the logged joint positions and, "
+                                    "for a legged robot, the base orientation implied by projected gravity (zero "
                                     "yaw, standing height: the dataset holds no base pose).")
     ds.add_argument("dataset", metavar="NAME@vN", help="dataset version in the catalog")
     ds.add_argument("--episode", type=int, default=0, metavar="K", help="episode index (default: %(default)s)")

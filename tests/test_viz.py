@@ -23,6 +23,8 @@ from rwmu_models.checkpoint import load_world_model, save_checkpoint
 from rwmu_models.config import WorldModelConfig
 from rwmu_models.model import WorldModel, normalization_stats
 from rwmu_rl.behaviour.ppo import PPOConfig, _actor, save_policy
+from rwmu_rl.robots.arm import ArmModel
+from rwmu_rl.robots.humanoid import HumanoidModel
 from rwmu_rl.robots.quadruped import DEFAULT_JOINT_POS
 
 M, FRAMES = 6, 30
@@ -305,3 +307,63 @@ def test_eval_policy_rrd_records_true_episodes_with_base_pose_tracking_and_falls
     info = rec["/info"]["TextDocument:text"][0][0]
     assert ("fell" in info) == (result["failure_rate"] > 0)
     assert {("3D", "/"), ("TimeSeries", "episode_0/tracking/forward_velocity")} <= blueprint_views(out)
+
+
+def _robot_episode(profile: str, joint_pos: np.ndarray, joints_at: int, gravity: np.ndarray | None,
+                   gravity_at: int | None) -> Episode:
+    """A synthetic episode of ``profile``: zeros but for the joint positions (T, J), gravity (T, 3) and unit
+    quaternions (an all-zero quaternion is no orientation)."""
+    n = len(joint_pos)
+    data = {key: np.zeros((n, f.dim), dtype=np.float32) for key, f in load_profile(profile).features.items()}
+    data[DONE_KEY] = np.zeros(n, dtype=bool)
+    state = data["observation.state"]
+    state[:, joints_at:joints_at + joint_pos.shape[1]] = joint_pos
+    if gravity is not None:
+        state[:, gravity_at:gravity_at + 3] = gravity
+    if profile == "franka_reach":  # ee_quat and target_quat (x, y, z, w): the tool-down (1, 0, 0, 0)
+        state[:, 17] = data["observation.command"][:, 3] = 1.0
+    return Episode(data=data, meta={"domain": "real"})
+
+
+# Offsets into observation.state, from the profiles' TOML: unitree_g1 is base_lin_vel 3, base_ang_vel 3,
+# gravity 3, joint_pos 29, ...; franka_reach is joint_pos 7, joint_vel 7, ee_pos 3, ee_quat 4 (no gravity).
+@pytest.mark.parametrize(("profile", "model", "joints_at", "gravity_at", "geom", "n_geoms"), [
+    ("unitree_g1", HumanoidModel, 9, 6, "left_hand", 31),
+    ("franka_reach", ArmModel, 0, None, "hand", 9),
+])
+def test_dataset_draws_the_humanoid_and_the_arm_as_mujoco_poses_them(tmp_path, profile, model, joints_at,
+                                                                     gravity_at, geom, n_geoms):
+    n = 5
+    robot = model().compile()
+    rng = np.random.default_rng(2)
+    joint_pos = robot.default_qpos[robot.qpos_adr] + 0.3 * rng.normal(size=(n, len(robot.qpos_adr)))
+    joint_pos = joint_pos.astype(np.float32)
+    pitch = np.linspace(-0.2, 0.3, n)
+    # A pure pitch p about y: R^T (0, 0, -1) = (sin p, 0, -cos p), quaternion (cos p/2, 0, sin p/2, 0).
+    gravity = np.stack([np.sin(pitch), 0 * pitch, -np.cos(pitch)], 1).astype(np.float32)
+    catalog = Catalog(tmp_path / "catalog")
+    episode = _robot_episode(profile, joint_pos, joints_at, gravity if gravity_at is not None else None, gravity_at)
+    ref = catalog.create("tiny", load_profile(profile), [episode],
+                         {"kind": "ingest", "sources": [], "parameters": {}, "seed": None})
+    out = tmp_path / "robot.rrd"
+    assert viz.main(["dataset", str(ref), "--catalog", str(catalog.root), "--save", str(out)]) == 0
+    rec = read_recording(out)
+    geoms = {e for e in rec if e.startswith("/robot/")}
+    assert len(geoms) == n_geoms and f"/robot/{geom}" in geoms
+    assert all("Transform3D:translation" in rec[e] for e in geoms)
+    assert ("3D", "robot") in blueprint_views(out)
+    # MuJoCo's own kinematics of the same angles: a free base level at 0.757 m then pitched; the arm's fixed.
+    m, d, g = robot.model, mujoco.MjData(robot.model), robot.model.geom(geom).id
+    pos, quat = (np.asarray(rec[f"/robot/{geom}"][f"Transform3D:{c}"])[:, 0] for c in ("translation", "quaternion"))
+    for t in range(n):
+        d.qpos[:] = robot.default_qpos
+        if gravity_at is not None:
+            d.qpos[robot.root_qpos_adr:robot.root_qpos_adr + 7] = [0, 0, 0.757, np.cos(pitch[t] / 2), 0,
+                                                                   np.sin(pitch[t] / 2), 0]
+        d.qpos[robot.qpos_adr] = joint_pos[t]
+        mujoco.mj_kinematics(m, d)
+        mat = np.zeros(9)
+        mujoco.mju_quat2Mat(mat, np.roll(np.asarray(quat[t], dtype=np.float64), 1))  # x, y, z, w -> w, x, y, z
+        np.testing.assert_allclose(pos[t], d.geom_xpos[g], atol=1e-5)
+        np.testing.assert_allclose(mat, d.geom_xmat[g], atol=1e-5)
+    assert np.ptp(pos, axis=0).max() > 0.05  # the geom moves with the joints: not the default pose throughout
