@@ -38,8 +38,10 @@ def build_parser() -> argparse.ArgumentParser:
     pol.add_argument("--out", type=Path, help="JSON file for the score (default: POLICY.DOMAIN.score.json next to the "
                                                "policy; for a shipped policy under runs/eval/)")
     pol.add_argument("--rrd", type=Path, metavar="FILE.rrd",
-                     help="also record the first --rrd-episodes episodes for rerun: the robot in 3D at its true base "
-                          "pose, commanded vs measured velocity, reward terms, falls (open with `rerun FILE.rrd`)")
+                     help="also record the first --rrd-episodes episodes for rerun: the robot in 3D (a legged robot at "
+                          "its true base pose), the command over what the robot reached (velocity; the arm's "
+                          "end-effector position, its target a point in 3D), reward terms, falls (open with "
+                          "`rerun FILE.rrd`)")
     pol.add_argument("--rrd-episodes", type=int, default=4, help="episodes in --rrd (default: %(default)s)")
     wm = sub.add_parser("world-model", help="autoregressive error and uncertainty of a world model on a dataset",
                         description="Roll the model out for --horizon steps from --history logged frames on held-out "
@@ -141,14 +143,10 @@ def cmd_policy(args) -> None:
     recorder = None
     if args.rrd:
         from cli.viz_logging import TrueEpisodeRecorder
-        from rwmu_data.errors import RwmuError
         from rwmu_rl.behaviour.ppo import load_policy
         from rwmu_rl.behaviour.tasks import resolve_task
 
         args.task = resolve_task(load_policy(args.policy).meta, args.task, args.policy)
-        if TASKS[args.task].kind == "reach":
-            raise RwmuError(f"--rrd: {args.policy} is an arm policy, and the reach task has no episode recording "
-                            "yet; leave --rrd out (rwmu-viz dataset shows logged arm episodes)")
         recorder = TrueEpisodeRecorder(min(args.rrd_episodes, args.episodes))
     score = evaluate_policy(args.policy, args.domain, args.episodes, args.seed, task=args.task, observer=recorder)
     print(score.describe())

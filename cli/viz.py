@@ -125,9 +125,6 @@ def cmd_imagine(args) -> None:
         world_model=str(args.world_model), dataset=dataset, catalog=str(catalog) if catalog else None,
         num_envs=args.episodes, history=args.history, max_episode_length=args.steps,
         penalty_lambda=args.penalty_lambda, seed=args.seed))
-    if env.profile.name == "franka_reach":
-        raise RwmuError(f"{args.policy}: `rwmu-viz imagine` draws the legged robots' imagined gait so far; score the "
-                        "arm's imagination with `rwmu-eval imagination`")
     from cli import viz_logging as vl
 
     im = vl.imagine(env, policy, args.steps)

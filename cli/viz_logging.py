@@ -475,7 +475,7 @@ class Imagined:
     targets: np.ndarray
     """(T, E, A) joint position targets the policy chose (rad)."""
     command: np.ndarray
-    """(T, E, 3) the command each step tracked."""
+    """(T, E, C) the command each step tracked (velocity: 3; the arm's target pose: 7)."""
     terms: dict[str, np.ndarray]
     """Reward term -> (T, E) weighted values."""
     reward: np.ndarray
@@ -567,6 +567,8 @@ def log_imagined(rec: rr.RecordingStream, im: Imagined, profile: Profile, title:
         if poser is not None and inputs is not None:
             poser.log(rec, f"{root}/robot", steps, fps, *inputs, offset=(0.0, EPISODE_SPACING_M * e, 0.0),
                       timeline="step")
+            if inputs[1] is None:  # the arm: its target in 3D beside the imagined end-effector
+                log_target(rec, f"{root}/robot/target", steps, fps, im.command[:n, e, :3])
             robots.append(f"{root}/robot/**")
     rec.log("info", rr.TextDocument(
         f"**{title}**: {len(im.lengths)} imagined episode(s), lengths {im.lengths.tolist()} steps; each follows "
@@ -588,9 +590,10 @@ def _robots_over_tabs(robots: list[str], tabs: list, name: str) -> rrb.Blueprint
 class TrueEpisodeRecorder:
     """The first ``episodes`` envs of a MuJoCo evaluation (``evaluate_policy``'s observer), each to its first end.
 
-    Per step: the base pose, joint positions and gravity the robot reached, the command, the measured base
-    velocities, every reward term. An env's pose is read after its step; on the step it ends, the simulator has
-    already reset it, so that frame repeats the pose before it (its joints and gravity are the fallen ones).
+    Per step: the joint positions the robot reached, the command, every reward term, and what its task tracks: a
+    legged robot's base pose, gravity and base velocities, the arm's end-effector position. An env's pose is read
+    after its step; on the step a legged robot ends, the simulator has already reset it, so that frame repeats the
+    base pose before it (its joints and gravity are the fallen ones). The arm's episodes all end at the time-out.
     """
 
     def __init__(self, episodes: int = 4):
@@ -601,18 +604,21 @@ class TrueEpisodeRecorder:
 
     def __call__(self, env, command: torch.Tensor, reward: torch.Tensor, alive: torch.Tensor) -> None:
         k, s = self.k, env.last_state
-        ended = (env.last_terminated | env.last_truncated)[:k].numpy()
-        pos, quat = env.robot.base_pos_w[:k].numpy().copy(), env.robot.base_quat_w[:k].numpy().copy()
-        if self.rows:
-            pos[ended], quat[ended] = self.rows["base_pos"][-1][ended], self.rows["base_quat"][-1][ended]
-        for key, value in (("base_pos", pos), ("base_quat", quat), ("joint_pos", s.joint_pos[:k]),
-                           ("gravity", s.projected_gravity_b[:k]), ("command", command[:k]),
-                           ("lin_vel_b", s.base_lin_vel_b[:k]), ("ang_vel_b", s.base_ang_vel_b[:k]),
-                           ("reward", reward[:k]), ("alive", alive[:k])):
+        fields = {"joint_pos": s.joint_pos[:k], "command": command[:k], "reward": reward[:k], "alive": alive[:k]}
+        if hasattr(s, "ee_pos_w"):  # the arm: a fixed base, no failures
+            fields["ee_pos"] = s.ee_pos_w[:k]
+        else:
+            ended = (env.last_terminated | env.last_truncated)[:k].numpy()
+            pos, quat = env.robot.base_pos_w[:k].numpy().copy(), env.robot.base_quat_w[:k].numpy().copy()
+            if self.rows:
+                pos[ended], quat[ended] = self.rows["base_pos"][-1][ended], self.rows["base_quat"][-1][ended]
+            fields |= {"base_pos": pos, "base_quat": quat, "gravity": s.projected_gravity_b[:k],
+                       "lin_vel_b": s.base_lin_vel_b[:k], "ang_vel_b": s.base_ang_vel_b[:k]}
+            self.failed |= np.asarray(alive[:k]) & env.last_terminated[:k].numpy()
+        for key, value in fields.items():
             self.rows.setdefault(key, []).append(np.asarray(value))
         for name, value in env.last_terms.items():
             self.terms.setdefault(name, []).append(np.asarray(value[:k]))
-        self.failed |= np.asarray(alive[:k]) & env.last_terminated[:k].numpy()
 
     def arrays(self) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray], np.ndarray]:
         """(fields (T, k, ...), reward terms (T, k), steps each episode ran (k,))."""
@@ -621,34 +627,45 @@ class TrueEpisodeRecorder:
         return rows, {key: np.stack(v) for key, v in self.terms.items()}, lengths
 
 
+VELOCITY_TRACKING = (("forward velocity (m/s)", 0, "lin_vel_b", 0), ("lateral velocity (m/s)", 1, "lin_vel_b", 1),
+                     ("yaw rate (rad/s)", 2, "ang_vel_b", 2))
+"""(view name, command column, measured field, its column): what a velocity task tracks."""
+REACH_TRACKING = (("end-effector x (m)", 0, "ee_pos", 0), ("end-effector y (m)", 1, "ee_pos", 1),
+                  ("end-effector z (m)", 2, "ee_pos", 2))
+"""The same for the reach task: the target position over the end-effector's (world frame)."""
+
+
 def log_true_episodes(rec: rr.RecordingStream, recorder: TrueEpisodeRecorder, profile: Profile,
                       title: str) -> rrb.Blueprint:
-    """The recorded episodes under ``episode_i/``: the robot in 3D at its true base pose, commanded vs measured
-    base velocity, every reward term; robot i starts 1.5 i m along y. Returns the default layout."""
+    """The recorded episodes under ``episode_i/``: the robot in 3D (a legged robot at its true base pose), the
+    command over what the robot reached (base velocity, or the arm's end-effector position and its target as a
+    point in 3D), every reward term; robot i stands 1.5 i m along y. Returns the default layout."""
     rows, terms, lengths = recorder.arrays()
     fps, poser = profile.fps, _poser(profile)
-    tracking = (("forward velocity (m/s)", 0, "lin_vel_b", 0), ("lateral velocity (m/s)", 1, "lin_vel_b", 1),
-                ("yaw rate (rad/s)", 2, "ang_vel_b", 2))
+    reach = "ee_pos" in rows
+    tracking = REACH_TRACKING if reach else VELOCITY_TRACKING
     tabs, robots = [], []
     for e, n in enumerate(lengths):
         root, steps = f"episode_{e}", np.arange(n)
+        names = ["target", "end-effector"] if reach else ["command", "measured"]
         for label, c, key, d in tracking:
-            path = f"{root}/tracking/{label.split(' (')[0].replace(' ', '_')}"
             values = np.stack([rows["command"][:n, e, c], rows[key][:n, e, d]], axis=1)
-            _series(rec, path, steps, values, fps, names=["command", "measured"],
+            _series(rec, f"{root}/tracking/{_slug(label)}", steps, values, fps, names=names,
                     colors=[(255, 160, 40), (80, 170, 255)], timeline="step")
         for name, v in terms.items():
             _series(rec, f"{root}/reward/{name}", steps, v[:n, e], fps, names=[name], timeline="step")
         _series(rec, f"{root}/reward/total", steps, rows["reward"][:n, e], fps, names=["total"], timeline="step")
-        views = [rrb.TimeSeriesView(origin=f"{root}/tracking/{label.split(' (')[0].replace(' ', '_')}", name=label)
-                 for label, *_ in tracking]
+        views = [rrb.TimeSeriesView(origin=f"{root}/tracking/{_slug(label)}", name=label) for label, *_ in tracking]
         views.append(_series_view(f"{root}/reward", len(terms) + 1, "reward terms (per step)"))
         end = "fell" if recorder.failed[e] else "time-out"
         tabs.append(rrb.Grid(*views, name=f"episode {e} ({n / fps:.1f} s, {end})"))
         if poser is not None:
-            poser.log(rec, f"{root}/robot", steps, fps, rows["joint_pos"][:n, e], rows["gravity"][:n, e],
-                      offset=(0.0, EPISODE_SPACING_M * e, 0.0), timeline="step", base_pos=rows["base_pos"][:n, e],
-                      base_quat=rows["base_quat"][:n, e])
+            legged = {key: rows[key][:n, e] for key in ("gravity", "base_pos", "base_quat") if key in rows}
+            poser.log(rec, f"{root}/robot", steps, fps, rows["joint_pos"][:n, e], legged.get("gravity"),
+                      offset=(0.0, EPISODE_SPACING_M * e, 0.0), timeline="step", base_pos=legged.get("base_pos"),
+                      base_quat=legged.get("base_quat"))
+            if reach:
+                log_target(rec, f"{root}/robot/target", steps, fps, rows["command"][:n, e, :3])
             robots.append(f"{root}/robot/**")
     summary = ", ".join(f"{n / fps:.1f} s ({'fell' if f else 'time-out'})" for n, f in zip(lengths, recorder.failed))
     rec.log("info", rr.TextDocument(f"**{title}**\n\nrecorded episodes: {summary}", media_type="text/markdown"),
@@ -656,6 +673,19 @@ def log_true_episodes(rec: rr.RecordingStream, recorder: TrueEpisodeRecorder, pr
     return _robots_over_tabs(robots, tabs, "robots (true dynamics)")
 
 
+def log_target(rec: rr.RecordingStream, path: str, steps: np.ndarray, fps: float, target_pos: np.ndarray,
+               timeline: str = "step") -> None:
+    """The arm's commanded end-effector position (T, 3) as an orange point that moves with each new target."""
+    rec.log(path, rr.Points3D([[0.0, 0.0, 0.0]], radii=[0.02], colors=[(255, 160, 40)]), static=True)
+    rec.send_columns(path, indexes=_indexes(steps, fps, timeline), columns=rr.Transform3D.columns(
+        translation=np.asarray(target_pos, dtype=np.float32)))
+
+
+def _slug(label: str) -> str:
+    """An entity name from a view name: 'forward velocity (m/s)' -> 'forward_velocity'."""
+    return label.split(" (")[0].replace(" ", "_").replace("-", "_")
+
+
 __all__ = ["Group", "Imagined", "RobotPoser", "Rollout", "TrueEpisodeRecorder", "base_quat_from_gravity",
-           "feature_groups", "imagine", "log_dataset", "log_imagined", "log_rollout", "log_true_episodes",
+           "feature_groups", "imagine", "log_dataset", "log_imagined", "log_rollout", "log_target", "log_true_episodes",
            "open_recording", "rollout_episode", "sync_markdown"]

@@ -367,3 +367,28 @@ def test_dataset_draws_the_humanoid_and_the_arm_as_mujoco_poses_them(tmp_path, p
         np.testing.assert_allclose(pos[t], d.geom_xpos[g], atol=1e-5)
         np.testing.assert_allclose(mat, d.geom_xmat[g], atol=1e-5)
     assert np.ptp(pos, axis=0).max() > 0.05  # the geom moves with the joints: not the default pose throughout
+
+
+def test_eval_policy_rrd_records_the_arm_reaching_its_targets(tmp_path):
+    from cli import eval as eval_cli
+
+    out, score = tmp_path / "arm.rrd", tmp_path / "score.json"
+    expert = "rwmu_rl/behaviour/checkpoints/reach-franka/policy_00800.pt"
+    assert eval_cli.main(["policy", "--policy", expert, "--domain", "real", "--episodes", "2", "--rrd", str(out),
+                          "--rrd-episodes", "1", "--out", str(score)]) == 0
+    rec = read_recording(out)
+    steps, x = scalars(rec, "/episode_0/tracking/end_effector_x")
+    assert names(rec, "/episode_0/tracking/end_effector_x") == ["target", "end-effector"]
+    assert len(steps) == 600  # 12 s at 50 Hz: arm episodes all run to the time-out
+    xyz = np.stack([x] + [scalars(rec, f"/episode_0/tracking/end_effector_{c}")[1] for c in "yz"], axis=2)
+    target, ee = xyz[:, 0], xyz[:, 1]  # (T, 3) each
+    # The target point is the commanded position; the expert reaches each target before the next is drawn.
+    np.testing.assert_allclose(np.asarray(rec["/episode_0/robot/target"]["Transform3D:translation"])[:, 0], target,
+                               atol=1e-6)
+    redrawn = np.flatnonzero(np.abs(np.diff(target, axis=0)).max(1) > 0)
+    assert len(redrawn) >= 1
+    for t in [*redrawn, len(steps) - 1]:
+        assert np.linalg.norm(ee[t] - target[t]) < 0.05
+    assert np.linalg.norm(ee[redrawn[0] + 1] - target[redrawn[0] + 1]) > 0.05  # a new target is away from the hand
+    assert "fell" not in rec["/info"]["TextDocument:text"][0][0]
+    assert {("3D", "/"), ("TimeSeries", "episode_0/tracking/end_effector_x")} <= blueprint_views(out)

@@ -87,8 +87,8 @@ def evaluate_policy(policy: str | Path | Callable[[torch.Tensor], torch.Tensor],
                 evaluate_policy(lambda obs: torch.as_tensor(algo.predict(obs.numpy())), "real",
                                 task="anymal-velocity")
         task: the task to run on; None: the checkpoint's own ``meta["task"]`` (required for a callable).
-        observer: velocity tasks: called after every step as ``observer(env, command, reward, alive)``, ``alive``
-            the episodes still running before the step (e.g. ``rwmu-eval policy --rrd``'s recorder).
+        observer: called after every step as ``observer(env, command, reward, alive)``, ``alive`` the episodes
+            still running before the step (e.g. ``rwmu-eval policy --rrd``'s recorder).
 
     Raises:
         PolicyError: no such checkpoint, ``task`` differs from the checkpoint's, or its task has no robot here.
@@ -105,7 +105,7 @@ def evaluate_policy(policy: str | Path | Callable[[torch.Tensor], torch.Tensor],
             raise PolicyError(f"task {task!r} has no MuJoCo robot here; the tasks are {sorted(TASKS)}")
         task_name = task
     if TASKS[task_name].kind == "reach":
-        return evaluate_reach(policy, domain, episodes, seed, steps)
+        return evaluate_reach(policy, domain, episodes, seed, steps, observer)
     world = TASKS[task_name].resolve("world")
     env = VelocityEnv(world(domain, num_envs=episodes, seed=seed, safe_commands=False))
     task = env.task
@@ -145,9 +145,11 @@ def evaluate_policy(policy: str | Path | Callable[[torch.Tensor], torch.Tensor],
                        mean_length_s=float(alive_steps.mean() * task.dt_s))
 
 
-def evaluate_reach(policy: Policy | Callable[[torch.Tensor], torch.Tensor], domain: str = "sim", episodes: int = 64, seed: int = 1,
-                   steps: int | None = None) -> ReachScore:
-    """Score an arm policy on ``episodes`` reach episodes (see the module docstring)."""
+def evaluate_reach(policy: Policy | Callable[[torch.Tensor], torch.Tensor], domain: str = "sim", episodes: int = 64,
+                   seed: int = 1, steps: int | None = None,
+                   observer: Callable[..., None] | None = None) -> ReachScore:
+    """Score an arm policy on ``episodes`` reach episodes (see the module docstring); ``observer`` as in
+    :func:`evaluate_policy` (every arm episode runs to the time-out)."""
     from rwmu_rl.envs.reach_env import ReachEnv, reach_world_config
     from rwmu_rl.tasks.reach.rewards import orientation_error, position_error_l2
 
@@ -163,6 +165,8 @@ def evaluate_reach(policy: Policy | Callable[[torch.Tensor], torch.Tensor], doma
         command = env.command.clone()
         obs, reward, _, _ = env.step(torch.as_tensor(policy(obs), dtype=torch.float32))
         obs = obs["policy"]
+        if observer is not None:
+            observer(env, command, reward, torch.ones(episodes, dtype=torch.bool))
         ret += reward
         pos_err = position_error_l2(env.last_state.ee_pos_w, command[:, :3])
         pos_err_sum += pos_err

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import mujoco
 import numpy as np
 import pytest
 import torch
@@ -98,3 +99,34 @@ def test_reach_targets_are_held_then_redrawn_and_the_arm_sensor_noise_applies(ar
     diff = noisy.get_observations()["policy"] - torch.cat([noisy.state, noisy.command, noisy.action], dim=-1)
     assert (diff[:, :21].abs() > 0).all() and (diff[:, 21:] == 0).all()  # the state is sensed, target and action not
     assert diff[:, 7:14].std() == pytest.approx(0.02, rel=0.5)  # the real arm's joint-velocity noise, 0.02 rad/s
+
+
+
+def test_viz_imagine_draws_the_imagined_arm_and_its_target(arm, tmp_path):
+    from cli import viz
+    from tests.test_viz import blueprint_views, read_recording, scalars
+
+    out, steps = tmp_path / "arm.rrd", 5
+    policy = "rwmu_rl/behaviour/checkpoints/reach-franka/policy_00800.pt"
+    assert viz.main(["imagine", "--policy", policy, "--world-model", arm.world_model, "--dataset", arm.dataset,
+                     "--catalog", arm.catalog, "--episodes", "2", "--steps", str(steps), "--history", str(M),
+                     "--save", str(out)]) == 0
+    rec = read_recording(out)
+    for e in range(2):
+        root = f"/episode_{e}"
+        _, command = scalars(rec, f"{root}/command")
+        assert command.shape == (steps, 7)
+        # The target point stands where the command puts it, in the arm's world frame (its base is the origin).
+        target = np.asarray(rec[f"{root}/robot/target"]["Transform3D:translation"])[:, 0]
+        np.testing.assert_allclose(target, command[:, :3], atol=1e-6)
+        assert "Points3D:positions" in rec[f"{root}/robot/target"]
+        # The arm itself: its hand posed by MuJoCo from the imagined joint angles, its base fixed at the origin.
+        _, joint_pos = scalars(rec, f"{root}/state/joint_pos.panda_joint")
+        robot = ArmModel().compile()
+        d = mujoco.MjData(robot.model)
+        d.qpos[:] = robot.default_qpos
+        d.qpos[robot.qpos_adr] = joint_pos[-1]
+        mujoco.mj_kinematics(robot.model, d)
+        hand = np.asarray(rec[f"{root}/robot/hand"]["Transform3D:translation"])[-1, 0]
+        np.testing.assert_allclose(hand, d.geom_xpos[robot.model.geom("hand").id], atol=1e-5)
+    assert ("3D", "/") in blueprint_views(out)
