@@ -1,5 +1,6 @@
 """Every task through the whole pipeline at a tiny budget, as a user runs it: collect (with a real robot's habits) ->
-ingest -> world model -> MOPO-PPO in imagination -> the gate -> score on the MuJoCo "real" robot."""
+ingest -> world model -> MOPO-PPO and MOPO (SAC) in imagination, BC and CQL on the data -> the gate -> score on the
+MuJoCo "real" robot."""
 
 import json
 
@@ -32,14 +33,23 @@ def test_collect_to_imagination_policy_to_real_score(task, tmp_path, monkeypatch
     assert policy.meta["task"] == task and policy.meta["action_scale"] == info.action_scale
     assert (policy.meta["obs_dim"], policy.meta["num_actions"]) == (info.obs_dim, info.num_actions)
     assert train_main(["policy", "--algo", "bc", "--dataset", "data@v1", "--gradient-steps", "5", "--out", "bc"]) == 0
-    bc = load_policy(tmp_path / "bc" / "policy.pt")  # the dataset learners read the same registry
-    assert (bc.meta["task"], bc.meta["action_scale"], bc.meta["obs_dim"]) == (task, info.action_scale, info.obs_dim)
+    assert train_main(["policy", "--algo", "cql", "--dataset", "data@v1", "--gradient-steps", "3", "--batch-size", "8",
+                       "--out", "cql"]) == 0
+    assert train_main(["policy", "--algo", "mopo", "--world-model", "wm/best.pt", "--dataset", "data@v1",
+                       "--iterations", "2", "--num-envs", "4", "--steps-per-env", "4", "--history", "8",
+                       "--rollout-length", "2", "--out", "mopo"]) == 0
+    for run in ("bc", "cql", "mopo"):  # the dataset learners and SAC in imagination read the same registry
+        learned = load_policy(tmp_path / run / "policy.pt")
+        assert (learned.meta["task"], learned.meta["action_scale"], learned.meta["obs_dim"]) == \
+            (task, info.action_scale, info.obs_dim), run
     assert eval_main(["imagination", "--world-model", "wm/best.pt", "--dataset", "data@v1", "--policy",
                       "ppo/policy.pt", "--episodes", "4", "--steps", "10", "--history", "8", "--json", "gate.json",
                       "--compare", "real", "--true-episodes", "2"]) == 0
     gate = json.loads((tmp_path / "gate.json").read_text())["policies"][0]
     assert 0.0 <= gate["failure_rate"] <= 1.0 and gate["epistemic"] > 0
     assert gate["true"]["domain"] == "real" and 0.0 <= gate["true"]["failure_rate"] <= 1.0
+    assert eval_main(["policy", "--domain", "real", "--policy", "mopo/policy.pt", "--episodes", "2",
+                      "--out", "score_sac.json"]) == 0  # a SAC checkpoint finds its task's robot by itself
     assert eval_main(["policy", "--domain", "real", "--policy", "ppo/policy.pt", "--episodes", "2",
                       "--out", "score.json"]) == 0
     score = json.loads((tmp_path / "score.json").read_text())
