@@ -51,15 +51,6 @@ def port(text: str) -> int:
     return int(text)
 
 
-def fmt_count(n: int) -> str:
-    """1234567 -> '1.23M', 800000 -> '800k'."""
-    if n >= 1_000_000:
-        return f"{n / 1e6:.3g}M"
-    if n >= 1_000:
-        return f"{n / 1e3:.3g}k"
-    return str(n)
-
-
 def run_main(fn: Callable[[], int | None]) -> int:
     """Run a command: warnings as one line each, user errors as one line and exit code 2, no traceback."""
     from rwmu_data.errors import RwmuError

@@ -8,7 +8,8 @@ import sys
 import time
 from pathlib import Path
 
-from cli.common import add_catalog_arg, assignment, fmt_count, positive_seconds, run_main, seed
+from cli.common import add_catalog_arg, assignment, positive_seconds, run_main, seed
+from rwmu_data.counts import fmt_count
 from rwmu_data.dataset import MIN_EPISODE_FRAMES
 from rwmu_rl.behaviour.tasks import TASKS
 

@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
+from dataclasses import fields
 from pathlib import Path
 
-from cli.common import add_catalog_arg, fmt_count, run_main, seed
+from cli.common import add_catalog_arg, run_main, seed
+from rwmu_data.counts import fmt_count
 from rwmu_rl.behaviour.tasks import TASKS
 from rwmu_rl.policy_presets import ALGORITHMS, PENALTY_REFERENCE, PENALTY_UNCERTAINTY
+from rwmu_rl.policy_training import PolicyTrainConfig
 
 EPILOG = """examples:
   rwmu-train world-model --dataset anymal-real@v1                 RWM-U (B = 5), CPU preset
@@ -73,22 +75,22 @@ def build_parser() -> argparse.ArgumentParser:
                                      "--rollout-length steps from dataset histories. Writes policy.pt (score it with "
                                      "`rwmu-eval policy`), curve.jsonl, config.json and tb/ to --out.",
                          formatter_class=argparse.RawDescriptionHelpFormatter)
-    pol.add_argument("--algo", choices=list(ALGORITHMS), default="mopo-ppo", help="learner (default: %(default)s)")
+    pol.add_argument("--algo", choices=list(ALGORITHMS), default=PolicyTrainConfig.algo, help="learner (default: %(default)s)")
     pol.add_argument("--world-model", type=Path, metavar="CKPT",
                      help="world-model checkpoint (best.pt of `rwmu-train world-model`); all but cql, bc and iql need it")
     pol.add_argument("--dataset", required=True, metavar="NAME@vN",
                      help="dataset version: start histories, real transitions (SAC) or the training data (cql)")
-    pol.add_argument("--preset", choices=["cpu", "paper"], default="cpu",
+    pol.add_argument("--preset", choices=["cpu", "paper"], default=PolicyTrainConfig.preset,
                      help="budget: paper = 4096 envs x 100 steps x 2500 iterations; cpu = about 30 min on 2 cores "
                           "(1024 envs x 100 x 400 for PPO; 256 branches x 100 x 200 for SAC) (default: %(default)s)")
     pol.add_argument("--lambda", dest="penalty_lambda", type=float,
                      help="uncertainty penalty weight lambda (default: 1.0 for mopo-ppo / mopo, 0 for mbpo-*)")
-    pol.add_argument("--uncertainty", metavar="STAT-REDUCE", default=PENALTY_UNCERTAINTY,
+    pol.add_argument("--uncertainty", metavar="STAT-REDUCE", default=PolicyTrainConfig.uncertainty,
                      help="epistemic definition for the penalty: std-sum (the authors' code; at lambda 1 about as "
                           "large as the task reward on our data), var-sum (~30x smaller: PPO exploited the model) or "
                           "var-mean (the paper's formula, ~1000x smaller): lambda's scale follows it "
                           "(default: %(default)s)")
-    pol.add_argument("--penalty-reference", metavar="none|data|CKPT", default=PENALTY_REFERENCE,
+    pol.add_argument("--penalty-reference", metavar="none|data|CKPT", default=PolicyTrainConfig.penalty_reference,
                      help="none: lambda * u * dt, the paper's; otherwise charge only uncertainty above a reference "
                           "level, lambda * r_max * max(0, u / u_ref - 1), so that behaving like the data is never "
                           "worth less than falling: data (the model on the logged frames) or a policy checkpoint "
@@ -98,30 +100,32 @@ def build_parser() -> argparse.ArgumentParser:
     pol.add_argument("--iterations", type=int, help="PPO iterations; SAC: iterations of --steps-per-env batched "
                                                     "steps (default: the preset's)")
     pol.add_argument("--steps-per-env", type=int, help="imagined steps per env per iteration (default: the preset's)")
-    pol.add_argument("--history", type=int, default=32, help="M, dataset frames encoded at each reset (default: 32)")
-    pol.add_argument("--history-pool", type=int, default=0,
+    pol.add_argument("--history", type=int, default=PolicyTrainConfig.history,
+                     help="M, dataset frames encoded at each reset (default: %(default)s)")
+    pol.add_argument("--history-pool", type=int, default=PolicyTrainConfig.history_pool,
                      help="encode this many start histories once and reset from them (no GRU work per reset); "
                           "0: encode each reset's fresh history (default: %(default)s)")
     pol.add_argument("--horizon", type=int, help="PPO: imagined episode length in steps (default: the task's, 1000)")
-    pol.add_argument("--rollout-length", type=int, default=5,
-                     help="mopo / mbpo: steps of each branch before it restarts from the dataset (default: 5)")
-    pol.add_argument("--real-ratio", type=float, default=0.05,
-                     help="mopo / mbpo: share of each SAC batch from the dataset's transitions (default: 0.05)")
+    pol.add_argument("--rollout-length", type=int, default=PolicyTrainConfig.rollout_length,
+                     help="mopo / mbpo: steps of each branch before it restarts from the dataset (default: %(default)s)")
+    pol.add_argument("--real-ratio", type=float, default=PolicyTrainConfig.real_ratio,
+                     help="mopo / mbpo: share of each SAC batch from the dataset's transitions (default: %(default)s)")
     pol.add_argument("--updates-per-step", type=int, help="mopo / mbpo: SAC updates per batched step (default: "
                                                           "the preset's)")
     pol.add_argument("--gradient-steps", "--steps", dest="gradient_steps", type=int,
                      help="cql / bc / iql: gradient steps (default: the preset's; cpu: cql 20000, bc 10000, iql 30000)")
-    pol.add_argument("--cql-alpha", type=float, default=5.0, help="cql: conservative weight (default: %(default)s)")
-    pol.add_argument("--batch-size", type=int, default=256, help="cql / iql: transitions per step (default: %(default)s)")
-    pol.add_argument("--head-mode", choices=["random_per_env", "ensemble_mean", "head_trajectories"], default="random_per_env",
+    pol.add_argument("--cql-alpha", type=float, default=PolicyTrainConfig.cql_alpha, help="cql: conservative weight (default: %(default)s)")
+    pol.add_argument("--batch-size", type=int, default=PolicyTrainConfig.batch_size, help="cql / iql: transitions per step (default: %(default)s)")
+    pol.add_argument("--head-mode", choices=["random_per_env", "ensemble_mean", "head_trajectories"],
+                     default=PolicyTrainConfig.head_mode,
                      help="random_per_env: one random head per env until reset, u the heads' one-step spread; "
                           "ensemble_mean: the heads' mean; head_trajectories: every head on its own fed-back "
                           "trajectory (as in training), u their spread, which grows as they part; 3.3x the "
                           "step time (default: %(default)s)")
-    pol.add_argument("--feedback", choices=["mean", "sample"], default="mean",
+    pol.add_argument("--feedback", choices=["mean", "sample"], default=PolicyTrainConfig.feedback,
                      help="PPO: the next imagined state is the head's mean, or a draw from its predicted Gaussian, so "
                           "that the policy must hold up where the model says the robot scatters (default: %(default)s)")
-    pol.add_argument("--obs-noise", type=float, default=1.0,
+    pol.add_argument("--obs-noise", type=float, default=PolicyTrainConfig.obs_noise,
                      help="observation noise on the policy's inputs in imagination, in units of the real robot's "
                           "sensor noise (a policy meant for the robot must bear it); 0: clean (default: %(default)s)")
     pol.add_argument("--restart-every", type=int,
@@ -139,13 +143,13 @@ def build_parser() -> argparse.ArgumentParser:
                           "distance of the action from this policy's (e.g. --algo bc's policy.pt) on the same "
                           "observation, keeping the policy near the data's actions; a departure from the paper "
                           "(default: off)")
-    pol.add_argument("--behaviour-weight", type=float, default=1.0,
+    pol.add_argument("--behaviour-weight", type=float, default=PolicyTrainConfig.behaviour_weight,
                      help="weight of --behaviour-policy's term: at 1 an RMS deviation of one action unit costs what "
                           "perfect tracking earns (default: %(default)s)")
-    pol.add_argument("--save-interval", type=int, default=50, help="policy checkpoint every N iterations "
+    pol.add_argument("--save-interval", type=int, default=PolicyTrainConfig.save_interval, help="policy checkpoint every N iterations "
                                                                    "(default: %(default)s)")
-    pol.add_argument("--seed", type=seed, default=0, help="seed (default: %(default)s)")
-    pol.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (default: %(default)s)")
+    pol.add_argument("--seed", type=seed, default=PolicyTrainConfig.seed, help="seed (default: %(default)s)")
+    pol.add_argument("--device", default=PolicyTrainConfig.device, help="cpu, cuda or cuda:N (default: %(default)s)")
     pol.add_argument("--out", type=Path, help="run folder (default: runs/policy/NAME-vN-ALGO-lambdaL)")
     pol.add_argument("--resume", action="store_true", help="PPO: continue the run in --out from its runner_last.pt")
     add_catalog_arg(pol)
@@ -326,168 +330,9 @@ def _world_model(args, device: str, world: int, say) -> int:
 
 
 def cmd_policy(args) -> int:
-    import torch
+    from rwmu_rl.policy_training import train_policy
 
-    from rwmu_data.catalog import Catalog
-    from rwmu_rl.imagination import ImaginationError
-    from rwmu_rl.policy_presets import PRESETS, learner
-
-    if torch.device(args.device).type == "cuda" and not torch.cuda.is_available():
-        raise ImaginationError(f"--device {args.device}: CUDA is not available here; use --device cpu")
-    kind = learner(args.algo)
-    preset = PRESETS[(kind, args.preset)]
-    catalog = Catalog(args.catalog)
-    ref = catalog.resolve(args.dataset)
-    if kind in ("cql", "bc", "iql"):
-        return _train_on_dataset(args, catalog, ref, preset)
-    if args.world_model is None:
-        raise ImaginationError(f"--algo {args.algo} trains in imagination: give --world-model CKPT (only cql, bc and iql "
-                               "train without one)")
-    penalised = args.algo.startswith("mopo")
-    lam = args.penalty_lambda if args.penalty_lambda is not None else (1.0 if penalised else 0.0)
-    if not penalised and lam != 0:
-        raise ImaginationError(f"--algo {args.algo} has no uncertainty penalty; drop --lambda {lam:g} or use "
-                               f"--algo {args.algo.replace('mbpo', 'mopo')}")
-    num_envs = args.num_envs or preset.num_envs
-    steps_per_env = args.steps_per_env or preset.steps_per_env
-    iterations = args.iterations if args.iterations is not None else preset.iterations
-    horizon = args.rollout_length if kind == "sac" else args.horizon
-    restart = 0 if kind == "sac" else (steps_per_env if args.restart_every is None else args.restart_every)
-    env, config = _imagination_env(args, catalog, ref, num_envs, lam, horizon, restart)
-    if penalised and env.ensemble_size < 2:
-        raise ImaginationError(f"--algo {args.algo} penalises the ensemble's disagreement, but {args.world_model} "
-                               f"is an RWM (B = 1); train RWM-U (--ensemble 5) or use --algo "
-                               f"{args.algo.replace('mopo', 'mbpo')}")
-    name = {"mopo-ppo": "MOPO-PPO", "mbpo-ppo": "MBPO-PPO", "mopo": "MOPO (SAC)", "mbpo": "MBPO (SAC)"}[args.algo]
-    out = args.out or Path("runs") / "policy" / f"{ref.name}-v{ref.version}-{args.algo}-lambda{lam:g}"
-    shape = (f"{num_envs} branches of {horizon} steps, {iterations} x {steps_per_env} batched steps"
-             if kind == "sac" else f"{num_envs} envs x {steps_per_env} steps, {iterations} iterations")
-    print(f"{'resuming' if args.resume else 'training'} {name} in imagination ({args.preset} preset): world model "
-          f"{args.world_model} (B = {env.ensemble_size}), histories of {config.history} frames from {ref}, "
-          f"lambda {lam:g} on {env.uncertainty} uncertainty ("
-          + (f"penalty x{config.penalty_scale:g} per unit" if env.u_data is None else
-             f"above the level {env.u_data:.4g} of {config.penalty_reference}, "
-             f"x{lam * env.r_max / env.u_data:.4g} per unit") + "), "
-          f"{shape} on {args.device}")
-    if config.penalty_model:
-        print(f"  uncertainty priced by {config.penalty_model}'s heads (departure)")
-    if config.behaviour_policy:
-        print(f"  behaviour term (departure): {config.behaviour_weight:g} x r_max {env.r_max:.4g} x mean squared "
-              f"action distance from {config.behaviour_policy}")
-    print(f"  policies -> {out} (policy.pt, curve.jsonl, config.json" + (", tb/)" if kind == "ppo" else ")"))
-    if kind == "sac":
-        return _train_sac(args, env, config, name, catalog, ref, steps_per_env * iterations,
-                          args.updates_per_step or preset.updates_per_step, out)
-    from rwmu_rl.imagination import imagination_ppo, train_in_imagination
-
-    ppo = imagination_ppo(num_steps_per_env=steps_per_env)
-    curve = train_in_imagination(config, ppo, iterations, out, save_interval=min(args.save_interval,
-                                 max(iterations, 1)), resume=args.resume, env=env, init_policy=args.init_policy)
-    if curve:
-        c = curve[-1]
-        ret = "n/a (no episode ended)" if c["imagined_return"] is None else f"{c['imagined_return']:.3f}"
-        print(f"done: {c['iteration']} iterations in {c['wall_s']:.1f} s; last iteration: imagined return {ret}, "
-              f"step reward {c['step_reward']:.4g}, penalty {c['penalty']:.4g}, epistemic {c['epistemic']:.4g}")
-    else:
-        print("done: nothing to train (--iterations already reached)")
-    print(f"  policy {out / 'policy.pt'}  (score it: rwmu-eval policy --policy {out / 'policy.pt'} --domain real)")
-    return 0
-
-
-def _imagination_env(args, catalog, ref, num_envs: int, lam: float, horizon: int | None, restart: int):
-    from rwmu_rl.imagination import ImaginationConfig, ImaginationEnv
-
-    config = ImaginationConfig(world_model=str(args.world_model), dataset=str(ref), catalog=str(catalog.root),
-                               num_envs=num_envs, history=args.history, max_episode_length=horizon,
-                               restart_every=restart,
-                               penalty_lambda=lam, uncertainty=args.uncertainty, obs_noise=args.obs_noise,
-                               penalty_reference=args.penalty_reference if lam > 0 else "none",
-                               history_pool=args.history_pool, head_mode=args.head_mode, feedback=args.feedback,
-                               penalty_model=str(args.penalty_model) if args.penalty_model and lam > 0 else None,
-                               behaviour_policy=str(args.behaviour_policy) if args.behaviour_policy else None,
-                               behaviour_weight=args.behaviour_weight, seed=args.seed,
-                               device=args.device)
-    return ImaginationEnv(config), config
-
-
-def _train_sac(args, env, config, name: str, catalog, ref, steps: int, updates_per_step: int, out: Path) -> int:
-    """MOPO / MBPO: SAC on branched rollouts plus ``--real-ratio`` dataset transitions."""
-    from dataclasses import asdict
-
-    from rwmu_models.checkpoint import write_json
-    from rwmu_rl.algorithms import SACConfig, train_branched_sac
-    from rwmu_rl.behaviour.tasks import task_of_profile
-    from rwmu_rl.offline import dataset_transitions
-
-    if args.resume:
-        print("note: SAC runs do not resume (they are short); starting a new run", file=sys.stderr)
-    real = None
-    if args.real_ratio > 0:
-        real = dataset_transitions(catalog.frames(ref), catalog.profile(ref), config.task, action_scale=config.action_scale)
-    batch = 1024
-    sac = SACConfig(action_scale=2.0, batch_size=batch, real_ratio=args.real_ratio, updates_per_step=updates_per_step,
-                    learning_starts=min(batch, steps * env.num_envs), seed=args.seed)
-    meta = {"baseline": name.split()[0], "imagination": asdict(config), "rollout_length": env.max_episode_length,
-            "task": task_of_profile(env.profile.name), "action_scale": config.action_scale,
-            "default_pose": env.default_pose.tolist(),
-            "lineage": {"world_model": str(Path(args.world_model).resolve()), "dataset": str(ref),
-                        "ensemble_size": env.ensemble_size}}
-    _, curve = train_branched_sac(env, real, sac, steps, out=out, meta=meta)
-    write_json(out / "config.json", {"algorithm": name, **meta, "sac": asdict(sac), "steps": steps})
-    last = curve[-1] if curve else {}
-    print(f"done: {steps} batched steps x {env.num_envs} branches ({fmt_count(steps * env.num_envs)} model "
-          f"transitions, {args.real_ratio:.0%} of each batch from {fmt_count(0 if real is None else len(real['obs']))} "
-          f"real ones); last Q {last.get('q/mean', float('nan')):.4g}, alpha {last.get('alpha', float('nan')):.3g}")
-    print(f"  policy {out / 'policy.pt'}  (score it: rwmu-eval policy --policy {out / 'policy.pt'} --domain real)")
-    return 0
-
-
-def _train_on_dataset(args, catalog, ref, preset) -> int:
-    """cql, bc, iql: gradient steps on the dataset's transitions (scored by the task's rewards); no world model."""
-    from rwmu_rl.behaviour.tasks import TASKS, task_of_profile
-    from rwmu_rl.offline import dataset_transitions
-
-    profile = catalog.profile(ref)
-    task_name = task_of_profile(profile.name)
-    info = TASKS[task_name]
-    task = info.resolve("task_config")()
-    scale = info.action_scale
-    default_pose = list(task.default_joint_pos)
-    transitions = dataset_transitions(catalog.frames(ref), profile, task, action_scale=scale)
-    # Every policy file names its task, action scale and default pose, whichever learner wrote it.
-    layout = {"task": task_name, "action_scale": scale, "default_pose": default_pose}
-    steps = args.gradient_steps or preset.gradient_steps
-    out = args.out or Path("runs") / "policy" / f"{ref.name}-v{ref.version}-{args.algo}"
-    n = transitions["obs"].shape[0]
-    print(f"training {args.algo.upper()} on {ref}: {fmt_count(n)} transitions, {int(transitions['terminated'].sum())} "
-          f"terminal; {steps} gradient steps on {args.device}")
-    t0 = time.perf_counter()
-    if args.algo == "cql":
-        from rwmu_rl.algorithms.cql import CQLConfig, train_cql
-        from rwmu_rl.algorithms.sac import SACConfig
-
-        config = CQLConfig(sac=SACConfig(action_scale=2.0, batch_size=args.batch_size, seed=args.seed),
-                           cql_alpha=args.cql_alpha)
-        curve = train_cql(transitions, config, steps, out=out, device=args.device,
-                          meta={"dataset": str(ref), **layout,
-                                "lineage": {"dataset": str(ref), "content_hash": catalog.lineage(ref)["content_hash"]}})
-    else:
-        from rwmu_rl.algorithms.bc import BCConfig, policy_meta, train_bc
-        from rwmu_rl.algorithms.iql import IQLConfig, train_iql
-        from rwmu_rl.behaviour.ppo import PPOConfig
-
-        meta = policy_meta(task_name, transitions["obs"].shape[1], transitions["action"].shape[1], scale,
-                           default_pose, PPOConfig(), args.algo.upper(),
-                           {"lineage": {"dataset": str(ref), "content_hash": catalog.lineage(ref)["content_hash"]}})
-        if args.algo == "bc":
-            curve = train_bc(transitions, BCConfig(seed=args.seed), steps, meta=meta, out=out, device=args.device)
-        else:
-            curve = train_iql(transitions, IQLConfig(seed=args.seed, batch_size=args.batch_size), steps, meta=meta,
-                              out=out, device=args.device)
-    last = curve[-1] if curve else {}
-    print(f"done in {time.perf_counter() - t0:.0f} s: " + ", ".join(f"{k} {v:.4g}" for k, v in last.items()
-                                                                    if k != "step"))
-    print(f"  policy {out / 'policy.pt'}  (score it: rwmu-eval policy --policy {out / 'policy.pt'} --domain real)")
+    train_policy(PolicyTrainConfig(**{f.name: getattr(args, f.name) for f in fields(PolicyTrainConfig)}))
     return 0
 
 

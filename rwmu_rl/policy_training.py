@@ -1,0 +1,270 @@
+"""``rwmu-train policy`` as a library call: one typed config, one function for every offline learner.
+
+:class:`PolicyTrainConfig` holds every setting the command takes (its flags read their defaults from it), and
+:func:`train_policy` decides what the command used to decide in the CLI: the learner's budget from its preset, the
+default lambda (1 for the penalised learners, 0 otherwise), the imagination env, and the checkpoint metadata
+(every policy file names its task, action scale and default pose, whichever learner wrote it)::
+
+    from rwmu_rl.policy_training import PolicyTrainConfig, train_policy
+
+    train_policy(PolicyTrainConfig(algo="mopo-ppo", world_model="runs/wm/best.pt", dataset="anymal-mix@v1"))
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from rwmu_data.counts import fmt_count
+from rwmu_rl.errors import ImaginationError
+from rwmu_rl.policy_presets import ALGORITHMS, PENALTY_REFERENCE, PENALTY_UNCERTAINTY, PRESETS, PolicyPreset, learner
+
+if TYPE_CHECKING:  # the config stays importable without torch: the CLI reads its defaults for --help
+    from rwmu_data.catalog import Catalog, DatasetRef
+    from rwmu_rl.imagination.env import ImaginationConfig, ImaginationEnv
+
+NAMES = {"mopo-ppo": "MOPO-PPO", "mbpo-ppo": "MBPO-PPO", "mopo": "MOPO (SAC)", "mbpo": "MBPO (SAC)"}
+"""Imagination learners' names in messages and checkpoints."""
+
+
+@dataclass(kw_only=True)
+class PolicyTrainConfig:
+    """Everything ``rwmu-train policy`` takes; None where the preset or the learner decides."""
+
+    dataset: str
+    """Dataset version (NAME@vN): start histories, real transitions (SAC), or the training data (cql, bc, iql)."""
+    algo: str = "mopo-ppo"
+    """One of :data:`~rwmu_rl.policy_presets.ALGORITHMS`."""
+    world_model: str | Path | None = None
+    """World-model checkpoint; every learner but cql, bc and iql needs one."""
+    catalog: str | Path | None = None
+    """Catalog folder; None: ``$RWMU_CATALOG``, else ``~/.cache/rwmu/catalog``."""
+    preset: str = "cpu"
+    """Budget (:data:`~rwmu_rl.policy_presets.PRESETS`): ``cpu`` or ``paper``."""
+    penalty_lambda: float | None = None
+    """Uncertainty penalty weight; None: 1 for mopo-ppo / mopo, 0 for the others."""
+    uncertainty: str = PENALTY_UNCERTAINTY
+    penalty_reference: str = PENALTY_REFERENCE
+    num_envs: int | None = None
+    iterations: int | None = None
+    steps_per_env: int | None = None
+    history: int = 32
+    history_pool: int = 0
+    horizon: int | None = None
+    """PPO: imagined episode length; None: the task's."""
+    rollout_length: int = 5
+    """SAC: steps of each branch before it restarts from the dataset."""
+    real_ratio: float = 0.05
+    updates_per_step: int | None = None
+    gradient_steps: int | None = None
+    cql_alpha: float = 5.0
+    batch_size: int = 256
+    head_mode: str = "random_per_env"
+    feedback: str = "mean"
+    obs_noise: float = 1.0
+    restart_every: int | None = None
+    """PPO: restart every env from a fresh history this often; None: every iteration (``steps_per_env``)."""
+    init_policy: str | Path | None = None
+    penalty_model: str | Path | None = None
+    behaviour_policy: str | Path | None = None
+    behaviour_weight: float = 1.0
+    save_interval: int = 50
+    seed: int = 0
+    device: str = "cpu"
+    out: str | Path | None = None
+    """Run folder; None: ``runs/policy/NAME-vN-ALGO[-lambdaL]``."""
+    resume: bool = False
+
+    def __post_init__(self) -> None:
+        if self.algo not in ALGORITHMS:
+            raise ImaginationError(f"algo {self.algo!r} is not one of {sorted(ALGORITHMS)}")
+        if self.preset not in ("cpu", "paper"):
+            raise ImaginationError(f"preset {self.preset!r} is not cpu or paper")
+
+    @property
+    def penalised(self) -> bool:
+        return self.algo.startswith("mopo")
+
+    def resolved_lambda(self) -> float:
+        return self.penalty_lambda if self.penalty_lambda is not None else (1.0 if self.penalised else 0.0)
+
+    @property
+    def budget(self) -> PolicyPreset:
+        return PRESETS[(learner(self.algo), self.preset)]
+
+
+def train_policy(config: PolicyTrainConfig, say: Callable[[str], None] = print) -> Path:
+    """Train ``config.algo`` offline and return its ``policy.pt``; ``say`` gets the progress messages.
+
+    Raises:
+        ImaginationError (an ``RwmuError``): no CUDA for ``device="cuda"``, no world model for an imagination
+            learner, a lambda for an unpenalised learner, or an RWM (B = 1) for a penalised one.
+    """
+    import torch
+
+    from rwmu_data.catalog import Catalog
+
+    if torch.device(config.device).type == "cuda" and not torch.cuda.is_available():
+        raise ImaginationError(f"--device {config.device}: CUDA is not available here; use --device cpu")
+    catalog = Catalog(config.catalog)
+    ref = catalog.resolve(config.dataset)
+    if learner(config.algo) in ("cql", "bc", "iql"):
+        return _train_on_dataset(config, catalog, ref, say)
+    return _train_in_imagination(config, catalog, ref, say)
+
+
+def _train_in_imagination(config: PolicyTrainConfig, catalog: Catalog, ref: DatasetRef, say) -> Path:
+    """mopo-ppo / mbpo-ppo (PPO) and mopo / mbpo (SAC on branched rollouts) on the world model."""
+    from rwmu_rl.imagination.env import ImaginationConfig, ImaginationEnv
+
+    if config.world_model is None:
+        raise ImaginationError(f"--algo {config.algo} trains in imagination: give --world-model CKPT (only cql, bc "
+                               "and iql train without one)")
+    lam, kind, budget = config.resolved_lambda(), learner(config.algo), config.budget
+    if not config.penalised and lam != 0:
+        raise ImaginationError(f"--algo {config.algo} has no uncertainty penalty; drop --lambda {lam:g} or use "
+                               f"--algo {config.algo.replace('mbpo', 'mopo')}")
+    num_envs = config.num_envs or budget.num_envs
+    steps_per_env = config.steps_per_env or budget.steps_per_env
+    iterations = config.iterations if config.iterations is not None else budget.iterations
+    horizon = config.rollout_length if kind == "sac" else config.horizon
+    restart = 0 if kind == "sac" else (steps_per_env if config.restart_every is None else config.restart_every)
+    imagination = ImaginationConfig(
+        world_model=str(config.world_model), dataset=str(ref), catalog=str(catalog.root), num_envs=num_envs,
+        history=config.history, max_episode_length=horizon, restart_every=restart, penalty_lambda=lam,
+        uncertainty=config.uncertainty, obs_noise=config.obs_noise,
+        penalty_reference=config.penalty_reference if lam > 0 else "none", history_pool=config.history_pool,
+        head_mode=config.head_mode, feedback=config.feedback,
+        penalty_model=str(config.penalty_model) if config.penalty_model and lam > 0 else None,
+        behaviour_policy=str(config.behaviour_policy) if config.behaviour_policy else None,
+        behaviour_weight=config.behaviour_weight, seed=config.seed, device=config.device)
+    env = ImaginationEnv(imagination)
+    if config.penalised and env.ensemble_size < 2:
+        raise ImaginationError(f"--algo {config.algo} penalises the ensemble's disagreement, but {config.world_model} "
+                               f"is an RWM (B = 1); train RWM-U (--ensemble 5) or use --algo "
+                               f"{config.algo.replace('mopo', 'mbpo')}")
+    name = NAMES[config.algo]
+    out = Path(config.out or Path("runs") / "policy" / f"{ref.name}-v{ref.version}-{config.algo}-lambda{lam:g}")
+    shape = (f"{num_envs} branches of {horizon} steps, {iterations} x {steps_per_env} batched steps"
+             if kind == "sac" else f"{num_envs} envs x {steps_per_env} steps, {iterations} iterations")
+    say(f"{'resuming' if config.resume else 'training'} {name} in imagination ({config.preset} preset): world model "
+        f"{config.world_model} (B = {env.ensemble_size}), histories of {imagination.history} frames from {ref}, "
+        f"lambda {lam:g} on {env.uncertainty} uncertainty ("
+        + (f"penalty x{imagination.penalty_scale:g} per unit" if env.u_data is None else
+           f"above the level {env.u_data:.4g} of {imagination.penalty_reference}, "
+           f"x{lam * env.r_max / env.u_data:.4g} per unit") + "), "
+        f"{shape} on {config.device}")
+    if imagination.penalty_model:
+        say(f"  uncertainty priced by {imagination.penalty_model}'s heads (departure)")
+    if imagination.behaviour_policy:
+        say(f"  behaviour term (departure): {imagination.behaviour_weight:g} x r_max {env.r_max:.4g} x mean squared "
+            f"action distance from {imagination.behaviour_policy}")
+    say(f"  policies -> {out} (policy.pt, curve.jsonl, config.json" + (", tb/)" if kind == "ppo" else ")"))
+    if kind == "sac":
+        _train_sac(config, env, imagination, name, catalog, ref, steps_per_env * iterations,
+                   config.updates_per_step or budget.updates_per_step, out, say)
+    else:
+        from rwmu_rl.imagination import imagination_ppo, train_in_imagination
+
+        ppo = imagination_ppo(num_steps_per_env=steps_per_env)
+        curve = train_in_imagination(imagination, ppo, iterations, out,
+                                     save_interval=min(config.save_interval, max(iterations, 1)),
+                                     resume=config.resume, env=env, init_policy=config.init_policy)
+        if curve:
+            c = curve[-1]
+            ret = "n/a (no episode ended)" if c["imagined_return"] is None else f"{c['imagined_return']:.3f}"
+            say(f"done: {c['iteration']} iterations in {c['wall_s']:.1f} s; last iteration: imagined return {ret}, "
+                f"step reward {c['step_reward']:.4g}, penalty {c['penalty']:.4g}, epistemic {c['epistemic']:.4g}")
+        else:
+            say("done: nothing to train (--iterations already reached)")
+    return _scored(out, say)
+
+
+def _train_sac(config: PolicyTrainConfig, env: ImaginationEnv, imagination: ImaginationConfig, name: str,
+               catalog: Catalog, ref: DatasetRef, steps: int, updates_per_step: int, out: Path, say) -> None:
+    """MOPO / MBPO: SAC on branched rollouts plus ``real_ratio`` dataset transitions."""
+    from rwmu_models.checkpoint import write_json
+    from rwmu_rl.algorithms import SACConfig, train_branched_sac
+    from rwmu_rl.behaviour.tasks import task_of_profile
+    from rwmu_rl.offline import dataset_transitions
+
+    if config.resume:
+        print("note: SAC runs do not resume (they are short); starting a new run", file=sys.stderr)
+    real = None
+    if config.real_ratio > 0:
+        real = dataset_transitions(catalog.frames(ref), catalog.profile(ref), imagination.task,
+                                   action_scale=imagination.action_scale)
+    batch = 1024
+    sac = SACConfig(action_scale=2.0, batch_size=batch, real_ratio=config.real_ratio,
+                    updates_per_step=updates_per_step, learning_starts=min(batch, steps * env.num_envs),
+                    seed=config.seed)
+    meta = {"baseline": name.split()[0], "imagination": asdict(imagination), "rollout_length": env.max_episode_length,
+            "task": task_of_profile(env.profile.name), "action_scale": imagination.action_scale,
+            "default_pose": env.default_pose.tolist(),
+            "lineage": {"world_model": str(Path(config.world_model).resolve()), "dataset": str(ref),
+                        "ensemble_size": env.ensemble_size}}
+    _, curve = train_branched_sac(env, real, sac, steps, out=out, meta=meta)
+    write_json(out / "config.json", {"algorithm": name, **meta, "sac": asdict(sac), "steps": steps})
+    last = curve[-1] if curve else {}
+    say(f"done: {steps} batched steps x {env.num_envs} branches ({fmt_count(steps * env.num_envs)} model "
+        f"transitions, {config.real_ratio:.0%} of each batch from {fmt_count(0 if real is None else len(real['obs']))} "
+        f"real ones); last Q {last.get('q/mean', float('nan')):.4g}, alpha {last.get('alpha', float('nan')):.3g}")
+
+
+def _train_on_dataset(config: PolicyTrainConfig, catalog: Catalog, ref: DatasetRef, say) -> Path:
+    """cql, bc, iql: gradient steps on the dataset's transitions (scored by the task's rewards); no world model."""
+    from rwmu_rl.behaviour.tasks import TASKS, task_of_profile
+    from rwmu_rl.offline import dataset_transitions
+
+    profile = catalog.profile(ref)
+    task_name = task_of_profile(profile.name)
+    info = TASKS[task_name]
+    task = info.resolve("task_config")()
+    scale = info.action_scale
+    default_pose = list(task.default_joint_pos)
+    transitions = dataset_transitions(catalog.frames(ref), profile, task, action_scale=scale)
+    layout = {"task": task_name, "action_scale": scale, "default_pose": default_pose}
+    lineage = {"dataset": str(ref), "content_hash": catalog.lineage(ref)["content_hash"]}
+    steps = config.gradient_steps or config.budget.gradient_steps
+    out = Path(config.out or Path("runs") / "policy" / f"{ref.name}-v{ref.version}-{config.algo}")
+    n = transitions["obs"].shape[0]
+    say(f"training {config.algo.upper()} on {ref}: {fmt_count(n)} transitions, "
+        f"{int(transitions['terminated'].sum())} terminal; {steps} gradient steps on {config.device}")
+    t0 = time.perf_counter()
+    if config.algo == "cql":
+        from rwmu_rl.algorithms.cql import CQLConfig, train_cql
+        from rwmu_rl.algorithms.sac import SACConfig
+
+        cql = CQLConfig(sac=SACConfig(action_scale=2.0, batch_size=config.batch_size, seed=config.seed),
+                        cql_alpha=config.cql_alpha)
+        curve = train_cql(transitions, cql, steps, out=out, device=config.device,
+                          meta={"dataset": str(ref), **layout, "lineage": lineage})
+    else:
+        from rwmu_rl.algorithms.bc import BCConfig, policy_meta, train_bc
+        from rwmu_rl.algorithms.iql import IQLConfig, train_iql
+        from rwmu_rl.behaviour.ppo import PPOConfig
+
+        meta = policy_meta(task_name, transitions["obs"].shape[1], transitions["action"].shape[1], scale,
+                           default_pose, PPOConfig(), config.algo.upper(), {"lineage": lineage})
+        if config.algo == "bc":
+            curve = train_bc(transitions, BCConfig(seed=config.seed), steps, meta=meta, out=out, device=config.device)
+        else:
+            curve = train_iql(transitions, IQLConfig(seed=config.seed, batch_size=config.batch_size), steps,
+                              meta=meta, out=out, device=config.device)
+    last = curve[-1] if curve else {}
+    say(f"done in {time.perf_counter() - t0:.0f} s: " + ", ".join(f"{k} {v:.4g}" for k, v in last.items()
+                                                                  if k != "step"))
+    return _scored(out, say)
+
+
+def _scored(out: Path, say) -> Path:
+    policy = out / "policy.pt"
+    say(f"  policy {policy}  (score it: rwmu-eval policy --policy {policy} --domain real)")
+    return policy
+
+
+__all__ = ["NAMES", "PolicyTrainConfig", "train_policy"]
