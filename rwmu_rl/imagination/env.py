@@ -19,242 +19,25 @@ PPO bootstraps it. The policy acts in joint-offset space as on the robot: ``targ
 from __future__ import annotations
 
 import logging
-import math
-from dataclasses import asdict, dataclass, replace
+from dataclasses import replace
 from pathlib import Path
-from typing import Any, Literal, get_args
 
-import numpy as np
 import torch
 from tensordict import TensorDict
 
-from rwmu_data.dataset import DONE_KEY, Frames, read_frames
+from rwmu_data.dataset import Frames, read_frames
 from rwmu_data.profile import Profile, load_profile
 from rwmu_models.model import ACTION_KEY, PRIVILEGED_KEY, STATE_KEY, WorldModel
 from rwmu_rl.errors import ImaginationError
+from rwmu_rl.imagination.config import HEAD_MODES, HeadMode, ImaginationConfig
 from rwmu_rl.imagination.penalty import data_uncertainty, relative_penalty
+from rwmu_rl.imagination.starts import StartHistories
+from rwmu_rl.imagination.stats import ImaginationStats
 from rwmu_rl.imagination.tasks import ImaginedVelocity, imagined_task
-from rwmu_rl.tasks.reach.config import ReachTaskConfig
 from rwmu_rl.tasks.state import RobotState
 from rwmu_rl.tasks.velocity.config import VelocityTaskConfig
 
 log = logging.getLogger(__name__)
-
-HeadMode = Literal["random_per_env", "ensemble_mean", "head_trajectories"]
-HEAD_MODES: tuple[str, ...] = get_args(HeadMode)
-
-
-@dataclass(kw_only=True)
-class ImaginationConfig:
-    """What the imagination environment runs: which world model, which start histories, which penalty."""
-
-    world_model: str
-    """Path of the world-model checkpoint (``rwmu-train world-model``'s best.pt or last.pt)."""
-    dataset: str
-    """Dataset version ``name@vN`` the start histories are drawn from (usually the model's training data)."""
-    catalog: str | None = None
-    """Catalog folder holding ``dataset``; None: $RWMU_CATALOG, else ~/.cache/rwmu/catalog."""
-    num_envs: int = 4096
-    """Imagined envs stepped in one batch (rwm-u.tex: 4096)."""
-    history: int = 32
-    """M: dataset frames each env's GRU state is encoded from at every reset (rwm-u.tex: 32)."""
-    max_episode_length: int | None = None
-    """Imagination horizon in steps; reaching it truncates (value bootstrapped). None: the task's episode
-    length (1000 steps, 20 s at 50 Hz)."""
-    restart_every: int = 0
-    """Every this many steps every env restarts from a fresh dataset history, failed or not (the ones still
-    running are truncated, their value bootstrapped): rwm-u.tex Algorithm 1 with the PPO rollout length (100),
-    so that no imagined step lies further from the data than one iteration. 0: only failures and the horizon
-    restart an env."""
-    penalty_lambda: float = 1.0
-    """lambda in r~ = r - lambda * u (rwm-u.tex: 1.0; 0 gives MBPO-PPO). Scaled by dt when the task scales its
-    rewards by dt (``task.scale_rewards_by_dt``), as the authors' ``-1.0 * u * dt``."""
-    penalty_reference: str = "none"
-    """``none``: r - lambda * u (* dt), the paper's. Otherwise r - lambda * r_max * max(0, u / u_ref - 1), r_max the
-    per-step reward of perfect tracking, u_ref the uncertainty of behaving like the data, measured before training
-    over ``restart_every`` (else <= 100) steps: ``data``, the model predicting the logged frames from the logged
-    frames before them; a policy checkpoint path (e.g. BC's, which imitates the data), that policy in this very
-    imagination, closed loop. Behaving like the reference costs about nothing, so lambda = 1 never makes every
-    imagined step worth less than a fall (:mod:`rwmu_rl.imagination.penalty`)."""
-    penalty_model: str | None = None
-    """A second world-model checkpoint whose heads price the uncertainty instead of the dynamics model's, e.g. one
-    trained on the target domain's data alone (``rwmu-train world-model --dataset anymal-real@v1``). It follows the
-    imagined trajectory teacher-forced (warmed up on the same histories, stepped on the same imagined states and
-    actions), and u is its heads' one-step disagreement there: how far the step lies from *its* data. The mix's model
-    is sure of dynamics off the real data because the sim data covers them (README, 2026-12-17); a real-only model
-    is not. A departure from the paper, whose u comes from the model that imagines. None: the dynamics model's."""
-    behaviour_policy: str | None = None
-    """A policy checkpoint that imitates the data (``rwmu-train policy --algo bc``) to keep PPO near: every imagined
-    step also costs ``behaviour_weight * r_max * mean_j (a_j - a_bc_j)^2``, a_bc the checkpoint's mean action on the
-    same observation (raw action units; a behaviour-regularised reward as BRAC's value penalty, and BREMEN's BC
-    start plus trust region in spirit). A departure from the paper, which has only the uncertainty penalty: kept
-    for the case the ensemble does not see where the model is wrong (README, 2026-12-17). None: off."""
-    behaviour_weight: float = 1.0
-    """Weight of the ``behaviour_policy`` term: at 1, an RMS deviation of one action unit (``action_scale`` rad,
-    0.5 on the quadruped) costs what perfect tracking earns per step (``r_max``)."""
-    head_mode: HeadMode = "random_per_env"
-    """``random_per_env``: each env follows one randomly drawn head's mean until reset (the authors'); the heads
-    are read from that one trajectory's GRU state, and u is their one-step disagreement. ``ensemble_mean``: every
-    env follows the ensemble mean. ``head_trajectories``: every head runs its own trajectory under the env's
-    actions, fed back its own predictions as in training (``WorldModel.step_heads``; B times the GRU work); the
-    env shows one randomly drawn head's, and u is the spread of the B trajectories, which grows as they part.
-    Measured (README, 2026-12-17): it ranks two policies that fall on "real" 1.4-1.8x above BC, where the shared
-    state ranked one below; yet PPO from BC still found actions whose imagined u is lower than BC's and fell."""
-    feedback: Literal["mean", "sample"] = "mean"
-    """What the next imagined state is: the followed head's mean, or a draw from its predicted Gaussian
-    (``mean + std * eps``, as the model is trained with ``--feedback sample``): imagined states then scatter as the
-    model says the robot's do, and a policy must hold up under that."""
-    history_pool: int = 0
-    """0: every reset warms the GRU up on its freshly drawn history (M - 1 GRU steps per reset). P > 0: encode
-    P histories drawn once at start (the same GRU states, exactly) and let resets draw from them: no GRU work
-    per reset, at the price of P distinct start histories instead of every window of the dataset."""
-    uncertainty: str | None = None
-    """Epistemic definition ``STAT-REDUCE[-SPACE]`` (``UncertaintyConfig.parse``), e.g. ``std-sum`` for the
-    authors' code; None: the checkpoint's (by default the paper's ``var-mean``). lambda's scale follows it."""
-    obs_noise: float = 0.0
-    """Gaussian noise on the policy observation, as a multiple of the ``real`` domain's sensor noise (1.0: lin vel
-    0.05 m/s, ang vel 0.05 rad/s, gravity 0.02, joint vel 0.1 rad/s); 0: clean. Rewards use the clean state."""
-    termination_threshold: float = 0.5
-    """A predicted termination probability above this ends the episode as a failure."""
-    task: VelocityTaskConfig | ReachTaskConfig | None = None
-    """Reward, termination and command settings; contacts count above ``task.contact_threshold`` (0.5). None: the
-    task of the dataset's robot in the task registry (``VelocityTaskConfig.anymal_d()`` for ``anymal_d``, the G1's
-    for ``unitree_g1``, ``ReachTaskConfig()`` for ``franka_reach``), filled in when the env is built."""
-    action_scale: float | None = None
-    """Joint target offset (rad) per unit of policy action, as ``VelocityEnv``; None: the registry's for the task
-    (0.5 quadruped, 0.25 humanoid), filled in when the env is built."""
-    seed: int = 0
-    """Seed of history draws, heads and commands."""
-    device: str = "cpu"
-    """Torch device of the model, the dataset columns and every env tensor."""
-
-    def __post_init__(self):
-        if isinstance(self.task, dict):
-            self.task = _task_from_dict(self.task)
-        for name, low in (("num_envs", 1), ("history", 2), ("history_pool", 0), ("restart_every", 0)):
-            value = getattr(self, name)
-            if not isinstance(value, int) or isinstance(value, bool) or value < low:
-                hint = " (a reset re-encodes a history of M frames, never a single frame)" if name == "history" else ""
-                raise ImaginationError(f"`{name}` must be an integer >= {low}, got {value!r}{hint}")
-        if self.max_episode_length is not None and (not isinstance(self.max_episode_length, int)
-                                                    or self.max_episode_length < 1):
-            raise ImaginationError(f"`max_episode_length` must be None or an integer >= 1, "
-                                   f"got {self.max_episode_length!r}")
-        if not (math.isfinite(self.penalty_lambda) and self.penalty_lambda >= 0):
-            raise ImaginationError(f"`penalty_lambda` must be a finite number >= 0, got {self.penalty_lambda!r}")
-        if self.penalty_reference not in ("none", "data") and not Path(self.penalty_reference).is_file():
-            raise ImaginationError(f"`penalty_reference` must be 'none', 'data' or a policy checkpoint, got "
-                                   f"{self.penalty_reference!r} (no such file)")
-        if self.penalty_model is not None and not Path(self.penalty_model).is_file():
-            raise ImaginationError(f"`penalty_model` {self.penalty_model!r}: no such file; give a world-model checkpoint "
-                                   "such as `rwmu-train world-model`'s best.pt")
-        if self.behaviour_policy is not None and not Path(self.behaviour_policy).is_file():
-            raise ImaginationError(f"`behaviour_policy` {self.behaviour_policy!r}: no such file; give a policy "
-                                   "checkpoint such as `rwmu-train policy --algo bc`'s policy.pt")
-        if not (math.isfinite(self.behaviour_weight) and self.behaviour_weight >= 0):
-            raise ImaginationError(f"`behaviour_weight` must be a finite number >= 0, got {self.behaviour_weight!r}")
-        if self.feedback not in ("mean", "sample"):
-            raise ImaginationError(f"`feedback` must be 'mean' or 'sample', got {self.feedback!r}")
-        if self.head_mode not in HEAD_MODES:
-            raise ImaginationError(f"`head_mode` must be one of {', '.join(HEAD_MODES)}, got {self.head_mode!r}")
-        if not 0.0 < self.termination_threshold < 1.0:
-            raise ImaginationError(f"`termination_threshold` must be in (0, 1), got {self.termination_threshold!r}")
-        if self.action_scale is not None and not self.action_scale > 0:
-            raise ImaginationError(f"`action_scale` must be > 0, got {self.action_scale!r}")
-        if not (math.isfinite(self.obs_noise) and self.obs_noise >= 0):
-            raise ImaginationError(f"`obs_noise` must be a finite number >= 0, got {self.obs_noise!r}")
-        if self.uncertainty is not None:
-            from rwmu_models.config import UncertaintyConfig
-            from rwmu_models.errors import ModelError
-
-            try:
-                UncertaintyConfig.parse(self.uncertainty)
-            except ModelError as err:
-                raise ImaginationError(f"`uncertainty`: {err}") from None
-        try:
-            torch.device(self.device)
-        except (RuntimeError, TypeError):
-            raise ImaginationError(f"`device` must be a torch device such as 'cpu' or 'cuda', got {self.device!r}") \
-                from None
-
-    @property
-    def horizon_steps(self) -> int:
-        """Steps before an imagined episode times out."""
-        return self.max_episode_length or self.resolved_task.episode_length_steps
-
-    @property
-    def resolved_task(self) -> VelocityTaskConfig | ReachTaskConfig:
-        """``task``, or the quadruped's until an env has filled in the dataset's."""
-        return self.task if self.task is not None else VelocityTaskConfig.anymal_d()
-
-    @property
-    def penalty_scale(self) -> float:
-        """Factor on u in the reward: lambda * dt when the task scales rewards by dt, else lambda."""
-        task = self.resolved_task
-        return self.penalty_lambda * (task.dt_s if task.scale_rewards_by_dt else 1.0)
-
-    def to_dict(self) -> dict[str, Any]:
-        """Plain data for JSON (policy metadata)."""
-        return asdict(self)
-
-
-def _task_from_dict(d: dict) -> VelocityTaskConfig | ReachTaskConfig:
-    from rwmu_rl.tasks.reach.config import ReachRewardWeights, TargetConfig
-    from rwmu_rl.tasks.velocity.config import CommandConfig, RewardWeights, SafeCommandConfig
-
-    d = dict(d)
-    if "targets" in d:  # the reach task's (JSON turns its range tuples into lists; TargetConfig takes them back)
-        return ReachTaskConfig(**d | {"weights": ReachRewardWeights(**d.get("weights", {})),
-                                      "targets": TargetConfig(**d["targets"])})
-    d["weights"] = RewardWeights(**d.get("weights", {}))
-    d["commands"] = CommandConfig(**d.get("commands", {}))
-    d["safe_commands"] = SafeCommandConfig(**d.get("safe_commands", {}))
-    return VelocityTaskConfig(**d)
-
-
-@dataclass
-class StartHistories:
-    """Every valid M-frame start history of a dataset, as tensors on the env's device.
-
-    ``starts`` are rows s with [s, s + M) inside one episode and no ``next.done`` in it.
-    """
-
-    state: torch.Tensor
-    """(num_frames, state_dim) raw states."""
-    action: torch.Tensor
-    """(num_frames, action_dim) joint targets (rad) applied at each frame."""
-    privileged: torch.Tensor | None
-    """(num_frames, privileged_dim) contacts (0/1), or None."""
-    starts: torch.Tensor
-    """(num_histories,) int64 first row of each valid history."""
-
-    @classmethod
-    def from_frames(cls, frames: Frames, history: int, device: torch.device | str) -> StartHistories:
-        cols = frames.columns
-        for key in (STATE_KEY, ACTION_KEY):
-            if key not in cols:
-                raise ImaginationError(f"the dataset has no {key!r} feature (it has {sorted(cols)}); imagination "
-                                       f"starts from its {STATE_KEY!r} and {ACTION_KEY!r} histories")
-        bounds = frames.episode_bounds()
-        done = np.asarray(cols[DONE_KEY], dtype=bool)
-        rows = np.arange(len(done), dtype=np.int64)
-        episode_end = np.repeat(bounds[:, 1], bounds[:, 1] - bounds[:, 0])
-        cum = np.concatenate([[0], np.cumsum(done, dtype=np.int64)])
-        fits = rows + history <= episode_end
-        last = np.minimum(rows + history, len(done))
-        starts = rows[fits & (cum[last] - cum[rows] == 0)]  # no failure anywhere in [s, s + M)
-        if len(starts) == 0:
-            longest = int((bounds[:, 1] - bounds[:, 0]).max(initial=0))
-            raise ImaginationError(f"no history of {history} frames without a failure fits in the dataset's "
-                                   f"{len(bounds)} episode(s) (longest {longest} frames); lower `history` or use "
-                                   f"longer episodes")
-
-        def tensor(key):
-            return torch.from_numpy(np.ascontiguousarray(cols[key], dtype=np.float32)).to(device)
-
-        return cls(state=tensor(STATE_KEY), action=tensor(ACTION_KEY),
-                   privileged=tensor(PRIVILEGED_KEY) if PRIVILEGED_KEY in cols else None,
-                   starts=torch.from_numpy(starts).to(device))
 
 
 class ImaginationEnv:
@@ -626,53 +409,6 @@ class ImaginationEnv:
         self.scorer.reset(mask, ids, None if h.privileged is None else h.privileged[rows])
         self.episode_length_buf[ids] = 0
         self.episode_return[ids] = 0.0
-
-
-class ImaginationStats:
-    """Running sums over imagined steps (as device tensors, no sync per step), drained by the trainer.
-
-    With ``bucket_steps`` set (a PPO iteration's rollout length), every that many steps the sums are
-    drained into ``completed``: one record per iteration, even when the runner learns several at once.
-    """
-
-    def __init__(self, device: torch.device, bucket_steps: int | None = None):
-        self.device = device
-        self.bucket_steps = bucket_steps
-        self.completed: list[dict[str, float]] = []
-        self.clear()
-
-    def clear(self) -> None:
-        z = torch.zeros((), dtype=torch.float64, device=self.device)
-        self.steps = 0
-        self.transitions = 0
-        self.reward, self.penalty, self.epistemic = z.clone(), z.clone(), z.clone()
-        self.episodes, self.return_sum, self.length_sum = z.clone(), z.clone(), z.clone()
-
-    def add(self, reward: torch.Tensor, penalty: torch.Tensor, epistemic: torch.Tensor, dones: torch.Tensor,
-            episode_return: torch.Tensor, episode_length: torch.Tensor) -> None:
-        self.steps += 1
-        self.transitions += reward.shape[0]
-        self.reward += reward.sum(dtype=torch.float64)
-        self.penalty += penalty.sum(dtype=torch.float64)
-        self.epistemic += epistemic.sum(dtype=torch.float64)
-        self.episodes += dones.sum(dtype=torch.float64)
-        self.return_sum += (episode_return * dones).sum(dtype=torch.float64)
-        self.length_sum += (episode_length * dones).sum(dtype=torch.float64)
-        if self.bucket_steps and self.steps >= self.bucket_steps:
-            self.completed.append(self.drain())
-
-    def drain(self) -> dict[str, float]:
-        """Per-transition means since the last drain (reward includes the penalty), and finished episodes'
-        mean return and length (None when none finished); then clear."""
-        n = max(self.transitions, 1)
-        eps = float(self.episodes)
-        out = {"steps": self.steps, "transitions": self.transitions,
-               "mean_step_reward": float(self.reward) / n, "mean_step_penalty": float(self.penalty) / n,
-               "mean_epistemic": float(self.epistemic) / n, "episodes": int(eps),
-               "mean_return": float(self.return_sum) / eps if eps else None,
-               "mean_length": float(self.length_sum) / eps if eps else None}
-        self.clear()
-        return out
 
 
 __all__ = ["HEAD_MODES", "HeadMode", "ImaginationConfig", "ImaginationEnv", "ImaginationError", "ImaginationStats",
