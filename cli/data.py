@@ -11,7 +11,7 @@ from pathlib import Path
 from cli.common import add_catalog_arg, assignment, positive_seconds, run_main, seed
 from rwmu_data.counts import fmt_count
 from rwmu_data.dataset import MIN_EPISODE_FRAMES
-from rwmu_rl.behaviour.tasks import TASKS
+from rwmu_rl.tasks.registry import TASKS
 
 EPILOG = """examples:
   rwmu-data demo                                   write a demo robot log and ingest it

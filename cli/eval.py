@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from cli.common import add_catalog_arg, run_main, seed
-from rwmu_rl.behaviour.tasks import TASKS
+from rwmu_rl.tasks.registry import TASKS
 
 EPILOG = """examples:
   rwmu-eval policy --task anymal-velocity --domain real --policy rwmu_rl/behaviour/checkpoints/policy_00400.pt
@@ -144,7 +144,7 @@ def cmd_policy(args) -> None:
     if args.rrd:
         from cli.viz_logging import TrueEpisodeRecorder
         from rwmu_rl.behaviour.ppo import load_policy
-        from rwmu_rl.behaviour.tasks import resolve_task
+        from rwmu_rl.tasks.registry import resolve_task
 
         args.task = resolve_task(load_policy(args.policy).meta, args.task, args.policy)
         recorder = TrueEpisodeRecorder(min(args.rrd_episodes, args.episodes))

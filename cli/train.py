@@ -9,9 +9,9 @@ from pathlib import Path
 
 from cli.common import add_catalog_arg, run_main, seed
 from rwmu_data.counts import fmt_count
-from rwmu_rl.behaviour.tasks import TASKS
 from rwmu_rl.policy_presets import ALGORITHMS, PENALTY_REFERENCE, PENALTY_UNCERTAINTY
 from rwmu_rl.policy_training import PolicyTrainConfig
+from rwmu_rl.tasks.registry import TASKS
 
 EPILOG = """examples:
   rwmu-train world-model --dataset anymal-real@v1                 RWM-U (B = 5), CPU preset

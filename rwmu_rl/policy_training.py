@@ -189,8 +189,8 @@ def _train_sac(config: PolicyTrainConfig, env: ImaginationEnv, imagination: Imag
     """MOPO / MBPO: SAC on branched rollouts plus ``real_ratio`` dataset transitions."""
     from rwmu_models.checkpoint import write_json
     from rwmu_rl.algorithms import SACConfig, train_branched_sac
-    from rwmu_rl.behaviour.tasks import task_of_profile
     from rwmu_rl.offline import dataset_transitions
+    from rwmu_rl.tasks.registry import task_of_profile
 
     if config.resume:
         print("note: SAC runs do not resume (they are short); starting a new run", file=sys.stderr)
@@ -217,8 +217,8 @@ def _train_sac(config: PolicyTrainConfig, env: ImaginationEnv, imagination: Imag
 
 def _train_on_dataset(config: PolicyTrainConfig, catalog: Catalog, ref: DatasetRef, say) -> Path:
     """cql, bc, iql: gradient steps on the dataset's transitions (scored by the task's rewards); no world model."""
-    from rwmu_rl.behaviour.tasks import TASKS, task_of_profile
     from rwmu_rl.offline import dataset_transitions
+    from rwmu_rl.tasks.registry import TASKS, task_of_profile
 
     profile = catalog.profile(ref)
     task_name = task_of_profile(profile.name)

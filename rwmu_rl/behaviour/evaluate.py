@@ -30,8 +30,8 @@ from pathlib import Path
 import torch
 
 from rwmu_rl.behaviour.ppo import Policy, PolicyError, load_policy
-from rwmu_rl.behaviour.tasks import TASKS, resolve_task
 from rwmu_rl.envs.velocity_env import VelocityEnv
+from rwmu_rl.tasks.registry import TASKS, resolve_task
 
 
 @dataclass

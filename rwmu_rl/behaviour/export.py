@@ -18,7 +18,7 @@ from typing import Literal
 import torch
 
 from rwmu_rl.behaviour.ppo import PolicyError, load_policy
-from rwmu_rl.behaviour.tasks import TASKS
+from rwmu_rl.tasks.registry import TASKS
 from rwmu_rl.tasks.velocity.observations import observation_slices
 
 REACH_OBSERVATION = {"joint_pos": slice(0, 7), "joint_vel": slice(7, 14), "ee_pos_w": slice(14, 17),

@@ -27,8 +27,8 @@ from pathlib import Path
 import torch
 from tensordict import TensorDict
 
-from rwmu_rl.behaviour.tasks import TASKS, TaskName, check_task
 from rwmu_rl.errors import PolicyError
+from rwmu_rl.tasks.registry import TASKS, TaskName, check_task
 
 log = logging.getLogger(__name__)
 
@@ -97,7 +97,7 @@ class RandomPolicy(torch.nn.Module):
 
     def __init__(self, std: float, task: str = "anymal-velocity", seed: int = 0):
         super().__init__()
-        from rwmu_rl.behaviour.tasks import TASKS, check_task
+        from rwmu_rl.tasks.registry import TASKS, check_task
 
         info = TASKS[check_task(task)]
         self.std, self.seed, self._gen = std, seed, None

@@ -21,9 +21,9 @@ import torch
 from rwmu_data.profile import load_profile
 from rwmu_data.robot_log import RobotLogWriter
 from rwmu_rl.behaviour.ppo import load_policy
-from rwmu_rl.behaviour.tasks import TASKS
 from rwmu_rl.collect.config import NS, CollectConfig, CollectError, CollectReport, EnvLog, StepBudget, act
 from rwmu_rl.envs.batched import quat_rotate_inverse
+from rwmu_rl.tasks.registry import TASKS
 from rwmu_rl.tasks.state import join_features
 
 log = logging.getLogger(__name__)

@@ -16,9 +16,9 @@ import torch
 from rwmu_data.dataset import MIN_EPISODE_FRAMES
 from rwmu_data.robot_log import RobotLogWriter
 from rwmu_rl.behaviour.ppo import Policy
-from rwmu_rl.behaviour.tasks import TASKS
 from rwmu_rl.collect.habits import LogHabits
 from rwmu_rl.errors import CollectError
+from rwmu_rl.tasks.registry import TASKS
 
 NS = 1_000_000_000
 Tier = Literal["random", "medium", "expert", "mixed"]

@@ -21,10 +21,10 @@ import torch
 from rwmu_data.profile import load_profile
 from rwmu_data.robot_log import RobotLogWriter
 from rwmu_rl.behaviour.ppo import PolicyError, load_policy
-from rwmu_rl.behaviour.tasks import resolve_task
 from rwmu_rl.collect.config import NS, CollectConfig, CollectError, CollectReport, EnvLog, StepBudget, act
 from rwmu_rl.envs.reach_env import ReachEnv, reach_world_config
 from rwmu_rl.tasks.reach.rewards import TOOL_DOWN
+from rwmu_rl.tasks.registry import resolve_task
 
 ARM_SENSORS = ("joint_states", "ee_pose")
 

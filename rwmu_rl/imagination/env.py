@@ -202,7 +202,7 @@ class ImaginationEnv:
 
     def _fill_task(self, robot: str) -> None:
         """The registry's task and action scale for ``robot``, where the config leaves them to the dataset."""
-        from rwmu_rl.behaviour.tasks import TASKS, task_of_profile
+        from rwmu_rl.tasks.registry import TASKS, task_of_profile
 
         info = TASKS[task_of_profile(robot)]
         if self.cfg.task is None:

@@ -27,8 +27,8 @@ import torch
 
 from rwmu_models.checkpoint import write_json
 from rwmu_rl.behaviour.ppo import PPOConfig, make_runner, save_policy
-from rwmu_rl.behaviour.tasks import task_of_profile
 from rwmu_rl.imagination.env import ImaginationConfig, ImaginationEnv, ImaginationError, ImaginationStats
+from rwmu_rl.tasks.registry import task_of_profile
 
 log = logging.getLogger(__name__)
 

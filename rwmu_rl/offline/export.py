@@ -26,8 +26,8 @@ import numpy as np
 from rwmu_data.catalog import Catalog
 from rwmu_data.errors import RwmuError
 from rwmu_models.checkpoint import atomic_write_bytes
-from rwmu_rl.behaviour.tasks import TASKS, task_of_profile
 from rwmu_rl.offline.transitions import dataset_transitions
+from rwmu_rl.tasks.registry import TASKS, task_of_profile
 from rwmu_rl.tasks.velocity.config import VelocityTaskConfig
 
 

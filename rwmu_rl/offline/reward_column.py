@@ -15,9 +15,9 @@ import numpy as np
 from rwmu_data.catalog import Catalog, DatasetRef
 from rwmu_data.dataset import REWARD_KEY
 from rwmu_data.errors import RwmuError
-from rwmu_rl.behaviour.tasks import TASKS
 from rwmu_rl.offline.export import scoring_task
 from rwmu_rl.offline.transitions import dataset_transitions
+from rwmu_rl.tasks.registry import TASKS
 
 
 def frame_rewards(catalog: Catalog, dataset: str) -> tuple[np.ndarray, dict]:

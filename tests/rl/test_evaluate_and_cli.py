@@ -134,8 +134,8 @@ def test_random_policy_spec_scores_as_the_floor_of_a_ranking():
 
 
 def test_every_task_names_builders_that_exist_and_fit_its_family():
-    from rwmu_rl.behaviour.tasks import TASKS
     from rwmu_rl.tasks.reach.config import ReachTaskConfig
+    from rwmu_rl.tasks.registry import TASKS
     from rwmu_rl.tasks.velocity.config import VelocityTaskConfig
 
     family = {"velocity": VelocityTaskConfig, "reach": ReachTaskConfig}
@@ -150,10 +150,10 @@ def test_every_task_names_builders_that_exist_and_fit_its_family():
 
 def test_behaviour_training_envs_and_recipes_come_from_the_registry():
     from rwmu_rl.behaviour.ppo import PPOConfig, training_env
-    from rwmu_rl.behaviour.tasks import TASKS
     from rwmu_rl.envs.batched import QuadrupedEnvConfig
     from rwmu_rl.envs.domains import sim_domain
     from rwmu_rl.envs.velocity_env import VelocityEnvConfig, world_config
+    from rwmu_rl.tasks.registry import TASKS
 
     for name, info in TASKS.items():
         env = training_env(BehaviourConfig.for_task(name, num_envs=2))

@@ -10,7 +10,7 @@ from cli.data import main as data_main
 from cli.eval import main as eval_main
 from cli.train import main as train_main
 from rwmu_rl.behaviour.ppo import BehaviourConfig, load_policy, train_behaviour
-from rwmu_rl.behaviour.tasks import TASKS
+from rwmu_rl.tasks.registry import TASKS
 
 
 @pytest.mark.parametrize("task", ["anymal-velocity", "g1-velocity", "reach-franka"])

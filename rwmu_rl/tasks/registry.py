@@ -1,4 +1,6 @@
-"""The tasks a behaviour policy is trained, scored and collected on, and which task a checkpoint belongs to.
+"""The task registry: one :class:`TaskSpec` per task (its robot profile, observation and action sizes, action scale,
+task config, MuJoCo env per domain and online-PPO recipe). Everything that dispatches on a task name reads
+:data:`TASKS`: collection, behaviour PPO, imagination, the dataset learners, evaluation and export.
 
 A policy checkpoint records its task in ``meta["task"]`` (:func:`rwmu_rl.behaviour.ppo.save_policy`); commands
 that take ``--task`` read it from there when it is not given, and refuse a mismatch rather than running a
@@ -18,8 +20,8 @@ TaskName = Literal["anymal-velocity", "g1-velocity", "reach-franka"]
 
 
 @dataclass(frozen=True, kw_only=True)
-class TaskInfo:
-    """What a task's MuJoCo robot and policy look like."""
+class TaskSpec:
+    """One task: what its MuJoCo robot, its logs and its policies look like."""
 
     kind: Literal["velocity", "reach"]
     """Which task family: base-velocity tracking (legged robots) or end-effector pose reaching (arms)."""
@@ -53,8 +55,8 @@ class TaskInfo:
         return obj
 
 
-TASKS: dict[str, TaskInfo] = {
-    "anymal-velocity": TaskInfo(kind="velocity", profile="anymal_d", obs_dim=48, num_actions=12, action_scale=0.5,
+TASKS: dict[str, TaskSpec] = {
+    "anymal-velocity": TaskSpec(kind="velocity", profile="anymal_d", obs_dim=48, num_actions=12, action_scale=0.5,
                                 default_out="runs/behaviour/anymal_sim_dr",
                                 world="rwmu_rl.envs.velocity_env:world_config",
                                 task_config="rwmu_rl.tasks.velocity.config:VelocityTaskConfig.anymal_d",
@@ -63,7 +65,7 @@ TASKS: dict[str, TaskInfo] = {
                                 # full penalties) PPO learned to fall, with std 0.5 to stand
                                 recipe={"num_envs": 1024, "iterations": 400, "penalty_start": 0.1,
                                         "penalty_ramp_iterations": 400, "ppo": {"init_std": 1.0}}),
-    "g1-velocity": TaskInfo(kind="velocity", profile="unitree_g1", obs_dim=99, num_actions=29, action_scale=0.25,
+    "g1-velocity": TaskSpec(kind="velocity", profile="unitree_g1", obs_dim=99, num_actions=29, action_scale=0.25,
                             default_out="runs/behaviour/g1_velocity",
                             world="rwmu_rl.envs.velocity_env:g1_world_config",
                             task_config="rwmu_rl.tasks.velocity.config:VelocityTaskConfig.unitree_g1",
@@ -71,7 +73,7 @@ TASKS: dict[str, TaskInfo] = {
                             # the best of three tries; it still only stands
                             recipe={"num_envs": 256, "iterations": 600, "randomize": False, "penalty_start": 0.1,
                                     "penalty_ramp_iterations": 600, "ppo": {"init_std": 0.3}}),
-    "reach-franka": TaskInfo(kind="reach", profile="franka_reach", obs_dim=35, num_actions=7, action_scale=0.5,
+    "reach-franka": TaskSpec(kind="reach", profile="franka_reach", obs_dim=35, num_actions=7, action_scale=0.5,
                              default_out="runs/behaviour/franka_reach",
                              world="rwmu_rl.envs.reach_env:reach_world_config",
                              task_config="rwmu_rl.tasks.reach.config:ReachTaskConfig",
@@ -130,4 +132,4 @@ def resolve_task(meta: dict, requested: str | None, path: str | Path) -> str:
     return trained
 
 
-__all__ = ["TASKS", "TaskInfo", "TaskName", "check_task", "resolve_task", "task_of_profile"]
+__all__ = ["TASKS", "TaskName", "TaskSpec", "check_task", "resolve_task", "task_of_profile"]
