@@ -73,7 +73,8 @@ def build_parser() -> argparse.ArgumentParser:
     im.add_argument("--policy", required=True, type=Path, nargs="+", metavar="P",
                     help="policy checkpoints, or random:STD for Gaussian actions of that std (the gate's random policy)")
     im.add_argument("--episodes", type=int, default=256, help="imagined episodes per policy (default: %(default)s)")
-    im.add_argument("--steps", type=int, help="steps per imagined episode (default: the task's, 1000 = 20 s)")
+    im.add_argument("--steps", type=int, help="steps per imagined episode (default: the task's episode length: 1000 = 20 s for the "
+                                                    "legged robots, 600 = 12 s for the arm)")
     im.add_argument("--history", type=int, default=32, help="M, dataset frames per start (default: %(default)s)")
     im.add_argument("--obs-noise", type=float, default=1.0,
                     help="observation noise in units of the real robot's sensor noise (default: %(default)s)")
@@ -115,7 +116,7 @@ def cmd_imagination(args) -> None:
                            "failure_rate": getattr(true, "failure_rate", 0.0),  # the arm's episodes only time out
                            "episodes": true.episodes}
     print(f"imagination on {args.world_model} from {ref}, {args.episodes} episodes of "
-          f"{args.steps or config.resolved_task.episode_length_steps} steps per policy, obs noise x{args.obs_noise:g}")
+          f"{scores[0].steps} steps per policy, obs noise x{args.obs_noise:g}")
     head = f"{'policy':<48}{'imagined':>10}{'falls':>8}{'epistemic':>11}"
     print(head + (f"{'true ' + args.compare:>11}{'falls':>8}" if args.compare else ""))
     for r in rows:
@@ -125,7 +126,7 @@ def cmd_imagination(args) -> None:
             line += f"{r['true']['normalized_return']:>11.3f}{100 * r['true']['failure_rate']:>7.1f}%"
         print(line)
     report = {"world_model": str(args.world_model), "dataset": str(ref), "episodes": args.episodes,
-              "steps": args.steps or config.resolved_task.episode_length_steps, "obs_noise": args.obs_noise, "policies": rows}
+              "steps": scores[0].steps, "obs_noise": args.obs_noise, "policies": rows}
     if args.compare:
         rho = spearman([r["normalized_return"] for r in rows], [r["true"]["normalized_return"] for r in rows])
         gap = max(abs(r["failure_rate"] - r["true"]["failure_rate"]) for r in rows)

@@ -29,6 +29,8 @@ class ImaginedScore:
     """Mean epistemic uncertainty per imagined step (the model's definition, unscaled)."""
     mean_length_s: float
     episodes: int
+    steps: int
+    """Steps per episode, the task's episode length unless given (quadruped 1000 = 20 s, arm 600 = 12 s)."""
 
 
 @torch.no_grad()
@@ -41,7 +43,8 @@ def evaluate_in_imagination(policies: list[str | Path], config: ImaginationConfi
         config: imagination settings (world model, dataset, observation noise, seed); the penalty, restarts and
             env count are set here (no penalty: the score is the task's return).
         episodes: imagined episodes per policy (= envs).
-        steps: steps per episode; None: the task's episode length (1000, 20 s), as ``rwmu-eval policy``.
+        steps: steps per episode; None: the task's episode length (quadruped 1000 = 20 s, arm 600), as
+            ``rwmu-eval policy``.
         env: a built env to take the world model and start histories from (tests); None: load them once.
 
     Raises:
@@ -83,7 +86,8 @@ def evaluate_in_imagination(policies: list[str | Path], config: ImaginationConfi
                                     normalized_return_std=float(norm.std()),
                                     failure_rate=float(failed.float().mean()),
                                     epistemic=float((epistemic.sum() / alive_steps.sum().clamp(min=1)).item()),
-                                    mean_length_s=float(alive_steps.mean() * task.dt_s), episodes=episodes))
+                                    mean_length_s=float(alive_steps.mean() * task.dt_s), episodes=episodes,
+                                    steps=length))
     return scores
 
 

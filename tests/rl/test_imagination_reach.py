@@ -130,3 +130,12 @@ def test_viz_imagine_draws_the_imagined_arm_and_its_target(arm, tmp_path):
         hand = np.asarray(rec[f"{root}/robot/hand"]["Transform3D:translation"])[-1, 0]
         np.testing.assert_allclose(hand, d.geom_xpos[robot.model.geom("hand").id], atol=1e-5)
     assert ("3D", "/") in blueprint_views(out)
+
+
+def test_the_gate_imagines_the_arms_own_episode_length(arm):
+    from rwmu_rl.imagination.evaluate import evaluate_in_imagination
+
+    policy = "rwmu_rl/behaviour/checkpoints/reach-franka/policy_00800.pt"
+    (score,) = evaluate_in_imagination([policy], arm, episodes=4)
+    assert score.steps == 600 and score.mean_length_s == pytest.approx(12.0)  # 12 s as on MuJoCo, not 1000 steps
+    assert score.failure_rate == 0.0
