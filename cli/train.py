@@ -105,7 +105,8 @@ def build_parser() -> argparse.ArgumentParser:
     pol.add_argument("--history-pool", type=int, default=PolicyTrainConfig.history_pool,
                      help="encode this many start histories once and reset from them (no GRU work per reset); "
                           "0: encode each reset's fresh history (default: %(default)s)")
-    pol.add_argument("--horizon", type=int, help="PPO: imagined episode length in steps (default: the task's, 1000)")
+    pol.add_argument("--horizon", type=int, help="PPO: imagined episode length in steps (default: the task's: 1000 "
+                                                 "for the legged robots, 600 for the arm)")
     pol.add_argument("--rollout-length", type=int, default=PolicyTrainConfig.rollout_length,
                      help="mopo / mbpo: steps of each branch before it restarts from the dataset (default: %(default)s)")
     pol.add_argument("--real-ratio", type=float, default=PolicyTrainConfig.real_ratio,
@@ -174,7 +175,8 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--iterations", type=int, help="PPO iterations per lambda (default: the preset's)")
     sw.add_argument("--steps-per-env", type=int, help="imagined steps per env per iteration (default: the preset's)")
     sw.add_argument("--history", type=int, default=32, help="M (default: 32)")
-    sw.add_argument("--horizon", type=int, help="imagined episode length in steps (default: 1000); every env "
+    sw.add_argument("--horizon", type=int, help="imagined episode length in steps (default: the task's, 1000 for "
+                                                "the legged robots, 600 for the arm); every env "
                                                 "restarts from the dataset every --steps-per-env steps regardless")
     sw.add_argument("--head-mode", choices=["random_per_env", "ensemble_mean", "head_trajectories"],
                     default="random_per_env", help="as `rwmu-train policy --head-mode` (default: %(default)s)")
@@ -191,7 +193,8 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--domain", choices=["sim", "real"], default="real", help="true dynamics to score on "
                                                                               "(default: %(default)s)")
     sw.add_argument("--episodes", type=int, default=32, help="scoring episodes per lambda (default: %(default)s)")
-    sw.add_argument("--eval-steps", type=int, help="steps per scoring episode (default: the task's 1000)")
+    sw.add_argument("--eval-steps", type=int, help="steps per scoring episode (default: the task's: 1000 for the "
+                                                     "legged robots, 600 for the arm)")
     sw.add_argument("--seed", type=seed, default=0)
     sw.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (default: %(default)s)")
     sw.add_argument("--out", type=Path, default=Path("runs/sweep"), help="sweep folder (default: %(default)s)")
