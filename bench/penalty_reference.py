@@ -55,7 +55,8 @@ def main() -> None:
     print(f"{args.uncertainty}: open-loop logged actions u {loop['mean']:.4g} (median {loop['median']:.4g}, "
           f"p90 {loop['p90']:.4g})")
     ref = data_uncertainty(judge, base.histories, history=cfg.history, steps=args.steps, samples=args.envs)
-    r_max = (task.weights.track_lin_vel_xy + task.weights.track_ang_vel_z) * task.dt_s
+    r_max = base.r_max  # the task's per-step reward of perfect tracking
+    dt = task.dt_s if task.scale_rewards_by_dt else 1.0  # the raw penalty's factor at lambda = 1
     print(f"{args.uncertainty}: u_data {ref['mean']:.4g} (median {ref['median']:.4g}, p90 {ref['p90']:.4g}) over "
           f"{args.envs} logged-action rollouts of {args.steps} steps; r_max {r_max:.4g} per step")
     print(f"{'policy':<34}{'reward/step':>12}{'u/u_data':>10}{'falls/ep':>10}{'raw pen':>10}{'raw r~':>10}"
@@ -71,7 +72,7 @@ def main() -> None:
             u = env.last_prediction["epistemic"]
             reward += float(r.mean())
             ratio += float((u / ref["mean"]).mean())
-            raw += float(u.mean()) * task.dt_s
+            raw += float(u.mean()) * dt
             rel += float((u / ref["mean"] - 1.0).clamp(min=0.0).mean()) * r_max
             falls += float(env.last_terminated.float().mean())
         n = args.steps

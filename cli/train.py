@@ -9,6 +9,7 @@ from pathlib import Path
 
 from cli.common import add_catalog_arg, run_main, seed
 from rwmu_data.counts import fmt_count
+from rwmu_rl.imagination.config import PENALTY_FORMS
 from rwmu_rl.policy_presets import ALGORITHMS, PENALTY_REFERENCE, PENALTY_UNCERTAINTY
 from rwmu_rl.policy_training import PolicyTrainConfig
 from rwmu_rl.tasks.registry import TASKS
@@ -96,6 +97,11 @@ def build_parser() -> argparse.ArgumentParser:
                           "worth less than falling: data (the model on the logged frames) or a policy checkpoint "
                           "imitating the data (e.g. --algo bc's policy.pt, run in this imagination) "
                           "(default: %(default)s)")
+    pol.add_argument("--penalty-form", choices=PENALTY_FORMS, default=PolicyTrainConfig.penalty_form,
+                     help="with a --penalty-reference: excess charges only u above u_ref (the formula above); ratio "
+                          "charges lambda * r_max * u / u_ref, the paper's penalty in the task's units (lambda 1 at "
+                          "the reference's u costs what perfect tracking earns), so one lambda fits every task "
+                          "(default: %(default)s)")
     pol.add_argument("--num-envs", type=int, help="imagined envs, or SAC branches (default: the preset's)")
     pol.add_argument("--iterations", type=int, help="PPO iterations; SAC: iterations of --steps-per-env batched "
                                                     "steps (default: the preset's)")
@@ -171,6 +177,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="epistemic definition of the penalty, e.g. std-sum or var-mean (default: %(default)s)")
     sw.add_argument("--penalty-reference", metavar="none|data|CKPT", default=PENALTY_REFERENCE,
                     help="as `rwmu-train policy --penalty-reference` (default: %(default)s)")
+    sw.add_argument("--penalty-form", choices=PENALTY_FORMS, default=PolicyTrainConfig.penalty_form,
+                    help="as `rwmu-train policy --penalty-form` (default: %(default)s)")
     sw.add_argument("--num-envs", type=int, help="imagined envs (default: the preset's)")
     sw.add_argument("--iterations", type=int, help="PPO iterations per lambda (default: the preset's)")
     sw.add_argument("--steps-per-env", type=int, help="imagined steps per env per iteration (default: the preset's)")
@@ -356,7 +364,8 @@ def cmd_sweep(args) -> int:
                                num_envs=args.num_envs or preset.num_envs, history=args.history,
                                max_episode_length=args.horizon, restart_every=ppo.num_steps_per_env,
                                obs_noise=args.obs_noise, uncertainty=args.uncertainty, seed=args.seed,
-                               penalty_reference=args.penalty_reference, head_mode=args.head_mode,
+                               penalty_reference=args.penalty_reference, penalty_form=args.penalty_form,
+                               head_mode=args.head_mode,
                                penalty_model=str(args.penalty_model) if args.penalty_model else None,
                                behaviour_policy=str(args.behaviour_policy) if args.behaviour_policy else None,
                                behaviour_weight=args.behaviour_weight, device=args.device)
@@ -370,8 +379,10 @@ def cmd_sweep(args) -> int:
     for run in report["runs"]:
         last = run["curve"][-1] if run["curve"] else {}
         sc = run["score"]
+        how = (f"failures {100 * sc['failure_rate']:.0f}%" if "failure_rate" in sc else  # the arm cannot fall
+               f"final position error {1000 * sc['final_position_error_m']:.1f} mm")
         print(f"  lambda {run['lambda']:<5g} {sc['normalized_return_mean']:.3f} +- {sc['normalized_return_std']:.3f} "
-              f"(failures {100 * sc['failure_rate']:.0f}%); last iteration: task reward "
+              f"({how}); last iteration: task reward "
               f"{last.get('task_reward', float('nan')):.4g}, epistemic {last.get('epistemic', float('nan')):.4g}")
     print(f"wrote {args.out / 'sweep.json'} and {args.out / 'sweep.png'}")
     return 0

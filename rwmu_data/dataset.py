@@ -114,10 +114,19 @@ def _write(root: Path, profile: Profile, episodes, repo_id: str, LeRobotDataset)
             frames += n
     finally:
         ds.finalize()
+    _sort_stats(root)
     _tag_episode_table(root, metas)
     (root / "rwmu").mkdir(exist_ok=True)
     (root / EPISODES_FILE).write_text("".join(json.dumps(m, sort_keys=True) + "\n" for m in metas))
     return frames
+
+
+def _sort_stats(root: Path) -> None:
+    """Rewrite ``meta/stats.json`` with its keys sorted: lerobot's ``aggregate_stats`` orders the features by a set,
+    so the same frames gave a different file (and content hash) under each ``PYTHONHASHSEED``."""
+    path = Path(root) / "meta" / "stats.json"
+    if path.is_file():
+        path.write_text(json.dumps(json.loads(path.read_text()), indent=4, sort_keys=True))
 
 
 def episode_column_value(meta: dict, name: str) -> str:

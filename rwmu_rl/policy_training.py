@@ -49,6 +49,8 @@ class PolicyTrainConfig:
     """Uncertainty penalty weight; None: 1 for mopo-ppo / mopo, 0 for the others."""
     uncertainty: str = PENALTY_UNCERTAINTY
     penalty_reference: str = PENALTY_REFERENCE
+    penalty_form: str = "excess"
+    """How u is priced against ``penalty_reference`` (:attr:`ImaginationConfig.penalty_form`)."""
     num_envs: int | None = None
     iterations: int | None = None
     steps_per_env: int | None = None
@@ -137,7 +139,8 @@ def _train_in_imagination(config: PolicyTrainConfig, catalog: Catalog, ref: Data
         world_model=str(config.world_model), dataset=str(ref), catalog=str(catalog.root), num_envs=num_envs,
         history=config.history, max_episode_length=horizon, restart_every=restart, penalty_lambda=lam,
         uncertainty=config.uncertainty, obs_noise=config.obs_noise,
-        penalty_reference=config.penalty_reference if lam > 0 else "none", history_pool=config.history_pool,
+        penalty_reference=config.penalty_reference if lam > 0 else "none", penalty_form=config.penalty_form,
+        history_pool=config.history_pool,
         head_mode=config.head_mode, feedback=config.feedback,
         penalty_model=str(config.penalty_model) if config.penalty_model and lam > 0 else None,
         behaviour_policy=str(config.behaviour_policy) if config.behaviour_policy else None,
@@ -155,8 +158,8 @@ def _train_in_imagination(config: PolicyTrainConfig, catalog: Catalog, ref: Data
         f"{config.world_model} (B = {env.ensemble_size}), histories of {imagination.history} frames from {ref}, "
         f"lambda {lam:g} on {env.uncertainty} uncertainty ("
         + (f"penalty x{imagination.penalty_scale:g} per unit" if env.u_data is None else
-           f"above the level {env.u_data:.4g} of {imagination.penalty_reference}, "
-           f"x{lam * env.r_max / env.u_data:.4g} per unit") + "), "
+           f"{'above' if imagination.penalty_form == 'excess' else 'relative to'} the level {env.u_data:.4g} of "
+           f"{imagination.penalty_reference}, x{lam * env.r_max / env.u_data:.4g} per unit") + "), "
         f"{shape} on {config.device}")
     if imagination.penalty_model:
         say(f"  uncertainty priced by {imagination.penalty_model}'s heads (departure)")

@@ -1,6 +1,7 @@
 """LeRobot round trips: what rwmu writes, lerobot and HF datasets read unchanged."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pyarrow.parquet as pq
@@ -72,3 +73,23 @@ def test_fast_path_writes_the_same_parquet_as_lerobots_own(tmp_path, monkeypatch
         assert pq.read_table(tmp_path / "fast" / rel).equals(pq.read_table(tmp_path / "slow" / rel))
     for rel in ["meta/info.json", "meta/stats.json"]:
         assert json.loads((tmp_path / "fast" / rel).read_text()) == json.loads((tmp_path / "slow" / rel).read_text())
+
+
+def test_same_episodes_give_the_same_content_hash_under_any_hash_seed(tmp_path):
+    """lerobot orders stats.json's features by a set; we sort them, so a version's hash is reproducible."""
+    import os
+    import subprocess
+    import sys
+
+    script = ("import sys; from pathlib import Path; from rwmu_data.dataset import write_lerobot; "
+              "from rwmu_data.catalog import content_hash; from rwmu_data.profile import load_profile; "
+              "from tests.factories import make_episode; p = load_profile('anymal_d'); "
+              "eps = [make_episode(p, 30, first_row=0, failed=True), make_episode(p, 20, first_row=30)]; "
+              "root = Path(sys.argv[1]); write_lerobot(root, p, eps, repo_id='rwmu/h'); print(content_hash(root))")
+    hashes = set()
+    for seed in ("1", "2", "3"):
+        env = os.environ | {"PYTHONHASHSEED": seed, "HF_HOME": str(tmp_path / "hf"), "HF_HUB_OFFLINE": "1"}
+        out = subprocess.run([sys.executable, "-c", script, str(tmp_path / f"ds{seed}")], env=env, check=True,
+                             capture_output=True, text=True, cwd=Path(__file__).resolve().parents[1])
+        hashes.add(out.stdout.strip().splitlines()[-1])
+    assert len(hashes) == 1

@@ -16,6 +16,8 @@ from rwmu_rl.tasks.velocity.config import VelocityTaskConfig
 
 HeadMode = Literal["random_per_env", "ensemble_mean", "head_trajectories"]
 HEAD_MODES: tuple[str, ...] = get_args(HeadMode)
+PenaltyForm = Literal["excess", "ratio"]
+PENALTY_FORMS: tuple[str, ...] = get_args(PenaltyForm)
 
 
 @dataclass(kw_only=True)
@@ -50,6 +52,12 @@ class ImaginationConfig:
     frames before them; a policy checkpoint path (e.g. BC's, which imitates the data), that policy in this very
     imagination, closed loop. Behaving like the reference costs about nothing, so lambda = 1 never makes every
     imagined step worth less than a fall (:mod:`rwmu_rl.imagination.penalty`)."""
+    penalty_form: PenaltyForm = "excess"
+    """How u is priced against ``penalty_reference``'s level (unused when it is ``none``). ``excess``:
+    lambda * r_max * max(0, u / u_ref - 1), nothing up to the level. ``ratio``: lambda * r_max * u / u_ref, the paper's
+    penalty in the task's own units: lambda 1 at the reference's uncertainty costs what perfect tracking earns per
+    step, whatever the task's state width or reward scale (the raw lambda * u * dt is 5x r_max on the arm and
+    0.5x on the quadruped at the expert's u; README, 2026-12-17, sixth session)."""
     penalty_model: str | None = None
     """A second world-model checkpoint whose heads price the uncertainty instead of the dynamics model's, e.g. one
     trained on the target domain's data alone (``rwmu-train world-model --dataset anymal-real@v1``). It follows the
@@ -119,6 +127,9 @@ class ImaginationConfig:
         if self.penalty_reference not in ("none", "data") and not Path(self.penalty_reference).is_file():
             raise ImaginationError(f"`penalty_reference` must be 'none', 'data' or a policy checkpoint, got "
                                    f"{self.penalty_reference!r} (no such file)")
+        if self.penalty_form not in PENALTY_FORMS:
+            raise ImaginationError(f"`penalty_form` must be one of {', '.join(PENALTY_FORMS)}, got "
+                                   f"{self.penalty_form!r}")
         if self.penalty_model is not None and not Path(self.penalty_model).is_file():
             raise ImaginationError(f"`penalty_model` {self.penalty_model!r}: no such file; give a world-model checkpoint "
                                    "such as `rwmu-train world-model`'s best.pt")
@@ -186,4 +197,4 @@ def _task_from_dict(d: dict) -> VelocityTaskConfig | ReachTaskConfig:
     return VelocityTaskConfig(**d)
 
 
-__all__ = ["HEAD_MODES", "HeadMode", "ImaginationConfig"]
+__all__ = ["HEAD_MODES", "PENALTY_FORMS", "HeadMode", "ImaginationConfig", "PenaltyForm"]

@@ -308,7 +308,7 @@ class ImaginationEnv:
         if self.u_data is None:
             penalty = self.cfg.penalty_scale * epistemic
         else:
-            penalty = self.cfg.penalty_lambda * relative_penalty(epistemic, self.u_data, self.r_max)
+            penalty = self.cfg.penalty_lambda * relative_penalty(epistemic, self.u_data, self.r_max, self.cfg.penalty_form)
         if deviation is not None:
             behaviour_penalty = self.cfg.behaviour_weight * self.r_max * deviation
             terms = terms | {"behaviour": -behaviour_penalty}

@@ -61,6 +61,12 @@ def data_uncertainty(model: WorldModel, histories, *, history: int, steps: int, 
             "windows": int(samples)}
 
 
-def relative_penalty(u: torch.Tensor, u_data: float, r_max: float) -> torch.Tensor:
-    """``r_max * max(0, u / u_data - 1)``: zero at the data's uncertainty, ``r_max`` at twice it (per lambda)."""
+def relative_penalty(u: torch.Tensor, u_data: float, r_max: float, form: str = "excess") -> torch.Tensor:
+    """Per lambda, in units of ``r_max``. ``excess``: ``r_max * max(0, u / u_data - 1)``, zero up to the reference
+    level and ``r_max`` at twice it. ``ratio``: ``r_max * u / u_data``, the raw penalty rescaled so that the
+    reference level costs ``r_max``."""
+    if form == "ratio":
+        return r_max * u / u_data
+    if form != "excess":
+        raise ConfigError(f"`penalty_form` must be 'excess' or 'ratio', got {form!r}")
     return r_max * (u / u_data - 1.0).clamp(min=0.0)

@@ -13,6 +13,7 @@ import torch
 from cli import train as train_cli
 from rwmu_data.catalog import Catalog
 from rwmu_data.dataset import DONE_KEY, Episode, read_frames
+from rwmu_data.errors import ConfigError
 from rwmu_data.profile import load_profile
 from rwmu_models.checkpoint import load_world_model, save_checkpoint
 from rwmu_models.config import WorldModelConfig
@@ -616,6 +617,32 @@ def test_data_relative_penalty_charges_only_uncertainty_above_the_data_level(wor
         make_env(world, penalty_reference="data")
     with pytest.raises(ImaginationError, match="penalty_reference"):
         make_config(world, penalty_reference="raw")
+
+
+def test_ratio_penalty_prices_u_in_units_of_r_max_at_the_reference_level(world):
+    """``ratio``: the paper's penalty rescaled, lambda * r_max * u / u_ref: proportional to u (no free zone), and
+    exactly r_max per lambda where u equals the reference level."""
+    from rwmu_rl.imagination.penalty import relative_penalty
+
+    u = torch.tensor([0.0, 0.5, 1.0, 2.0])
+    torch.testing.assert_close(relative_penalty(u, 0.5, 0.002, "ratio"), torch.tensor([0.0, 0.002, 0.004, 0.008]))
+    with pytest.raises(ConfigError, match="penalty_form"):
+        relative_penalty(u, 0.5, 0.002, "raw")
+    actions = 0.3 * torch.randn(6, 16, 12, generator=torch.Generator().manual_seed(2))
+    runs = {}
+    for lam in (0.0, 0.5):
+        env = make_env(world, penalty_lambda=lam, penalty_reference="data", penalty_form="ratio", restart_every=10)
+        rewards, us = [], []
+        for t in range(6):
+            _, r, _, _ = env.step(actions[t])
+            rewards.append(r)
+            us.append(env.last_prediction["epistemic"])
+        runs[lam] = (torch.stack(rewards), torch.stack(us), env.u_data)
+    (r0, u0, level), (r5, _, _) = runs[0.0], runs[0.5]
+    torch.testing.assert_close(r0 - r5, 0.5 * env.r_max * u0 / level, rtol=1e-5, atol=1e-8)
+    assert bool(((r0 - r5) > 0).all())  # every imagined step pays, unlike ``excess`` below the level
+    with pytest.raises(ImaginationError, match="penalty_form"):
+        make_config(world, penalty_form="relative")
 
 
 def test_penalty_reference_can_be_a_policy_in_this_imagination(world, tmp_path):
