@@ -143,9 +143,9 @@ def cmd_policy(args) -> None:
 
     recorder = None
     if args.rrd:
-        from cli.viz_logging import TrueEpisodeRecorder
         from rwmu_rl.behaviour.ppo import load_policy
         from rwmu_rl.tasks.registry import resolve_task
+        from rwmu_viz import TrueEpisodeRecorder
 
         args.task = resolve_task(load_policy(args.policy).meta, args.task, args.policy)
         recorder = TrueEpisodeRecorder(min(args.rrd_episodes, args.episodes))
@@ -159,8 +159,8 @@ def cmd_policy(args) -> None:
 
 
 def _save_rrd(args, recorder, score) -> None:
-    from cli.viz_logging import log_true_episodes, open_recording
     from rwmu_data.profile import load_profile
+    from rwmu_viz import log_true_episodes, open_recording
 
     rec, _ = open_recording("eval", save=args.rrd)
     title = f"{args.policy} on {args.domain}: {score.describe()}"

@@ -85,7 +85,7 @@ def cmd_dataset(args) -> None:
     ref = catalog.resolve(args.dataset)
     frames, profile = catalog.frames(ref), catalog.profile(ref)
     episode = _episode(frames, args.episode, ref)
-    from cli import viz_logging as vl
+    import rwmu_viz as vl
 
     rec, url = vl.open_recording("dataset", save=args.save, port=args.port)
     rec.send_blueprint(vl.log_dataset(rec, episode, profile, f"{ref} episode {args.episode}"))
@@ -100,7 +100,7 @@ def cmd_rollout(args) -> None:
     catalog = Catalog(args.catalog)
     ref = catalog.resolve(args.dataset)
     episode = _episode(catalog.frames(ref), args.episode, ref)
-    from cli import viz_logging as vl
+    import rwmu_viz as vl
 
     roll = vl.rollout_episode(model, episode, start=args.start, history=args.history, horizon=args.horizon)
     rec, url = vl.open_recording("rollout", save=args.save, port=args.port)
@@ -125,7 +125,7 @@ def cmd_imagine(args) -> None:
         world_model=str(args.world_model), dataset=dataset, catalog=str(catalog) if catalog else None,
         num_envs=args.episodes, history=args.history, max_episode_length=args.steps,
         penalty_lambda=args.penalty_lambda, seed=args.seed))
-    from cli import viz_logging as vl
+    import rwmu_viz as vl
 
     im = vl.imagine(env, policy, args.steps)
     rec, url = vl.open_recording("imagine", save=args.save, port=args.port)

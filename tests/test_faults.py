@@ -173,8 +173,8 @@ def test_catalog_that_is_a_file(tmp_path):
 def test_serving_on_a_port_in_use_fails_at_once():
     import socket
 
-    from cli.viz_logging import open_recording
     from rwmu_data.errors import RwmuError
+    from rwmu_viz import open_recording
 
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind(("127.0.0.1", 0))

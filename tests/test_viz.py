@@ -14,8 +14,8 @@ import pytest
 import rerun as rr
 import torch
 
+import rwmu_viz as vl
 from cli import viz
-from cli import viz_logging as vl
 from rwmu_data.catalog import Catalog
 from rwmu_data.dataset import DONE_KEY, Episode, read_frames
 from rwmu_data.profile import load_profile
