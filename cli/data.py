@@ -205,7 +205,7 @@ def cmd_demo(args) -> None:
     write_demo_log(path, "anymal_d", DemoLogConfig(duration_s=args.duration_s, habits="real", seed=args.seed))
     print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB, {args.duration_s:g} s of a real-like ANYmal D log) "
           f"in {time.perf_counter() - t:.1f} s")
-    _ingest([path], load_profile("anymal_d"), "real", args.name, args.catalog, None, {})
+    _ingest([path], load_profile("anymal_d"), "real", args.name, args.catalog, None, None)
 
 
 def cmd_ingest(args) -> None:
@@ -216,7 +216,7 @@ def cmd_ingest(args) -> None:
         return _ingest_lerobot(args)
     profile = load_profile(args.profile, dict(args.topic))
     config = IngestConfig(timeline=args.timeline, gap_s=args.gap_s, min_frames=args.min_frames)
-    _ingest(args.files, profile, args.domain, args.name, args.catalog, args.tier, config.__dict__)
+    _ingest(args.files, profile, args.domain, args.name, args.catalog, args.tier, config)
 
 
 def _ingest_lerobot(args) -> None:
@@ -239,29 +239,16 @@ def _ingest_lerobot(args) -> None:
     print(f"  next: rwmu-data info {ref}")
 
 
-def _ingest(files, profile, domain, name, catalog_root, tier, config: dict) -> None:
+def _ingest(files, profile, domain, name, catalog_root, tier, config) -> None:
+    """Ingest MCAP logs (for `ingest mcap`, `demo` and `collect --ingest`), a line per file as it is read."""
+    from cli.data_report import format_file_report
     from rwmu_data.catalog import Catalog
-    from rwmu_data.ingest import IngestConfig, ingest_logs
+    from rwmu_data.ingest import ingest_logs
 
     catalog = Catalog(catalog_root)
     t = time.perf_counter()
-
-    def on_file(rep):
-        msgs = sum(rep.messages.values())
-        dropped = sum(rep.dropped_frames.values())
-        line = (f"  {rep.file}: {msgs:,} messages -> {rep.episodes} episode(s), {rep.frames:,} frames"
-                f"{f', {dropped:,} frames dropped' if dropped else ''}"
-                f"{f', {rep.dropped_short_episodes} short episode(s) dropped' if rep.dropped_short_episodes else ''}")
-        print(line)
-        for reason, n in rep.dropped_frames.items():
-            print(f"      dropped {n:,} frames: {reason}")
-        for topic, why in rep.skipped_channels.items():
-            print(f"      skipped channel {topic}: {why}")
-        if rep.truncation:
-            print(f"      {rep.truncation}")
-
-    ref, reports = ingest_logs(files, profile, domain=domain, name=name, catalog=catalog,
-                               config=IngestConfig(**config) if config else None, tier=tier, on_file=on_file)
+    ref, reports = ingest_logs(files, profile, domain=domain, name=name, catalog=catalog, config=config, tier=tier,
+                               on_file=lambda rep: print(format_file_report(rep)))
     dt = time.perf_counter() - t
     frames = sum(r.frames for r in reports)
     msgs = sum(sum(r.messages.values()) for r in reports)
@@ -294,7 +281,7 @@ def cmd_collect(args) -> None:
           f"{rep.messages:,} messages in {len(rep.files)} files under {args.out} in {rep.seconds:.0f} s")
     if args.ingest:
         _ingest(rep.files, load_profile(TASKS[args.task].profile), args.domain, args.ingest, args.catalog, args.tier,
-                IngestConfig(min_frames=args.min_frames).__dict__)
+                IngestConfig(min_frames=args.min_frames))
 
 
 def cmd_export(args) -> None:
@@ -329,107 +316,31 @@ def cmd_inspect(args) -> None:
 
 
 def cmd_profiles(args) -> None:
+    from cli.data_report import format_profile, format_profile_table
     from rwmu_data.profile import builtin_profiles, load_profile
 
     if not args.profile:
-        for name in builtin_profiles():
-            p = load_profile(name)
-            dims = ", ".join(f"{k} {f.dim}" for k, f in p.features.items())
-            print(f"{name:14s} {p.fps} Hz  {dims}")
+        print(format_profile_table({name: load_profile(name) for name in builtin_profiles()}))
         return
-    p = load_profile(args.profile)
-    print(f"{p.name} ({p.path}), {p.fps} Hz, task: {p.task}")
-    print("streams:")
-    for s in p.streams.values():
-        print(f"  {s.name:14s} {s.topic:20s} {s.kind:14s} {s.method:7s} max age {s.max_age_s * 1e3:g} ms")
-    for key, f in p.features.items():
-        print(f"{key} [{f.dim}]:")
-        i = 0
-        for seg in f.segments:
-            print(f"  {i}:{i + seg.dim}  {seg.stream}.{seg.field}: {', '.join(seg.names)}")
-            i += seg.dim
+    print(format_profile(load_profile(args.profile)))
 
 
 def cmd_list(args) -> None:
+    from cli.data_report import format_listing
     from rwmu_data.catalog import Catalog
+    from rwmu_data.catalog_listing import list_versions
 
     catalog = Catalog(args.catalog)
-    names = catalog.names()
-    if args.json:
-        print(json.dumps(_list_rows(catalog, names), indent=2))
-        return
-    if not names:
-        print(f"no datasets in {catalog.root}")
-        return
-    print(f"catalog {catalog.root}")
-    for name in names:
-        for v in catalog.versions(name):
-            broken = catalog.problems(f"{name}@v{v}")
-            if broken:
-                print(f"  {name}@v{v:<3d} BROKEN: {broken[0]} (rwmu-data validate {name}@v{v})")
-                continue
-            lin = catalog.lineage(f"{name}@v{v}")
-            doms = ", ".join(f"{d} {fmt_count(n)}" for d, n in lin.get("frames_by_domain", {}).items())
-            print(f"  {name}@v{v:<3d} {lin['profile']['name']:12s} {lin['kind']:6s} {lin['episodes']:6d} episodes "
-                  f"{fmt_count(lin['frames']):>7s} frames ({doms})  {lin['created']}")
-
-
-def _list_rows(catalog, names: list[str]) -> list[dict]:
-    rows = []
-    for name in names:
-        for v in catalog.versions(name):
-            ref = f"{name}@v{v}"
-            broken = catalog.problems(ref)
-            if broken:
-                rows.append({"dataset": ref, "problems": broken})
-                continue
-            lin = catalog.lineage(ref)
-            rows.append({"dataset": ref, "profile": lin["profile"]["name"], "kind": lin["kind"],
-                         "episodes": lin["episodes"], "frames": lin["frames"],
-                         "frames_by_domain": lin.get("frames_by_domain", {}),
-                         "frames_by_tier": lin.get("frames_by_tier", {}), "content_hash": lin["content_hash"],
-                         "created": lin["created"], "path": str(catalog.path(ref)), "problems": []})
-    return rows
+    rows = list_versions(catalog)
+    print(json.dumps(rows, indent=2) if args.json else format_listing(catalog.root, rows))
 
 
 def cmd_info(args) -> None:
+    from cli.data_report import format_info
     from rwmu_data.catalog import Catalog
 
     info = Catalog(args.catalog).info(args.dataset)
-    if args.json:
-        print(json.dumps(info, indent=2))
-        return
-    lin = info["lineage"]
-    print(f"{info['ref']}  ({info['path']})")
-    print(f"  profile {lin['profile']['name']}, {info['fps']} Hz, {info['episodes']} episodes, "
-          f"{info['frames']:,} frames, made by {lin['kind']} with rwmu {lin['tool'].get('rwmu')}")
-    print("  frames by domain: " + ", ".join(f"{k} {v:,}" for k, v in info["frames_by_domain"].items()))
-    print("  frames by tier:   " + ", ".join(f"{k} {v:,}" for k, v in info["frames_by_tier"].items()))
-    print(f"  content hash {lin['content_hash']}")
-    if lin["kind"] == "ingest":
-        for s in lin["sources"]:
-            print(f"  source {s['file']}  sha256 {s['sha256'][:16]}...  {s['episodes']} episodes, {s['frames']:,} frames")
-    else:
-        for par in lin["parents"]:
-            print(f"  parent {par['dataset']}  content hash {par['content_hash'][:16]}...")
-        for b in lin["parameters"]["budgets"]:
-            print(f"  budget {b['select']} {b['value']}: {b['frames']:,} frames from {', '.join(b['sources'])}")
-        for t in lin["parameters"]["trimmed"]:
-            print(f"  {t}")
-    print("  features:")
-    for key, f in info["features"].items():
-        st = info["stats"].get(key, {})
-        names = f["names"] or []
-        print(f"    {key} {f['shape']}: {', '.join(names[:4])}{', ...' if len(names) > 4 else ''}")
-        if st:
-            mean, std = st.get("mean", []), st.get("std", [])
-            print(f"      mean {_short(mean)}  std {_short(std)}")
-
-
-def _short(values, n: int = 4) -> str:
-    vals = values if isinstance(values, list) else [values]
-    body = ", ".join(f"{v:.3g}" for v in vals[:n])
-    return f"[{body}{', ...' if len(vals) > n else ''}]"
+    print(json.dumps(info, indent=2) if args.json else format_info(info))
 
 
 def cmd_validate(args) -> int:
@@ -450,30 +361,12 @@ def cmd_validate(args) -> int:
 
 def cmd_mix(args) -> None:
     from rwmu_data.catalog import Catalog
-    from rwmu_data.errors import MixError
-    from rwmu_data.mix import Budget, MixConfig, default_sources, mix, parse_budget
+    from rwmu_data.mix import MixConfig, default_mix_name, make_budgets, mix
 
     catalog = Catalog(args.catalog)
-    budgets = []
-    for domain in ("sim", "real"):
-        amount = getattr(args, domain)
-        if amount is None:
-            continue
-        sources = getattr(args, f"{domain}_from") or args.from_ or default_sources(catalog, domain, args.profile)
-        budgets.append(Budget(field="domain", value=domain, frames=parse_budget(amount), sources=sources))
-    for item in args.tier:
-        if "=" not in item:
-            raise MixError(f"--tier {item!r} must be TIER=BUDGET, e.g. expert=250k")
-        tier, amount = item.split("=", 1)
-        if not args.from_:
-            raise MixError("--tier budgets need their sources: --from NAME@vN (repeatable)")
-        budgets.append(Budget(field="tier", value=tier, frames=parse_budget(amount), sources=args.from_))
-    if not budgets:
-        raise MixError("give budgets: --sim 800k --real 200k, or --tier expert=250k ... --from NAME@vN")
-    name = args.name
-    if name is None:
-        first = catalog.resolve(budgets[0].sources[0])
-        name = f"{catalog.lineage(first)['profile']['name'].replace('_', '-')}-mix"
+    budgets = make_budgets(catalog, sim=args.sim, real=args.real, sim_from=args.sim_from, real_from=args.real_from,
+                           tiers=args.tier, sources=args.from_, profile=args.profile)
+    name = default_mix_name(catalog, budgets) if args.name is None else args.name
     t = time.perf_counter()
     print(f"mixing into {name}: reading {len({s for b in budgets for s in b.sources})} source(s)", flush=True)
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import logging
 import re
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from fractions import Fraction
 
@@ -201,3 +201,39 @@ def default_sources(catalog: Catalog, domain: str, profile: str | None) -> list[
     profiles = {catalog.lineage(r)["profile"]["name"] for r in found}
     raise MixError(f"several {domain}-only datasets could serve: {', '.join(map(str, found))}; "
                    f"choose with --{domain}-from NAME@vN" + ("" if profile or len(profiles) == 1 else " or --profile"))
+
+
+def make_budgets(catalog: Catalog, *, sim: str | None = None, real: str | None = None, sim_from: Sequence[str] = (),
+                 real_from: Sequence[str] = (), tiers: Sequence[str] = (), sources: Sequence[str] = (),
+                 profile: str | None = None) -> list[Budget]:
+    """The budgets of ``rwmu-data mix``, one per domain amount given and one per ``TIER=BUDGET``.
+
+    A domain's sources are its own (``sim_from``/``real_from``), else the shared ``sources``, else the catalog's one
+    single-domain dataset of that domain (:func:`default_sources`); tier budgets draw from ``sources`` only.
+
+    Raises:
+        MixError: a tier is not ``TIER=BUDGET``, tier budgets lack sources, no budget is given, or a budget or the
+            default sources are bad.
+    """
+    budgets = []
+    for domain, amount, own in (("sim", sim, sim_from), ("real", real, real_from)):
+        if amount is None:
+            continue
+        chosen = list(own) or list(sources) or default_sources(catalog, domain, profile)
+        budgets.append(Budget(field="domain", value=domain, frames=parse_budget(amount), sources=chosen))
+    for item in tiers:
+        if "=" not in item:
+            raise MixError(f"--tier {item!r} must be TIER=BUDGET, e.g. expert=250k")
+        tier, amount = item.split("=", 1)
+        if not sources:
+            raise MixError("--tier budgets need their sources: --from NAME@vN (repeatable)")
+        budgets.append(Budget(field="tier", value=tier, frames=parse_budget(amount), sources=list(sources)))
+    if not budgets:
+        raise MixError("give budgets: --sim 800k --real 200k, or --tier expert=250k ... --from NAME@vN")
+    return budgets
+
+
+def default_mix_name(catalog: Catalog, budgets: list[Budget]) -> str:
+    """``PROFILE-mix`` (underscores as dashes), the profile being that of the first budget's first source."""
+    first = catalog.resolve(budgets[0].sources[0])
+    return f"{catalog.lineage(first)['profile']['name'].replace('_', '-')}-mix"

@@ -6,7 +6,7 @@ import pytest
 from rwmu_data.catalog import Catalog
 from rwmu_data.dataset import DONE_KEY, read_frames
 from rwmu_data.errors import MixError
-from rwmu_data.mix import Budget, MixConfig, default_sources, mix, parse_budget
+from rwmu_data.mix import Budget, MixConfig, default_mix_name, default_sources, make_budgets, mix, parse_budget
 from tests.factories import make_dataset
 
 
@@ -111,6 +111,33 @@ def test_default_sources(catalog):
         default_sources(catalog, "sim", None)
     with pytest.raises(MixError, match="no real-only dataset.*franka"):
         default_sources(catalog, "real", "franka_reach")
+
+
+def test_make_budgets_picks_sources_own_then_shared_then_the_catalogs(catalog):
+    make_dataset(catalog, "sim2", [50], domain="sim")
+    budgets = make_budgets(catalog, sim="200", real="0.1k", sim_from=["sim2@v1"], sources=["sim@v1", "real@v1"])
+    assert [(b.label, b.frames, b.sources) for b in budgets] == [
+        ("domain sim", 200, ["sim2@v1"]),  # its own --sim-from wins over --from
+        ("domain real", 100, ["sim@v1", "real@v1"])]  # no --real-from: the shared --from
+    only_real = make_budgets(catalog, real="100")
+    assert [(b.label, b.sources) for b in only_real] == [("domain real", ["real@v1"])]  # the one real-only dataset
+    tiers = make_budgets(catalog, tiers=["expert=250", "random=1k"], sources=["sim@v1"])
+    assert [(b.label, b.frames, b.sources) for b in tiers] == [("tier expert", 250, ["sim@v1"]),
+                                                               ("tier random", 1000, ["sim@v1"])]
+
+
+@pytest.mark.parametrize("kwargs,match", [({}, "give budgets"),
+                                          ({"tiers": ["expert"], "sources": ["sim"]}, "must be TIER=BUDGET"),
+                                          ({"tiers": ["expert=250"]}, "need their sources"),
+                                          ({"sim": "1x", "sim_from": ["sim"]}, "budget '1x'")])
+def test_make_budgets_refuses(catalog, kwargs, match):
+    with pytest.raises(MixError, match=match):
+        make_budgets(catalog, **kwargs)
+
+
+def test_default_mix_name_is_the_first_sources_profile(catalog):
+    budgets = make_budgets(catalog, real="100", sim="100", sim_from=["sim"])
+    assert default_mix_name(catalog, budgets) == "anymal-d-mix"  # anymal_d, underscore as dash
 
 
 def test_a_source_given_twice_is_refused(catalog):
