@@ -31,7 +31,8 @@ from rwmu_rl.envs.arm_domains import (
     make_arm_domain,
     sample_arm_domain,
 )
-from rwmu_rl.envs.batched import EnvError, env_indices, write_joint_dynamics
+from rwmu_rl.envs.domain_env import env_indices, write_joint_dynamics
+from rwmu_rl.errors import EnvError
 from rwmu_rl.robots.arm import ArmModel
 from rwmu_rl.tasks.reach.commands import sample_target_poses
 from rwmu_rl.tasks.reach.config import ReachTaskConfig
