@@ -56,8 +56,8 @@ class ImaginationConfig:
     """How u is priced against ``penalty_reference``'s level (unused when it is ``none``). ``excess``:
     lambda * r_max * max(0, u / u_ref - 1), nothing up to the level. ``ratio``: lambda * r_max * u / u_ref, the paper's
     penalty in the task's own units: lambda 1 at the reference's uncertainty costs what perfect tracking earns per
-    step, whatever the task's state width or reward scale (the raw lambda * u * dt is 5x r_max on the arm and
-    0.5x on the quadruped at the expert's u; README, 2026-12-17, sixth session)."""
+    step, whatever the task's state width or reward scale. At the collecting expert's u the raw lambda * u * dt is
+    1.5x r_max on the arm (5x for an untrained policy) and 0.5x on the quadruped (README, the arm's penalty units)."""
     penalty_model: str | None = None
     """A second world-model checkpoint whose heads price the uncertainty instead of the dynamics model's, e.g. one
     trained on the target domain's data alone (``rwmu-train world-model --dataset anymal-real@v1``). It follows the
