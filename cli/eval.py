@@ -96,7 +96,7 @@ def cmd_imagination(args) -> None:
     from dataclasses import asdict
 
     from rwmu_data.catalog import Catalog
-    from rwmu_models.checkpoint import write_json
+    from rwmu_data.files import write_json
     from rwmu_models.evaluate import spearman
     from rwmu_rl.behaviour.evaluate import evaluate_policy
     from rwmu_rl.imagination import ImaginationConfig

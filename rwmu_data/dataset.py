@@ -31,6 +31,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from rwmu_data.errors import CatalogError
+from rwmu_data.files import atomic_write
 from rwmu_data.profile import Profile
 
 log = logging.getLogger(__name__)
@@ -146,9 +147,7 @@ def _tag_episode_table(root: Path, metas: list[dict]) -> None:
         for name in EPISODE_COLUMNS:
             values = [episode_column_value(by_index.get(i, {}), name) for i in index]
             table = table.append_column(pa.field(f"rwmu_{name}", pa.string()), pa.array(values, pa.string()))
-        tmp = path.with_name(path.name + ".tmp")
-        pq.write_table(table, tmp)
-        tmp.replace(path)
+        atomic_write(path, lambda tmp, table=table: pq.write_table(table, tmp))
 
 
 @dataclass

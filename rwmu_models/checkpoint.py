@@ -28,31 +28,17 @@ Files are written to a temporary name and renamed: a crash never leaves a half c
 from __future__ import annotations
 
 import hashlib
-import json
-import os
-import uuid
 from pathlib import Path
 from typing import Any
 
 import torch
 
+from rwmu_data.files import atomic_write
 from rwmu_models.config import WorldModelConfig
 from rwmu_models.errors import ModelError
 from rwmu_models.model import WorldModel
 
 FORMAT = "rwmu-world-model/1"
-
-
-def atomic_write_bytes(path: Path, write) -> None:
-    """Call ``write(tmp_path)`` and rename the result onto ``path``."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{uuid.uuid4().hex[:8]}")
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
 
 
 def tensors_sha256(tensors: dict[str, torch.Tensor]) -> str:
@@ -75,11 +61,7 @@ def check_sha256(path: Path, tensors: dict[str, torch.Tensor], recorded: str | N
 def save_checkpoint(path: str | Path, payload: dict[str, Any]) -> None:
     """Write a checkpoint dict (see the module docstring) atomically, with the hash of its model's weights."""
     extra = {"model_sha256": tensors_sha256(payload["model"])} if "model" in payload else {}
-    atomic_write_bytes(Path(path), lambda tmp: torch.save({"format": FORMAT, **payload, **extra}, tmp))
-
-
-def write_json(path: str | Path, data: dict[str, Any]) -> None:
-    atomic_write_bytes(Path(path), lambda tmp: Path(tmp).write_text(json.dumps(data, indent=2, sort_keys=True)))
+    atomic_write(path, lambda tmp: torch.save({"format": FORMAT, **payload, **extra}, tmp))
 
 
 def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") -> dict[str, Any]:

@@ -27,8 +27,8 @@ import numpy as np
 import torch
 
 from rwmu_data.dataset import Frames
+from rwmu_data.files import write_json
 from rwmu_data.profile import Profile
-from rwmu_models.checkpoint import write_json
 from rwmu_models.errors import ModelError
 from rwmu_models.figures import FIGURE, write_figure
 from rwmu_models.model import ACTION_KEY, DONE_KEY, PRIVILEGED_KEY, STATE_KEY, WorldModel

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from rwmu_models.checkpoint import atomic_write_bytes
+from rwmu_data.files import atomic_write
 
 FIGURE = {
     "left": "one panel per shown dimension: truth solid, prediction dashed from the end of the history "
@@ -69,5 +69,5 @@ def write_figure(report: dict[str, Any], path: str | Path) -> None:
     ax.set_xlabel("prediction step")
     ax.legend(fontsize=8)
     fig.tight_layout()
-    atomic_write_bytes(Path(path), lambda tmp: fig.savefig(tmp, format="png"))
+    atomic_write(path, lambda tmp: fig.savefig(tmp, format="png"))
     plt.close(fig)

@@ -32,9 +32,10 @@ import torch
 from torch.nn import functional as F
 
 from rwmu_data.dataset import Frames, read_frames
+from rwmu_data.files import write_json
 from rwmu_data.windows import WindowConfig, WindowSampler, split_episodes
 from rwmu_models import distributed
-from rwmu_models.checkpoint import load_checkpoint, save_checkpoint, write_json
+from rwmu_models.checkpoint import load_checkpoint, save_checkpoint
 from rwmu_models.config import TrainConfig, WorldModelConfig
 from rwmu_models.errors import ModelError
 from rwmu_models.model import ACTION_KEY, DONE_KEY, PRIVILEGED_KEY, STATE_KEY, WorldModel, normalization_stats

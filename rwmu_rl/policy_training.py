@@ -190,7 +190,7 @@ def _train_in_imagination(config: PolicyTrainConfig, catalog: Catalog, ref: Data
 def _train_sac(config: PolicyTrainConfig, env: ImaginationEnv, imagination: ImaginationConfig, name: str,
                catalog: Catalog, ref: DatasetRef, steps: int, updates_per_step: int, out: Path, say) -> None:
     """MOPO / MBPO: SAC on branched rollouts plus ``real_ratio`` dataset transitions."""
-    from rwmu_models.checkpoint import write_json
+    from rwmu_data.files import write_json
     from rwmu_rl.algorithms import SACConfig, train_branched_sac
     from rwmu_rl.offline import dataset_transitions
     from rwmu_rl.tasks.registry import task_of_profile

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -393,12 +392,12 @@ def save_sac_policy(path: str | Path, sac: SAC, meta: dict | None = None) -> Non
     obs_dim = sac.storage.obs.shape[1]
     full = {"algorithm": "sac", "obs_dim": obs_dim, "num_actions": sac.action_dim, "sac": asdict(sac.cfg),
             **(meta or {})}
+    from rwmu_data.files import atomic_write
     from rwmu_models.checkpoint import tensors_sha256
 
-    tmp = path.with_suffix(path.suffix + ".tmp")
     weights = {k: v.detach().cpu() for k, v in sac.actor.state_dict().items()}
-    torch.save({"actor": weights, "meta": json.dumps(full), "sha256": tensors_sha256(weights)}, tmp)
-    os.replace(tmp, path)
+    blob = {"actor": weights, "meta": json.dumps(full), "sha256": tensors_sha256(weights)}
+    atomic_write(path, lambda tmp: torch.save(blob, tmp))
 
 
 def load_sac_policy(path: str | Path, device: str = "cpu") -> SACPolicy:

@@ -11,12 +11,12 @@ from __future__ import annotations
 
 import copy
 import json
-import os
 from pathlib import Path
 from typing import Literal
 
 import torch
 
+from rwmu_data.files import atomic_write
 from rwmu_rl.behaviour.ppo import PolicyError, load_policy
 from rwmu_rl.tasks.registry import TASKS
 from rwmu_rl.tasks.velocity.observations import observation_slices
@@ -50,7 +50,6 @@ def export_policy(policy_path: str | Path, out: str | Path, fmt: Literal["onnx",
     """Write ``out`` (the model) and ``out`` + ``.json`` (observation layout, action mapping, provenance)."""
     policy = load_policy(policy_path)
     out = Path(out)
-    tmp = out.with_name(out.name + ".tmp")
     obs_dim, num_actions = policy.meta["obs_dim"], policy.meta["num_actions"]
     if fmt not in ("onnx", "torchscript"):
         raise PolicyError(f"`format` must be 'onnx' or 'torchscript', got {fmt!r}")
@@ -60,13 +59,16 @@ def export_policy(policy_path: str | Path, out: str | Path, fmt: Literal["onnx",
     if got.shape != (2, num_actions) or not torch.allclose(got, want.cpu(), atol=1e-5):
         raise PolicyError(f"{policy_path}: the actor's MLP output {tuple(got.shape)} is not its mean action "
                           f"(2, {num_actions}); export supports Gaussian PPO actors with a state-independent std")
-    if fmt == "torchscript":
-        torch.jit.save(torch.jit.script(model), str(tmp))
-    else:
-        # The TorchScript-based exporter: it needs only `onnx`, and this graph is a plain MLP.
-        torch.onnx.export(model, (torch.zeros(1, obs_dim),), str(tmp), input_names=["obs"], output_names=["actions"],
-                          dynamic_axes={"obs": {0: "batch"}, "actions": {0: "batch"}}, dynamo=False)
-    os.replace(tmp, out)
+
+    def write(tmp: Path) -> None:
+        if fmt == "torchscript":
+            torch.jit.save(torch.jit.script(model), str(tmp))
+        else:  # the TorchScript-based exporter: it needs only `onnx`, and this graph is a plain MLP
+            torch.onnx.export(model, (torch.zeros(1, obs_dim),), str(tmp), input_names=["obs"],
+                              output_names=["actions"], dynamic_axes={"obs": {0: "batch"}, "actions": {0: "batch"}},
+                              dynamo=False)
+
+    atomic_write(out, write)
     task = TASKS.get(policy.meta.get("task", "anymal-velocity"))
     slices = REACH_OBSERVATION if task is not None and task.kind == "reach" else observation_slices(num_actions)
     layout = {"input": "obs", "output": "actions", "obs_dim": obs_dim, "num_actions": num_actions,

@@ -18,7 +18,6 @@ from __future__ import annotations
 import functools
 import json
 import logging
-import os
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
@@ -135,13 +134,12 @@ def _actor(obs_dim: int, num_actions: int, ppo: PPOConfig) -> torch.nn.Module:
 
 def save_policy(path: Path, actor: torch.nn.Module, meta: dict) -> None:
     """Write a policy checkpoint (tensors + JSON-able metadata + the tensors' sha256) atomically."""
+    from rwmu_data.files import atomic_write
     from rwmu_models.checkpoint import tensors_sha256
 
-    path = Path(path)
-    tmp = path.with_suffix(path.suffix + ".tmp")
     weights = {k: v.detach().cpu() for k, v in actor.state_dict().items()}
-    torch.save({"actor": weights, "meta": json.dumps(meta), "sha256": tensors_sha256(weights)}, tmp)
-    os.replace(tmp, path)
+    blob = {"actor": weights, "meta": json.dumps(meta), "sha256": tensors_sha256(weights)}
+    atomic_write(path, lambda tmp: torch.save(blob, tmp))
 
 
 def read_policy_file(path: str | Path, device: str = "cpu") -> tuple[dict, dict]:
@@ -338,11 +336,11 @@ def _runner_class():
 
         def checkpoint(self, path: Path) -> None:
             """The runner state to resume from, written atomically."""
-            from rwmu_models.checkpoint import atomic_write_bytes
+            from rwmu_data.files import atomic_write
 
             self.writing = True
             try:
-                atomic_write_bytes(Path(path), lambda tmp: super(Runner, self).save(str(tmp)))
+                atomic_write(path, lambda tmp: super(Runner, self).save(str(tmp)))
             finally:
                 self.writing = False
 

@@ -19,7 +19,7 @@ import logging
 from dataclasses import asdict, replace
 from pathlib import Path
 
-from rwmu_models.checkpoint import write_json
+from rwmu_data.files import atomic_write, write_json
 from rwmu_rl.behaviour.ppo import PPOConfig
 from rwmu_rl.imagination.env import ImaginationConfig, ImaginationEnv, ImaginationError
 from rwmu_rl.imagination.train import train_in_imagination
@@ -105,10 +105,8 @@ def sweep_figure(report: dict, path: str | Path) -> None:
     axes[2].set_xticks(range(len(lams)), [f"{v:g}" for v in lams])
     axes[2].set(xlabel="λ", ylabel="normalized return", title=f"true dynamics ({report['eval']['domain']})")
     fig.tight_layout()
-    tmp = Path(path).with_suffix(".tmp.png")
-    fig.savefig(tmp, dpi=110)
+    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=110, format="png"))
     plt.close(fig)
-    tmp.replace(path)
 
 
 __all__ = ["lambda_sweep", "run_dir", "sweep_figure"]

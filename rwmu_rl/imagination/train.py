@@ -25,7 +25,7 @@ from pathlib import Path
 
 import torch
 
-from rwmu_models.checkpoint import write_json
+from rwmu_data.files import write_json
 from rwmu_rl.behaviour.ppo import PPOConfig, make_runner, save_policy
 from rwmu_rl.imagination.env import ImaginationConfig, ImaginationEnv, ImaginationError, ImaginationStats
 from rwmu_rl.tasks.registry import task_of_profile

@@ -25,7 +25,7 @@ import numpy as np
 
 from rwmu_data.catalog import Catalog
 from rwmu_data.errors import RwmuError
-from rwmu_models.checkpoint import atomic_write_bytes
+from rwmu_data.files import atomic_write
 from rwmu_rl.offline.transitions import dataset_transitions
 from rwmu_rl.tasks.registry import TASKS, task_of_profile
 from rwmu_rl.tasks.velocity.config import VelocityTaskConfig
@@ -103,5 +103,5 @@ def export_transitions(catalog: Catalog, dataset: str, out: Path) -> dict:
 
         def write(tmp):
             pq.write_table(table, tmp)
-    atomic_write_bytes(out, write)
+    atomic_write(out, write)
     return meta
