@@ -585,22 +585,25 @@ def test_ppo_can_start_from_a_given_policy_and_records_it(world, tmp_path):
                              init_policy=init)
 
 
+def rewards_and_uncertainty(env: ImaginationEnv, actions: torch.Tensor):
+    """(rewards, epistemic u, the env's reference level, env) of stepping ``env`` through ``actions`` (T, n, A)."""
+    rewards, us = [], []
+    for a in actions:
+        _, r, _, _ = env.step(a)
+        rewards.append(r)
+        us.append(env.last_prediction["epistemic"])
+    return torch.stack(rewards), torch.stack(us), env.u_data, env
+
+
 def test_data_relative_penalty_charges_only_uncertainty_above_the_data_level(world):
     from rwmu_rl.imagination.penalty import data_uncertainty, relative_penalty
 
     u = torch.tensor([0.0, 0.5, 1.0, 2.0, 3.0])
     torch.testing.assert_close(relative_penalty(u, 1.0, 0.03), torch.tensor([0.0, 0.0, 0.0, 0.03, 0.06]))
     actions = 0.3 * torch.randn(10, 16, 12, generator=torch.Generator().manual_seed(1))
-    runs = {}
-    for lam in (0.0, 2.0):
-        env = make_env(world, penalty_lambda=lam, penalty_reference="data", restart_every=10)
-        rewards, us = [], []
-        for t in range(10):
-            _, r, _, _ = env.step(actions[t])
-            rewards.append(r)
-            us.append(env.last_prediction["epistemic"])
-        runs[lam] = (torch.stack(rewards), torch.stack(us), env.u_data)
-    (r0, u0, level), (r2, _, level2) = runs[0.0], runs[2.0]
+    runs = {lam: rewards_and_uncertainty(make_env(world, penalty_lambda=lam, penalty_reference="data",
+                                                  restart_every=10), actions) for lam in (0.0, 2.0)}
+    (r0, u0, level, env), (r2, _, level2, _) = runs[0.0], runs[2.0]
     assert level == level2 > 0 and env.r_max == pytest.approx(1.5 * 0.02)  # (w_lin_xy + w_yaw) * dt, ANYmal D
     torch.testing.assert_close(r0 - r2, 2.0 * 0.03 * (u0 / level - 1).clamp(min=0), rtol=1e-5, atol=1e-7)
     # The level is the uncertainty along the logged actions: a rollout of them, warmed up on M frames, costs
@@ -629,16 +632,10 @@ def test_ratio_penalty_prices_u_in_units_of_r_max_at_the_reference_level(world):
     with pytest.raises(ConfigError, match="penalty_form"):
         relative_penalty(u, 0.5, 0.002, "raw")
     actions = 0.3 * torch.randn(6, 16, 12, generator=torch.Generator().manual_seed(2))
-    runs = {}
-    for lam in (0.0, 0.5):
-        env = make_env(world, penalty_lambda=lam, penalty_reference="data", penalty_form="ratio", restart_every=10)
-        rewards, us = [], []
-        for t in range(6):
-            _, r, _, _ = env.step(actions[t])
-            rewards.append(r)
-            us.append(env.last_prediction["epistemic"])
-        runs[lam] = (torch.stack(rewards), torch.stack(us), env.u_data)
-    (r0, u0, level), (r5, _, _) = runs[0.0], runs[0.5]
+    runs = {lam: rewards_and_uncertainty(make_env(world, penalty_lambda=lam, penalty_reference="data",
+                                                  penalty_form="ratio", restart_every=10), actions)
+            for lam in (0.0, 0.5)}
+    (r0, u0, level, env), (r5, _, _, _) = runs[0.0], runs[0.5]
     torch.testing.assert_close(r0 - r5, 0.5 * env.r_max * u0 / level, rtol=1e-5, atol=1e-8)
     assert bool(((r0 - r5) > 0).all())  # every imagined step pays, unlike ``excess`` below the level
     with pytest.raises(ImaginationError, match="penalty_form"):
