@@ -47,7 +47,7 @@ def main() -> None:
                             restart_every=args.steps, uncertainty=args.uncertainty, head_mode=args.head_mode,
                             penalty_model=args.penalty_model)
     base = ImaginationEnv(cfg)
-    model, task = base.model, cfg.task
+    model = base.model
     judge = base.penalty_model or model
     judge.config = replace(judge.config, uncertainty=UncertaintyConfig.parse(args.uncertainty))
     loop = data_uncertainty(judge, base.histories, history=cfg.history, steps=args.steps, samples=args.envs,
@@ -56,7 +56,7 @@ def main() -> None:
           f"p90 {loop['p90']:.4g})")
     ref = data_uncertainty(judge, base.histories, history=cfg.history, steps=args.steps, samples=args.envs)
     r_max = base.r_max  # the task's per-step reward of perfect tracking
-    dt = task.dt_s if task.scale_rewards_by_dt else 1.0  # the raw penalty's factor at lambda = 1
+    dt = base.cfg.penalty_unit  # the raw penalty's factor at lambda = 1
     print(f"{args.uncertainty}: u_data {ref['mean']:.4g} (median {ref['median']:.4g}, p90 {ref['p90']:.4g}) over "
           f"{args.envs} logged-action rollouts of {args.steps} steps; r_max {r_max:.4g} per step")
     print(f"{'policy':<34}{'reward/step':>12}{'u/u_data':>10}{'falls/ep':>10}{'raw pen':>10}{'raw r~':>10}"

@@ -173,10 +173,15 @@ class ImaginationConfig:
         return self.task if self.task is not None else VelocityTaskConfig.anymal_d()
 
     @property
-    def penalty_scale(self) -> float:
-        """Factor on u in the reward: lambda * dt when the task scales rewards by dt, else lambda."""
+    def penalty_unit(self) -> float:
+        """The raw penalty's factor on u per unit of lambda: dt when the task scales rewards by dt, else 1."""
         task = self.resolved_task
-        return self.penalty_lambda * (task.dt_s if task.scale_rewards_by_dt else 1.0)
+        return task.dt_s if task.scale_rewards_by_dt else 1.0
+
+    @property
+    def penalty_scale(self) -> float:
+        """Factor on u in the reward under the raw penalty: lambda * :attr:`penalty_unit`."""
+        return self.penalty_lambda * self.penalty_unit
 
     def to_dict(self) -> dict[str, Any]:
         """Plain data for JSON (policy metadata)."""

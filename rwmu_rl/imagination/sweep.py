@@ -63,8 +63,7 @@ def lambda_sweep(lambdas: list[float], config: ImaginationConfig, ppo: PPOConfig
                                 "penalty": r["penalty"], "epistemic": r["epistemic"]} for r in curve]})
         log.info("lambda %g: %s", lam, score.describe())
     report = {"uncertainty": env.uncertainty,
-              "penalty_per_lambda": (env.task.dt_s if env.task.scale_rewards_by_dt else 1.0) if env.u_data is None
-              else env.r_max / env.u_data, "penalty_reference": config.penalty_reference,
+              "penalty_per_lambda": env.cfg.penalty_unit if env.u_data is None else env.r_max / env.u_data, "penalty_reference": config.penalty_reference,
               "penalty_form": config.penalty_form, "u_reference": env.u_data,
               "iterations": iterations, "num_envs": config.num_envs, "steps_per_env": ppo.num_steps_per_env,
               "world_model": config.world_model, "dataset": config.dataset,
