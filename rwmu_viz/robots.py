@@ -18,6 +18,7 @@ import rerun as rr
 
 from rwmu_data.profile import Profile
 from rwmu_models.model import STATE_KEY
+from rwmu_rl.quat import from_mujoco, to_mujoco
 from rwmu_rl.robots.arm import ArmModel
 from rwmu_rl.robots.humanoid import HumanoidModel
 from rwmu_rl.robots.quadruped import QuadrupedModel
@@ -29,7 +30,7 @@ ROBOT_MODELS = {"anymal_d": QuadrupedModel, "unitree_g1": HumanoidModel, "franka
 
 
 def base_quat_from_gravity(gravity_b: np.ndarray) -> np.ndarray:
-    """Base orientation (w, x, y, z) with zero yaw whose projected gravity is ``gravity_b`` (..., 3).
+    """Base orientation (x, y, z, w) with zero yaw whose projected gravity is ``gravity_b`` (..., 3).
 
     With R = Ry(pitch) Rx(roll), R^T (0, 0, -1) = (sin p, -sin r cos p, -cos r cos p).
     """
@@ -38,7 +39,7 @@ def base_quat_from_gravity(gravity_b: np.ndarray) -> np.ndarray:
     pitch = np.arcsin(np.clip(g[..., 0], -1.0, 1.0))
     roll = np.arctan2(-g[..., 1], -g[..., 2])
     cp, sp, cr, sr = np.cos(pitch / 2), np.sin(pitch / 2), np.cos(roll / 2), np.sin(roll / 2)
-    return np.stack([cp * cr, cp * sr, sp * cr, -sp * sr], axis=-1)
+    return np.stack([cp * sr, sp * cr, -sp * sr, cp * cr], axis=-1)
 
 
 class RobotPoser:
@@ -59,7 +60,7 @@ class RobotPoser:
               base_quat: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Geom positions (T, G, 3) and quaternions (T, G, 4) as x, y, z, w, world frame.
 
-        ``base_pos`` (T, 3) and ``base_quat`` (T, 4, w x y z) place a free base where a simulator had it; without
+        ``base_pos`` (T, 3) and ``base_quat`` (T, 4, x y z w) place a free base where a simulator had it; without
         them it stands at the model's standing height with the roll and pitch of ``gravity_b`` (T, 3), level when
         that is None too. A fixed base ignores all three."""
         r, m, d = self.robot, self.robot.model, self.data
@@ -71,7 +72,7 @@ class RobotPoser:
         for t in range(len(joint_pos)):
             d.qpos[:] = r.default_qpos
             if self.root is not None and base_quat is not None:
-                d.qpos[self.root + 3:self.root + 7] = base_quat[t]
+                d.qpos[self.root + 3:self.root + 7] = to_mujoco(base_quat[t])
             if self.root is not None and base_pos is not None:
                 d.qpos[self.root:self.root + 3] = base_pos[t]
             d.qpos[r.qpos_adr] = joint_pos[t]
@@ -79,7 +80,7 @@ class RobotPoser:
             for i, g in enumerate(self.geoms):
                 pos[t, i] = d.geom_xpos[g]
                 mujoco.mju_mat2Quat(q, d.geom_xmat[g])
-                quat[t, i] = (q[1], q[2], q[3], q[0])
+                quat[t, i] = from_mujoco(q)
         return pos, quat
 
     def log(self, rec: rr.RecordingStream, root: str, steps: np.ndarray, fps: float, joint_pos: np.ndarray,

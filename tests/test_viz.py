@@ -180,7 +180,7 @@ def test_base_orientation_reproduces_the_logged_gravity_with_zero_yaw():
     quat = vl.base_quat_from_gravity(g)
     for q, gb in zip(quat, g, strict=True):
         mat = np.zeros(9)
-        mujoco.mju_quat2Mat(mat, q)
+        mujoco.mju_quat2Mat(mat, np.roll(q, 1))  # x, y, z, w -> MuJoCo w, x, y, z
         rot = mat.reshape(3, 3)
         np.testing.assert_allclose(rot.T @ [0, 0, -1], gb, atol=1e-9)  # projected gravity, body frame
         assert abs(rot[1, 0]) < 1e-9 and rot[0, 0] > 0  # the base's x axis heads along world x: no yaw

@@ -22,7 +22,7 @@ from rwmu_data.profile import load_profile
 from rwmu_data.robot_log import RobotLogWriter
 from rwmu_rl.behaviour.ppo import load_policy
 from rwmu_rl.collect.config import NS, CollectConfig, CollectError, CollectReport, EnvLog, StepBudget, act
-from rwmu_rl.envs.batched import quat_rotate_inverse
+from rwmu_rl.quat import quat_rotate_inverse
 from rwmu_rl.tasks.registry import TASKS
 from rwmu_rl.tasks.state import join_features
 
@@ -107,11 +107,11 @@ def collect(config: CollectConfig, out: Path, progress: Callable[[int, int], Non
             elif stream == "imu":
                 q = s["base_quat_w"][j]
                 ang = s["base_ang_vel_b"][j] + rng.normal(0, noise.get("base_ang_vel_b", 0.0), 3)
-                lg.events.append((lt, w.imu, (topics[stream], st, lt, (q[1], q[2], q[3], q[0]), ang, (0.0, 0.0, 9.81))))
+                lg.events.append((lt, w.imu, (topics[stream], st, lt, q, ang, (0.0, 0.0, 9.81))))
             elif stream == "odometry":
                 q = s["base_quat_w"][j]
                 lin = s["base_lin_vel_b"][j] + rng.normal(0, noise.get("base_lin_vel_b", 0.0), 3)
-                lg.events.append((lt, w.odometry, (topics[stream], st, lt, s["base_pos_w"][j], (q[1], q[2], q[3], q[0]),
+                lg.events.append((lt, w.odometry, (topics[stream], st, lt, s["base_pos_w"][j], q,
                                                    lin, s["base_ang_vel_b"][j])))
             else:
                 lg.events.append((lt, w.contacts, (topics[stream], st, lt, contact_names, s["contacts"][j] > 0.5)))

@@ -1,6 +1,6 @@
 """Batched MuJoCo environments and their dynamics domains ("sim", randomised "sim", fixed "real")."""
 
-from rwmu_rl.envs.batched import EnvError, QuadrupedEnv, QuadrupedEnvConfig, quat_rotate_inverse
+from rwmu_rl.envs.batched import EnvError, QuadrupedEnv, QuadrupedEnvConfig
 from rwmu_rl.envs.domains import (
     DomainConfig,
     DomainError,
@@ -13,5 +13,5 @@ from rwmu_rl.envs.domains import (
 from rwmu_rl.envs.humanoid_env import HumanoidEnv, HumanoidEnvConfig
 
 __all__ = ["DomainConfig", "DomainError", "DomainSample", "EnvError", "HumanoidEnv", "HumanoidEnvConfig",
-           "QuadrupedEnv", "QuadrupedEnvConfig", "make_domain", "quat_rotate_inverse", "real_domain", "sample_domain",
+           "QuadrupedEnv", "QuadrupedEnvConfig", "make_domain", "real_domain", "sample_domain",
            "sim_domain"]

@@ -28,6 +28,7 @@ import torch
 from rwmu_rl.envs.domain_env import DomainEnv, env_indices
 from rwmu_rl.envs.domains import DomainConfig, DomainSample, sample_domain, sim_domain
 from rwmu_rl.errors import EnvError
+from rwmu_rl.quat import from_mujoco, quat_rotate_inverse, to_mujoco
 from rwmu_rl.robots.quadruped import QuadrupedModel
 from rwmu_rl.tasks.state import RobotState
 
@@ -81,8 +82,8 @@ class QuadrupedEnvConfig(LeggedEnvConfig):
 class LeggedEnv(DomainEnv):
     """``num_envs`` legged robots on a flat floor, PD position targets in, :class:`RobotState` out.
 
-    Tensors are float32 on ``config.device``; joints follow the profile's order; ``(w, x, y, z)`` quaternions
-    as MuJoCo writes them. Call :meth:`reset` on the envs a task terminates; nothing resets by itself.
+    Tensors are float32 on ``config.device``; joints follow the profile's order; quaternions are
+    rwmu's (x, y, z, w) (:mod:`rwmu_rl.quat`). Call :meth:`reset` on the envs a task terminates; nothing resets by itself.
     """
 
     def __init__(self, config: LeggedEnvConfig) -> None:
@@ -205,7 +206,7 @@ class LeggedEnv(DomainEnv):
         Args:
             env_ids: (k,) env indices; None: all.
             pos_w: (k, 3) base position, world (m).
-            quat_w: (k, 4) base orientation (w, x, y, z), normalised here.
+            quat_w: (k, 4) base orientation (x, y, z, w), normalised here.
             lin_vel_w: (k, 3) base linear velocity, world (m/s).
             ang_vel_b: (k, 3) base angular velocity, body (rad/s).
         """
@@ -214,7 +215,7 @@ class LeggedEnv(DomainEnv):
         if pos_w is not None:
             self._qpos[ids, q:q + 3] = _np(pos_w)
         if quat_w is not None:
-            quat = _np(quat_w)
+            quat = to_mujoco(_np(quat_w))
             self._qpos[ids, q + 3:q + 7] = quat / np.linalg.norm(quat, axis=-1, keepdims=True)
         if lin_vel_w is not None:
             self._qvel[ids, v:v + 3] = _np(lin_vel_w)
@@ -241,8 +242,8 @@ class LeggedEnv(DomainEnv):
 
     @property
     def base_quat_w(self) -> torch.Tensor:
-        """(num_envs, 4) base orientation quaternion (w, x, y, z), body to world, as MuJoCo."""
-        return self._t(self._qpos[:, self.robot.root_qpos_adr + 3:self.robot.root_qpos_adr + 7])
+        """(num_envs, 4) base orientation quaternion (x, y, z, w), body to world."""
+        return self._t(from_mujoco(self._qpos[:, self.robot.root_qpos_adr + 3:self.robot.root_qpos_adr + 7]))
 
     @property
     def base_height(self) -> torch.Tensor:
@@ -274,7 +275,7 @@ class LeggedEnv(DomainEnv):
 
         Returns:
             float64 numpy arrays (num_envs, decimation, dim): ``joint_pos``, ``joint_vel``, ``joint_torque``
-            (profile order), ``base_pos_w``, ``base_quat_w`` (w, x, y, z), ``base_lin_vel_w``,
+            (profile order), ``base_pos_w``, ``base_quat_w`` (x, y, z, w), ``base_lin_vel_w``,
             ``base_ang_vel_b`` and ``contacts`` (0/1, the profile's contacts).
         """
         if "qpos" not in self._records:
@@ -284,7 +285,7 @@ class LeggedEnv(DomainEnv):
         q, v = r.root_qpos_adr, r.root_dof_adr
         return {"joint_pos": qpos[:, :, r.qpos_adr], "joint_vel": qvel[:, :, r.dof_adr],
                 "joint_torque": rec["qfrc_actuator"][:, :, r.dof_adr], "base_pos_w": qpos[:, :, q:q + 3],
-                "base_quat_w": qpos[:, :, q + 3:q + 7], "base_lin_vel_w": qvel[:, :, v:v + 3],
+                "base_quat_w": from_mujoco(qpos[:, :, q + 3:q + 7]), "base_lin_vel_w": qvel[:, :, v:v + 3],
                 "base_ang_vel_b": qvel[:, :, v + 3:v + 6],
                 "contacts": (rec["sensordata"][:, :, r.contact_adr] > 0).astype(np.float64)}
 
@@ -326,7 +327,7 @@ class LeggedEnv(DomainEnv):
         """Recompute the cached true state from the batch's arrays."""
         r = self.robot
         qpos, qvel = torch.from_numpy(self._qpos), torch.from_numpy(self._qvel)
-        quat = qpos[:, r.root_qpos_adr + 3:r.root_qpos_adr + 7]
+        quat = from_mujoco(qpos[:, r.root_qpos_adr + 3:r.root_qpos_adr + 7])
         lin_vel_w = qvel[:, r.root_dof_adr:r.root_dof_adr + 3]
         gravity_w = torch.tensor(_GRAVITY_W, dtype=torch.float64).expand(self.num_envs, 3)
         contacts = (self._records["sensordata"][:, :, r.contact_adr] > 0).any(axis=1)
@@ -351,24 +352,8 @@ class QuadrupedEnv(LeggedEnv):
         super().__init__(config)
 
 
-def quat_rotate_inverse(quat: torch.Tensor, vec: torch.Tensor) -> torch.Tensor:
-    """Rotate world vectors into the body frame: ``R(q)^T v``.
-
-    Args:
-        quat: (n, 4) unit quaternions (w, x, y, z), body to world.
-        vec: (n, 3) vectors, world.
-
-    Returns:
-        (n, 3) vectors, body.
-    """
-    w, xyz = quat[:, :1], quat[:, 1:]
-    # R^T v = v (2w^2 - 1) - 2w (xyz x v) + 2 xyz (xyz . v)
-    return (vec * (2 * w * w - 1) - 2 * w * torch.cross(xyz, vec, dim=-1)
-            + 2 * xyz * (xyz * vec).sum(dim=-1, keepdim=True))
-
-
 def _np(tensor: torch.Tensor) -> np.ndarray:
     return tensor.detach().to("cpu", torch.float64).numpy()
 
 
-__all__ = ["EnvError", "LeggedEnv", "LeggedEnvConfig", "QuadrupedEnv", "QuadrupedEnvConfig", "quat_rotate_inverse"]
+__all__ = ["EnvError", "LeggedEnv", "LeggedEnvConfig", "QuadrupedEnv", "QuadrupedEnvConfig"]

@@ -33,10 +33,11 @@ from rwmu_rl.envs.arm_domains import (
 )
 from rwmu_rl.envs.domain_env import env_indices, write_joint_dynamics
 from rwmu_rl.errors import EnvError
+from rwmu_rl.quat import from_mujoco, quat_canonical
 from rwmu_rl.robots.arm import ArmModel
 from rwmu_rl.tasks.reach.commands import sample_target_poses
 from rwmu_rl.tasks.reach.config import ReachTaskConfig
-from rwmu_rl.tasks.reach.rewards import ReachState, compute_rewards, quat_canonical
+from rwmu_rl.tasks.reach.rewards import TOOL_DOWN, ReachState, compute_rewards
 
 logger = logging.getLogger(__name__)
 
@@ -200,7 +201,8 @@ class ReachEnv:
         if not any(std.values()):
             return true
         noisy = {k: v + self._noise[k].to(self.device) if std[k] else v for k, v in vars(true).items()}
-        noisy["ee_quat_w"] = quat_canonical(noisy["ee_quat_w"] / noisy["ee_quat_w"].norm(dim=-1, keepdim=True))
+        noisy["ee_quat_w"] = quat_canonical(noisy["ee_quat_w"] / noisy["ee_quat_w"].norm(dim=-1, keepdim=True),
+                                           TOOL_DOWN)
         return ReachState(**noisy)
 
     def substeps(self) -> dict[str, np.ndarray]:
@@ -280,8 +282,8 @@ class ReachEnv:
         self._fk_qpos[:] = rec["qpos"].reshape(n * dec, -1)
         self._fk.forward(None, stage=_POS)
         xpos = self._fk_xpos[:, r.ee_body_id].reshape(n, dec, 3)
-        xquat = self._fk_xquat[:, r.ee_body_id][:, [1, 2, 3, 0]]
-        quat = quat_canonical(torch.from_numpy(xquat)).numpy().reshape(n, dec, 4)
+        xquat = from_mujoco(self._fk_xquat[:, r.ee_body_id])
+        quat = quat_canonical(torch.from_numpy(xquat), TOOL_DOWN).numpy().reshape(n, dec, 4)
         return {"joint_pos": rec["qpos"][:, :, r.qpos_adr].copy(), "joint_vel": rec["qvel"][:, :, r.dof_adr].copy(),
                 "joint_torque": rec["qfrc_actuator"][:, :, r.dof_adr].copy(), "ee_pos_w": np.array(xpos),
                 "ee_quat_w": quat}
@@ -340,7 +342,7 @@ def _reach_state(joint_pos: np.ndarray, joint_vel: np.ndarray, ee_pos_w: np.ndar
         tensor = torch.from_numpy(np.array(array)) if not isinstance(array, torch.Tensor) else array
         return tensor.to(device, torch.float32)
 
-    quat = quat_canonical(torch.from_numpy(ee_xquat_wxyz[:, [1, 2, 3, 0]]))  # fancy indexing copies
+    quat = quat_canonical(torch.from_numpy(from_mujoco(ee_xquat_wxyz)), TOOL_DOWN)
     return ReachState(joint_pos=t(joint_pos), joint_vel=t(joint_vel), ee_pos_w=t(ee_pos_w), ee_quat_w=t(quat))
 
 

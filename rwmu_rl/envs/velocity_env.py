@@ -19,6 +19,7 @@ from tensordict import TensorDict
 from rwmu_data.errors import ConfigError
 from rwmu_rl.envs.batched import EnvError, QuadrupedEnv, QuadrupedEnvConfig
 from rwmu_rl.envs.humanoid_env import HumanoidEnv, HumanoidEnvConfig
+from rwmu_rl.quat import quat_yaw
 from rwmu_rl.tasks.state import RobotState
 from rwmu_rl.tasks.velocity.commands import (
     sample_commands,
@@ -170,9 +171,8 @@ class VelocityEnv:
 
     def base_pose_w(self) -> torch.Tensor:
         """(num_envs, 3) planar base pose x, y (m) and yaw (rad) in the world frame."""
-        pos, q = self.robot.base_pos_w, self.robot.base_quat_w  # quaternion (w, x, y, z)
-        yaw = torch.atan2(2 * (q[:, 0] * q[:, 3] + q[:, 1] * q[:, 2]), 1 - 2 * (q[:, 2] ** 2 + q[:, 3] ** 2))
-        return torch.stack([pos[:, 0], pos[:, 1], yaw], dim=1)
+        pos = self.robot.base_pos_w
+        return torch.stack([pos[:, 0], pos[:, 1], quat_yaw(self.robot.base_quat_w)], dim=1)
 
     def _make_safe(self, resampled: torch.Tensor) -> None:
         ids = resampled.nonzero().squeeze(-1)

@@ -16,9 +16,10 @@ import torch
 from rwmu_data.profile import Profile
 from rwmu_models.config import WorldModelConfig
 from rwmu_rl.errors import ImaginationError
+from rwmu_rl.quat import quat_canonical
 from rwmu_rl.tasks.reach.commands import sample_target_poses
 from rwmu_rl.tasks.reach.config import ReachTaskConfig
-from rwmu_rl.tasks.reach.rewards import ReachState, quat_canonical
+from rwmu_rl.tasks.reach.rewards import TOOL_DOWN, ReachState
 from rwmu_rl.tasks.reach.rewards import compute_rewards as reach_rewards
 from rwmu_rl.tasks.state import RobotState, feet_kinematics, split_features
 from rwmu_rl.tasks.velocity.commands import sample_commands, sample_resample_steps, update_commands
@@ -142,7 +143,7 @@ class ImaginedReach:
     def project(self, state: torch.Tensor) -> torch.Tensor:
         """The state with its predicted end-effector quaternion made a unit, sign-canonical quaternion again."""
         quat = state[..., 17:21]
-        quat = quat_canonical(quat / quat.norm(dim=-1, keepdim=True).clamp_min(1e-6))
+        quat = quat_canonical(quat / quat.norm(dim=-1, keepdim=True).clamp_min(1e-6), TOOL_DOWN)
         return torch.cat([state[..., :17], quat], dim=-1)
 
     def noise_std(self, real) -> torch.Tensor:

@@ -10,15 +10,9 @@ import torch
 
 from rwmu_data.profile import load_profile
 from rwmu_rl.envs.reach_env import ReachEnv, ReachEnvConfig
+from rwmu_rl.quat import quat_canonical, quat_geodesic_angle
 from rwmu_rl.robots.arm import ARM_DEFAULT_JOINT_POS, ArmModel
-from rwmu_rl.tasks.reach import (
-    ReachState,
-    ReachTaskConfig,
-    TargetConfig,
-    compute_rewards,
-    quat_canonical,
-    quat_geodesic_angle,
-)
+from rwmu_rl.tasks.reach import TOOL_DOWN, ReachState, ReachTaskConfig, TargetConfig, compute_rewards
 from rwmu_rl.tasks.reach.commands import sample_target_poses
 
 torch.set_num_threads(1)
@@ -98,9 +92,9 @@ def test_quaternion_helpers_by_hand():
     assert quat_geodesic_angle(identity, about_z).tolist() == pytest.approx([0.5, 0.5], abs=1e-6)
     assert quat_geodesic_angle(about_z, about_z).tolist() == pytest.approx([0.0, 0.0], abs=1e-6)
     assert torch.equal(quat_canonical(about_z, (0.0, 0.0, 0.0, 1.0))[1], about_z[0])  # w >= 0 hemisphere
-    # In the default tool-down hemisphere (1, 0, 0, 0) the sign follows x: (-0.1, 0, 0, 0.99) flips, w < 0 stays.
+    # In the tool-down hemisphere (1, 0, 0, 0) the sign follows x: (-0.1, 0, 0, 0.99) flips, w < 0 stays.
     q = torch.tensor([[-0.1, 0.0, 0.0, math.sqrt(1 - 0.01)], [0.1, 0.0, 0.0, -math.sqrt(1 - 0.01)]])
-    assert torch.equal(quat_canonical(q)[0], -q[0]) and torch.equal(quat_canonical(q)[1], q[1])
+    assert torch.equal(quat_canonical(q, TOOL_DOWN)[0], -q[0]) and torch.equal(quat_canonical(q, TOOL_DOWN)[1], q[1])
 
 
 def test_reward_terms_by_hand():

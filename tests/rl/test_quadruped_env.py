@@ -11,6 +11,7 @@ import pytest
 import torch
 
 from rwmu_rl.envs import DomainConfig, QuadrupedEnv, QuadrupedEnvConfig, real_domain, sim_domain
+from rwmu_rl.quat import quat_yaw
 from rwmu_rl.robots import ASSET_PATH, QuadrupedModel, RobotError
 from rwmu_rl.tasks.state import RobotState, join_features
 
@@ -85,7 +86,7 @@ def test_projected_gravity_and_body_velocity_follow_the_base_rotation():
     np.testing.assert_allclose(env.state(noisy=False).projected_gravity_b, [[0, 0, -1]] * 3, atol=1e-6)
     theta = 0.3
     c, s = math.cos(theta / 2), math.sin(theta / 2)
-    quat_w = torch.tensor([[c, s, 0, 0], [c, 0, s, 0], [math.cos(math.pi / 4), 0, 0, math.sin(math.pi / 4)]])
+    quat_w = torch.tensor([[s, 0, 0, c], [0, s, 0, c], [0, 0, math.sin(math.pi / 4), math.cos(math.pi / 4)]])
     env.set_root_state(quat_w=quat_w, lin_vel_w=torch.tensor([[0.0, 0, 0], [0, 0, 0], [1.0, 0, 0]]))
     state = env.state(noisy=False)
     # Roll by theta about x: R^T (0, 0, -1) = (0, -sin theta, -cos theta).
@@ -94,7 +95,8 @@ def test_projected_gravity_and_body_velocity_follow_the_base_rotation():
     expected = [[0, -math.sin(theta), -math.cos(theta)], [math.sin(theta), 0, -math.cos(theta)], [0, 0, -1]]
     np.testing.assert_allclose(state.projected_gravity_b, expected, atol=1e-6)
     np.testing.assert_allclose(state.base_lin_vel_b[2], [0, -1, 0], atol=1e-6)
-    np.testing.assert_allclose(env.base_quat_w, quat_w, atol=1e-6)  # (w, x, y, z), as written
+    np.testing.assert_allclose(env.base_quat_w, quat_w, atol=1e-6)  # (x, y, z, w), as written
+    np.testing.assert_allclose(quat_yaw(env.base_quat_w), [0, 0, math.pi / 2], atol=1e-6)
 
 
 def test_reset_by_index_touches_only_those_envs():

@@ -1,12 +1,13 @@
 """Reach-Franka: track a commanded end-effector pose with a 7-DoF arm (rwm-u.tex benchmark "Reach-Franka").
 
-State, quaternion helpers and reward terms are pure batched functions of tensors, shared by the MuJoCo env
-and world-model imagination; quaternions are (x, y, z, w) as the franka_reach profile.
+State and reward terms are pure batched functions of tensors, shared by the MuJoCo env and world-model
+imagination; quaternions are rwmu's (x, y, z, w) (:mod:`rwmu_rl.quat`).
 """
 
 from rwmu_rl.tasks.reach.commands import sample_target_poses
 from rwmu_rl.tasks.reach.config import ReachRewardWeights, ReachTaskConfig, TargetConfig
 from rwmu_rl.tasks.reach.rewards import (
+    TOOL_DOWN,
     ReachState,
     action_rate_l2,
     compute_rewards,
@@ -14,12 +15,10 @@ from rwmu_rl.tasks.reach.rewards import (
     orientation_error,
     position_error_l2,
     position_tracking_exp,
-    quat_canonical,
-    quat_geodesic_angle,
-    quat_mul,
 )
 
 __all__ = [
+    "TOOL_DOWN",
     "ReachRewardWeights",
     "ReachState",
     "ReachTaskConfig",
@@ -30,8 +29,5 @@ __all__ = [
     "orientation_error",
     "position_error_l2",
     "position_tracking_exp",
-    "quat_canonical",
-    "quat_geodesic_angle",
-    "quat_mul",
     "sample_target_poses",
 ]

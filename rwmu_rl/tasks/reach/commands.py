@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import torch
 
+from rwmu_rl.quat import quat_canonical, quat_mul
 from rwmu_rl.tasks.reach.config import TargetConfig
-from rwmu_rl.tasks.reach.rewards import quat_canonical, quat_mul
+from rwmu_rl.tasks.reach.rewards import TOOL_DOWN
 
 
 def _axis_quat(axis: int, angle: torch.Tensor) -> torch.Tensor:
@@ -33,7 +34,7 @@ def sample_target_poses(cfg: TargetConfig, num_envs: int, *, generator: torch.Ge
     u = low + (high - low) * torch.rand(num_envs, 6, generator=generator, device=device)
     down = _axis_quat(0, torch.full((num_envs,), torch.pi, device=device))
     quat = quat_mul(_axis_quat(2, u[:, 5]), quat_mul(_axis_quat(1, u[:, 4]), quat_mul(_axis_quat(0, u[:, 3]), down)))
-    return torch.cat([u[:, :3], quat_canonical(quat)], dim=-1)
+    return torch.cat([u[:, :3], quat_canonical(quat, TOOL_DOWN)], dim=-1)
 
 
 __all__ = ["sample_target_poses"]

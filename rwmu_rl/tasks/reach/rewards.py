@@ -1,8 +1,8 @@
-"""Reach-Franka state, quaternion helpers and reward terms: pure batched torch functions.
+"""Reach-Franka state and reward terms: pure batched torch functions.
 
-Every quaternion here is (x, y, z, w), the franka_reach profile's order, and observed quaternions are
-sign-canonical in the tool-down hemisphere (as the franka_reach profile). Terms take state tensors, not an env, so MuJoCo states and world-model
-predictions are scored alike.
+Quaternions are rwmu's (x, y, z, w) (:mod:`rwmu_rl.quat`), and observed ones are sign-canonical in the tool-down
+hemisphere (:data:`TOOL_DOWN`, the franka_reach profile's ``quat_reference``). Terms take state tensors, not an
+env, so MuJoCo states and world-model predictions are scored alike.
 """
 
 from __future__ import annotations
@@ -11,6 +11,7 @@ from dataclasses import dataclass, fields
 
 import torch
 
+from rwmu_rl.quat import quat_geodesic_angle
 from rwmu_rl.tasks.reach.config import ReachTaskConfig
 
 
@@ -40,35 +41,6 @@ class ReachState:
 
 TOOL_DOWN = (1.0, 0.0, 0.0, 0.0)
 """The franka_reach profile's ``quat_reference``: the tool pointing down, where w = 0."""
-
-
-def quat_canonical(quat: torch.Tensor, reference: tuple[float, ...] = TOOL_DOWN) -> torch.Tensor:
-    """The same rotation in the hemisphere of ``reference`` (q and -q are one rotation), as the ingest
-    does for the franka_reach profile. Shape: (..., 4), (x, y, z, w)."""
-    ref = torch.tensor(reference, dtype=quat.dtype, device=quat.device)
-    return torch.where((quat * ref).sum(dim=-1, keepdim=True) < 0, -quat, quat)
-
-
-def quat_mul(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """Hamilton product a * b (rotate by b, then by a). Shapes: (..., 4), (x, y, z, w)."""
-    av, aw = a[..., :3], a[..., 3:]
-    bv, bw = b[..., :3], b[..., 3:]
-    v = aw * bv + bw * av + torch.cross(av, bv, dim=-1)
-    w = aw * bw - (av * bv).sum(dim=-1, keepdim=True)
-    return torch.cat([v, w], dim=-1)
-
-
-def quat_geodesic_angle(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """Angle (rad, in [0, pi]) of the rotation between orientations a and b, sign-invariant. Shape: (...,).
-
-    Args:
-        a: Unit quaternions (x, y, z, w). Shape: (..., 4).
-        b: Unit quaternions (x, y, z, w). Shape: (..., 4).
-    """
-    conj_a = torch.cat([-a[..., :3], a[..., 3:]], dim=-1)
-    err = quat_mul(conj_a, b)
-    # 2 atan2(|v|, |w|) rather than 2 acos(|w|): accurate near zero error, and |w| folds q ~ -q.
-    return 2 * torch.atan2(torch.linalg.norm(err[..., :3], dim=-1), err[..., 3].abs())
 
 
 def position_error_l2(ee_pos_w: torch.Tensor, target_pos_w: torch.Tensor) -> torch.Tensor:
@@ -134,6 +106,7 @@ def compute_rewards(cfg: ReachTaskConfig, state: ReachState, command: torch.Tens
 
 
 __all__ = [
+    "TOOL_DOWN",
     "ReachState",
     "action_rate_l2",
     "compute_rewards",
@@ -141,7 +114,4 @@ __all__ = [
     "orientation_error",
     "position_error_l2",
     "position_tracking_exp",
-    "quat_canonical",
-    "quat_geodesic_angle",
-    "quat_mul",
 ]
