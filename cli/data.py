@@ -11,6 +11,7 @@ from pathlib import Path
 from cli.common import add_catalog_arg, assignment, positive_seconds, run_main, seed
 from rwmu_data.counts import fmt_count
 from rwmu_data.dataset import MIN_EPISODE_FRAMES
+from rwmu_rl.envs.domains import RANDOMIZE_MODES
 from rwmu_rl.tasks.registry import TASKS
 
 EPILOG = """examples:
@@ -111,7 +112,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="policy checkpoint(s), repeatable: one is drawn per episode (default: the task's shipped "
                         "checkpoints of --tier)")
     c.add_argument("--num-envs", type=int, default=16, help="robots in parallel = log files (default: %(default)s)")
-    c.add_argument("--randomize", action="store_true", help="sim only: heavy domain randomisation")
+    c.add_argument("--randomize", nargs="?", const="full", default="none", choices=RANDOMIZE_MODES,
+                   help="sim only: draw the dynamics per episode from ranges that cover the real gap; `full` (the "
+                        "bare flag) adds training-time sensor noise and pushes, `dynamics` only the physics "
+                        "(friction, payload, motor strength, latency, joint friction and damping), clean data for "
+                        "a world model (default: %(default)s)")
     c.add_argument("--deterministic", action="store_true", help="mean actions instead of sampled ones")
     c.add_argument("--seed", type=seed, default=0)
     c.add_argument("--ingest", metavar="NAME", help="ingest the logs into the catalog as NAME@vN")

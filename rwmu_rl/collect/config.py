@@ -17,6 +17,7 @@ from rwmu_data.dataset import MIN_EPISODE_FRAMES
 from rwmu_data.robot_log import RobotLogWriter
 from rwmu_rl.behaviour.ppo import Policy
 from rwmu_rl.collect.habits import LogHabits
+from rwmu_rl.envs.domains import RANDOMIZE_MODES, Randomize
 from rwmu_rl.errors import CollectError
 from rwmu_rl.tasks.registry import TASKS
 
@@ -39,8 +40,10 @@ class CollectConfig:
     num_envs: int = 16
     deterministic: bool = False
     """Use the policy's mean action; by default actions are sampled as the behaviour policy did."""
-    randomize: bool = False
-    """For sim: heavy domain randomisation instead of nominal dynamics."""
+    randomize: bool | Randomize = False
+    """For sim: per-episode domain randomisation instead of nominal dynamics (``sim_domain``): ``full`` (True) the
+    heavy training-time kind with sensor noise and pushes, ``dynamics`` only the physics, the real gap inside its
+    ranges."""
     seed: int = 0
     t0_ns: int = 1_700_000_000 * NS
     habits: LogHabits | None = None
@@ -58,6 +61,10 @@ class CollectConfig:
             raise CollectError(f"`tier` must be random, medium, expert or mixed, got {self.tier!r}")
         if self.domain not in ("sim", "real"):
             raise CollectError(f"`domain` must be 'sim' or 'real', got {self.domain!r}")
+        if not isinstance(self.randomize, bool) and self.randomize not in RANDOMIZE_MODES:
+            raise CollectError(f"`randomize` must be one of {', '.join(RANDOMIZE_MODES)}, got {self.randomize!r}")
+        if self.domain == "real" and self.randomize not in (False, "none"):
+            raise CollectError("`randomize` applies to the sim domain only; the real robot's dynamics are fixed")
         if self.transitions < 1 or self.num_envs < 1 or self.min_frames < 1:
             raise CollectError("`transitions`, `num_envs` and `min_frames` must be >= 1")
         if not self.policies:

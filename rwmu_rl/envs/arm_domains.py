@@ -34,7 +34,7 @@ from dataclasses import dataclass
 
 import torch
 
-from rwmu_rl.envs.domains import DomainError
+from rwmu_rl.envs.domains import DomainError, Randomize, randomize_mode
 
 Range = tuple[float, float]
 
@@ -123,17 +123,18 @@ def arm_real_domain() -> ArmDomainConfig:
                            noise_ee_quat=2e-3)
 
 
-def arm_sim_domain(*, randomize: bool = False) -> ArmDomainConfig:
-    """Nominal MuJoCo dynamics; with ``randomize``, per-env randomisation that covers the real gap."""
-    if not randomize:
+def arm_sim_domain(*, randomize: bool | Randomize = False) -> ArmDomainConfig:
+    """Nominal MuJoCo dynamics; with ``randomize``, per-env randomisation that covers the real gap: ``full`` (or
+    True) with twice the real arm's sensor noise, ``dynamics`` without noise."""
+    mode = randomize_mode(randomize)
+    if mode == "none":
         return ArmDomainConfig(name="sim")
-    real = arm_real_domain()
+    noise = {k: 2 * v for k, v in vars(arm_real_domain()).items() if k.startswith("noise_")} if mode == "full" else {}
     return ArmDomainConfig(name="sim", payload_kg=(0.0, 3.0), motor_strength=(0.7, 1.2), latency_steps=(0, 2),
-                           joint_friction_nm=(0.0, 1.0), added_joint_damping_nms=(0.0, 1.0),
-                           **{k: 2 * v for k, v in vars(real).items() if k.startswith("noise_")})
+                           joint_friction_nm=(0.0, 1.0), added_joint_damping_nms=(0.0, 1.0), **noise)
 
 
-def make_arm_domain(name: str, *, randomize: bool = False) -> ArmDomainConfig:
+def make_arm_domain(name: str, *, randomize: bool | Randomize = False) -> ArmDomainConfig:
     """The arm preset called ``name``.
 
     Raises:
@@ -142,7 +143,7 @@ def make_arm_domain(name: str, *, randomize: bool = False) -> ArmDomainConfig:
     if name == "sim":
         return arm_sim_domain(randomize=randomize)
     if name == "real":
-        if randomize:
+        if randomize_mode(randomize) != "none":
             raise DomainError("the `real` domain is fixed; `randomize` applies to `sim` only")
         return arm_real_domain()
     raise DomainError(f"domain must be one of ['sim', 'real'], got {name!r}")

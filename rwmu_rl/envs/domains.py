@@ -23,18 +23,36 @@ pushes                     none                none                (training per
 ``sim_domain(randomize=True)`` samples each parameter per env at every reset from ranges that cover the real
 gap (legged_gym's ANYmal defaults widened): friction 0.4-1.25, added mass -2..+6 kg, strength 0.8-1.2, latency
 0-2 steps, joint friction 0-1 Nm, added damping 0-0.5 Nms/rad, the noise of legged_gym's ``noise_scales``, and
-pushes of up to 1 m/s every 15 s (legged_gym ``push_interval_s``, ``max_push_vel_xy``).
+pushes of up to 1 m/s every 15 s (legged_gym ``push_interval_s``, ``max_push_vel_xy``). ``randomize="dynamics"``
+draws the same physics ranges without the noise and the pushes: data for a world model to learn a family of
+dynamics from, whose sensors are as clean as nominal sim's and whose motion comes from its actions alone.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal, get_args
 
 import torch
 
 from rwmu_rl.errors import DomainError
 
 Range = tuple[float, float]
+Randomize = Literal["none", "dynamics", "full"]
+RANDOMIZE_MODES: tuple[str, ...] = get_args(Randomize)
+
+
+def randomize_mode(randomize: bool | str) -> str:
+    """``randomize`` as one of :data:`RANDOMIZE_MODES`: True is ``full``, False ``none``.
+
+    Raises:
+        DomainError: an unknown mode.
+    """
+    if isinstance(randomize, bool):
+        return "full" if randomize else "none"
+    if randomize not in RANDOMIZE_MODES:
+        raise DomainError(f"`randomize` must be one of {', '.join(RANDOMIZE_MODES)}, got {randomize!r}")
+    return randomize
 
 
 @dataclass(kw_only=True)
@@ -139,10 +157,15 @@ def sample_domain(config: DomainConfig, n: int, generator: torch.Generator) -> D
     )
 
 
-def sim_domain(*, randomize: bool = False) -> DomainConfig:
-    """Nominal MuJoCo dynamics; with ``randomize``, heavy per-env domain randomisation (module docstring)."""
-    if not randomize:
+def sim_domain(*, randomize: bool | Randomize = False) -> DomainConfig:
+    """Nominal MuJoCo dynamics; with ``randomize``, per-env domain randomisation: ``full`` (or True) the heavy
+    training-time kind, ``dynamics`` its physics ranges alone (module docstring)."""
+    mode = randomize_mode(randomize)
+    if mode == "none":
         return DomainConfig(name="sim")
+    if mode == "dynamics":
+        return DomainConfig(name="sim", friction=(0.4, 1.25), added_base_mass_kg=(-2.0, 6.0), motor_strength=(0.8, 1.2),
+                            latency_steps=(0, 2), joint_friction_nm=(0.0, 1.0), added_joint_damping_nms=(0.0, 0.5))
     # Noise: legged_gym LeggedRobotCfg.noise.noise_scales at noise_level 1 (lin_vel 0.1, ang_vel 0.2,
     # gravity 0.05, dof_pos 0.01, dof_vel 1.5); pushes: legged_gym domain_rand (15 s, 1 m/s).
     return DomainConfig(
@@ -176,7 +199,7 @@ def real_domain(robot: str = "anymal_d") -> DomainConfig:
     return DomainConfig(**common, **gaps[robot])
 
 
-def make_domain(name: str, *, randomize: bool = False) -> DomainConfig:
+def make_domain(name: str, *, randomize: bool | Randomize = False) -> DomainConfig:
     """The preset called ``name``.
 
     Raises:
@@ -185,11 +208,11 @@ def make_domain(name: str, *, randomize: bool = False) -> DomainConfig:
     if name == "sim":
         return sim_domain(randomize=randomize)
     if name == "real":
-        if randomize:
+        if randomize_mode(randomize) != "none":
             raise DomainError("the `real` domain is fixed; `randomize` applies to `sim` only")
         return real_domain()
     raise DomainError(f"domain must be one of ['sim', 'real'], got {name!r}")
 
 
-__all__ = ["DomainConfig", "DomainError", "DomainSample", "make_domain", "real_domain", "sample_domain",
-           "sim_domain"]
+__all__ = ["RANDOMIZE_MODES", "DomainConfig", "DomainError", "DomainSample", "Randomize", "make_domain", "randomize_mode",
+           "real_domain", "sample_domain", "sim_domain"]

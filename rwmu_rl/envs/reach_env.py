@@ -353,7 +353,7 @@ def _mass_body(model: mujoco.MjModel, body: int) -> int:
     return body
 
 
-def reach_world_config(domain: str, *, num_envs: int, randomize: bool = False, seed: int = 0,
+def reach_world_config(domain: str, *, num_envs: int, randomize: bool | str = False, seed: int = 0,
                        record_substeps: bool = False, **kwargs) -> ReachEnvConfig:
     """The arm's world of a domain: ``sim`` (nominal or randomised) or ``real`` (the fixed gap of
     :mod:`rwmu_rl.envs.arm_domains`); both at the model's 500 Hz physics.

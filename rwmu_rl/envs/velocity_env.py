@@ -194,10 +194,11 @@ class VelocityEnv:
                                         for k, v in vars(self.prev_state).items() if v is not None})
 
 
-def world_config(domain: str, *, num_envs: int, randomize: bool = False, seed: int = 0,
+def world_config(domain: str, *, num_envs: int, randomize: bool | str = False, seed: int = 0,
                  record_substeps: bool = False, safe_commands: bool | None = None,
                  device: str = "cpu") -> VelocityEnvConfig:
-    """The quadruped world of a domain: ``sim`` (200 Hz physics, nominal or randomised) or ``real``.
+    """The quadruped world of a domain: ``sim`` (200 Hz physics, nominal or randomised: ``randomize`` as
+    :func:`~rwmu_rl.envs.domains.sim_domain`) or ``real``.
 
     ``real`` is the fixed dynamics gap of :func:`rwmu_rl.envs.domains.real_domain`, simulated at 400 Hz
     (closer to the continuous world, and the rate its 400 Hz sensors are logged at), with the paper's
@@ -217,7 +218,7 @@ def world_config(domain: str, *, num_envs: int, randomize: bool = False, seed: i
         seed=seed, safe_commands=real if safe_commands is None else safe_commands)
 
 
-def g1_world_config(domain: str, *, num_envs: int, randomize: bool = False, seed: int = 0,
+def g1_world_config(domain: str, *, num_envs: int, randomize: bool | str = False, seed: int = 0,
                     record_substeps: bool = False, safe_commands: bool | None = None,
                     device: str = "cpu") -> VelocityEnvConfig:
     """The Unitree G1 world of a domain, built as :func:`world_config` builds the quadruped's.

@@ -91,6 +91,10 @@ def test_collect_rejects_bad_configs(policy):
         CollectConfig(tier="best", domain="sim", transitions=10, policies=[str(policy)])
     with pytest.raises(CollectError, match="task"):
         CollectConfig(task="franka", tier="random", domain="sim", transitions=10, policies=[str(policy)])
+    with pytest.raises(CollectError, match="dynamics, full"):
+        CollectConfig(tier="random", domain="sim", transitions=10, policies=[str(policy)], randomize="heavy")
+    with pytest.raises(CollectError, match="sim domain only"):
+        CollectConfig(tier="random", domain="real", transitions=10, policies=[str(policy)], randomize="dynamics")
 
 
 @pytest.mark.parametrize("domain", ["sim", "real"])

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 
-from rwmu_rl.envs import DomainConfig, QuadrupedEnv, QuadrupedEnvConfig, real_domain, sim_domain
+from rwmu_rl.envs import DomainConfig, DomainError, QuadrupedEnv, QuadrupedEnvConfig, real_domain, sim_domain
 from rwmu_rl.quat import quat_yaw
 from rwmu_rl.robots import ASSET_PATH, QuadrupedModel, RobotError
 from rwmu_rl.tasks.state import RobotState, join_features
@@ -197,6 +197,23 @@ def test_randomized_sim_draws_per_env_parameters_within_ranges():
     old = p.friction.clone()
     env.reset(torch.tensor([0]))
     assert env.domain_params.friction[0] != old[0] and torch.equal(env.domain_params.friction[1:], old[1:])
+
+
+def test_dynamics_only_randomization_keeps_the_physics_ranges_and_drops_noise_and_pushes():
+    full, dynamics = sim_domain(randomize="full"), sim_domain(randomize="dynamics")
+    assert sim_domain(randomize=True) == full and sim_domain(randomize="none") == sim_domain()
+    physics = ("friction", "added_base_mass_kg", "motor_strength", "latency_steps", "joint_friction_nm",
+               "added_joint_damping_nms")
+    assert all(getattr(dynamics, k) == getattr(full, k) for k in physics)
+    # The real gap lies inside every range.
+    real = real_domain()
+    for k in physics:
+        (lo, hi), (r, _) = getattr(dynamics, k), getattr(real, k)
+        assert lo <= r <= hi, k
+    assert not any(dynamics.noise_std.values()) and dynamics.push_interval_s is None
+    assert any(full.noise_std.values()) and full.push_interval_s is not None
+    with pytest.raises(DomainError, match="dynamics, full"):
+        sim_domain(randomize="heavy")
 
 
 def _renamed_mjcf(tmp_path):
