@@ -72,15 +72,15 @@ def collect_reach(config: CollectConfig, out: Path, progress=None) -> CollectRep
         stamps, logt, keep = habits.stamps_and_logs(t_ns, rng)
         idx = np.flatnonzero(keep)
         if stream == "joint_states":
-            pos, vel = _noisy(s["joint_pos"][idx], noise["joint_pos"], rng), _noisy(s["joint_vel"][idx],
-                                                                                    noise["joint_vel"], rng)
+            pos = _noisy(s["joint_pos"][idx], noise.get("joint_pos", 0.0), rng)
+            vel = _noisy(s["joint_vel"][idx], noise.get("joint_vel", 0.0), rng)
             for j, k in enumerate(idx):
                 st, lt = int(stamps[k]), int(logt[k])
                 lg.events.append((lt, w.joint_state, (topics[stream], st, lt, profile.joints, pos[j], vel[j],
                                                       s["joint_torque"][k])))
         else:
-            pos = _noisy(s["ee_pos_w"][idx], noise["ee_pos_w"], rng)
-            quat = _noisy(s["ee_quat_w"][idx], noise["ee_quat_w"], rng)
+            pos = _noisy(s["ee_pos_w"][idx], noise.get("ee_pos_w", 0.0), rng)
+            quat = _noisy(s["ee_quat_w"][idx], noise.get("ee_quat_w", 0.0), rng)
             quat /= np.linalg.norm(quat, axis=-1, keepdims=True)
             quat = np.where((quat @ np.asarray(TOOL_DOWN))[:, None] < 0, -quat, quat)
             for j, k in enumerate(idx):

@@ -110,6 +110,7 @@ class LeggedEnv(DomainEnv):
         self._latency = np.zeros(n, dtype=np.int64)
         self._targets = np.zeros((n, config.domain.max_latency_steps + 1, nj))
         """Target history, newest first: (num_envs, max_latency + 1, num_joints)."""
+        config.domain.check_noise_fields({f.name for f in fields(RobotState)} - {"contacts"}, "legged robot")
         self._noise = {f: torch.zeros(n, 3 if f.startswith(("base", "proj")) else nj, dtype=torch.float64)
                        for f in config.domain.noise_std}
         self._step_count = np.zeros(n, dtype=np.int64)

@@ -1,6 +1,6 @@
 """What every batched MuJoCo robot env shares: one domain draw written into per-env model fields, pushes, sensor
-noise, and env-index handling. The legged envs inherit :class:`DomainEnv`; the arm's env (its own domain layout)
-reuses :func:`write_joint_dynamics` and :func:`env_indices`."""
+noise, and env-index handling. The legged envs inherit :class:`DomainEnv`; the arm's env (a fixed base, its load
+at the hand) reuses :func:`write_joint_dynamics` and :func:`env_indices`."""
 
 from __future__ import annotations
 
@@ -40,7 +40,7 @@ class DomainEnv:
         """Give per-env values to the model fields the domain varies (the others stay shared, cheaper)."""
         d, b, r = self.config.domain, self.batch, self.robot
         self._fields: dict[str, np.ndarray] = {}
-        varies = {"geom_friction": d.friction is not None, "body_mass": d.added_base_mass_kg != (0.0, 0.0),
+        varies = {"geom_friction": d.friction is not None, "body_mass": d.added_mass_kg != (0.0, 0.0),
                   "dof_frictionloss": d.joint_friction_nm != (0.0, 0.0),
                   "dof_damping": d.added_joint_damping_nms != (0.0, 0.0)}
         for name in ("actuator_gainprm", "actuator_biasprm", "actuator_forcerange"):
@@ -58,7 +58,7 @@ class DomainEnv:
             f["geom_friction"][ids, :, 0] = sample.friction.numpy()[:, None]
         if "body_mass" in f:
             base = self.robot.base_body_id
-            f["body_mass"][ids, base] = nom["body_mass"][base] + sample.added_base_mass_kg.numpy()
+            f["body_mass"][ids, base] = nom["body_mass"][base] + sample.added_mass_kg.numpy()
             self.batch.set_const(ids)  # body_mass feeds mj_setConst (subtree masses, inverse weights)
         write_joint_dynamics(f, nom, ids, acts, dofs, sample)
         self._latency[ids] = sample.latency_steps.numpy()

@@ -1,4 +1,5 @@
-"""Dynamics domains: the nominal "sim", its randomised training variant, and the fixed "real" gap.
+"""Dynamics domains: one :class:`DomainConfig` for every robot, and the legged robots' presets: the nominal "sim",
+its randomised training variant, and the fixed "real" gap (the arm's presets: :mod:`rwmu_rl.envs.arm_domains`).
 
 Both "sim" and "real" are MuJoCo; "real" is the same robot with a FIXED, documented set of differences, and the
 numbers we report as "real-world" are measured in it. Its gap to nominal ``sim``:
@@ -30,7 +31,7 @@ dynamics from, whose sensors are as clean as nominal sim's and whose motion come
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Literal, get_args
 
 import torch
@@ -57,58 +58,57 @@ def randomize_mode(randomize: bool | str) -> str:
 
 @dataclass(kw_only=True)
 class DomainConfig:
-    """Per-env dynamics and sensing parameters; each range (lo, hi) is sampled uniformly per env at reset."""
+    """Per-env dynamics and sensing parameters of any robot; each range (lo, hi) is drawn uniformly per env at reset.
+
+    One config for every robot: the legged envs and the arm's apply the same fields, each to its own bodies
+    (:attr:`added_mass_kg` to the load body) and its own state fields (:attr:`noise_std`).
+    """
 
     name: str = "sim"
     """The domain label recorded with every episode (sim or real)."""
     friction: Range | None = None
     """Sliding friction coefficient of every geom, floor and robot; None: the model's own values."""
-    added_base_mass_kg: Range = (0.0, 0.0)
-    """Mass added to the base body (kg)."""
+    added_mass_kg: Range = (0.0, 0.0)
+    """Mass added to the robot's load body (kg): a legged robot's base (a payload on its back), the arm's hand (a
+    load its gravity compensation does not know of)."""
     motor_strength: Range = (1.0, 1.0)
     """Scale of the actuators' kp, kv and torque limit."""
     latency_steps: tuple[int, int] = (0, 0)
     """Actuator latency in control steps: the target applied is the one sent this many steps ago."""
     joint_friction_nm: Range = (0.0, 0.0)
-    """Dry friction (MuJoCo frictionloss) at every actuated joint (Nm)."""
+    """Dry friction (MuJoCo frictionloss) added at every actuated joint (Nm)."""
     added_joint_damping_nms: Range = (0.0, 0.0)
     """Viscous damping added to every actuated joint (Nms/rad)."""
-    noise_base_lin_vel_mps: float = 0.0
-    """Std of Gaussian noise on the observed base linear velocity (m/s)."""
-    noise_base_ang_vel_radps: float = 0.0
-    """Std of noise on the observed base angular velocity (rad/s)."""
-    noise_gravity: float = 0.0
-    """Std of noise on the observed projected gravity (unitless)."""
-    noise_joint_pos_rad: float = 0.0
-    """Std of noise on the observed joint positions (rad)."""
-    noise_joint_vel_radps: float = 0.0
-    """Std of noise on the observed joint velocities (rad/s)."""
-    noise_joint_torque_nm: float = 0.0
-    """Std of noise on the observed joint torques (Nm)."""
+    noise_std: dict[str, float] = field(default_factory=dict)
+    """Std of Gaussian noise on each observed state field, by the robot state's field names, in its units: the
+    legged robots' ``base_lin_vel_b`` (m/s), ``base_ang_vel_b`` (rad/s), ``projected_gravity_b``, ``joint_pos`` (rad),
+    ``joint_vel`` (rad/s), ``joint_torque`` (Nm); the arm's ``joint_pos``, ``joint_vel``, ``ee_pos_w`` (m) and
+    ``ee_quat_w`` (per component, before renormalising). A field not named is observed exactly. Noise is drawn in
+    this order, so a preset keeps it."""
     push_interval_s: float | None = None
-    """Push every env's base this often (s); None: never."""
+    """Push every env's base this often (s); None: never. Floating bases only."""
     push_vel_mps: float = 0.0
     """Each push adds a planar base velocity uniform in [-push_vel_mps, push_vel_mps] per axis (m/s)."""
 
     def __post_init__(self) -> None:
-        for name in ("friction", "added_base_mass_kg", "motor_strength", "latency_steps", "joint_friction_nm",
+        for name in ("friction", "added_mass_kg", "motor_strength", "latency_steps", "joint_friction_nm",
                      "added_joint_damping_nms"):
-            if getattr(self, name) is None:
+            value = getattr(self, name)
+            if value is None:
                 continue
-            lo, hi = getattr(self, name)
-            if lo > hi:
-                raise DomainError(f"`{name}` must be (lo, hi) with lo <= hi, got {(lo, hi)}")
+            if len(value) != 2 or value[0] > value[1]:
+                raise DomainError(f"`{name}` must be (lo, hi) with lo <= hi, got {tuple(value)!r}")
         for name in ("friction", "motor_strength"):
             if getattr(self, name) is not None and getattr(self, name)[0] <= 0:
                 raise DomainError(f"`{name}` must be positive, got {getattr(self, name)}")
         for name in ("latency_steps", "joint_friction_nm", "added_joint_damping_nms"):
             if getattr(self, name)[0] < 0:
                 raise DomainError(f"`{name}` must be >= 0, got {getattr(self, name)}")
-        if any(isinstance(v, float) for v in self.latency_steps):
+        if not all(isinstance(v, int) and not isinstance(v, bool) for v in self.latency_steps):
             raise DomainError(f"`latency_steps` must be integers, got {self.latency_steps}")
-        for name, value in vars(self).items():
-            if name.startswith("noise_") and value < 0:
-                raise DomainError(f"`{name}` must be >= 0, got {value}")
+        for name, value in self.noise_std.items():
+            if not value >= 0:
+                raise DomainError(f"`noise_std[{name!r}]` must be >= 0, got {value!r}")
         if self.push_interval_s is not None and self.push_interval_s <= 0:
             raise DomainError(f"`push_interval_s` must be positive or None, got {self.push_interval_s}")
 
@@ -117,30 +117,33 @@ class DomainConfig:
         """The largest latency any env can get."""
         return int(self.latency_steps[1])
 
-    @property
-    def noise_std(self) -> dict[str, float]:
-        """Noise std per :class:`~rwmu_rl.tasks.state.RobotState` field."""
-        return {"base_lin_vel_b": self.noise_base_lin_vel_mps, "base_ang_vel_b": self.noise_base_ang_vel_radps,
-                "projected_gravity_b": self.noise_gravity, "joint_pos": self.noise_joint_pos_rad,
-                "joint_vel": self.noise_joint_vel_radps, "joint_torque": self.noise_joint_torque_nm}
+    def check_noise_fields(self, state_fields: set[str], robot: str) -> None:
+        """Refuse noise on a field the robot's state does not have (a typo would silently observe it exactly).
+
+        Raises:
+            DomainError: an unknown field.
+        """
+        unknown = sorted(set(self.noise_std) - state_fields)
+        if unknown:
+            raise DomainError(f"domain {self.name!r}: `noise_std` names {unknown}, not fields of the {robot}'s state; "
+                              f"use {sorted(state_fields)}")
 
 
 @dataclass(kw_only=True)
 class DomainSample:
-    """One draw of a domain's parameters for n envs. Shapes: (n,)."""
+    """One draw of a domain's parameters for n envs. Shapes: (n,), float64 (latency int64)."""
 
     friction: torch.Tensor | None
     """None: the model's own friction."""
-    added_base_mass_kg: torch.Tensor
+    added_mass_kg: torch.Tensor
     motor_strength: torch.Tensor
     latency_steps: torch.Tensor
-    """int64."""
     joint_friction_nm: torch.Tensor
     added_joint_damping_nms: torch.Tensor
 
 
 def sample_domain(config: DomainConfig, n: int, generator: torch.Generator) -> DomainSample:
-    """Draw each parameter uniformly from its range for n envs (CPU, float64)."""
+    """Draw each parameter uniformly from its range for n envs (CPU, float64), friction first when it varies."""
 
     def draw(lo: float, hi: float) -> torch.Tensor:
         u = torch.rand(n, generator=generator, dtype=torch.float64)
@@ -149,7 +152,7 @@ def sample_domain(config: DomainConfig, n: int, generator: torch.Generator) -> D
     lo, hi = config.latency_steps
     return DomainSample(
         friction=None if config.friction is None else draw(*config.friction),
-        added_base_mass_kg=draw(*config.added_base_mass_kg),
+        added_mass_kg=draw(*config.added_mass_kg),
         motor_strength=draw(*config.motor_strength),
         latency_steps=torch.randint(lo, hi + 1, (n,), generator=generator),
         joint_friction_nm=draw(*config.joint_friction_nm),
@@ -163,17 +166,15 @@ def sim_domain(*, randomize: bool | Randomize = False) -> DomainConfig:
     mode = randomize_mode(randomize)
     if mode == "none":
         return DomainConfig(name="sim")
+    physics = {"friction": (0.4, 1.25), "added_mass_kg": (-2.0, 6.0), "motor_strength": (0.8, 1.2),
+               "latency_steps": (0, 2), "joint_friction_nm": (0.0, 1.0), "added_joint_damping_nms": (0.0, 0.5)}
     if mode == "dynamics":
-        return DomainConfig(name="sim", friction=(0.4, 1.25), added_base_mass_kg=(-2.0, 6.0), motor_strength=(0.8, 1.2),
-                            latency_steps=(0, 2), joint_friction_nm=(0.0, 1.0), added_joint_damping_nms=(0.0, 0.5))
+        return DomainConfig(name="sim", **physics)
     # Noise: legged_gym LeggedRobotCfg.noise.noise_scales at noise_level 1 (lin_vel 0.1, ang_vel 0.2,
     # gravity 0.05, dof_pos 0.01, dof_vel 1.5); pushes: legged_gym domain_rand (15 s, 1 m/s).
-    return DomainConfig(
-        name="sim", friction=(0.4, 1.25), added_base_mass_kg=(-2.0, 6.0), motor_strength=(0.8, 1.2),
-        latency_steps=(0, 2), joint_friction_nm=(0.0, 1.0), added_joint_damping_nms=(0.0, 0.5),
-        noise_base_lin_vel_mps=0.1, noise_base_ang_vel_radps=0.2, noise_gravity=0.05, noise_joint_pos_rad=0.01,
-        noise_joint_vel_radps=1.5, push_interval_s=15.0, push_vel_mps=1.0,
-    )
+    noise = {"base_lin_vel_b": 0.1, "base_ang_vel_b": 0.2, "projected_gravity_b": 0.05, "joint_pos": 0.01,
+             "joint_vel": 1.5}
+    return DomainConfig(name="sim", **physics, noise_std=noise, push_interval_s=15.0, push_vel_mps=1.0)
 
 
 def real_domain(robot: str = "anymal_d") -> DomainConfig:
@@ -188,11 +189,11 @@ def real_domain(robot: str = "anymal_d") -> DomainConfig:
         DomainError: no real gap for ``robot``.
     """
     common = {"name": "real", "friction": (0.6, 0.6), "motor_strength": (0.9, 0.9), "latency_steps": (1, 1),
-              "noise_base_lin_vel_mps": 0.05, "noise_base_ang_vel_radps": 0.05, "noise_gravity": 0.02,
-              "noise_joint_vel_radps": 0.1}
-    gaps = {"anymal_d": {"added_base_mass_kg": (5.0, 5.0), "joint_friction_nm": (0.5, 0.5),
+              "noise_std": {"base_lin_vel_b": 0.05, "base_ang_vel_b": 0.05, "projected_gravity_b": 0.02,
+                            "joint_vel": 0.1}}
+    gaps = {"anymal_d": {"added_mass_kg": (5.0, 5.0), "joint_friction_nm": (0.5, 0.5),
                          "added_joint_damping_nms": (0.2, 0.2)},
-            "unitree_g1": {"added_base_mass_kg": (3.5, 3.5), "joint_friction_nm": (0.15, 0.15),
+            "unitree_g1": {"added_mass_kg": (3.5, 3.5), "joint_friction_nm": (0.15, 0.15),
                            "added_joint_damping_nms": (0.05, 0.05)}}
     if robot not in gaps:
         raise DomainError(f"no real gap for robot {robot!r}; the robots with one are {sorted(gaps)}")

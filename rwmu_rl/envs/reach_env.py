@@ -7,8 +7,8 @@ space: ``targets = default_pose + action_scale * action`` (rad), which is what t
 ``action``. Each env tracks a target end-effector pose, redrawn every ``resample_interval_s`` and at reset.
 Episodes end by time-out only; resets happen inside :meth:`ReachEnv.step`, as rsl_rl expects.
 
-Dynamics follow an :class:`~rwmu_rl.envs.arm_domains.ArmDomainConfig` (nominal ``sim`` by default; randomised
-``sim``; the fixed ``real`` gap): payload, friction, damping and motor strength are per-env model fields
+Dynamics follow a :class:`~rwmu_rl.envs.domains.DomainConfig` (the arm's presets in :mod:`rwmu_rl.envs.arm_domains`:
+nominal ``sim`` by default; randomised ``sim``; the fixed ``real`` gap): payload (``added_mass_kg`` at the hand), friction, damping and motor strength are per-env model fields
 (``Batch.expand``) written at reset, latency is a ring buffer of targets, and sensor noise is added to the state
 the policy observes. Rewards always score the true state.
 """
@@ -16,7 +16,7 @@ the policy observes. Rewards always score the true state.
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import mujoco
 import mujoco.batch
@@ -24,14 +24,9 @@ import numpy as np
 import torch
 from tensordict import TensorDict
 
-from rwmu_rl.envs.arm_domains import (
-    ArmDomainConfig,
-    ArmDomainSample,
-    arm_sim_domain,
-    make_arm_domain,
-    sample_arm_domain,
-)
+from rwmu_rl.envs.arm_domains import arm_sim_domain, make_arm_domain
 from rwmu_rl.envs.domain_env import env_indices, write_joint_dynamics
+from rwmu_rl.envs.domains import DomainConfig, DomainSample, sample_domain
 from rwmu_rl.errors import EnvError
 from rwmu_rl.quat import from_mujoco, quat_canonical
 from rwmu_rl.robots.arm import ArmModel
@@ -56,7 +51,7 @@ class ReachEnvConfig:
     """The arm model and its rates."""
     task: ReachTaskConfig = field(default_factory=ReachTaskConfig)
     """Reward weights, targets and episode length."""
-    domain: ArmDomainConfig = field(default_factory=arm_sim_domain)
+    domain: DomainConfig = field(default_factory=arm_sim_domain)
     """Dynamics and sensing (``arm_sim_domain()``, ``arm_sim_domain(randomize=True)``, ``arm_real_domain()``)."""
     action_scale: float = 0.5
     """Joint target offset (rad) per unit of policy action (Isaac Lab's Franka reach setting)."""
@@ -117,8 +112,9 @@ class ReachEnv:
         self._latency = np.zeros(n, dtype=np.int64)
         self._targets = np.zeros((n, config.domain.max_latency_steps + 1, NUM_JOINTS))
         """Target history, newest first: (num_envs, max_latency + 1, 7)."""
-        self.domain_params: ArmDomainSample = sample_arm_domain(config.domain, n, self._domain_gen)
+        self.domain_params: DomainSample = sample_domain(config.domain, n, self._domain_gen)
         """This episode's domain draw per env, (num_envs,) each."""
+        config.domain.check_noise_fields({f.name for f in fields(ReachState)}, "arm")
         self._noise = {k: torch.zeros(n, 4 if k == "ee_quat_w" else 3 if k == "ee_pos_w" else NUM_JOINTS)
                        for k in config.domain.noise_std}
         if config.record_substeps:
@@ -200,7 +196,7 @@ class ReachEnv:
         std = self.cfg.domain.noise_std
         if not any(std.values()):
             return true
-        noisy = {k: v + self._noise[k].to(self.device) if std[k] else v for k, v in vars(true).items()}
+        noisy = {k: v + self._noise[k].to(self.device) if std.get(k) else v for k, v in vars(true).items()}
         noisy["ee_quat_w"] = quat_canonical(noisy["ee_quat_w"] / noisy["ee_quat_w"].norm(dim=-1, keepdim=True),
                                            TOOL_DOWN)
         return ReachState(**noisy)
@@ -235,7 +231,7 @@ class ReachEnv:
     def _expand_domain_fields(self) -> None:
         """Give per-env values to the model fields the domain varies (the others stay shared, cheaper)."""
         d, model = self.cfg.domain, self.robot.model
-        varies = {"body_mass": d.payload_kg != (0.0, 0.0), "body_gravcomp": d.payload_kg != (0.0, 0.0),
+        varies = {"body_mass": d.added_mass_kg != (0.0, 0.0), "body_gravcomp": d.added_mass_kg != (0.0, 0.0),
                   "dof_frictionloss": d.joint_friction_nm != (0.0, 0.0),
                   "dof_damping": d.added_joint_damping_nms != (0.0, 0.0)}
         for name in ("actuator_gainprm", "actuator_biasprm", "actuator_forcerange"):
@@ -243,12 +239,12 @@ class ReachEnv:
         self._nominal = {name: getattr(model, name).copy() for name in varies}
         self._fields = {name: self.batch.expand(name) for name, on in varies.items() if on}
 
-    def _apply_domain(self, ids: np.ndarray, sample: ArmDomainSample) -> None:
+    def _apply_domain(self, ids: np.ndarray, sample: DomainSample) -> None:
         """Write one domain draw into the per-env model fields of envs ``ids``."""
         f, nom, acts, dofs = self._fields, self._nominal, self._acts, self.robot.dof_adr
         if "body_mass" in f:
             b = self._payload_body
-            mass = nom["body_mass"][b] + sample.payload_kg.numpy()
+            mass = nom["body_mass"][b] + sample.added_mass_kg.numpy()
             f["body_mass"][ids, b] = mass
             # Compensate the link's own mass only: the payload is a load the controller does not know of.
             f["body_gravcomp"][ids, b] = nom["body_gravcomp"][b] * nom["body_mass"][b] / mass
@@ -291,9 +287,10 @@ class ReachEnv:
     def _reset(self, mask: torch.Tensor) -> None:
         ids = mask.nonzero().squeeze(-1).cpu().numpy()
         r, k = self.robot, len(ids)
-        sample = sample_arm_domain(self.cfg.domain, k, self._domain_gen)
+        sample = sample_domain(self.cfg.domain, k, self._domain_gen)
         for name, part in vars(sample).items():
-            getattr(self.domain_params, name)[torch.from_numpy(ids)] = part
+            if part is not None:
+                getattr(self.domain_params, name)[torch.from_numpy(ids)] = part
         self._apply_domain(ids, sample)
         self.batch.reset(ids, stage=mujoco.mjtStage.mjSTAGE_NONE.value)
         noise = self.cfg.reset_joint_noise_rad * (2 * torch.rand(k, NUM_JOINTS, generator=self._gen,

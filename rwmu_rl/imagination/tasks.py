@@ -82,8 +82,9 @@ class ImaginedVelocity:
     def noise_std(self, real) -> torch.Tensor:
         """Per-entry observation noise std of the ``real`` domain's sensors. Shape: (num_obs,)."""
         return observation_noise_std(
-            self.num_actions, base_lin_vel=real.noise_base_lin_vel_mps, base_ang_vel=real.noise_base_ang_vel_radps,
-            gravity=real.noise_gravity, joint_pos=real.noise_joint_pos_rad, joint_vel=real.noise_joint_vel_radps)
+            self.num_actions, base_lin_vel=real.noise_std.get("base_lin_vel_b", 0.0),
+            base_ang_vel=real.noise_std.get("base_ang_vel_b", 0.0), gravity=real.noise_std.get("projected_gravity_b", 0.0),
+            joint_pos=real.noise_std.get("joint_pos", 0.0), joint_vel=real.noise_std.get("joint_vel", 0.0))
 
     def observe(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """The clean policy observation of raw states (num_envs, state_dim). Shape: (num_envs, num_obs)."""
@@ -149,9 +150,9 @@ class ImaginedReach:
     def noise_std(self, real) -> torch.Tensor:
         """The ``real`` arm's sensor noise on the observed state; the target and the last action stay exact."""
         std = torch.zeros(self.num_obs)
-        for cols, value in ((slice(0, 7), real.noise_joint_pos_rad), (slice(7, 14), real.noise_joint_vel_radps),
-                            (slice(14, 17), real.noise_ee_pos_m), (slice(17, 21), real.noise_ee_quat)):
-            std[cols] = value
+        for cols, name in ((slice(0, 7), "joint_pos"), (slice(7, 14), "joint_vel"), (slice(14, 17), "ee_pos_w"),
+                           (slice(17, 21), "ee_quat_w")):  # the ReachState layout
+            std[cols] = real.noise_std.get(name, 0.0)
         return std
 
     def observe(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:

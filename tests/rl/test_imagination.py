@@ -435,9 +435,9 @@ def test_observation_noise_has_the_real_domains_std_and_spares_command_and_actio
     diff = noisy.get_observations()["policy"] - clean.get_observations()["policy"]  # same seed: same starts
     real = real_domain()
     std = diff.std(dim=0)
-    torch.testing.assert_close(std[0:3], torch.full((3,), 2 * real.noise_base_lin_vel_mps), rtol=0.06, atol=0)
-    torch.testing.assert_close(std[6:9], torch.full((3,), 2 * real.noise_gravity), rtol=0.06, atol=0)
-    torch.testing.assert_close(std[24:36], torch.full((12,), 2 * real.noise_joint_vel_radps), rtol=0.06, atol=0)
+    torch.testing.assert_close(std[0:3], torch.full((3,), 2 * real.noise_std["base_lin_vel_b"]), rtol=0.06, atol=0)
+    torch.testing.assert_close(std[6:9], torch.full((3,), 2 * real.noise_std["projected_gravity_b"]), rtol=0.06, atol=0)
+    torch.testing.assert_close(std[24:36], torch.full((12,), 2 * real.noise_std["joint_vel"]), rtol=0.06, atol=0)
     assert diff[:, 9:12].eq(0).all() and diff[:, 36:48].eq(0).all()  # command and last action exact
     with pytest.raises(ImaginationError, match="`obs_noise` must be"):
         make_config(world, obs_noise=-1.0)

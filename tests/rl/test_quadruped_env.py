@@ -187,7 +187,7 @@ def test_randomized_sim_draws_per_env_parameters_within_ranges():
     domain = sim_domain(randomize=True)
     env = make_env(num_envs=8, domain=domain)
     p = env.domain_params
-    assert p.friction.unique().numel() == 8 and p.added_base_mass_kg.unique().numel() == 8
+    assert p.friction.unique().numel() == 8 and p.added_mass_kg.unique().numel() == 8
     assert ((p.friction >= 0.4) & (p.friction <= 1.25)).all()
     assert set(p.latency_steps.tolist()) <= {0, 1, 2}
     for i in (0, 5):
@@ -202,7 +202,7 @@ def test_randomized_sim_draws_per_env_parameters_within_ranges():
 def test_dynamics_only_randomization_keeps_the_physics_ranges_and_drops_noise_and_pushes():
     full, dynamics = sim_domain(randomize="full"), sim_domain(randomize="dynamics")
     assert sim_domain(randomize=True) == full and sim_domain(randomize="none") == sim_domain()
-    physics = ("friction", "added_base_mass_kg", "motor_strength", "latency_steps", "joint_friction_nm",
+    physics = ("friction", "added_mass_kg", "motor_strength", "latency_steps", "joint_friction_nm",
                "added_joint_damping_nms")
     assert all(getattr(dynamics, k) == getattr(full, k) for k in physics)
     # The real gap lies inside every range.
@@ -210,7 +210,7 @@ def test_dynamics_only_randomization_keeps_the_physics_ranges_and_drops_noise_an
     for k in physics:
         (lo, hi), (r, _) = getattr(dynamics, k), getattr(real, k)
         assert lo <= r <= hi, k
-    assert not any(dynamics.noise_std.values()) and dynamics.push_interval_s is None
+    assert dynamics.noise_std == {} and dynamics.push_interval_s is None
     assert any(full.noise_std.values()) and full.push_interval_s is not None
     with pytest.raises(DomainError, match="dynamics, full"):
         sim_domain(randomize="heavy")

@@ -25,9 +25,9 @@ from rwmu_rl.behaviour.ppo import (
     train_behaviour,
 )
 from rwmu_rl.collect.collect import CollectConfig, CollectError, collect
-from rwmu_rl.envs.arm_domains import ArmDomainConfig, arm_real_domain, make_arm_domain
-from rwmu_rl.envs.domains import DomainError
-from rwmu_rl.envs.reach_env import ReachEnv, reach_world_config
+from rwmu_rl.envs.arm_domains import arm_real_domain, make_arm_domain
+from rwmu_rl.envs.domains import DomainConfig, DomainError
+from rwmu_rl.envs.reach_env import ReachEnv, ReachEnvConfig, reach_world_config
 from rwmu_rl.tasks.reach import ReachState, ReachTaskConfig, compute_rewards
 
 torch.set_num_threads(1)
@@ -130,7 +130,7 @@ def test_real_domain_has_its_gap_and_sim_is_nominal():
     noisy = real.observed_state()
     assert not torch.equal(noisy.join(), real.state().join())
     assert torch.allclose(noisy.ee_quat_w.norm(dim=-1), torch.ones(2)) and torch.all(noisy.ee_quat_w[:, 0] >= 0)
-    assert float(real.domain_params.payload_kg[0]) == 1.5 and int(real.domain_params.latency_steps[1]) == 1
+    assert float(real.domain_params.added_mass_kg[0]) == 1.5 and int(real.domain_params.latency_steps[1]) == 1
 
 
 def test_ingested_states_are_the_simulators_states_at_50_hz(sim_run):
@@ -259,10 +259,12 @@ def test_bad_configs_give_clear_errors(policy, anymal_policy, tmp_path, capsys):
         BehaviourConfig(task="reach-panda")
     with pytest.raises(PolicyError, match="`num_envs` must be an integer >= 1, got 0"):
         BehaviourConfig(task="reach-franka", num_envs=0)
-    with pytest.raises(DomainError, match="`payload_kg` must be"):
-        ArmDomainConfig(payload_kg=(2.0, 1.0))
+    with pytest.raises(DomainError, match="`added_mass_kg` must be"):
+        DomainConfig(added_mass_kg=(2.0, 1.0))
     with pytest.raises(DomainError, match="`latency_steps` must be integers"):
-        ArmDomainConfig(latency_steps=(0.5, 1))
+        DomainConfig(latency_steps=(0.5, 1))
+    with pytest.raises(DomainError, match=r"names \['base_lin_vel_b'\], not fields of the arm's state"):
+        ReachEnv(ReachEnvConfig(num_envs=1, domain=DomainConfig(noise_std={"base_lin_vel_b": 0.1, "joint_pos": 0.1})))
     with pytest.raises(DomainError, match="`real` domain is fixed"):
         make_arm_domain("real", randomize=True)
     with pytest.raises(DomainError, match="domain must be one of"):
