@@ -25,7 +25,7 @@ import mujoco.batch
 import numpy as np
 import torch
 
-from rwmu_rl.envs.domain_env import DomainEnv, env_indices
+from rwmu_rl.envs.domain_env import DomainEnv, LatencyBuffer, env_indices
 from rwmu_rl.envs.domains import DomainConfig, DomainSample, sample_domain, sim_domain
 from rwmu_rl.errors import EnvError
 from rwmu_rl.quat import from_mujoco, quat_rotate_inverse, to_mujoco
@@ -107,9 +107,7 @@ class LeggedEnv(DomainEnv):
             self._records |= {"qpos": np.zeros((n, self.decimation, model.nq)),
                               "qvel": np.zeros((n, self.decimation, model.nv))}
         self._expand_domain_fields()
-        self._latency = np.zeros(n, dtype=np.int64)
-        self._targets = np.zeros((n, config.domain.max_latency_steps + 1, nj))
-        """Target history, newest first: (num_envs, max_latency + 1, num_joints)."""
+        self._latency = LatencyBuffer(n, nj, config.domain.max_latency_steps)
         config.domain.check_noise_fields({f.name for f in fields(RobotState)} - {"contacts"}, "legged robot")
         self._noise = {f: torch.zeros(n, 3 if f.startswith(("base", "proj")) else nj, dtype=torch.float64)
                        for f in config.domain.noise_std}
@@ -149,7 +147,7 @@ class LeggedEnv(DomainEnv):
         self._qvel[ids] = 0.0
         default = np.asarray(r.config.default_joint_pos)
         self._ctrl[ids[:, None], self._acts] = default
-        self._targets[ids] = default
+        self._latency.hold(ids, default)
         self._step_count[ids] = 0
         self._records["qfrc_actuator"][ids] = 0.0
         self.sim_warning[torch.from_numpy(ids).to(self.device)] = False
@@ -170,9 +168,7 @@ class LeggedEnv(DomainEnv):
         if tuple(joint_pos_targets.shape) != shape:
             raise EnvError(f"joint_pos_targets must be {shape}, got {tuple(joint_pos_targets.shape)}")
         targets = joint_pos_targets.detach().to("cpu", torch.float64).numpy()
-        self._targets[:, 1:] = self._targets[:, :-1]
-        self._targets[:, 0] = targets
-        self._ctrl[:, self._acts] = self._targets[np.arange(self.num_envs), self._latency]
+        self._ctrl[:, self._acts] = self._latency.send(targets)
         self._push()
         self._foot_pos_prev[:] = self._geom_xpos[:, self.robot.foot_geom_ids]
         failed = np.zeros(self.num_envs, dtype=bool)

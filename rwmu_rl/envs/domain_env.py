@@ -33,7 +33,7 @@ class DomainEnv:
 
     Robot-agnostic: subclasses set ``config.domain``, ``batch``, ``robot`` (``actuator_ids``, ``dof_adr``,
     ``base_body_id``, ``root_dof_adr``), ``_model`` and the buffers ``_gen``, ``_qvel``, ``_noise``, ``_state``,
-    ``_latency``, ``_step_count`` and ``control_dt_s``.
+    ``_latency`` (a :class:`LatencyBuffer`), ``_step_count`` and ``control_dt_s``.
     """
 
     def _expand_domain_fields(self) -> None:
@@ -61,7 +61,7 @@ class DomainEnv:
             f["body_mass"][ids, base] = nom["body_mass"][base] + sample.added_mass_kg.numpy()
             self.batch.set_const(ids)  # body_mass feeds mj_setConst (subtree masses, inverse weights)
         write_joint_dynamics(f, nom, ids, acts, dofs, sample)
-        self._latency[ids] = sample.latency_steps.numpy()
+        self._latency.steps[ids] = sample.latency_steps.numpy()
 
     def _push(self) -> None:
         d = self.config.domain
@@ -87,6 +87,30 @@ class DomainEnv:
         return value + self._noise[name].to(self.device, torch.float32) if std > 0 else value
 
 
+class LatencyBuffer:
+    """Actuator latency of every robot env: the joint targets sent, newest first, and the ones the actuators act on.
+
+    An env whose latency is L (``steps``, drawn with the domain at each reset) gets the targets sent L control
+    steps ago. The history is float64 numpy, as MuJoCo's ``ctrl``.
+    """
+
+    def __init__(self, num_envs: int, num_joints: int, max_latency_steps: int) -> None:
+        self.steps = np.zeros(num_envs, dtype=np.int64)
+        """(num_envs,) this episode's latency of each env, in control steps."""
+        self._sent = np.zeros((num_envs, max_latency_steps + 1, num_joints))
+        self._rows = np.arange(num_envs)
+
+    def send(self, targets: np.ndarray) -> np.ndarray:
+        """Record this step's targets (num_envs, num_joints); returns the ones to apply now, same shape."""
+        self._sent[:, 1:] = self._sent[:, :-1]
+        self._sent[:, 0] = targets
+        return self._sent[self._rows, self.steps]
+
+    def hold(self, ids: np.ndarray, targets: np.ndarray) -> None:
+        """After a reset: envs ``ids`` behave as if ``targets`` (num_joints,) had always been sent."""
+        self._sent[ids] = targets
+
+
 def env_indices(env_ids, num_envs: int) -> np.ndarray:
     """Env indices as int64 numpy: None -> all, a bool mask -> its True positions; checked against ``num_envs``.
 
@@ -104,4 +128,4 @@ def env_indices(env_ids, num_envs: int) -> np.ndarray:
     return ids
 
 
-__all__ = ["DomainEnv", "env_indices", "write_joint_dynamics"]
+__all__ = ["DomainEnv", "LatencyBuffer", "env_indices", "write_joint_dynamics"]

@@ -25,7 +25,7 @@ import torch
 from tensordict import TensorDict
 
 from rwmu_rl.envs.arm_domains import arm_sim_domain, make_arm_domain
-from rwmu_rl.envs.domain_env import env_indices, write_joint_dynamics
+from rwmu_rl.envs.domain_env import LatencyBuffer, env_indices, write_joint_dynamics
 from rwmu_rl.envs.domains import DomainConfig, DomainSample, sample_domain
 from rwmu_rl.errors import EnvError
 from rwmu_rl.quat import from_mujoco, quat_canonical
@@ -109,9 +109,7 @@ class ReachEnv:
         self._acts = self.robot.actuator_ids
         self._payload_body = _mass_body(self.robot.model, self.robot.ee_body_id)
         self._expand_domain_fields()
-        self._latency = np.zeros(n, dtype=np.int64)
-        self._targets = np.zeros((n, config.domain.max_latency_steps + 1, NUM_JOINTS))
-        """Target history, newest first: (num_envs, max_latency + 1, 7)."""
+        self._latency = LatencyBuffer(n, NUM_JOINTS, config.domain.max_latency_steps)
         self.domain_params: DomainSample = sample_domain(config.domain, n, self._domain_gen)
         """This episode's domain draw per env, (num_envs,) each."""
         config.domain.check_noise_fields({f.name for f in fields(ReachState)}, "arm")
@@ -250,14 +248,12 @@ class ReachEnv:
             f["body_gravcomp"][ids, b] = nom["body_gravcomp"][b] * nom["body_mass"][b] / mass
             self.batch.set_const(ids)  # body_mass and body_gravcomp feed mj_setConst
         write_joint_dynamics(f, nom, ids, acts, dofs, sample)
-        self._latency[ids] = sample.latency_steps.numpy()
+        self._latency.steps[ids] = sample.latency_steps.numpy()
 
     # ---------------------------------------------------------------- internals
 
     def _simulate(self, joint_pos_targets: torch.Tensor) -> None:
-        self._targets[:, 1:] = self._targets[:, :-1]
-        self._targets[:, 0] = joint_pos_targets.detach().cpu().double().numpy()
-        self._ctrl[:, self._acts] = self._targets[np.arange(self.num_envs), self._latency]
+        self._ctrl[:, self._acts] = self._latency.send(joint_pos_targets.detach().cpu().double().numpy())
         self.sim_failed = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
         try:
             if self.cfg.record_substeps:
@@ -301,7 +297,7 @@ class ReachEnv:
         self._qvel[ids] = 0.0
         default = np.asarray(r.config.default_joint_pos)
         self._ctrl[ids[:, None], self._acts] = default
-        self._targets[ids] = default
+        self._latency.hold(ids, default)
         self.batch.forward(ids, stage=_VEL)
         self.episode_length_buf[mask] = 0
         self.action[mask] = 0.0
