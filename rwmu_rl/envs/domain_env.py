@@ -1,13 +1,13 @@
 """What every batched MuJoCo robot env shares: one domain draw written into per-env model fields, pushes, sensor
 noise, and env-index handling. The legged envs inherit :class:`DomainEnv`; the arm's env (a fixed base, its load
-at the hand) reuses :func:`write_joint_dynamics` and :func:`env_indices`."""
+at the hand) reuses :func:`expand_domain_fields`, :func:`write_joint_dynamics`, :class:`LatencyBuffer` and :func:`env_indices`."""
 
 from __future__ import annotations
 
 import numpy as np
 import torch
 
-from rwmu_rl.envs.domains import DomainSample
+from rwmu_rl.envs.domains import DomainConfig, DomainSample
 from rwmu_rl.errors import EnvError
 
 
@@ -28,6 +28,25 @@ def write_joint_dynamics(fields: dict[str, np.ndarray], nominal: dict[str, np.nd
         f["dof_damping"][ids[:, None], dofs] = nom["dof_damping"][dofs] + added
 
 
+def expand_domain_fields(batch, model, domain: DomainConfig, *,
+                         with_mass: tuple[str, ...] = ()) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """Give per-env values (``Batch.expand``) to the model fields ``domain`` varies; the others stay shared, cheaper.
+
+    ``with_mass`` names further fields that change with the added mass (the arm's gravity compensation).
+
+    Returns:
+        (the per-env fields by name, the nominal values of every field a domain may vary).
+    """
+    mass = domain.added_mass_kg != (0.0, 0.0)
+    strength = domain.motor_strength != (1.0, 1.0)
+    varies = ({"geom_friction": domain.friction is not None, "body_mass": mass} | dict.fromkeys(with_mass, mass)
+              | {"dof_frictionloss": domain.joint_friction_nm != (0.0, 0.0),
+                 "dof_damping": domain.added_joint_damping_nms != (0.0, 0.0)}
+              | dict.fromkeys(("actuator_gainprm", "actuator_biasprm", "actuator_forcerange"), strength))
+    nominal = {name: getattr(model, name).copy() for name in varies}
+    return {name: batch.expand(name) for name, on in varies.items() if on}, nominal
+
+
 class DomainEnv:
     """What the batched robot envs share: per-env dynamics fields, pushes and sensor noise of a :class:`DomainConfig`.
 
@@ -37,19 +56,8 @@ class DomainEnv:
     """
 
     def _expand_domain_fields(self) -> None:
-        """Give per-env values to the model fields the domain varies (the others stay shared, cheaper)."""
-        d, b, r = self.config.domain, self.batch, self.robot
-        self._fields: dict[str, np.ndarray] = {}
-        varies = {"geom_friction": d.friction is not None, "body_mass": d.added_mass_kg != (0.0, 0.0),
-                  "dof_frictionloss": d.joint_friction_nm != (0.0, 0.0),
-                  "dof_damping": d.added_joint_damping_nms != (0.0, 0.0)}
-        for name in ("actuator_gainprm", "actuator_biasprm", "actuator_forcerange"):
-            varies[name] = d.motor_strength != (1.0, 1.0)
-        self._nominal = {name: getattr(self._model, name).copy() for name in varies}
-        for name, on in varies.items():
-            if on:
-                self._fields[name] = b.expand(name)
-        self._acts, self._dofs = r.actuator_ids, r.dof_adr
+        self._fields, self._nominal = expand_domain_fields(self.batch, self._model, self.config.domain)
+        self._acts, self._dofs = self.robot.actuator_ids, self.robot.dof_adr
 
     def _apply_domain(self, ids: np.ndarray, sample: DomainSample) -> None:
         """Write one domain draw into the per-env model fields of envs ``ids``."""
@@ -128,4 +136,4 @@ def env_indices(env_ids, num_envs: int) -> np.ndarray:
     return ids
 
 
-__all__ = ["DomainEnv", "LatencyBuffer", "env_indices", "write_joint_dynamics"]
+__all__ = ["DomainEnv", "LatencyBuffer", "env_indices", "expand_domain_fields", "write_joint_dynamics"]

@@ -25,7 +25,7 @@ import torch
 from tensordict import TensorDict
 
 from rwmu_rl.envs.arm_domains import arm_sim_domain, make_arm_domain
-from rwmu_rl.envs.domain_env import LatencyBuffer, env_indices, write_joint_dynamics
+from rwmu_rl.envs.domain_env import LatencyBuffer, env_indices, expand_domain_fields, write_joint_dynamics
 from rwmu_rl.envs.domains import DomainConfig, DomainSample, sample_domain
 from rwmu_rl.errors import EnvError
 from rwmu_rl.quat import from_mujoco, quat_canonical
@@ -108,7 +108,8 @@ class ReachEnv:
         self._ctrl, self._xpos, self._xquat = self.batch.bind("ctrl"), self.batch.bind("xpos"), self.batch.bind("xquat")
         self._acts = self.robot.actuator_ids
         self._payload_body = _mass_body(self.robot.model, self.robot.ee_body_id)
-        self._expand_domain_fields()
+        self._fields, self._nominal = expand_domain_fields(self.batch, self.robot.model, config.domain,
+                                                          with_mass=("body_gravcomp",))
         self._latency = LatencyBuffer(n, NUM_JOINTS, config.domain.max_latency_steps)
         self.domain_params: DomainSample = sample_domain(config.domain, n, self._domain_gen)
         """This episode's domain draw per env, (num_envs,) each."""
@@ -225,17 +226,6 @@ class ReachEnv:
         self._obs = self._observe()
 
     # ---------------------------------------------------------------- domain
-
-    def _expand_domain_fields(self) -> None:
-        """Give per-env values to the model fields the domain varies (the others stay shared, cheaper)."""
-        d, model = self.cfg.domain, self.robot.model
-        varies = {"body_mass": d.added_mass_kg != (0.0, 0.0), "body_gravcomp": d.added_mass_kg != (0.0, 0.0),
-                  "dof_frictionloss": d.joint_friction_nm != (0.0, 0.0),
-                  "dof_damping": d.added_joint_damping_nms != (0.0, 0.0)}
-        for name in ("actuator_gainprm", "actuator_biasprm", "actuator_forcerange"):
-            varies[name] = d.motor_strength != (1.0, 1.0)
-        self._nominal = {name: getattr(model, name).copy() for name in varies}
-        self._fields = {name: self.batch.expand(name) for name, on in varies.items() if on}
 
     def _apply_domain(self, ids: np.ndarray, sample: DomainSample) -> None:
         """Write one domain draw into the per-env model fields of envs ``ids``."""
