@@ -21,16 +21,11 @@ from rwmu_rl.envs.batched import EnvError, QuadrupedEnv, QuadrupedEnvConfig
 from rwmu_rl.envs.humanoid_env import HumanoidEnv, HumanoidEnvConfig
 from rwmu_rl.quat import quat_yaw
 from rwmu_rl.tasks.state import RobotState
-from rwmu_rl.tasks.velocity.commands import (
-    sample_commands,
-    sample_resample_steps,
-    sample_safe_commands,
-    update_commands,
-)
+from rwmu_rl.tasks.velocity.commands import sample_safe_commands
 from rwmu_rl.tasks.velocity.config import VelocityTaskConfig
 from rwmu_rl.tasks.velocity.observations import policy_observation
-from rwmu_rl.tasks.velocity.rewards import RewardTimers, compute_rewards
-from rwmu_rl.tasks.velocity.terminations import compute_terminations
+from rwmu_rl.tasks.velocity.rewards import RewardTimers
+from rwmu_rl.tasks.velocity.task import VelocityTask
 
 ROBOT_ENVS: dict[str, tuple[type, type]] = {"anymal_d": (QuadrupedEnvConfig, QuadrupedEnv),
                                             "unitree_g1": (HumanoidEnvConfig, HumanoidEnv)}
@@ -109,17 +104,25 @@ class VelocityEnv:
         self.default_pose = torch.tensor(self.robot.robot.config.default_joint_pos, dtype=torch.float32,
                                          device=self.device)
         self._gen = torch.Generator(device=self.device).manual_seed(config.seed)
-        cmd = self.task.commands
-        self.command = sample_commands(cmd, n, generator=self._gen, device=self.device)
-        self.command_steps_left = sample_resample_steps(cmd, n, generator=self._gen, device=self.device)
+        self.tracking = VelocityTask(self.task, n, self._gen, self.device)
+        """The task on these envs: commands, reward timers, reward and failures of each step."""
         self.action = torch.zeros(n, nj, device=self.device)
         self.prev_action = torch.zeros(n, nj, device=self.device)
-        self.timers = RewardTimers.zeros(n, len(self.task.foot_ids), device=self.device)
         self.prev_state: RobotState = self.robot.state(noisy=False)
         self.episode_return = torch.zeros(n, device=self.device)
         self.penalty_scale = 1.0
         """Factor on the negative-weight reward terms (a training curriculum may ramp it up to 1)."""
         self._obs = self._observe()
+
+    @property
+    def command(self) -> torch.Tensor:
+        """(num_envs, 3) the commanded base velocity, base frame (``tracking.command``)."""
+        return self.tracking.command
+
+    @property
+    def timers(self) -> RewardTimers:
+        """The reward timers (``tracking.timers``)."""
+        return self.tracking.timers
 
     def joint_targets(self, action: torch.Tensor) -> torch.Tensor:
         """Joint position targets (rad) for policy actions. Shape: (num_envs, num_actions)."""
@@ -143,13 +146,12 @@ class VelocityEnv:
         state = self.robot.state(noisy=False)
         feet = ({"foot_height_m": self.robot.foot_height, "foot_speed_mps": self.robot.foot_speed}
                 if self._foot_clearance else {})
-        reward, terms, self.timers = compute_rewards(self.task, state, self.prev_state, self.command, self.action,
-                                                     self.prev_action, self.timers, **feet)
+        reward, terms, terminated, truncated, why = self.tracking.step(
+            state, self.prev_state, self.action, self.prev_action, self.episode_length_buf,
+            base_contact=self.robot.bad_contact, **feet)
         if self.penalty_scale != 1.0:
             weights = dict(self.task.weights.items())
             reward = sum(v * (self.penalty_scale if weights[k] < 0 else 1.0) for k, v in terms.items())
-        terminated, truncated, why = compute_terminations(self.task, state, self.episode_length_buf,
-                                                          base_contact=self.robot.bad_contact)
         terminated = terminated | self.robot.sim_warning
         truncated = truncated & ~terminated
         dones = terminated | truncated
@@ -162,8 +164,7 @@ class VelocityEnv:
         self.prev_state = state
         if dones.any():
             self._reset(dones)
-        self.command, self.command_steps_left, resampled = update_commands(
-            self.task.commands, self.command, self.command_steps_left, force=dones, generator=self._gen)
+        resampled = self.tracking.advance(dones)
         if self.cfg.safe_commands and resampled.any():
             self._make_safe(resampled)
         self._obs = self._observe()
@@ -176,7 +177,7 @@ class VelocityEnv:
 
     def _make_safe(self, resampled: torch.Tensor) -> None:
         ids = resampled.nonzero().squeeze(-1)
-        duration = self.command_steps_left[ids].float() * self.task.dt_s
+        duration = self.tracking.command_steps_left[ids].float() * self.task.dt_s
         safe, _ = sample_safe_commands(self.task.commands, self.task.safe_commands, self.base_pose_w()[ids],
                                        duration, generator=self._gen)
         self.command[ids] = safe
@@ -187,7 +188,7 @@ class VelocityEnv:
         self.episode_length_buf[ids] = 0
         self.action[ids] = 0.0
         self.prev_action[ids] = 0.0
-        self.timers = self.timers.reset(mask)
+        self.tracking.reset(mask)
         self.episode_return[ids] = 0.0
         fresh = self.robot.state(noisy=False)
         self.prev_state = RobotState(**{k: torch.where(mask[:, None], getattr(fresh, k), v)

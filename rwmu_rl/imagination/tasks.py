@@ -22,11 +22,10 @@ from rwmu_rl.tasks.reach.config import ReachTaskConfig
 from rwmu_rl.tasks.reach.rewards import TOOL_DOWN, ReachState
 from rwmu_rl.tasks.reach.rewards import compute_rewards as reach_rewards
 from rwmu_rl.tasks.state import RobotState, feet_kinematics, split_features
-from rwmu_rl.tasks.velocity.commands import sample_commands, sample_resample_steps, update_commands
 from rwmu_rl.tasks.velocity.config import VelocityTaskConfig
 from rwmu_rl.tasks.velocity.observations import observation_dim, observation_noise_std, policy_observation
-from rwmu_rl.tasks.velocity.rewards import RewardTimers, compute_rewards, update_air_time
-from rwmu_rl.tasks.velocity.terminations import compute_terminations
+from rwmu_rl.tasks.velocity.rewards import RewardTimers, update_air_time
+from rwmu_rl.tasks.velocity.task import VelocityTask
 
 STATE_KEY, PRIVILEGED_KEY = "observation.state", "observation.privileged"
 
@@ -43,10 +42,18 @@ class ImaginedVelocity:
         self.r_max = (task.weights.track_lin_vel_xy + task.weights.track_ang_vel_z) * (
             task.dt_s if task.scale_rewards_by_dt else 1.0)
         """Per-step reward of perfect tracking: the unit of the relative and behaviour penalties, and the normaliser."""
-        self.timers = RewardTimers.zeros(num_envs, len(task.foot_ids), device=device)
-        self.command = sample_commands(task.commands, num_envs, generator=generator, device=device)
-        self.command_steps_left = sample_resample_steps(task.commands, num_envs, generator=generator, device=device)
+        self.tracking = VelocityTask(task, num_envs, generator, device)
+        """Commands, reward timers and the step's reward and failures, as the MuJoCo env runs them."""
         self.gravity_cols: list[int] = []
+
+    @property
+    def command(self) -> torch.Tensor:
+        """(num_envs, 3) the commanded base velocity."""
+        return self.tracking.command
+
+    @property
+    def timers(self) -> RewardTimers:
+        return self.tracking.timers
 
     def check(self, model: WorldModelConfig, state_dim: int) -> None:
         """Refuse a world model or dataset that cannot be scored on this task."""
@@ -94,17 +101,15 @@ class ImaginedVelocity:
               prev_action: torch.Tensor, episode_step: torch.Tensor
               ) -> tuple[torch.Tensor, dict[str, torch.Tensor], torch.Tensor, dict[str, torch.Tensor]]:
         """Task reward, its weighted terms, failures and their causes for the step ``prev`` -> ``state``."""
-        now = self.robot_state(state, contacts)
-        reward, terms, self.timers = compute_rewards(self.task, now, self.robot_state(prev, None), self.command,
-                                                     action, prev_action, self.timers,
-                                                     **feet_kinematics(self.profile, contacts))
-        failed, _, why = compute_terminations(self.task, now, episode_step)
+        reward, terms, failed, _, why = self.tracking.step(
+            self.robot_state(state, contacts), self.robot_state(prev, None), action, prev_action, episode_step,
+            **feet_kinematics(self.profile, contacts))
         return reward, terms, failed, {"bad_contact": why["bad_contact"], "bad_orientation": why["bad_orientation"]}
 
     def reset(self, mask: torch.Tensor, ids: torch.Tensor, privileged: torch.Tensor | None) -> None:
         """Timers of the envs in ``mask``; feet air time replayed from the history's logged contacts (k, M, P)."""
         task = self.task
-        self.timers = self.timers.reset(mask)
+        self.tracking.reset(mask)
         if task.weights.feet_air_time and privileged is not None and task.foot_ids:
             air = torch.zeros(len(ids), len(task.foot_ids), device=self.device)
             feet = privileged[:, :, task.foot_ids] > task.contact_threshold  # (k, M, F)
@@ -114,8 +119,7 @@ class ImaginedVelocity:
 
     def advance(self, dones: torch.Tensor) -> None:
         """Count the command timers down; new commands where they ran out or the env was reset."""
-        self.command, self.command_steps_left, _ = update_commands(
-            self.task.commands, self.command, self.command_steps_left, force=dones, generator=self._gen)
+        self.tracking.advance(dones)
 
 
 class ImaginedReach:
