@@ -30,9 +30,9 @@ from rwmu_rl.envs.domains import DomainConfig, DomainSample, sample_domain
 from rwmu_rl.errors import EnvError
 from rwmu_rl.quat import from_mujoco, quat_canonical
 from rwmu_rl.robots.arm import ArmModel
-from rwmu_rl.tasks.reach.commands import sample_target_poses
 from rwmu_rl.tasks.reach.config import ReachTaskConfig
-from rwmu_rl.tasks.reach.rewards import TOOL_DOWN, ReachState, compute_rewards
+from rwmu_rl.tasks.reach.rewards import TOOL_DOWN, ReachState
+from rwmu_rl.tasks.reach.task import ReachTask
 
 logger = logging.getLogger(__name__)
 
@@ -128,13 +128,13 @@ class ReachEnv:
         self.default_pose = torch.tensor(config.robot.default_joint_pos, dtype=torch.float32, device=self.device)
         self.action = torch.zeros(n, NUM_JOINTS, device=self.device)
         self.prev_action = torch.zeros(n, NUM_JOINTS, device=self.device)
-        self.command = torch.zeros(n, 7, device=self.device)
-        self.command_steps_left = torch.zeros(n, dtype=torch.long, device=self.device)
+        self.tracking = ReachTask(self.task, n, self._gen, self.device)
+        """The task on these envs: targets, their timers, and each step's reward."""
         self.sim_failed = torch.zeros(n, dtype=torch.bool, device=self.device)
         """(num_envs,) MuJoCo failed in the last step; those envs were reset."""
         everyone = torch.ones(n, dtype=torch.bool, device=self.device)
         self._reset(everyone)
-        self._update_commands(everyone)
+        self.tracking.advance(everyone)
         self._obs = self._observe()
 
     # ---------------------------------------------------------------- rsl_rl VecEnv
@@ -157,7 +157,7 @@ class ReachEnv:
         self._simulate(self.joint_targets(self.action))
         self.episode_length_buf += 1
         state = self.state()
-        reward, terms = compute_rewards(self.task, state, self.command, self.action, self.prev_action)
+        reward, terms = self.tracking.step(state, self.action, self.prev_action)
         if self.penalty_scale != 1.0:
             weights = dict(self.task.weights.items())
             reward = sum(v * (self.penalty_scale if weights[k] < 0 else 1.0) for k, v in terms.items())
@@ -170,11 +170,16 @@ class ReachEnv:
         self.last_state, self.last_terms = state, terms  # what this step reached, before resets replace it
         if dones.any():
             self._reset(dones)
-        self._update_commands(dones)
+        self.tracking.advance(dones)
         self._obs = self._observe()
         return self._obs, reward, dones, extras
 
     # ---------------------------------------------------------------- state
+
+    @property
+    def command(self) -> torch.Tensor:
+        """(num_envs, 7) the target TCP poses (``tracking.command``)."""
+        return self.tracking.command
 
     def joint_targets(self, action: torch.Tensor) -> torch.Tensor:
         """Joint position targets (rad) for policy actions. Shape: (num_envs, 7)."""
@@ -293,17 +298,6 @@ class ReachEnv:
         self.action[mask] = 0.0
         self.prev_action[mask] = 0.0
 
-    def _update_commands(self, force: torch.Tensor) -> None:
-        """Count one step down; redraw the targets whose time is up or that ``force`` (num_envs,) asks for.
-
-        Targets are drawn for every env on every call, so the draws do not depend on which envs resample.
-        """
-        self.command_steps_left -= 1
-        resample = (self.command_steps_left <= 0) | force
-        fresh = sample_target_poses(self.task.targets, self.num_envs, generator=self._gen).to(self.device)
-        self.command = torch.where(resample[:, None], fresh, self.command)
-        self.command_steps_left[resample] = self.task.resample_interval_steps
-
     def _observe(self) -> TensorDict:
         for name, std in self.cfg.domain.noise_std.items():  # one fresh sensor-noise draw per observation
             if std > 0:
@@ -348,4 +342,4 @@ def reach_world_config(domain: str, *, num_envs: int, randomize: bool | str = Fa
                           record_substeps=record_substeps, **kwargs)
 
 
-__all__ = ["ReachEnv", "ReachEnvConfig", "reach_world_config", "sample_target_poses"]
+__all__ = ["ReachEnv", "ReachEnvConfig", "reach_world_config"]

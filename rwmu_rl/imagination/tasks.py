@@ -17,10 +17,9 @@ from rwmu_data.profile import Profile
 from rwmu_models.config import WorldModelConfig
 from rwmu_rl.errors import ImaginationError
 from rwmu_rl.quat import quat_canonical
-from rwmu_rl.tasks.reach.commands import sample_target_poses
 from rwmu_rl.tasks.reach.config import ReachTaskConfig
 from rwmu_rl.tasks.reach.rewards import TOOL_DOWN, ReachState
-from rwmu_rl.tasks.reach.rewards import compute_rewards as reach_rewards
+from rwmu_rl.tasks.reach.task import ReachTask
 from rwmu_rl.tasks.state import RobotState, feet_kinematics, split_features
 from rwmu_rl.tasks.velocity.config import VelocityTaskConfig
 from rwmu_rl.tasks.velocity.observations import observation_dim, observation_noise_std, policy_observation
@@ -133,10 +132,14 @@ class ImaginedReach:
         self.default_pose = torch.tensor(task.default_joint_pos, dtype=torch.float32, device=device)
         self.r_max = task.weights.position_tracking * (task.dt_s if task.scale_rewards_by_dt else 1.0)
         """Per-step reward of the exp position kernel on target, ``rwmu-eval policy``'s normaliser for reach."""
-        self.num_envs = num_envs
-        self.command = sample_target_poses(task.targets, num_envs, generator=generator, device=device)
-        self.command_steps_left = torch.full((num_envs,), task.resample_interval_steps, dtype=torch.long,
-                                             device=device)
+        self.tracking = ReachTask(task, num_envs, generator, device)
+        """Targets, their timers and each step's reward, as the MuJoCo env runs them."""
+        self.tracking.advance(torch.ones(num_envs, dtype=torch.bool, device=device))
+
+    @property
+    def command(self) -> torch.Tensor:
+        """(num_envs, 7) the target TCP poses."""
+        return self.tracking.command
 
     def check(self, model: WorldModelConfig, state_dim: int) -> None:
         if self.profile.name != "franka_reach":
@@ -165,7 +168,7 @@ class ImaginedReach:
     def score(self, prev: torch.Tensor, state: torch.Tensor, contacts: torch.Tensor | None, action: torch.Tensor,
               prev_action: torch.Tensor, episode_step: torch.Tensor
               ) -> tuple[torch.Tensor, dict[str, torch.Tensor], torch.Tensor, dict[str, torch.Tensor]]:
-        reward, terms = reach_rewards(self.task, ReachState.split(state), self.command, action, prev_action)
+        reward, terms = self.tracking.step(ReachState.split(state), action, prev_action)
         return reward, terms, torch.zeros(state.shape[0], dtype=torch.bool, device=state.device), {}
 
     def reset(self, mask: torch.Tensor, ids: torch.Tensor, privileged: torch.Tensor | None) -> None:
@@ -173,11 +176,7 @@ class ImaginedReach:
 
     def advance(self, dones: torch.Tensor) -> None:
         """As ``ReachEnv``: count down, redraw every target whose time is up or whose env was reset."""
-        self.command_steps_left -= 1
-        resample = (self.command_steps_left <= 0) | dones
-        fresh = sample_target_poses(self.task.targets, self.num_envs, generator=self._gen, device=self.device)
-        self.command = torch.where(resample[:, None], fresh, self.command)
-        self.command_steps_left[resample] = self.task.resample_interval_steps
+        self.tracking.advance(dones)
 
 
 ImaginedTask = ImaginedVelocity | ImaginedReach

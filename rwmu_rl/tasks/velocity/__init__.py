@@ -2,7 +2,8 @@
 
 Rewards, terminations, commands and the policy observation are pure batched functions of
 :class:`~rwmu_rl.tasks.state.RobotState` tensors, so the MuJoCo env and world-model imagination
-share them; per-env timers are passed in and returned.
+share them; per-env timers are passed in and returned. :class:`VelocityTask` runs them on a batch of envs (commands,
+timers, the step's reward and failures) for both backends.
 """
 
 from rwmu_rl.tasks.velocity.commands import (
@@ -23,6 +24,7 @@ from rwmu_rl.tasks.velocity.config import (
 )
 from rwmu_rl.tasks.velocity.observations import observation_dim, observation_slices, policy_observation
 from rwmu_rl.tasks.velocity.rewards import RewardTimers, compute_rewards, update_air_time
+from rwmu_rl.tasks.velocity.task import VelocityTask
 from rwmu_rl.tasks.velocity.terminations import compute_terminations
 
 __all__ = [
@@ -31,6 +33,7 @@ __all__ = [
     "RewardWeights",
     "SafeCommandConfig",
     "TaskError",
+    "VelocityTask",
     "VelocityTaskConfig",
     "command_toward_origin",
     "compute_rewards",
