@@ -3,8 +3,8 @@
 The same rsl_rl runner trains in imagination later: it only needs a ``VecEnv``. Our policy checkpoints
 hold plain tensors and primitives (``torch.load(weights_only=True)``), not rsl_rl's pickled dicts.
 
-One loop (:func:`run_ppo`) trains every task; a task only says how its batched env is built
-(``_ENV_BUILDERS``). A run's folder::
+One loop (:func:`run_ppo`) runs every PPO training, here and in imagination (:mod:`rwmu_rl.imagination.train`); a
+task only says how its env is built (the task registry). A run's folder::
 
     OUT/
     ├── curve.jsonl          one line per save interval: iteration, env steps, mean episode return and length
@@ -18,10 +18,12 @@ from __future__ import annotations
 import functools
 import json
 import logging
+import shutil
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 import torch
 from tensordict import TensorDict
@@ -315,8 +317,17 @@ def train_behaviour(config: BehaviourConfig, out: Path, resume: bool = False) ->
                 log.info("iteration %d: reward weight %s -> %g", iteration, term, weight)
                 setattr(weights, term, weight)
 
+    def records(runner, first: int, last: int, wall_s: float) -> list[dict]:
+        """One line per chunk: rsl_rl's running mean episode return and length."""
+        rew, lens = list(runner.logger.rewbuffer), list(runner.logger.lenbuffer)
+        return [{"iteration": last, "env_steps": last * ppo.num_steps_per_env * env.num_envs,
+                 "mean_return": sum(rew) / max(len(rew), 1), "mean_length": sum(lens) / max(len(lens), 1),
+                 "penalty_scale": env.penalty_scale, "wall_s": round(wall_s, 1)}]
+
     return run_ppo(env, ppo, out, iterations=config.iterations, save_interval=config.save_interval, resume=resume,
-                   meta_base=meta_base, before_chunk=before_chunk)
+                   meta_base=meta_base, records=records, before_chunk=before_chunk,
+                   final_metrics=lambda rec: {"final/mean_return": rec["mean_return"],
+                                              "final/mean_length": rec["mean_length"]})
 
 
 @functools.cache
@@ -369,18 +380,30 @@ def _flatten(d: dict, prefix: str = ""):
 
 
 def run_ppo(env, ppo: PPOConfig, out: Path, *, iterations: int, save_interval: int, resume: bool, meta_base: dict,
-            before_chunk: Callable[[int], None] | None = None) -> list[dict]:
-    """The shared PPO loop: ``save_interval`` iterations of rsl_rl at a time, then a checkpoint and a curve line.
+            records: Callable[[Any, int, int, float], list[dict]],
+            final_metrics: Callable[[dict], dict[str, float]],
+            on_runner: Callable[[Any, bool], None] | None = None,
+            on_fresh_start: Callable[[], None] | None = None,
+            before_chunk: Callable[[int], None] | None = None,
+            keep_latest: bool = False) -> list[dict]:
+    """The one PPO loop of every trainer (behaviour in MuJoCo, MOPO-PPO in imagination): ``save_interval``
+    iterations of rsl_rl's ``OnPolicyRunner.learn`` at a time, then curve lines, a policy and a checkpoint.
 
     Args:
-        env: an rsl_rl ``VecEnv`` with a ``penalty_scale`` attribute (logged in the curve).
+        env: an rsl_rl ``VecEnv``.
         ppo: PPO and network settings.
         out: run folder (exists).
         iterations: PPO iterations in total; a resumed run continues up to this count.
         save_interval: a policy checkpoint every this many iterations.
         resume: continue from ``out/runner_last.pt`` if it exists.
         meta_base: what every policy checkpoint records (task, layout, configs); ``iteration`` is added.
+        records: ``(runner, first, last, wall_s)`` -> the curve lines of iterations first+1..last, just learned.
+        final_metrics: the last curve line -> the run's final metrics (TensorBoard's HPARAMS tab).
+        on_runner: ``(runner, resuming)``, called once the runner exists, before a resumed state loads
+            (e.g. a warm start of the actor).
+        on_fresh_start: called before iteration 0 of a run that does not resume (e.g. spread the first time-outs).
         before_chunk: called with the iteration each chunk starts at (curricula: penalty scale, reward weights).
+        keep_latest: also keep ``out/policy.pt``, the latest policy.
 
     Returns:
         The whole training curve (a resumed run's earlier lines included).
@@ -388,7 +411,10 @@ def run_ppo(env, ppo: PPOConfig, out: Path, *, iterations: int, save_interval: i
     out = Path(out)
     runner = make_runner(env, ppo, save_interval, out / "tb", str(env.device))
     last = out / "runner_last.pt"
-    if resume and last.exists():
+    resuming = resume and last.exists()
+    if on_runner is not None:
+        on_runner(runner, resuming)
+    if resuming:
         state = torch.load(last, map_location=env.device, weights_only=True)  # rsl_rl's own load unpickles; this is data only
         runner.alg.load(state, None, strict=True)
         runner.current_learning_iteration = state["iter"]
@@ -396,28 +422,36 @@ def run_ppo(env, ppo: PPOConfig, out: Path, *, iterations: int, save_interval: i
     curve_path = out / "curve.jsonl"
     curve = [json.loads(x) for x in curve_path.read_text().splitlines()] if resume and curve_path.exists() else []
     done_it = runner.current_learning_iteration
+
+    def save(iteration: int) -> None:
+        name = out / f"policy_{iteration:05d}.pt"
+        save_policy(name, runner.alg.get_policy(), meta_base | {"iteration": iteration})
+        if keep_latest:
+            from rwmu_data.files import atomic_write
+
+            atomic_write(out / "policy.pt", lambda tmp: shutil.copyfile(name, tmp))
+
     if done_it == 0:  # the initial policy: the "random" tier
-        save_policy(out / "policy_00000.pt", runner.alg.get_policy(), meta_base | {"iteration": 0})
+        if on_fresh_start is not None:
+            on_fresh_start()
+        save(0)
     t0 = time.perf_counter()
     while done_it < iterations:
         chunk = min(save_interval, iterations - done_it)
         if before_chunk is not None:
             before_chunk(done_it)
         runner.learn(chunk)
-        done_it = runner.current_learning_iteration + 1
+        first, done_it = done_it, runner.current_learning_iteration + 1
         runner.current_learning_iteration = done_it
-        rew = list(runner.logger.rewbuffer)
-        lens = list(runner.logger.lenbuffer)
-        rec = {"iteration": done_it, "env_steps": done_it * ppo.num_steps_per_env * env.num_envs,
-               "mean_return": sum(rew) / max(len(rew), 1), "mean_length": sum(lens) / max(len(lens), 1),
-               "penalty_scale": env.penalty_scale, "wall_s": round(time.perf_counter() - t0, 1)}
-        curve.append(rec)
+        lines = records(runner, first, done_it, time.perf_counter() - t0)
+        curve += lines
         with open(curve_path, "a") as f:
-            f.write(json.dumps(rec) + "\n")
-        save_policy(out / f"policy_{done_it:05d}.pt", runner.alg.get_policy(), meta_base | {"iteration": done_it})
+            f.writelines(json.dumps(rec) + "\n" for rec in lines)
+        save(done_it)
         runner.checkpoint(last)
-        log.info("iteration %d: mean return %.3f, length %.0f", done_it, rec["mean_return"], rec["mean_length"])
+        if lines:
+            log.info("iteration %d: %s", done_it, ", ".join(f"{k} {v:.4g}" for k, v in lines[-1].items()
+                                                           if isinstance(v, float)))
     if curve:
-        runner.record_hparams(meta_base | {"iterations": iterations},
-                              {"final/mean_return": curve[-1]["mean_return"], "final/mean_length": curve[-1]["mean_length"]})
+        runner.record_hparams(meta_base | {"iterations": iterations}, final_metrics(curve[-1]))
     return curve

@@ -16,17 +16,14 @@ gives MBPO-PPO whatever lambda says. A run's folder::
 
 from __future__ import annotations
 
-import json
 import logging
-import shutil
-import time
 from dataclasses import asdict
 from pathlib import Path
 
 import torch
 
 from rwmu_data.files import write_json
-from rwmu_rl.behaviour.ppo import PPOConfig, make_runner, save_policy
+from rwmu_rl.behaviour.ppo import PPOConfig, run_ppo
 from rwmu_rl.imagination.env import ImaginationConfig, ImaginationEnv, ImaginationError, ImaginationStats
 from rwmu_rl.tasks.registry import task_of_profile
 
@@ -85,14 +82,6 @@ def train_in_imagination(config: ImaginationConfig, ppo: PPOConfig | None, itera
     torch.manual_seed(config.seed)
     env = env or ImaginationEnv(config)
     env.stats = ImaginationStats(env.device, bucket_steps=ppo.num_steps_per_env)
-    runner = make_runner(env, ppo, save_interval, out / "tb", str(env.device))
-    if init_policy is not None and not resume:
-        _warm_start(runner.alg.actor, Path(init_policy), env, ppo)
-    if resume:
-        state = torch.load(last, map_location=env.device, weights_only=True)  # rsl_rl's own load unpickles
-        runner.alg.load(state, None, strict=True)
-        runner.current_learning_iteration = state["iter"]
-        log.info("resumed from iteration %d", runner.current_learning_iteration)
     lineage = {"world_model": str(Path(config.world_model).resolve()) if config.world_model else None,
                "world_model_dataset": env.model_lineage.get("dataset"),
                "world_model_content_hash": env.model_lineage.get("content_hash"),
@@ -104,48 +93,31 @@ def train_in_imagination(config: ImaginationConfig, ppo: PPOConfig | None, itera
                  "imagination": config.to_dict(), "lineage": lineage}
     write_json(out / "config.json", {k: v for k, v in meta_base.items() if k not in ("default_pose",)}
                | {"iterations": iterations, "save_interval": save_interval})
-    curve_path = out / "curve.jsonl"
-    curve = [json.loads(x) for x in curve_path.read_text().splitlines()] if resume and curve_path.exists() else []
-    done_it = runner.current_learning_iteration
-    if done_it == 0 and not config.restart_every:
-        # Spread the first time-outs over the horizon (Isaac Lab's init_at_random_ep_len, drawn once here:
-        # rsl_rl would redraw it at every learn() call), so that resets do not all fall on one step.
-        env.episode_length_buf[:] = torch.randint(env.max_episode_length, (env.num_envs,), generator=env._gen,
-                                                  device=env.device)
-    if done_it == 0:
-        save_policy(out / "policy_00000.pt", runner.alg.get_policy(), meta_base | {"iteration": 0})
-        shutil.copyfile(out / "policy_00000.pt", out / "policy.pt")
-    t0 = time.perf_counter()
-    while done_it < iterations:
-        chunk = min(save_interval, iterations - done_it)
-        runner.learn(chunk)
-        records = env.stats.completed
-        env.stats.completed = []
-        for i, stats in enumerate(records):
-            it = done_it + i + 1
-            rec = {"iteration": it, "env_steps": it * ppo.num_steps_per_env * env.num_envs,
-                   "imagined_return": stats["mean_return"], "mean_length": stats["mean_length"],
-                   "episodes": stats["episodes"], "step_reward": stats["mean_step_reward"],
-                   "penalty": stats["mean_step_penalty"], "epistemic": stats["mean_epistemic"],
-                   "wall_s": round(time.perf_counter() - t0, 2)}
-            curve.append(rec)
-            with open(curve_path, "a") as f:
-                f.write(json.dumps(rec) + "\n")
-        done_it = runner.current_learning_iteration + 1
-        runner.current_learning_iteration = done_it
-        name = out / f"policy_{done_it:05d}.pt"
-        save_policy(name, runner.alg.get_policy(), meta_base | {"iteration": done_it})
-        shutil.copyfile(name, out / ".policy.pt.tmp")
-        (out / ".policy.pt.tmp").replace(out / "policy.pt")
-        runner.checkpoint(last)
-        if curve:
-            log.info("iteration %d: imagined return %s, penalty %.4g, epistemic %.4g", done_it,
-                     curve[-1]["imagined_return"], curve[-1]["penalty"], curve[-1]["epistemic"])
-    if curve:
-        runner.record_hparams(meta_base | {"iterations": iterations},
-                              {"final/imagined_return": curve[-1]["imagined_return"],
-                               "final/step_reward": curve[-1]["step_reward"], "final/penalty": curve[-1]["penalty"]})
-    return curve
+
+    def warm_start(runner, resuming: bool) -> None:
+        if init_policy is not None and not resuming:
+            _warm_start(runner.alg.actor, Path(init_policy), env, ppo)
+
+    def spread_time_outs() -> None:
+        if not config.restart_every:
+            # Spread the first time-outs over the horizon (Isaac Lab's init_at_random_ep_len, drawn once here:
+            # rsl_rl would redraw it at every learn() call), so that resets do not all fall on one step.
+            env.episode_length_buf[:] = torch.randint(env.max_episode_length, (env.num_envs,), generator=env._gen,
+                                                      device=env.device)
+
+    def records(runner, first: int, last: int, wall_s: float) -> list[dict]:
+        """One line per iteration, from the imagination's own statistics."""
+        done, env.stats.completed = env.stats.completed, []
+        return [{"iteration": first + i + 1, "env_steps": (first + i + 1) * ppo.num_steps_per_env * env.num_envs,
+                 "imagined_return": st["mean_return"], "mean_length": st["mean_length"], "episodes": st["episodes"],
+                 "step_reward": st["mean_step_reward"], "penalty": st["mean_step_penalty"],
+                 "epistemic": st["mean_epistemic"], "wall_s": round(wall_s, 2)} for i, st in enumerate(done)]
+
+    return run_ppo(env, ppo, out, iterations=iterations, save_interval=save_interval, resume=resume,
+                   meta_base=meta_base, records=records, on_runner=warm_start, on_fresh_start=spread_time_outs,
+                   keep_latest=True,
+                   final_metrics=lambda rec: {"final/imagined_return": rec["imagined_return"],
+                                              "final/step_reward": rec["step_reward"], "final/penalty": rec["penalty"]})
 
 
 def _warm_start(actor: torch.nn.Module, path: Path, env: ImaginationEnv, ppo: PPOConfig) -> None:
