@@ -27,7 +27,7 @@ import torch
 from rwmu_data.profile import load_profile
 from rwmu_models.config import WorldModelConfig
 from rwmu_models.model import WorldModel, normalization_stats
-from rwmu_rl.behaviour.ppo import PPOConfig, _actor
+from rwmu_rl.behaviour.policy import PPOConfig, build_actor
 from rwmu_rl.imagination.env import ImaginationConfig, ImaginationEnv, StartHistories
 from rwmu_rl.tasks.velocity.config import VelocityTaskConfig
 
@@ -95,7 +95,7 @@ def main() -> None:
         model.head_out.bias.zero_()
         model.aux[-1].weight.zero_()
         model.aux[-1].bias.fill_(-20.0)
-    policy = _actor(48, A, PPOConfig()).eval()
+    policy = build_actor(48, A, PPOConfig()).eval()
     result = {"machine": platform.processor() or platform.machine(), "threads": args.threads, "runs": {}}
     for envs in args.envs:
         env = ImaginationEnv(ImaginationConfig(world_model="", dataset="bench", num_envs=envs, history=M,

@@ -22,7 +22,7 @@ from rwmu_data.profile import load_profile
 from rwmu_models.checkpoint import load_world_model, save_checkpoint
 from rwmu_models.config import WorldModelConfig
 from rwmu_models.model import WorldModel, normalization_stats
-from rwmu_rl.behaviour.ppo import PPOConfig, _actor, save_policy
+from rwmu_rl.behaviour.policy import PPOConfig, build_actor, save_policy
 from rwmu_rl.robots.arm import ArmModel
 from rwmu_rl.robots.humanoid import HumanoidModel
 from rwmu_rl.robots.quadruped import DEFAULT_JOINT_POS
@@ -74,7 +74,7 @@ def world(tmp_path_factory):
                          "lineage": {"dataset": str(ref), "content_hash": catalog.lineage(ref)["content_hash"]}})
     ppo = PPOConfig(hidden_dims=(8,))
     policy = root / "policy.pt"
-    save_policy(policy, _actor(48, 12, ppo), {"task": "anymal-velocity", "obs_dim": 48, "num_actions": 12,
+    save_policy(policy, build_actor(48, 12, ppo), {"task": "anymal-velocity", "obs_dim": 48, "num_actions": 12,
                                               "ppo": {**ppo.__dict__, "hidden_dims": [8]}})
     return {"root": root, "catalog": catalog, "ref": str(ref), "frames": frames, "wm": wm, "policy": policy}
 

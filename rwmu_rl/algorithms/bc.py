@@ -16,7 +16,7 @@ import torch
 from tensordict import TensorDict
 
 from rwmu_rl.algorithms.sac import SACError
-from rwmu_rl.behaviour.ppo import PPOConfig, _actor, save_policy
+from rwmu_rl.behaviour.policy import PPOConfig, build_actor, save_policy
 
 
 @dataclass(kw_only=True)
@@ -36,7 +36,7 @@ class BCConfig:
 
 def fitted_actor(obs: torch.Tensor, num_actions: int, ppo: PPOConfig, device: str = "cpu") -> torch.nn.Module:
     """A fresh PPO-format actor whose observation normalizer holds the mean and std of ``obs`` (T, obs_dim)."""
-    actor = _actor(obs.shape[1], num_actions, ppo).to(device)
+    actor = build_actor(obs.shape[1], num_actions, ppo).to(device)
     actor.update_normalization(TensorDict({"policy": obs.to(device)}, batch_size=[obs.shape[0]]))
     return actor
 

@@ -23,7 +23,8 @@ from pathlib import Path
 import torch
 
 from rwmu_data.files import write_json
-from rwmu_rl.behaviour.ppo import PPOConfig, run_ppo
+from rwmu_rl.behaviour.policy import PPOConfig
+from rwmu_rl.behaviour.runner import run_ppo
 from rwmu_rl.imagination.env import ImaginationConfig, ImaginationEnv, ImaginationError, ImaginationStats
 from rwmu_rl.tasks.registry import task_of_profile
 
@@ -122,7 +123,7 @@ def train_in_imagination(config: ImaginationConfig, ppo: PPOConfig | None, itera
 
 def _warm_start(actor: torch.nn.Module, path: Path, env: ImaginationEnv, ppo: PPOConfig) -> None:
     """Load a policy checkpoint's actor weights (observation normalizer included) into the PPO actor."""
-    from rwmu_rl.behaviour.ppo import read_policy_file
+    from rwmu_rl.behaviour.policy import read_policy_file
 
     blob, meta = read_policy_file(path, str(env.device))
     if (meta.get("obs_dim"), meta.get("num_actions")) != (env.num_obs, env.num_actions) or \

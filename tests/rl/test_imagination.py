@@ -645,11 +645,11 @@ def test_ratio_penalty_prices_u_in_units_of_r_max_at_the_reference_level(world):
 def test_penalty_reference_can_be_a_policy_in_this_imagination(world, tmp_path):
     from dataclasses import asdict
 
-    from rwmu_rl.behaviour.ppo import PPOConfig, _actor, save_policy
+    from rwmu_rl.behaviour.policy import PPOConfig, build_actor, save_policy
 
     ppo = PPOConfig(hidden_dims=(8,))
     ref = tmp_path / "ref.pt"
-    save_policy(ref, _actor(48, 12, ppo), {"task": "anymal-velocity", "obs_dim": 48, "num_actions": 12,
+    save_policy(ref, build_actor(48, 12, ppo), {"task": "anymal-velocity", "obs_dim": 48, "num_actions": 12,
                                            "action_scale": 0.5, "default_pose": [0.0] * 12, "ppo": asdict(ppo)})
     env = make_env(world, penalty_reference=str(ref), restart_every=5)
     # The level is that policy's mean epistemic uncertainty over 5 steps here; training starts afresh after it.

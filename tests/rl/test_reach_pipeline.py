@@ -15,11 +15,11 @@ from rwmu_data.ingest import IngestConfig, read_log
 from rwmu_data.mcap_io import McapLog
 from rwmu_data.profile import load_profile
 from rwmu_rl.behaviour.evaluate import ReachScore, evaluate_policy
+from rwmu_rl.behaviour.policy import build_actor
 from rwmu_rl.behaviour.ppo import (
     BehaviourConfig,
     PolicyError,
     PPOConfig,
-    _actor,
     load_policy,
     save_policy,
     train_behaviour,
@@ -49,7 +49,7 @@ def policy(run) -> Path:
 def anymal_policy(tmp_path_factory) -> Path:
     path = tmp_path_factory.mktemp("anymal") / "policy.pt"
     ppo = PPOConfig()
-    save_policy(path, _actor(48, 12, ppo), {"task": "anymal-velocity", "obs_dim": 48, "num_actions": 12,
+    save_policy(path, build_actor(48, 12, ppo), {"task": "anymal-velocity", "obs_dim": 48, "num_actions": 12,
                                             "action_scale": 0.5, "default_pose": [0.0] * 12, "ppo": vars(ppo)})
     return path
 
