@@ -29,9 +29,9 @@ from pathlib import Path
 import torch
 
 from rwmu_models.config import TrainConfig, WorldModelConfig
+from rwmu_models.loss import forecast_loss
 from rwmu_models.model import WorldModel
 from rwmu_models.reference import naive_forecast
-from rwmu_models.train import forecast_loss
 
 S, A, P = 45, 12, 8
 

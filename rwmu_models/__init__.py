@@ -3,8 +3,9 @@
 from rwmu_models.checkpoint import load_checkpoint, load_world_model
 from rwmu_models.config import TrainConfig, UncertaintyConfig, WorldModelConfig
 from rwmu_models.errors import ModelError
+from rwmu_models.loss import forecast_loss
 from rwmu_models.model import WorldModel, normalization_stats
-from rwmu_models.train import TrainResult, WorldModelTrainer, build_trainer, forecast_loss, train_world_model
+from rwmu_models.train import TrainResult, WorldModelTrainer, build_trainer, train_world_model
 
 __all__ = [
     "ModelError",

@@ -20,7 +20,8 @@ from rwmu_models import distributed
 from rwmu_models.checkpoint import load_checkpoint
 from rwmu_models.config import TrainConfig
 from rwmu_models.errors import ModelError
-from rwmu_models.train import build_trainer, forecast_loss, train_world_model
+from rwmu_models.loss import forecast_loss
+from rwmu_models.train import build_trainer, train_world_model
 from tests.factories import make_dataset
 from tests.models.systems import oscillator_frames
 

@@ -7,7 +7,8 @@ import torch
 from rwmu_models.checkpoint import load_checkpoint, load_world_model
 from rwmu_models.config import TrainConfig
 from rwmu_models.errors import ModelError
-from rwmu_models.train import _weighted_mean, build_trainer, forecast_loss, train_world_model
+from rwmu_models.loss import _weighted_mean, forecast_loss
+from rwmu_models.train import build_trainer, train_world_model
 from tests.models.systems import oscillator_frames
 
 M, N = 8, 4
