@@ -23,7 +23,7 @@ from rwmu_rl.tasks.reach.task import ReachTask
 from rwmu_rl.tasks.state import RobotState, feet_kinematics, split_features
 from rwmu_rl.tasks.velocity.config import VelocityTaskConfig
 from rwmu_rl.tasks.velocity.observations import observation_dim, observation_noise_std, policy_observation
-from rwmu_rl.tasks.velocity.rewards import RewardTimers, update_air_time
+from rwmu_rl.tasks.velocity.rewards import update_air_time
 from rwmu_rl.tasks.velocity.task import VelocityTask
 
 STATE_KEY, PRIVILEGED_KEY = "observation.state", "observation.privileged"
@@ -34,7 +34,7 @@ class ImaginedVelocity:
 
     def __init__(self, task: VelocityTaskConfig, profile: Profile, num_envs: int, generator: torch.Generator,
                  device: torch.device):
-        self.task, self.profile, self.device, self._gen = task, profile, device, generator
+        self.task, self.profile, self.device = task, profile, device
         self.num_actions = task.num_joints
         self.num_obs = observation_dim(task.num_joints)
         self.default_pose = torch.tensor(task.default_joint_pos, dtype=torch.float32, device=device)
@@ -49,10 +49,6 @@ class ImaginedVelocity:
     def command(self) -> torch.Tensor:
         """(num_envs, 3) the commanded base velocity."""
         return self.tracking.command
-
-    @property
-    def timers(self) -> RewardTimers:
-        return self.tracking.timers
 
     def check(self, model: WorldModelConfig, state_dim: int) -> None:
         """Refuse a world model or dataset that cannot be scored on this task."""
@@ -114,7 +110,7 @@ class ImaginedVelocity:
             feet = privileged[:, :, task.foot_ids] > task.contact_threshold  # (k, M, F)
             for t in range(feet.shape[1]):
                 air, _ = update_air_time(air, feet[:, t], task.dt_s)
-            self.timers.feet_air_time_s[ids] = air
+            self.tracking.timers.feet_air_time_s[ids] = air
 
     def advance(self, dones: torch.Tensor) -> None:
         """Count the command timers down; new commands where they ran out or the env was reset."""
@@ -126,7 +122,7 @@ class ImaginedReach:
 
     def __init__(self, task: ReachTaskConfig, profile: Profile, num_envs: int, generator: torch.Generator,
                  device: torch.device):
-        self.task, self.profile, self.device, self._gen = task, profile, device, generator
+        self.task, self.profile, self.device = task, profile, device
         self.num_actions = len(task.default_joint_pos)
         self.num_obs = 21 + 7 + self.num_actions  # state, target pose, last action, as ReachEnv
         self.default_pose = torch.tensor(task.default_joint_pos, dtype=torch.float32, device=device)

@@ -215,7 +215,7 @@ def test_penalty_is_lambda_times_epistemic_times_dt(world):
 def test_rewards_are_the_task_terms_of_the_predicted_state(world):
     env = make_env(world, penalty_lambda=0.0)
     prev_state = env.robot_state(env.state.clone(), None)
-    command, prev_action, timers = env.command.clone(), env.action.clone(), env.scorer.timers
+    command, prev_action, timers = env.command.clone(), env.action.clone(), env.scorer.tracking.timers
     action = 0.1 * torch.ones(16, 12)
     _, reward, _, extras = env.step(action)
     pred = env.last_prediction
