@@ -81,6 +81,8 @@ def build_parser() -> argparse.ArgumentParser:
     im.add_argument("--head-mode", choices=["random_per_env", "ensemble_mean", "head_trajectories"],
                     default="random_per_env", help="as `rwmu-train policy --head-mode`; it changes only the epistemic "
                                                    "column (default: %(default)s)")
+    im.add_argument("--fall-rule", choices=["followed_head", "any_head"], default="followed_head",
+                    help="as `rwmu-train policy --fall-rule` (default: %(default)s)")
     im.add_argument("--feedback", choices=["mean", "sample"], default="mean",
                     help="as `rwmu-train policy --feedback` (default: %(default)s)")
     im.add_argument("--compare", choices=["sim", "real"], help="also score each policy on this MuJoCo world")
@@ -106,7 +108,8 @@ def cmd_imagination(args) -> None:
     ref = catalog.resolve(args.dataset)
     config = ImaginationConfig(world_model=str(args.world_model), dataset=str(ref), catalog=str(catalog.root),
                                num_envs=args.episodes, history=args.history, obs_noise=args.obs_noise,
-                               head_mode=args.head_mode, feedback=args.feedback, seed=args.seed, device=args.device)
+                               head_mode=args.head_mode, fall_rule=args.fall_rule, feedback=args.feedback,
+                               seed=args.seed, device=args.device)
     scores = evaluate_in_imagination([str(p) for p in args.policy], config, episodes=args.episodes, steps=args.steps)
     rows = [asdict(s) for s in scores]
     if args.compare:

@@ -129,6 +129,10 @@ def build_parser() -> argparse.ArgumentParser:
                           "ensemble_mean: the heads' mean; head_trajectories: every head on its own fed-back "
                           "trajectory (as in training), u their spread, which grows as they part; 3.3x the "
                           "step time (default: %(default)s)")
+    pol.add_argument("--fall-rule", choices=["followed_head", "any_head"], default=PolicyTrainConfig.fall_rule,
+                     help="with --head-mode head_trajectories: followed_head ends an episode as a failure when the head the env shows "
+                          "falls; any_head when any head's own trajectory falls or its termination head fires "
+                          "(pessimistic, a departure from the paper) (default: %(default)s)")
     pol.add_argument("--feedback", choices=["mean", "sample"], default=PolicyTrainConfig.feedback,
                      help="PPO: the next imagined state is the head's mean, or a draw from its predicted Gaussian, so "
                           "that the policy must hold up where the model says the robot scatters (default: %(default)s)")
@@ -188,6 +192,8 @@ def build_parser() -> argparse.ArgumentParser:
                                                 "restarts from the dataset every --steps-per-env steps regardless")
     sw.add_argument("--head-mode", choices=["random_per_env", "ensemble_mean", "head_trajectories"],
                     default="random_per_env", help="as `rwmu-train policy --head-mode` (default: %(default)s)")
+    sw.add_argument("--fall-rule", choices=["followed_head", "any_head"], default="followed_head",
+                    help="as `rwmu-train policy --fall-rule` (default: %(default)s)")
     sw.add_argument("--obs-noise", type=float, default=1.0, help="observation noise in units of the real robot's "
                                                                   "(default: %(default)s)")
     sw.add_argument("--init-policy", type=Path, metavar="CKPT",
@@ -365,7 +371,7 @@ def cmd_sweep(args) -> int:
                                max_episode_length=args.horizon, restart_every=ppo.num_steps_per_env,
                                obs_noise=args.obs_noise, uncertainty=args.uncertainty, seed=args.seed,
                                penalty_reference=args.penalty_reference, penalty_form=args.penalty_form,
-                               head_mode=args.head_mode,
+                               head_mode=args.head_mode, fall_rule=args.fall_rule,
                                penalty_model=str(args.penalty_model) if args.penalty_model else None,
                                behaviour_policy=str(args.behaviour_policy) if args.behaviour_policy else None,
                                behaviour_weight=args.behaviour_weight, device=args.device)

@@ -66,6 +66,7 @@ class PolicyTrainConfig:
     cql_alpha: float = 5.0
     batch_size: int = 256
     head_mode: str = "random_per_env"
+    fall_rule: str = "followed_head"
     feedback: str = "mean"
     obs_noise: float = 1.0
     restart_every: int | None = None
@@ -141,7 +142,7 @@ def _train_in_imagination(config: PolicyTrainConfig, catalog: Catalog, ref: Data
         uncertainty=config.uncertainty, obs_noise=config.obs_noise,
         penalty_reference=config.penalty_reference if lam > 0 else "none", penalty_form=config.penalty_form,
         history_pool=config.history_pool,
-        head_mode=config.head_mode, feedback=config.feedback,
+        head_mode=config.head_mode, fall_rule=config.fall_rule, feedback=config.feedback,
         penalty_model=str(config.penalty_model) if config.penalty_model and lam > 0 else None,
         behaviour_policy=str(config.behaviour_policy) if config.behaviour_policy else None,
         behaviour_weight=config.behaviour_weight, seed=config.seed, device=config.device)

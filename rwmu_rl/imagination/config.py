@@ -18,6 +18,8 @@ HeadMode = Literal["random_per_env", "ensemble_mean", "head_trajectories"]
 HEAD_MODES: tuple[str, ...] = get_args(HeadMode)
 PenaltyForm = Literal["excess", "ratio"]
 PENALTY_FORMS: tuple[str, ...] = get_args(PenaltyForm)
+FallRule = Literal["followed_head", "any_head"]
+FALL_RULES: tuple[str, ...] = get_args(FallRule)
 
 
 @dataclass(kw_only=True)
@@ -82,6 +84,13 @@ class ImaginationConfig:
     env shows one randomly drawn head's, and u is the spread of the B trajectories, which grows as they part.
     Measured (README, 2026-12-17): it ranks two policies that fall on "real" 1.4-1.8x above BC, where the shared
     state ranked one below; yet PPO from BC still found actions whose imagined u is lower than BC's and fell."""
+    fall_rule: FallRule = "followed_head"
+    """Which heads' predictions can end an episode as a failure under ``head_trajectories``. ``followed_head``: the
+    one the env shows (task rules on its state and contacts, its termination head). ``any_head``: the env fails as
+    soon as any head's own trajectory meets the task's failure rules or its termination head fires, a pessimistic
+    ensemble in the spirit of MOReL's halting where the models disagree (a departure from the paper). Measured
+    (README, ninth session): it sees PPO's exploits fall where the followed head walks on. Other head modes have
+    one trajectory, so only ``followed_head`` applies there."""
     feedback: Literal["mean", "sample"] = "mean"
     """What the next imagined state is: the followed head's mean, or a draw from its predicted Gaussian
     (``mean + std * eps``, as the model is trained with ``--feedback sample``): imagined states then scatter as the
@@ -142,6 +151,11 @@ class ImaginationConfig:
             raise ImaginationError(f"`feedback` must be 'mean' or 'sample', got {self.feedback!r}")
         if self.head_mode not in HEAD_MODES:
             raise ImaginationError(f"`head_mode` must be one of {', '.join(HEAD_MODES)}, got {self.head_mode!r}")
+        if self.fall_rule not in FALL_RULES:
+            raise ImaginationError(f"`fall_rule` must be one of {', '.join(FALL_RULES)}, got {self.fall_rule!r}")
+        if self.fall_rule == "any_head" and self.head_mode != "head_trajectories":
+            raise ImaginationError("`fall_rule` 'any_head' needs `head_mode` 'head_trajectories' (every head on its "
+                                   f"own trajectory), got {self.head_mode!r}")
         if not 0.0 < self.termination_threshold < 1.0:
             raise ImaginationError(f"`termination_threshold` must be in (0, 1), got {self.termination_threshold!r}")
         if self.action_scale is not None and not self.action_scale > 0:
@@ -202,4 +216,4 @@ def _task_from_dict(d: dict) -> VelocityTaskConfig | ReachTaskConfig:
     return VelocityTaskConfig(**d)
 
 
-__all__ = ["HEAD_MODES", "PENALTY_FORMS", "HeadMode", "ImaginationConfig", "PenaltyForm"]
+__all__ = ["FALL_RULES", "HEAD_MODES", "PENALTY_FORMS", "FallRule", "HeadMode", "ImaginationConfig", "PenaltyForm"]

@@ -315,6 +315,10 @@ class ImaginationEnv:
             task_reward = task_reward - behaviour_penalty
         reward = torch.where(finite, task_reward - penalty, 0.0)
         predicted = pred["termination"] > self.cfg.termination_threshold
+        if self.cfg.fall_rule == "any_head":  # a fall of any head's own trajectory ends the env (pessimistic)
+            heads_fell = (pred["head_termination"] > self.cfg.termination_threshold) | self.scorer.failures(
+                self.head_state, pred["head_privileged"] if pred["head_privileged"].shape[-1] else None)
+            predicted = predicted | heads_fell.any(dim=0)
         terminated = failed | predicted | ~finite
         truncated = (self.episode_length_buf >= self.max_episode_length) & ~terminated
         self.steps_since_restart += 1
@@ -354,7 +358,7 @@ class ImaginationEnv:
         rows = torch.arange(self.num_envs, device=self.device)
         pick = {k: pred[k][self.head, rows] for k in ("head_states", "aleatoric_std", "privileged", "termination")}
         pred = {"state": pick.pop("head_states"), "head_states": pred["head_states"], "epistemic": pred["epistemic"],
-                **pick}
+                "head_privileged": pred["privileged"], "head_termination": pred["termination"], **pick}
         return pred, heads[self.head, rows], pred["privileged"]
 
     # ------------------------------------------------------------------------------------------- resets

@@ -25,6 +25,7 @@ from rwmu_rl.tasks.velocity.config import VelocityTaskConfig
 from rwmu_rl.tasks.velocity.observations import observation_dim, observation_noise_std, policy_observation
 from rwmu_rl.tasks.velocity.rewards import update_air_time
 from rwmu_rl.tasks.velocity.task import VelocityTask
+from rwmu_rl.tasks.velocity.terminations import compute_terminations
 
 STATE_KEY, PRIVILEGED_KEY = "observation.state", "observation.privileged"
 
@@ -101,6 +102,16 @@ class ImaginedVelocity:
             **feet_kinematics(self.profile, contacts))
         return reward, terms, failed, {"bad_contact": why["bad_contact"], "bad_orientation": why["bad_orientation"]}
 
+    def failures(self, states: torch.Tensor, contacts: torch.Tensor | None) -> torch.Tensor:
+        """The task's failure rules (tilt, body contact) on any batch of raw states (..., state_dim) and contact
+        probabilities (..., P), without touching commands or timers. Shape: (...) bool."""
+        lead = states.shape[:-1]
+        flat = contacts.reshape(-1, contacts.shape[-1]) if contacts is not None else None
+        now = self.robot_state(states.reshape(-1, states.shape[-1]), flat)
+        failed, _, _ = compute_terminations(self.task, now, torch.zeros(len(now.projected_gravity_b),
+                                                                        dtype=torch.long, device=self.device))
+        return failed.reshape(lead)
+
     def reset(self, mask: torch.Tensor, ids: torch.Tensor, privileged: torch.Tensor | None) -> None:
         """Timers of the envs in ``mask``; feet air time replayed from the history's logged contacts (k, M, P)."""
         task = self.task
@@ -166,6 +177,10 @@ class ImaginedReach:
               ) -> tuple[torch.Tensor, dict[str, torch.Tensor], torch.Tensor, dict[str, torch.Tensor]]:
         reward, terms = self.tracking.step(ReachState.split(state), action, prev_action)
         return reward, terms, torch.zeros(state.shape[0], dtype=torch.bool, device=state.device), {}
+
+    def failures(self, states: torch.Tensor, contacts: torch.Tensor | None) -> torch.Tensor:
+        """The reach task has no failures. Shape: (...) bool, all False."""
+        return torch.zeros(states.shape[:-1], dtype=torch.bool, device=states.device)
 
     def reset(self, mask: torch.Tensor, ids: torch.Tensor, privileged: torch.Tensor | None) -> None:
         """Nothing to reset: a reset env gets a fresh target in :meth:`advance`."""

@@ -299,6 +299,32 @@ def test_head_trajectories_run_each_head_on_its_own_feedback(world):
     assert not torch.allclose(traj.last_prediction["epistemic"][alive], shared.last_prediction["epistemic"][alive])
 
 
+@pytest.mark.parametrize("rule", ["followed_head", "any_head"])
+def test_any_head_fall_rule_ends_the_env_when_a_head_it_does_not_follow_falls(world, rule):
+    # The quiet model keeps every head's trajectory where it is: tilt one head that envs 0-4 do not follow.
+    env = make_env(world, model=quiet_model(world, termination_logit=-20.0), head_mode="head_trajectories",
+                   fall_rule=rule, max_episode_length=5)
+    other = (env.head[:5] + 1) % env.ensemble_size
+    env.head_state[other, torch.arange(5), 6:9] = torch.tensor([1.0, 0.0, 0.0])  # that head lies on its side
+    _, _, dones, extras = env.step(torch.zeros(16, 12))
+    expected = torch.arange(16) < 5 if rule == "any_head" else torch.zeros(16, dtype=torch.bool)
+    assert torch.equal(env.last_terminated, expected) and torch.equal(dones, expected)
+    assert not extras["time_outs"].any()
+    assert extras["log"]["termination/predicted"] == pytest.approx(float(expected.float().mean()))
+    assert extras["log"]["termination/bad_orientation"] == 0.0  # the followed heads stand
+    if rule == "any_head":
+        assert torch.equal(env.episode_length_buf, torch.where(expected, 0, 1))  # reset with all its heads
+        upright = env.head_state[:, :5, 8]
+        assert (upright < -0.99).all()
+
+
+def test_any_head_fall_rule_needs_head_trajectories(world):
+    with pytest.raises(ImaginationError, match="`fall_rule` 'any_head' needs `head_mode` 'head_trajectories'"):
+        make_config(world, fall_rule="any_head")
+    with pytest.raises(ImaginationError, match="`fall_rule` must be one of"):
+        make_config(world, head_mode="head_trajectories", fall_rule="all_heads")
+
+
 def test_time_outs_and_terminations_are_apart(world):
     # Never failing: every env times out exactly at the horizon, and is bootstrapped (time_outs).
     env = make_env(world, model=quiet_model(world, termination_logit=-20.0), max_episode_length=4)
