@@ -318,6 +318,19 @@ def test_any_head_fall_rule_ends_the_env_when_a_head_it_does_not_follow_falls(wo
         assert (upright < -0.99).all()
 
 
+def test_task_failures_hold_on_any_batch_of_states_without_touching_the_task(world):
+    env = make_env(world, model=quiet_model(world, termination_logit=-20.0))
+    states = env.state[:3].expand(2, 3, -1).clone()  # (B, n, S): standing robots
+    states[0, 1, 6:9] = torch.tensor([1.0, 0.0, 0.0])  # lying on its side
+    contacts = torch.zeros(2, 3, env.model.config.privileged_dim)
+    contacts[1, 2, env.task.termination_contact_ids[0]] = 0.9  # a thigh on the ground
+    contacts[1, 0, env.task.foot_ids[0]] = 1.0  # a foot on the ground: fine
+    command, timers = env.command.clone(), env.scorer.tracking.timers
+    failed = env.scorer.failures(states, contacts)
+    assert torch.equal(failed, torch.tensor([[False, True, False], [False, False, True]]))
+    assert torch.equal(env.command, command) and env.scorer.tracking.timers is timers
+
+
 def test_any_head_fall_rule_needs_head_trajectories(world):
     with pytest.raises(ImaginationError, match="`fall_rule` 'any_head' needs `head_mode` 'head_trajectories'"):
         make_config(world, fall_rule="any_head")
