@@ -89,8 +89,9 @@ class ImaginationConfig:
     one the env shows (task rules on its state and contacts, its termination head). ``any_head``: the env fails as
     soon as any head's own trajectory meets the task's failure rules or its termination head fires, a pessimistic
     ensemble in the spirit of MOReL's halting where the models disagree (a departure from the paper). Measured
-    (README, ninth session): it sees PPO's exploits fall where the followed head walks on. Other head modes have
-    one trajectory, so only ``followed_head`` applies there."""
+    (README, ninth session): it sees an old from-scratch exploit fall (38% vs 1.2% of 100-step episodes), yet PPO
+    trained under it found a gait every head agrees on, which falls on real. Other head modes have one
+    trajectory, so only ``followed_head`` applies there."""
     feedback: Literal["mean", "sample"] = "mean"
     """What the next imagined state is: the followed head's mean, or a draw from its predicted Gaussian
     (``mean + std * eps``, as the model is trained with ``--feedback sample``): imagined states then scatter as the
