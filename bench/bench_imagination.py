@@ -11,7 +11,10 @@ horizon 200 steps (the mean imagined episode length of the e2e run) and start ti
 1/200 of the envs re-encode a full 32-frame history each step. Both loops run under ``inference_mode`` and
 carry their GRU states; the env draws one head per env (the authors' mode), as the model loop does.
 
-    PYTHONPATH=. python bench/bench_imagination.py [--envs 1024 4096] [--steps 30] [--threads 2] [--out FILE]
+With ``--stack K`` it also times ``head_trajectories`` (every head on its own trajectory) with the one model and
+with a ``ModelStack`` of K such models (``--ensemble-with``), whose step should cost about K times the one's.
+
+    PYTHONPATH=. python bench/bench_imagination.py [--envs 1024 4096] [--steps 30] [--threads 2] [--stack K] [--out FILE]
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ import torch
 from rwmu_data.profile import load_profile
 from rwmu_models.config import WorldModelConfig
 from rwmu_models.model import WorldModel, normalization_stats
+from rwmu_models.stack import ModelStack
 from rwmu_rl.behaviour.policy import PPOConfig, build_actor
 from rwmu_rl.imagination.env import ImaginationConfig, ImaginationEnv, StartHistories
 from rwmu_rl.tasks.velocity.config import VelocityTaskConfig
@@ -78,16 +82,8 @@ def env_rate(env: ImaginationEnv, policy: torch.nn.Module, steps: int) -> float:
     return env.num_envs * steps / (time.perf_counter() - t)
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--envs", type=int, nargs="+", default=[1024, 4096])
-    ap.add_argument("--steps", type=int, default=30, help="timed steps per batch size")
-    ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--out", help="write the figures as JSON here")
-    args = ap.parse_args()
-    torch.set_num_threads(args.threads)
-    torch.manual_seed(0)
-    h, cols = histories()
+def quiet_model(cols: dict[str, np.ndarray]) -> WorldModel:
+    """The paper's RWM-U with random trunk weights and zeroed output layers (no motion, no contacts, no falls)."""
     model = WorldModel(WorldModelConfig(state_dim=S, action_dim=A, privileged_dim=P, ensemble_size=5)).eval()
     model.set_normalization(normalization_stats(cols))
     with torch.no_grad():
@@ -95,6 +91,23 @@ def main() -> None:
         model.head_out.bias.zero_()
         model.aux[-1].weight.zero_()
         model.aux[-1].bias.fill_(-20.0)
+    return model
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--envs", type=int, nargs="+", default=[1024, 4096])
+    ap.add_argument("--steps", type=int, default=30, help="timed steps per batch size")
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--stack", type=int, default=1, help="also time head trajectories on one model and on a stack of "
+                                                          "this many (default: 1, off)")
+    ap.add_argument("--out", help="write the figures as JSON here")
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(0)
+    h, cols = histories()
+    model = quiet_model(cols)
+    stack = ModelStack([model, *(quiet_model(cols) for _ in range(args.stack - 1))]) if args.stack > 1 else None
     policy = build_actor(48, A, PPOConfig()).eval()
     result = {"machine": platform.processor() or platform.machine(), "threads": args.threads, "runs": {}}
     for envs in args.envs:
@@ -108,6 +121,18 @@ def main() -> None:
                                 "fraction": full / wm}
         print(f"{envs:5d} envs: world model {wm / 1e3:6.1f}k transitions/s, imagination env (policy + model + "
               f"rewards + resets) {full / 1e3:6.1f}k/s = {100 * full / wm:.0f}%")
+        if stack is not None:
+            rates = []
+            for m in (model, stack):
+                e = ImaginationEnv(ImaginationConfig(world_model="", dataset="bench", num_envs=envs, history=M,
+                                                     max_episode_length=HORIZON, head_mode="head_trajectories"),
+                                   model=m, histories=h, profile=load_profile("anymal_d"))
+                e.episode_length_buf[:] = torch.randint(HORIZON, (envs,))
+                rates.append(env_rate(e, policy, args.steps))
+            result["runs"][envs] |= {"head_trajectories_step_per_s": rates[0], "stack_step_per_s": rates[1],
+                                     "stack_members": args.stack}
+            print(f"{envs:5d} envs, head trajectories: one model {rates[0] / 1e3:6.1f}k/s, a stack of {args.stack} "
+                  f"{rates[1] / 1e3:6.1f}k/s ({rates[0] / rates[1]:.2f}x the time)")
     if args.out:
         with open(args.out, "w") as f:
             json.dump(result, f, indent=2)

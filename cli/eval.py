@@ -85,6 +85,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="as `rwmu-train policy --fall-rule` (default: %(default)s)")
     im.add_argument("--feedback", choices=["mean", "sample"], default="mean",
                     help="as `rwmu-train policy --feedback` (default: %(default)s)")
+    im.add_argument("--ensemble-with", type=Path, nargs="+", default=(), metavar="CKPT",
+                    help="as `rwmu-train policy --ensemble-with`: more world models whose heads join "
+                         "--world-model's (default: none)")
     im.add_argument("--compare", choices=["sim", "real"], help="also score each policy on this MuJoCo world")
     im.add_argument("--true-episodes", type=int, default=64, help="with --compare: episodes (default: %(default)s)")
     im.add_argument("--json", type=Path, metavar="OUT", help="write {\"policies\": [...]} here")
@@ -109,7 +112,7 @@ def cmd_imagination(args) -> None:
     config = ImaginationConfig(world_model=str(args.world_model), dataset=str(ref), catalog=str(catalog.root),
                                num_envs=args.episodes, history=args.history, obs_noise=args.obs_noise,
                                head_mode=args.head_mode, fall_rule=args.fall_rule, feedback=args.feedback,
-                               seed=args.seed, device=args.device)
+                               ensemble_with=tuple(str(p) for p in args.ensemble_with), seed=args.seed, device=args.device)
     scores = evaluate_in_imagination([str(p) for p in args.policy], config, episodes=args.episodes, steps=args.steps)
     rows = [asdict(s) for s in scores]
     if args.compare:

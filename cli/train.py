@@ -149,6 +149,11 @@ def build_parser() -> argparse.ArgumentParser:
                      help="price the uncertainty with this world model's heads (e.g. one trained on the real data "
                           "alone) along the imagined trajectory, instead of the dynamics model's; a departure from "
                           "the paper (default: the dynamics model's)")
+    pol.add_argument("--ensemble-with", type=Path, nargs="+", default=(), metavar="CKPT",
+                     help="further world models trained apart on the robot's data (other seeds, draws or losses); "
+                          "their heads join --world-model's as one deep ensemble: the env follows one of all the "
+                          "heads, u is the spread of all of them, and --fall-rule any_head watches every member; "
+                          "each step costs one step per model; a departure from the paper (default: none)")
     pol.add_argument("--behaviour-policy", type=Path, metavar="CKPT",
                      help="PPO / SAC in imagination: also charge each step behaviour-weight * r_max * the mean squared "
                           "distance of the action from this policy's (e.g. --algo bc's policy.pt) on the same "
@@ -200,6 +205,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="as `rwmu-train policy --init-policy`, for every lambda (default: random)")
     sw.add_argument("--penalty-model", type=Path, metavar="CKPT",
                     help="as `rwmu-train policy --penalty-model`, for every lambda (default: the dynamics model's)")
+    sw.add_argument("--ensemble-with", type=Path, nargs="+", default=(), metavar="CKPT",
+                    help="as `rwmu-train policy --ensemble-with`, for every lambda (default: none)")
     sw.add_argument("--behaviour-policy", type=Path, metavar="CKPT",
                     help="as `rwmu-train policy --behaviour-policy`, for every lambda (default: off)")
     sw.add_argument("--behaviour-weight", type=float, default=1.0,
@@ -373,6 +380,7 @@ def cmd_sweep(args) -> int:
                                penalty_reference=args.penalty_reference, penalty_form=args.penalty_form,
                                head_mode=args.head_mode, fall_rule=args.fall_rule,
                                penalty_model=str(args.penalty_model) if args.penalty_model else None,
+                               ensemble_with=tuple(str(p) for p in args.ensemble_with),
                                behaviour_policy=str(args.behaviour_policy) if args.behaviour_policy else None,
                                behaviour_weight=args.behaviour_weight, device=args.device)
     iterations = args.iterations if args.iterations is not None else preset.iterations

@@ -25,7 +25,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from rwmu_models.config import WorldModelConfig
+from rwmu_models.config import UncertaintyConfig, WorldModelConfig
 from rwmu_models.errors import ModelError
 
 STATE_KEY = "observation.state"
@@ -255,13 +255,7 @@ class WorldModel(nn.Module):
 
     def epistemic(self, head_means_n: torch.Tensor) -> torch.Tensor:
         """Epistemic uncertainty of normalized head means (B, n, S) -> (n,), per ``config.uncertainty``."""
-        u = self.config.uncertainty
-        x = head_means_n if u.space == "normalized" else self.denormalize_state(head_means_n)
-        # Population variance across heads, written out: torch's var over the leading axis of a (B, n, S)
-        # tensor was 18x slower here (68 vs 3.7 ms at n = 4096), a quarter of an imagination step.
-        var = (x - x.mean(dim=0)).square().mean(dim=0)
-        spread = var if u.stat == "var" else var.sqrt()
-        return spread.mean(dim=-1) if u.reduce == "mean" else spread.sum(dim=-1)
+        return head_spread(head_means_n, self.config.uncertainty, self.denormalize_state)
 
     @torch.no_grad()
     def teacher_forced(self, states: torch.Tensor, actions: torch.Tensor) -> dict[str, torch.Tensor]:
@@ -367,6 +361,16 @@ class WorldModel(nn.Module):
         return {"mean": torch.stack(means, dim=2), "log_std": torch.stack(log_stds, dim=2),
                 "fed": torch.stack(feds, dim=2), "privileged": torch.stack(privs, dim=2),
                 "termination": torch.stack(terms, dim=2)}
+
+
+def head_spread(head_means_n: torch.Tensor, u: UncertaintyConfig, denormalize) -> torch.Tensor:
+    """The spread of normalized head means (B, n, S) -> (n,) by the definition ``u`` (``denormalize`` for raw units)."""
+    x = head_means_n if u.space == "normalized" else denormalize(head_means_n)
+    # Population variance across heads, written out: torch's var over the leading axis of a (B, n, S)
+    # tensor was 18x slower here (68 vs 3.7 ms at n = 4096), a quarter of an imagination step.
+    var = (x - x.mean(dim=0)).square().mean(dim=0)
+    spread = var if u.stat == "var" else var.sqrt()
+    return spread.mean(dim=-1) if u.reduce == "mean" else spread.sum(dim=-1)
 
 
 def normalization_stats(columns: dict[str, np.ndarray], rows: np.ndarray | None = None,

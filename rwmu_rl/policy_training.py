@@ -73,6 +73,7 @@ class PolicyTrainConfig:
     """PPO: restart every env from a fresh history this often; None: every iteration (``steps_per_env``)."""
     init_policy: str | Path | None = None
     penalty_model: str | Path | None = None
+    ensemble_with: tuple[str | Path, ...] = ()
     behaviour_policy: str | Path | None = None
     behaviour_weight: float = 1.0
     save_interval: int = 50
@@ -144,6 +145,7 @@ def _train_in_imagination(config: PolicyTrainConfig, catalog: Catalog, ref: Data
         history_pool=config.history_pool,
         head_mode=config.head_mode, fall_rule=config.fall_rule, feedback=config.feedback,
         penalty_model=str(config.penalty_model) if config.penalty_model and lam > 0 else None,
+        ensemble_with=tuple(str(p) for p in config.ensemble_with or ()),
         behaviour_policy=str(config.behaviour_policy) if config.behaviour_policy else None,
         behaviour_weight=config.behaviour_weight, seed=config.seed, device=config.device)
     env = ImaginationEnv(imagination)
@@ -162,6 +164,8 @@ def _train_in_imagination(config: PolicyTrainConfig, catalog: Catalog, ref: Data
            f"{'above' if imagination.penalty_form == 'excess' else 'relative to'} the level {env.u_data:.4g} of "
            f"{imagination.penalty_reference}, x{lam * env.r_max / env.u_data:.4g} per unit") + "), "
         f"{shape} on {config.device}")
+    if imagination.ensemble_with:
+        say(f"  deep ensemble (departure): heads of {', '.join(imagination.ensemble_with)} join the dynamics model's")
     if imagination.penalty_model:
         say(f"  uncertainty priced by {imagination.penalty_model}'s heads (departure)")
     if imagination.behaviour_policy:

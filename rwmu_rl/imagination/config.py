@@ -67,6 +67,12 @@ class ImaginationConfig:
     actions), and u is its heads' one-step disagreement there: how far the step lies from *its* data. The mix's model
     is sure of dynamics off the real data because the sim data covers them (README, 2026-12-17); a real-only model
     is not. A departure from the paper, whose u comes from the model that imagines. None: the dynamics model's."""
+    ensemble_with: tuple[str, ...] = ()
+    """Further world-model checkpoints, trained apart on the same robot's data, whose heads join the dynamics
+    model's (``rwmu_models.stack.ModelStack``, a deep ensemble of K models x B heads): the env follows one of all
+    the heads, u is the spread of all their means (in ``world_model``'s normalized units), and ``any_head`` falls
+    cover every member's trajectories. One GRU's heads part little where its trunk is wrong; models trained apart
+    part more (README, tenth session). Each step costs K models' steps. (): the one model alone, as the paper."""
     behaviour_policy: str | None = None
     """A policy checkpoint that imitates the data (``rwmu-train policy --algo bc``) to keep PPO near: every imagined
     step also costs ``behaviour_weight * r_max * mean_j (a_j - a_bc_j)^2``, a_bc the checkpoint's mean action on the
@@ -143,6 +149,11 @@ class ImaginationConfig:
         if self.penalty_model is not None and not Path(self.penalty_model).is_file():
             raise ImaginationError(f"`penalty_model` {self.penalty_model!r}: no such file; give a world-model checkpoint "
                                    "such as `rwmu-train world-model`'s best.pt")
+        self.ensemble_with = tuple(str(p) for p in self.ensemble_with)
+        for path in self.ensemble_with:
+            if not Path(path).is_file():
+                raise ImaginationError(f"`ensemble_with` {path!r}: no such file; give world-model checkpoints such "
+                                       "as `rwmu-train world-model`'s best.pt")
         if self.behaviour_policy is not None and not Path(self.behaviour_policy).is_file():
             raise ImaginationError(f"`behaviour_policy` {self.behaviour_policy!r}: no such file; give a policy "
                                    "checkpoint such as `rwmu-train policy --algo bc`'s policy.pt")

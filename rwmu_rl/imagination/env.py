@@ -28,6 +28,7 @@ from tensordict import TensorDict
 from rwmu_data.dataset import Frames, read_frames
 from rwmu_data.profile import Profile, load_profile
 from rwmu_models.model import ACTION_KEY, PRIVILEGED_KEY, STATE_KEY, WorldModel
+from rwmu_models.stack import ModelStack
 from rwmu_rl.errors import ImaginationError
 from rwmu_rl.imagination.config import HEAD_MODES, HeadMode, ImaginationConfig
 from rwmu_rl.imagination.penalty import data_uncertainty, relative_penalty
@@ -74,6 +75,8 @@ class ImaginationEnv:
             self.model_lineage = ckpt.get("lineage") or {}
         else:
             self.model_lineage = {}
+        if c.ensemble_with and not isinstance(model, ModelStack):
+            model = self._stack(model, c.ensemble_with)
         self.dataset_ref = c.dataset
         self.model = model.to(self.device).eval()  # stepped under no_grad: the model is frozen here
         if c.uncertainty is not None:
@@ -199,6 +202,16 @@ class ImaginationEnv:
 
             model.config = replace(theirs, uncertainty=UncertaintyConfig.parse(self.cfg.uncertainty))
         return model.to(self.device).eval()
+
+    def _stack(self, model: WorldModel, paths: tuple[str, ...]) -> ModelStack:
+        """The dynamics model and the ``ensemble_with`` models as one deep ensemble."""
+        from rwmu_models.checkpoint import load_world_model
+        from rwmu_models.errors import ModelError
+
+        try:
+            return ModelStack([model, *(load_world_model(p, map_location=self.device)[0] for p in paths)])
+        except ModelError as err:
+            raise ImaginationError(f"`ensemble_with`: {err}") from None
 
     def _fill_task(self, robot: str) -> None:
         """The registry's task and action scale for ``robot``, where the config leaves them to the dataset."""

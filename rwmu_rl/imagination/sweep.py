@@ -68,7 +68,8 @@ def lambda_sweep(lambdas: list[float], config: ImaginationConfig, ppo: PPOConfig
               "iterations": iterations, "num_envs": config.num_envs, "steps_per_env": ppo.num_steps_per_env,
               "world_model": config.world_model, "dataset": config.dataset,
               "init_policy": str(init_policy) if init_policy is not None else None,
-              "penalty_model": config.penalty_model, "behaviour_policy": config.behaviour_policy, "behaviour_weight": config.behaviour_weight,
+              "penalty_model": config.penalty_model, "ensemble_with": list(config.ensemble_with),
+              "behaviour_policy": config.behaviour_policy, "behaviour_weight": config.behaviour_weight,
               "eval": {"domain": domain, "episodes": episodes, "steps": eval_steps}, "runs": runs}
     write_json(out / "sweep.json", report)
     sweep_figure(report, out / "sweep.png")

@@ -87,6 +87,7 @@ def train_in_imagination(config: ImaginationConfig, ppo: PPOConfig | None, itera
                "world_model_dataset": env.model_lineage.get("dataset"),
                "world_model_content_hash": env.model_lineage.get("content_hash"),
                "dataset": env.dataset_ref, "ensemble_size": env.ensemble_size,
+               "ensemble_with": [str(Path(p).resolve()) for p in config.ensemble_with],
                "init_policy": str(init_policy) if init_policy is not None else None}
     meta_base = {"task": task_of_profile(env.profile.name),
                  "obs_dim": env.num_obs, "num_actions": env.num_actions, "action_scale": config.action_scale,

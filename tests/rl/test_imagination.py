@@ -759,3 +759,45 @@ def test_penalty_model_prices_its_own_heads_disagreement_along_the_imagined_traj
         make_env(world, penalty_model=str(tmp_path / "rwm.pt"))
     with pytest.raises(ImaginationError, match="penalty_model"):
         make_config(world, penalty_model=str(tmp_path / "missing.pt"))
+
+
+def test_ensemble_with_stacks_the_heads_of_models_trained_apart(world, tmp_path):
+    # A second model of another size and seed joins the imagining model's three heads: six head trajectories, each
+    # member's on its own GRU, and an any-head fall of the second model's trajectory ends the env.
+    from rwmu_models.stack import ModelStack
+
+    torch.manual_seed(5)
+    config = WorldModelConfig(state_dim=45, action_dim=12, privileged_dim=8, ensemble_size=3, gru_hidden=16,
+                              gru_layers=2, head_hidden=(16,))
+    other = WorldModel(config)
+    other.set_normalization(normalization_stats(world["frames"].columns))
+    with torch.no_grad():  # every head of it moves each state by 0.01 std, and it predicts no contact or failure
+        other.head_out.weight.zero_()
+        other.head_out.bias.zero_()
+        other.head_out.bias[:, :45] = 0.01
+        other.aux[-1].weight.zero_()
+        other.aux[-1].bias.fill_(-20.0)
+    path = tmp_path / "other.pt"
+    save_checkpoint(path, {"model_config": config.to_dict(), "model": other.state_dict(), "lineage": {}})
+    env = make_env(world, head_mode="head_trajectories", fall_rule="any_head", ensemble_with=(str(path),),
+                   model=quiet_model(world, termination_logit=-20.0))
+    assert isinstance(env.model, ModelStack) and env.ensemble_size == 6 and env.head_state.shape == (6, 16, 45)
+    assert env.hidden.shape == (2, 6 * 16, 32 + 16)
+    start = env.head_state.clone()
+    env.step(torch.zeros(16, 12))
+    ok = ~env.last_terminated
+    assert ok.all()
+    torch.testing.assert_close(env.head_state[:3], start[:3])  # the quiet model keeps its heads still
+    moved = env.head_state[3:, :, 9:21] - start[3:, :, 9:21]  # joint positions: the second model's 0.01 std step
+    torch.testing.assert_close(moved, (0.01 * other.state_std[9:21]).expand_as(moved), rtol=1e-4, atol=1e-6)
+    env.head_state[4, :5, 6:9] = torch.tensor([1.0, 0.0, 0.0])  # a head of the second model lies on its side
+    followed = env.head[:5] != 4
+    env.step(torch.zeros(16, 12))
+    assert env.last_terminated[:5][followed].all()
+    with pytest.raises(ImaginationError, match="`ensemble_with`"):
+        make_config(world, ensemble_with=(str(tmp_path / "missing.pt"),))
+    narrow = replace(config, state_dim=44)
+    save_checkpoint(tmp_path / "narrow.pt", {"model_config": narrow.to_dict(), "model": WorldModel(narrow).state_dict(),
+                                             "lineage": {}})
+    with pytest.raises(ImaginationError, match="`ensemble_with`: stacked world model 1"):
+        make_env(world, ensemble_with=(str(tmp_path / "narrow.pt"),))
