@@ -243,6 +243,8 @@ def build_parser() -> argparse.ArgumentParser:
     beh.add_argument("--penalty-ramp", type=int, help="iterations of the penalty ramp (default: 400 quadruped, 600 G1)")
     beh.add_argument("--init-std", type=float, help="initial action noise std (default: the task's recipe: 1.0 "
                                                     "quadruped and arm, 0.3 G1)")
+    beh.add_argument("--steps-per-env", type=int, help="PPO rollout steps per env per iteration (default: the task's "
+                                                        "recipe: 24, as Isaac Lab; MOPO-PPO in imagination uses 100)")
     beh.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N: the env's tensors and PPO (MuJoCo "
                                                     "steps on the CPU either way) (default: %(default)s)")
     beh.add_argument("--resume", action="store_true", help="continue the run in --out")
@@ -276,8 +278,9 @@ def cmd_behaviour(args) -> int:
                                       save_interval=args.save_interval, randomize=False if args.no_randomize else None,
                                       seed=args.seed, penalty_start=args.penalty_start,
                                       penalty_ramp_iterations=args.penalty_ramp, device=args.device)
-    if args.init_std is not None:
-        config.ppo = dataclasses.replace(config.resolved_ppo, init_std=args.init_std)
+    ppo = {k: v for k, v in (("init_std", args.init_std), ("num_steps_per_env", args.steps_per_env)) if v is not None}
+    if ppo:
+        config.ppo = dataclasses.replace(config.resolved_ppo, **ppo)
     out = args.out or Path(TASKS[args.task].default_out)
     curve = train_behaviour(config, out, resume=args.resume)
     last = curve[-1] if curve else {}

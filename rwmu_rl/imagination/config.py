@@ -71,8 +71,10 @@ class ImaginationConfig:
     """Further world-model checkpoints, trained apart on the same robot's data, whose heads join the dynamics
     model's (``rwmu_models.stack.ModelStack``, a deep ensemble of K models x B heads): the env follows one of all
     the heads, u is the spread of all their means (in ``world_model``'s normalized units), and ``any_head`` falls
-    cover every member's trajectories. One GRU's heads part little where its trunk is wrong; models trained apart
-    part more (README, tenth session). Each step costs K models' steps. (): the one model alone, as the paper."""
+    cover every member's trajectories. A departure from the paper, whose heads share one GRU. Measured (README,
+    tenth session, three quadruped models): the from-scratch gaits are imagined to fall 83-92% of 100-step episodes,
+    above the online standers' 68-76% (one model: the ninth session's exploit 15.6%, below them), at the price of
+    24-25% for the walkers. Each step costs K models' steps. (): the one model alone, as the paper."""
     behaviour_policy: str | None = None
     """A policy checkpoint that imitates the data (``rwmu-train policy --algo bc``) to keep PPO near: every imagined
     step also costs ``behaviour_weight * r_max * mean_j (a_j - a_bc_j)^2``, a_bc the checkpoint's mean action on the

@@ -61,7 +61,9 @@ def test_behaviour_then_tiers_cli(tmp_path, capsys):
 
     run, ship = tmp_path / "run", tmp_path / "ship"
     assert train_cli.main(["behaviour", "--out", str(run), "--num-envs", "4", "--iterations", "2",
-                           "--save-interval", "1"]) == 0
+                           "--save-interval", "1", "--steps-per-env", "8"]) == 0
+    curve = [json.loads(line) for line in (run / "curve.jsonl").read_text().splitlines()]
+    assert curve[-1]["env_steps"] == 2 * 8 * 4  # iterations x --steps-per-env x envs
     assert sorted(p.name for p in run.glob("policy_*.pt")) == ["policy_00000.pt", "policy_00001.pt",
                                                                "policy_00002.pt"]
     assert train_cli.main(["tiers", "--run", str(run), "--out", str(ship), "--episodes", "2", "--eval-steps", "10"]) == 0
