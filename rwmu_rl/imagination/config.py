@@ -72,7 +72,7 @@ class ImaginationConfig:
     model's (``rwmu_models.stack.ModelStack``, a deep ensemble of K models x B heads): the env follows one of all
     the heads, u is the spread of all their means (in ``world_model``'s normalized units), and ``any_head`` falls
     cover every member's trajectories. A departure from the paper, whose heads share one GRU. Measured (README,
-    tenth session, three quadruped models): the from-scratch gaits are imagined to fall 83-92% of 100-step episodes,
+    tenth session, three quadruped models): four from-scratch gaits are imagined to fall 83-92% of 100-step episodes,
     above the online standers' 68-76% (one model: the ninth session's exploit 15.6%, below them), at the price of
     24-25% for the walkers. Each step costs K models' steps. (): the one model alone, as the paper."""
     behaviour_policy: str | None = None
