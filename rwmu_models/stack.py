@@ -81,7 +81,8 @@ class ModelStack(nn.Module):
     def step(self, state: torch.Tensor, action: torch.Tensor, hidden: torch.Tensor,
              head: torch.Tensor | None = None) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
         """:meth:`WorldModel.step` over all members: ``head`` indexes the K*B heads; None: the mean of all heads.
-        Contacts and termination are the followed head's member's (their mean over members for None)."""
+        Contacts, termination and aleatoric std are the followed head's member's (the std: that member's mean over its
+        heads, as :meth:`WorldModel.step` with ``head=None`` gives it); for None, their mean over members."""
         preds, hiddens = zip(*(m.step(state, action, h) for m, h in zip(self.members, self._split(hidden),
                                                                          strict=True)), strict=True)
         heads = torch.cat([p["head_states"] for p in preds])  # (K*B, n, S) raw
