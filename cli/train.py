@@ -64,6 +64,9 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (default: %(default)s)")
     w.add_argument("--out", type=Path, help="run folder (default: runs/world-model/NAME-vN-bB-PRESET)")
     w.add_argument("--resume", action="store_true", help="continue the run in --out from its last.pt")
+    w.add_argument("--init", type=Path, metavar="CKPT",
+                   help="start from this world model's weights and normalisation (same model options), with a fresh "
+                        "optimizer and schedule: fine-tuning, e.g. with a longer --forecast (default: random weights)")
     w.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_catalog_arg(w)
 
@@ -347,7 +350,7 @@ def _world_model(args, device: str, world: int, say) -> int:
     result = train_world_model(
         catalog.checked_path(ref), {"ensemble_size": args.ensemble}, config, out_dir=out, resume=args.resume,
         lineage={"dataset": str(ref), "content_hash": lin["content_hash"], "profile": lin["profile"]["name"]},
-        progress=not args.no_progress)
+        progress=not args.no_progress, init=args.init)
     m = result.metrics
     say(f"done: {result.iterations} iterations in {result.seconds:.1f} s; final validation loss {m['loss']:.4f} "
         f"(forecast mse {m['mse']:.4g} normalized, rel L1 {m['rel_l1']:.4f})")

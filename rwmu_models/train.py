@@ -305,7 +305,8 @@ class TrainResult:
 
 
 def build_trainer(frames: Frames, model_config: WorldModelConfig | dict[str, Any], config: TrainConfig, *,
-                  out_dir: str | Path | None = None, lineage: dict[str, Any] | None = None) -> WorldModelTrainer:
+                  out_dir: str | Path | None = None, lineage: dict[str, Any] | None = None,
+                  init: str | Path | None = None) -> WorldModelTrainer:
     """Split episodes, build samplers, a seeded model normalized on the training episodes, and the trainer.
 
     Args:
@@ -315,6 +316,8 @@ def build_trainer(frames: Frames, model_config: WorldModelConfig | dict[str, Any
         config: training config.
         out_dir: output folder; None writes nothing.
         lineage: dataset facts (``dataset``, ``content_hash``, ...) recorded in checkpoints.
+        init: a world-model checkpoint whose weights and normalisation the model starts from (see
+            :func:`train_world_model`).
     """
     cols = frames.columns
     for key in (STATE_KEY, ACTION_KEY):
@@ -346,12 +349,16 @@ def build_trainer(frames: Frames, model_config: WorldModelConfig | dict[str, Any
     model.set_normalization(normalization_stats({k: cols[k] for k in keys}, rows, model_config.min_std))
     lineage = {**(lineage or {}), "train_episodes": train_ids, "val_episodes": val_ids,
                "train_windows": train.num_windows, "val_windows": val.num_windows, "tools": _tool_versions()}
-    return WorldModelTrainer(model, train, val, config, out_dir=out_dir, lineage=lineage)
+    trainer = WorldModelTrainer(model, train, val, config, out_dir=out_dir, lineage=lineage)
+    if init is not None:
+        _init_from(trainer, Path(init))
+    return trainer
 
 
 def train_world_model(dataset: str | Path | Frames, model_config: WorldModelConfig | dict[str, Any],
                       config: TrainConfig, *, out_dir: str | Path, resume: bool = False,
-                      lineage: dict[str, Any] | None = None, progress: bool = True) -> TrainResult:
+                      lineage: dict[str, Any] | None = None, progress: bool = True,
+                      init: str | Path | None = None) -> TrainResult:
     """Train a world model on a dataset folder (or its frames) and write checkpoints to ``out_dir``.
 
     Args:
@@ -362,13 +369,16 @@ def train_world_model(dataset: str | Path | Frames, model_config: WorldModelConf
         resume: continue from ``out_dir/last.pt``.
         lineage: ``dataset`` (name@vN) and ``content_hash``, recorded and checked on resume.
         progress: show a tqdm bar.
+        init: a world-model checkpoint to start from (its weights and normalisation; a fresh optimizer and
+            schedule): fine-tuning, e.g. with a longer ``forecast``. Recorded in the lineage as ``init``.
 
     Raises:
-        ModelError: bad configs, nothing to resume, or a checkpoint from another config or dataset.
+        ModelError: bad configs, nothing to resume, a checkpoint from another config or dataset, or an ``init``
+            checkpoint of another model config.
     """
     frames = dataset if isinstance(dataset, Frames) else read_frames(Path(dataset))
     out_dir = Path(out_dir)
-    trainer = build_trainer(frames, model_config, config, out_dir=out_dir, lineage=lineage)
+    trainer = build_trainer(frames, model_config, config, out_dir=out_dir, lineage=lineage, init=init)
     if resume:
         last = out_dir / "last.pt"
         if not last.is_file():
@@ -385,6 +395,24 @@ def train_world_model(dataset: str | Path | Frames, model_config: WorldModelConf
     distributed.barrier()  # rank 0's files are complete when any rank returns
     return TrainResult(out_dir=out_dir, best=out_dir / "best.pt", last=out_dir / "last.pt", metrics=metrics,
                        iterations=trainer.iteration, seconds=time.perf_counter() - t0)
+
+
+def _init_from(trainer: WorldModelTrainer, path: Path) -> None:
+    """Load ``path``'s weights and normalisation into the trainer's model; record where they came from."""
+    ckpt = load_checkpoint(path, trainer.device)
+    mine = trainer.model.config.to_dict()
+    if ckpt.get("model_config") != mine:
+        diff = ", ".join(f"{k}: {ckpt.get('model_config', {}).get(k)!r} -> {v!r}" for k, v in mine.items()
+                         if ckpt.get("model_config", {}).get(k) != v)
+        raise ModelError(f"--init {path}: its model config differs from this run's ({diff}); fine-tune with the "
+                         "same model options (ensemble size, widths) on data of the same layout")
+    trainer.model.load_state_dict(ckpt["model"])
+    theirs = ckpt.get("lineage", {})
+    trainer.lineage["init"] = {"checkpoint": str(path.resolve()), "dataset": theirs.get("dataset"),
+                               "content_hash": theirs.get("content_hash"),
+                               "iterations": int(ckpt.get("iteration", 0)),
+                               "forecast": ckpt.get("train_config", {}).get("forecast")}
+    log.info("initialised from %s (iteration %s)", path, ckpt.get("iteration"))
 
 
 def _tool_versions() -> dict[str, str]:

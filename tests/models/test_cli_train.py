@@ -45,6 +45,19 @@ def test_world_model_trains_saves_and_resumes(catalog, tmp_path, capsys):
     assert train.main(resume_args) == 2
     assert "already holds a run" in capsys.readouterr().err
 
+    # Fine-tune from it with a longer forecast; the new run records where its weights came from.
+    tuned_args = ["world-model", "--dataset", "tiny@v1", "--ensemble", "2", "--out", str(tmp_path / "tuned"), *TINY,
+                  "--init", str(out / "last.pt")]
+    tuned_args[tuned_args.index("--forecast") + 1] = "6"
+    assert train.main(tuned_args) == 0, capsys.readouterr().err
+    _, tuned = load_world_model(tmp_path / "tuned" / "last.pt")
+    assert tuned["lineage"]["init"]["checkpoint"] == str((out / "last.pt").resolve())
+    assert tuned["lineage"]["init"]["iterations"] == 5 and tuned["train_config"]["forecast"] == 6
+    tuned_args[tuned_args.index("--ensemble") + 1] = "3"
+    tuned_args[tuned_args.index("--out") + 1] = str(tmp_path / "other")
+    assert train.main(tuned_args) == 2
+    assert "model config differs" in capsys.readouterr().err
+
 
 def test_world_model_errors_are_one_line(catalog, capsys):
     assert train.main(["world-model", "--dataset", "missing@v1", *TINY]) == 2

@@ -176,6 +176,30 @@ def test_resume_refuses_other_config_or_missing_run(tmp_path):
         train_world_model(frames, dict(SMALL), cfg, out_dir=tmp_path / "new", resume=True, progress=False)
 
 
+def test_init_fine_tunes_from_a_checkpoint_with_another_forecast(tmp_path):
+    frames = oscillator_frames(num_episodes=4)
+    base = train_world_model(frames, dict(SMALL), small_config(iterations=3, batch_size=8, val_windows=16),
+                             out_dir=tmp_path / "base", progress=False)
+    start = load_checkpoint(base.last)
+    # Before a step the new run's model is the checkpoint's, normalisation included, whatever its forecast.
+    tuned = build_trainer(frames, dict(SMALL), small_config(batch_size=8, val_windows=16, forecast=6), init=base.last)
+    got = tuned.model.state_dict()
+    for k in start["model"]:
+        assert torch.equal(start["model"][k], got[k]), k
+    init = tuned.lineage["init"]
+    assert init["checkpoint"] == str(base.last.resolve()) and init["iterations"] == 3 and init["forecast"] == N
+    assert tuned.iteration == 0 and tuned.config.forecast == 6
+    # Training on from it moves the weights; a checkpoint of another model config is refused by name.
+    more = train_world_model(frames, dict(SMALL), small_config(iterations=2, batch_size=8, val_windows=16, forecast=6),
+                             out_dir=tmp_path / "f6b", progress=False, init=base.last)
+    after = load_checkpoint(more.last)
+    assert after["lineage"]["init"]["checkpoint"] == str(base.last.resolve())
+    assert not torch.equal(after["model"]["gru.weight_hh_l0"], start["model"]["gru.weight_hh_l0"])
+    with pytest.raises(ModelError, match=r"--init .*model config differs .*ensemble_size: 3 -> 2"):
+        train_world_model(frames, dict(SMALL) | {"ensemble_size": 2}, small_config(iterations=1, batch_size=8),
+                          out_dir=tmp_path / "bad", progress=False, init=base.last)
+
+
 def test_presets_and_validation():
     paper = TrainConfig.preset("paper")
     assert (paper.batch_size, paper.lr, paper.weight_decay, paper.iterations) == (1024, 1e-4, 1e-5, 2500)
