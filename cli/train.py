@@ -148,6 +148,12 @@ def build_parser() -> argparse.ArgumentParser:
     pol.add_argument("--init-policy", type=Path, metavar="CKPT",
                      help="PPO: start the actor from this policy (e.g. --algo bc's policy.pt) instead of at random; "
                           "a departure from the paper, recorded in the policy's lineage (default: random)")
+    pol.add_argument("--task-penalty-start", type=float, default=PolicyTrainConfig.task_penalty_start,
+                     help="PPO: scale the task's negative-weight reward terms (torque, tilt, ...) by this at iteration "
+                          "0 and ramp it to 1 over --task-penalty-ramp iterations, as `rwmu-train behaviour`'s "
+                          "curriculum (0.1 over 400 there); a departure from the paper (default: %(default)s = none)")
+    pol.add_argument("--task-penalty-ramp", type=int, default=PolicyTrainConfig.task_penalty_ramp,
+                     help="PPO: iterations of that ramp (default: %(default)s)")
     pol.add_argument("--penalty-model", type=Path, metavar="CKPT",
                      help="price the uncertainty with this world model's heads (e.g. one trained on the real data "
                           "alone) along the imagined trajectory, instead of the dynamics model's; a departure from "

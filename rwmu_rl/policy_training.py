@@ -72,6 +72,10 @@ class PolicyTrainConfig:
     restart_every: int | None = None
     """PPO: restart every env from a fresh history this often; None: every iteration (``steps_per_env``)."""
     init_policy: str | Path | None = None
+    task_penalty_start: float = 1.0
+    """PPO: the task's negative-weight terms scaled by this at iteration 0, ramped to 1 (``train_in_imagination``)."""
+    task_penalty_ramp: int = 0
+    """PPO: iterations of that ramp; 0: no curriculum, as the paper."""
     penalty_model: str | Path | None = None
     ensemble_with: tuple[str | Path, ...] = ()
     behaviour_policy: str | Path | None = None
@@ -172,6 +176,12 @@ def _train_in_imagination(config: PolicyTrainConfig, catalog: Catalog, ref: Data
         say(f"  behaviour term (departure): {imagination.behaviour_weight:g} x r_max {env.r_max:.4g} x mean squared "
             f"action distance from {imagination.behaviour_policy}")
     say(f"  policies -> {out} (policy.pt, curve.jsonl, config.json" + (", tb/)" if kind == "ppo" else ")"))
+    if kind == "sac" and (config.task_penalty_start != 1.0 or config.task_penalty_ramp):
+        raise ImaginationError(f"--task-penalty-start / --task-penalty-ramp are a PPO curriculum; --algo "
+                               f"{config.algo} trains SAC: drop them")
+    if config.task_penalty_ramp:
+        say(f"  task penalties x{config.task_penalty_start:g} at iteration 0, ramped to 1 over "
+            f"{config.task_penalty_ramp} iterations (a curriculum: departure)")
     if kind == "sac":
         _train_sac(config, env, imagination, name, catalog, ref, steps_per_env * iterations,
                    config.updates_per_step or budget.updates_per_step, out, say)
@@ -181,7 +191,9 @@ def _train_in_imagination(config: PolicyTrainConfig, catalog: Catalog, ref: Data
         ppo = imagination_ppo(num_steps_per_env=steps_per_env)
         curve = train_in_imagination(imagination, ppo, iterations, out,
                                      save_interval=min(config.save_interval, max(iterations, 1)),
-                                     resume=config.resume, env=env, init_policy=config.init_policy)
+                                     resume=config.resume, env=env, init_policy=config.init_policy,
+                                     task_penalty_start=config.task_penalty_start,
+                                     task_penalty_ramp=config.task_penalty_ramp)
         if curve:
             c = curve[-1]
             ret = "n/a (no episode ended)" if c["imagined_return"] is None else f"{c['imagined_return']:.3f}"

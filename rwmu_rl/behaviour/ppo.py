@@ -32,6 +32,7 @@ from rwmu_rl.behaviour.policy import (
 )
 from rwmu_rl.behaviour.runner import make_runner, run_ppo
 from rwmu_rl.errors import PolicyError
+from rwmu_rl.tasks.curriculum import penalty_ramp
 from rwmu_rl.tasks.registry import TASKS, TaskName, check_task
 
 log = logging.getLogger(__name__)
@@ -106,8 +107,7 @@ class BehaviourConfig:
         return cls(task=task, **{**recipe, **{k: v for k, v in overrides.items() if v is not None}})
 
     def penalty_scale(self, iteration: int) -> float:
-        frac = min(1.0, iteration / max(self.penalty_ramp_iterations, 1))
-        return self.penalty_start + (1.0 - self.penalty_start) * frac
+        return penalty_ramp(self.penalty_start, max(self.penalty_ramp_iterations, 1), iteration)
 
 
 def training_env(config: BehaviourConfig):

@@ -123,8 +123,6 @@ class ReachEnv:
             # Forward kinematics of every recorded physics step: one row per (env, substep).
             self._fk = mujoco.batch.Batch(self.robot.model, n * self.decimation, nthread=config.nthread)
             self._fk_qpos, self._fk_xpos, self._fk_xquat = (self._fk.bind(k) for k in ("qpos", "xpos", "xquat"))
-        self.penalty_scale = 1.0
-        """Factor on the negative-weight reward terms (a training curriculum may ramp it up to 1)."""
         self.default_pose = torch.tensor(config.robot.default_joint_pos, dtype=torch.float32, device=self.device)
         self.action = torch.zeros(n, NUM_JOINTS, device=self.device)
         self.prev_action = torch.zeros(n, NUM_JOINTS, device=self.device)
@@ -158,9 +156,6 @@ class ReachEnv:
         self.episode_length_buf += 1
         state = self.state()
         reward, terms = self.tracking.step(state, self.action, self.prev_action)
-        if self.penalty_scale != 1.0:
-            weights = dict(self.task.weights.items())
-            reward = sum(v * (self.penalty_scale if weights[k] < 0 else 1.0) for k, v in terms.items())
         time_outs = self.episode_length_buf >= self.max_episode_length
         dones = time_outs | self.sim_failed
         extras = {"time_outs": time_outs,
@@ -175,6 +170,15 @@ class ReachEnv:
         return self._obs, reward, dones, extras
 
     # ---------------------------------------------------------------- state
+
+    @property
+    def penalty_scale(self) -> float:
+        """Factor on the negative-weight reward terms (``tracking.penalty_scale``; a curriculum ramps it to 1)."""
+        return self.tracking.penalty_scale
+
+    @penalty_scale.setter
+    def penalty_scale(self, value: float) -> None:
+        self.tracking.penalty_scale = float(value)
 
     @property
     def command(self) -> torch.Tensor:

@@ -110,14 +110,21 @@ class VelocityEnv:
         self.prev_action = torch.zeros(n, nj, device=self.device)
         self.prev_state: RobotState = self.robot.state(noisy=False)
         self.episode_return = torch.zeros(n, device=self.device)
-        self.penalty_scale = 1.0
-        """Factor on the negative-weight reward terms (a training curriculum may ramp it up to 1)."""
         self._obs = self._observe()
 
     @property
     def command(self) -> torch.Tensor:
         """(num_envs, 3) the commanded base velocity, base frame (``tracking.command``)."""
         return self.tracking.command
+
+    @property
+    def penalty_scale(self) -> float:
+        """Factor on the negative-weight reward terms (``tracking.penalty_scale``; a curriculum ramps it to 1)."""
+        return self.tracking.penalty_scale
+
+    @penalty_scale.setter
+    def penalty_scale(self, value: float) -> None:
+        self.tracking.penalty_scale = float(value)
 
     @property
     def timers(self) -> RewardTimers:
@@ -149,9 +156,6 @@ class VelocityEnv:
         reward, terms, terminated, truncated, why = self.tracking.step(
             state, self.prev_state, self.action, self.prev_action, self.episode_length_buf,
             base_contact=self.robot.bad_contact, **feet)
-        if self.penalty_scale != 1.0:
-            weights = dict(self.task.weights.items())
-            reward = sum(v * (self.penalty_scale if weights[k] < 0 else 1.0) for k, v in terms.items())
         terminated = terminated | self.robot.sim_warning
         truncated = truncated & ~terminated
         dones = terminated | truncated

@@ -26,6 +26,7 @@ from rwmu_data.files import write_json
 from rwmu_rl.behaviour.policy import PPOConfig
 from rwmu_rl.behaviour.runner import run_ppo
 from rwmu_rl.imagination.env import ImaginationConfig, ImaginationEnv, ImaginationError, ImaginationStats
+from rwmu_rl.tasks.curriculum import penalty_ramp
 from rwmu_rl.tasks.registry import task_of_profile
 
 log = logging.getLogger(__name__)
@@ -46,7 +47,8 @@ def algorithm_name(env: ImaginationEnv) -> str:
 
 def train_in_imagination(config: ImaginationConfig, ppo: PPOConfig | None, iterations: int, out: str | Path, *,
                          save_interval: int = 50, resume: bool = False, env: ImaginationEnv | None = None,
-                         init_policy: str | Path | None = None) -> list[dict]:
+                         init_policy: str | Path | None = None, task_penalty_start: float = 1.0,
+                         task_penalty_ramp: int = 0) -> list[dict]:
     """Train a policy with PPO in imagination and write policies, a curve and TensorBoard scalars to ``out``.
 
     Args:
@@ -60,6 +62,10 @@ def train_in_imagination(config: ImaginationConfig, ppo: PPOConfig | None, itera
         init_policy: a policy checkpoint of the same network (e.g. ``rwmu-train policy --algo bc``) to start the
             actor from instead of a random one: a departure from the paper (which starts PPO from scratch), recorded
             in the policy's metadata so that its scores are reported as their own row.
+        task_penalty_start: the task's negative-weight reward terms are scaled by this at iteration 0 and ramp
+            linearly to 1 over ``task_penalty_ramp`` iterations (:mod:`rwmu_rl.tasks.curriculum`, as ``rwmu-train
+            behaviour``'s curriculum; updated at every save interval). 1.0 / 0: none, as the paper. The uncertainty
+            penalty is not scaled.
 
     Returns:
         The training curve, one record per iteration (see the module docstring).
@@ -69,9 +75,15 @@ def train_in_imagination(config: ImaginationConfig, ppo: PPOConfig | None, itera
     """
 
     ppo = ppo or imagination_ppo()
-    for name, value, low in (("iterations", iterations, 0), ("save_interval", save_interval, 1)):
+    for name, value, low in (("iterations", iterations, 0), ("save_interval", save_interval, 1),
+                             ("task_penalty_ramp", task_penalty_ramp, 0)):
         if not isinstance(value, int) or isinstance(value, bool) or value < low:
             raise ImaginationError(f"`{name}` must be an integer >= {low}, got {value!r}")
+    if not 0.0 <= task_penalty_start <= 1.0:
+        raise ImaginationError(f"`task_penalty_start` must be in [0, 1], got {task_penalty_start!r}")
+    if task_penalty_start != 1.0 and task_penalty_ramp == 0:
+        raise ImaginationError(f"`task_penalty_start` {task_penalty_start:g} needs a ramp: give `task_penalty_ramp` "
+                               "iterations (e.g. 400, the quadruped's behaviour recipe)")
     out = Path(out)
     last = out / "runner_last.pt"
     if resume and not last.is_file():
@@ -92,7 +104,8 @@ def train_in_imagination(config: ImaginationConfig, ppo: PPOConfig | None, itera
     meta_base = {"task": task_of_profile(env.profile.name),
                  "obs_dim": env.num_obs, "num_actions": env.num_actions, "action_scale": config.action_scale,
                  "default_pose": env.default_pose.tolist(), "ppo": asdict(ppo), "algorithm": algorithm_name(env),
-                 "imagination": config.to_dict(), "lineage": lineage}
+                 "imagination": config.to_dict(), "lineage": lineage,
+                 "task_penalty": {"start": task_penalty_start, "ramp_iterations": task_penalty_ramp}}
     write_json(out / "config.json", {k: v for k, v in meta_base.items() if k not in ("default_pose",)}
                | {"iterations": iterations, "save_interval": save_interval})
 
@@ -107,17 +120,22 @@ def train_in_imagination(config: ImaginationConfig, ppo: PPOConfig | None, itera
             env.episode_length_buf[:] = torch.randint(env.max_episode_length, (env.num_envs,), generator=env._gen,
                                                       device=env.device)
 
+    def before_chunk(iteration: int) -> None:
+        env.scorer.tracking.penalty_scale = penalty_ramp(task_penalty_start, task_penalty_ramp, iteration)
+
     def records(runner, first: int, last: int, wall_s: float) -> list[dict]:
         """One line per iteration, from the imagination's own statistics."""
         done, env.stats.completed = env.stats.completed, []
+        scale = env.scorer.tracking.penalty_scale
         return [{"iteration": first + i + 1, "env_steps": (first + i + 1) * ppo.num_steps_per_env * env.num_envs,
                  "imagined_return": st["mean_return"], "mean_length": st["mean_length"], "episodes": st["episodes"],
                  "step_reward": st["mean_step_reward"], "penalty": st["mean_step_penalty"],
-                 "epistemic": st["mean_epistemic"], "wall_s": round(wall_s, 2)} for i, st in enumerate(done)]
+                 "epistemic": st["mean_epistemic"], "task_penalty_scale": scale, "wall_s": round(wall_s, 2)}
+                for i, st in enumerate(done)]
 
     return run_ppo(env, ppo, out, iterations=iterations, save_interval=save_interval, resume=resume,
                    meta_base=meta_base, records=records, on_runner=warm_start, on_fresh_start=spread_time_outs,
-                   keep_latest=True,
+                   before_chunk=before_chunk, keep_latest=True,
                    final_metrics=lambda rec: {"final/imagined_return": rec["imagined_return"],
                                               "final/step_reward": rec["step_reward"], "final/penalty": rec["penalty"]})
 

@@ -419,6 +419,13 @@ def test_train_policy_cli_on_a_tiny_budget(world, tmp_path, capsys):
     meta = load_policy(out / "policy.pt").meta
     assert meta["algorithm"] == "MBPO-PPO" and meta["imagination"]["penalty_lambda"] == 0.0
     assert meta["lineage"]["dataset"] == "tiny@v1" and meta["imagination"]["history_pool"] == 16
+    # The task-penalty curriculum is a flag; SAC refuses it.
+    ramped = [*args[:-1], str(tmp_path / "ramped"), "--task-penalty-start", "0.1", "--task-penalty-ramp", "4"]
+    assert train_cli.main(ramped) == 0
+    assert "task penalties x0.1 at iteration 0, ramped to 1 over 4 iterations" in capsys.readouterr().out
+    assert load_policy(tmp_path / "ramped" / "policy.pt").meta["task_penalty"] == {"start": 0.1, "ramp_iterations": 4}
+    assert train_cli.main([*ramped[:-5], str(tmp_path / "sac"), *ramped[-4:], "--algo", "mbpo"]) == 2
+    assert "a PPO curriculum" in capsys.readouterr().err
     # Bad input: one line, exit 2, no traceback.
     assert train_cli.main(["policy", "--world-model", str(tmp_path / "none.pt"), "--dataset", "tiny",
                            "--catalog", str(world["catalog"].root)]) == 2
@@ -622,6 +629,30 @@ def test_ppo_can_start_from_a_given_policy_and_records_it(world, tmp_path):
     with pytest.raises(ImaginationError, match="init-policy"):
         train_in_imagination(config, imagination_ppo(num_steps_per_env=5, hidden_dims=(32,)), 0, tmp_path / "r2",
                              init_policy=init)
+
+
+def test_task_penalty_curriculum_scales_the_negative_terms_and_ramps_per_save_interval(world, tmp_path):
+    env = make_env(world, penalty_lambda=0.0)
+    env.scorer.tracking.penalty_scale = 0.25
+    prev_state = env.robot_state(env.state.clone(), None)
+    command, prev_action, timers = env.command.clone(), env.action.clone(), env.scorer.tracking.timers
+    action = 0.3 * torch.ones(16, 12)
+    _, reward, _, _ = env.step(action)
+    pred = env.last_prediction
+    _, terms, _ = compute_rewards(env.task, env.robot_state(pred["state"], pred["privileged"]), prev_state, command,
+                                  action, prev_action, timers)
+    weights = dict(env.task.weights.items())
+    expected = sum(v * (0.25 if weights[k] < 0 else 1.0) for k, v in terms.items())
+    assert not torch.allclose(expected, sum(terms.values()))  # the penalties matter on this step
+    torch.testing.assert_close(reward, expected)
+    # In training: 0.1 at iterations 0-1, 0.1 + 0.9 * 2 / 4 = 0.55 at 2-3 (set per save interval), recorded.
+    config = make_config(world, num_envs=8, restart_every=5)
+    curve = train_in_imagination(config, imagination_ppo(num_steps_per_env=5), 4, tmp_path / "run", save_interval=2,
+                                 task_penalty_start=0.1, task_penalty_ramp=4)
+    assert [r["task_penalty_scale"] for r in curve] == pytest.approx([0.1, 0.1, 0.55, 0.55])
+    assert load_policy(tmp_path / "run" / "policy.pt").meta["task_penalty"] == {"start": 0.1, "ramp_iterations": 4}
+    with pytest.raises(ImaginationError, match="needs a ramp"):
+        train_in_imagination(config, imagination_ppo(num_steps_per_env=5), 1, tmp_path / "r2", task_penalty_start=0.1)
 
 
 def rewards_and_uncertainty(env: ImaginationEnv, actions: torch.Tensor):

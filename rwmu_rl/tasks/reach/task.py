@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import torch
 
+from rwmu_rl.tasks.curriculum import scale_penalties
 from rwmu_rl.tasks.reach.commands import sample_target_poses
 from rwmu_rl.tasks.reach.config import ReachTaskConfig
 from rwmu_rl.tasks.reach.rewards import ReachState, compute_rewards
@@ -28,11 +29,17 @@ class ReachTask:
         """(num_envs, 7) target TCP pose: position (m, world) then quaternion (x, y, z, w)."""
         self.command_steps_left = torch.zeros(num_envs, dtype=torch.long, device=self.device)
         """(num_envs,) steps each target is still held."""
+        self.penalty_scale = 1.0
+        """Factor on the negative-weight terms in the reward (a training curriculum ramps it up to 1); the logged
+        terms stay unscaled."""
 
     def step(self, now: ReachState, action: torch.Tensor, prev_action: torch.Tensor
              ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         """Reward (num_envs,) and its weighted terms of reaching ``now`` under the current targets."""
-        return compute_rewards(self.cfg, now, self.command, action, prev_action)
+        reward, terms = compute_rewards(self.cfg, now, self.command, action, prev_action)
+        if self.penalty_scale != 1.0:
+            reward = scale_penalties(terms, dict(self.cfg.weights.items()), self.penalty_scale)
+        return reward, terms
 
     def advance(self, dones: torch.Tensor) -> None:
         """Count one step down; redraw the targets whose time is up or whose env was reset (``dones``).

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import torch
 
+from rwmu_rl.tasks.curriculum import scale_penalties
 from rwmu_rl.tasks.state import RobotState
 from rwmu_rl.tasks.velocity.commands import sample_commands, sample_resample_steps, update_commands
 from rwmu_rl.tasks.velocity.config import VelocityTaskConfig
@@ -32,6 +33,9 @@ class VelocityTask:
         self.command_steps_left = sample_resample_steps(cfg.commands, num_envs, generator=generator, device=device)
         """(num_envs,) steps each command is still held."""
         self.timers = RewardTimers.zeros(num_envs, len(cfg.foot_ids), device=device)
+        self.penalty_scale = 1.0
+        """Factor on the negative-weight terms in the reward (a training curriculum ramps it up to 1); the logged
+        terms stay unscaled."""
 
     def step(self, now: RobotState, prev: RobotState, action: torch.Tensor, prev_action: torch.Tensor,
              episode_step: torch.Tensor, *, base_contact: torch.Tensor | None = None, **feet: torch.Tensor
@@ -52,6 +56,8 @@ class VelocityTask:
         """
         reward, terms, self.timers = compute_rewards(self.cfg, now, prev, self.command, action, prev_action,
                                                      self.timers, **feet)
+        if self.penalty_scale != 1.0:
+            reward = scale_penalties(terms, dict(self.cfg.weights.items()), self.penalty_scale)
         terminated, truncated, why = compute_terminations(self.cfg, now, episode_step, base_contact=base_contact)
         return reward, terms, terminated, truncated, why
 
