@@ -57,6 +57,8 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--nll-beta", type=float, help="beta-NLL (Seitzer et al. 2022): each NLL term times sg(sigma^(2 "
                                                   "beta)); 0 plain NLL, 1 MSE-like; with --loss nll (default: 0.0)")
     w.add_argument("--feedback", choices=["mean", "sample"], help="fed back in the forecast (default: sample)")
+    w.add_argument("--failure-windows", type=float, help="share of each batch drawn from windows that end on a failure, "
+                                                         "so that the model sees falls often enough (default: 0.05)")
     w.add_argument("--precision", choices=["auto", "fp32", "bf16"], help="autocast (default: auto)")
     w.add_argument("--val-every", type=int, help="validate every this many iterations (default: the preset's)")
     w.add_argument("--val-windows", type=int, help="fixed validation windows (default: the preset's)")
@@ -340,7 +342,7 @@ def _world_model(args, device: str, world: int, say) -> int:
     overrides = {k: v for k, v in {
         "iterations": args.iterations, "batch_size": args.batch_size, "history": args.history,
         "forecast": args.forecast, "lr": args.lr, "loss": args.loss, "nll_beta": args.nll_beta, "feedback": args.feedback,
-        "precision": args.precision, "val_every": args.val_every, "val_windows": args.val_windows,
+        "failure_windows": args.failure_windows, "precision": args.precision, "val_every": args.val_every, "val_windows": args.val_windows,
         "seed": args.seed}.items() if v is not None}
     config = TrainConfig.preset(args.preset, device=device, **overrides)
     config.val_every = min(config.val_every, config.iterations)
