@@ -30,6 +30,7 @@ from rwmu_rl.envs.domains import DomainConfig, DomainSample, sample_domain
 from rwmu_rl.errors import EnvError
 from rwmu_rl.quat import from_mujoco, quat_canonical
 from rwmu_rl.robots.arm import ArmModel
+from rwmu_rl.tasks.curriculum import ForwardsPenaltyScale
 from rwmu_rl.tasks.reach.config import ReachTaskConfig
 from rwmu_rl.tasks.reach.rewards import TOOL_DOWN, ReachState
 from rwmu_rl.tasks.reach.task import ReachTask
@@ -80,7 +81,7 @@ class ReachEnvConfig:
                            f"got {self.task.dt_s}")
 
 
-class ReachEnv:
+class ReachEnv(ForwardsPenaltyScale):
     """Batched Reach-Franka with rsl_rl's VecEnv interface.
 
     Attributes follow rsl_rl: ``num_envs``, ``num_actions``, ``max_episode_length``, ``episode_length_buf``
@@ -170,15 +171,6 @@ class ReachEnv:
         return self._obs, reward, dones, extras
 
     # ---------------------------------------------------------------- state
-
-    @property
-    def penalty_scale(self) -> float:
-        """Factor on the negative-weight reward terms (``tracking.penalty_scale``; a curriculum ramps it to 1)."""
-        return self.tracking.penalty_scale
-
-    @penalty_scale.setter
-    def penalty_scale(self, value: float) -> None:
-        self.tracking.penalty_scale = float(value)
 
     @property
     def command(self) -> torch.Tensor:

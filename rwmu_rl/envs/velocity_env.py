@@ -20,6 +20,7 @@ from rwmu_data.errors import ConfigError
 from rwmu_rl.envs.batched import EnvError, QuadrupedEnv, QuadrupedEnvConfig
 from rwmu_rl.envs.humanoid_env import HumanoidEnv, HumanoidEnvConfig
 from rwmu_rl.quat import quat_yaw
+from rwmu_rl.tasks.curriculum import ForwardsPenaltyScale
 from rwmu_rl.tasks.state import RobotState
 from rwmu_rl.tasks.velocity.commands import sample_safe_commands
 from rwmu_rl.tasks.velocity.config import VelocityTaskConfig
@@ -72,7 +73,7 @@ class VelocityEnvConfig:
             raise EnvError(f"`action_scale` must be > 0, got {self.action_scale!r}")
 
 
-class VelocityEnv:
+class VelocityEnv(ForwardsPenaltyScale):
     """Batched velocity tracking (quadruped or humanoid) with rsl_rl's VecEnv interface.
 
     Attributes follow rsl_rl: ``num_envs``, ``num_actions`` (the task's ``num_joints``), ``max_episode_length``,
@@ -116,15 +117,6 @@ class VelocityEnv:
     def command(self) -> torch.Tensor:
         """(num_envs, 3) the commanded base velocity, base frame (``tracking.command``)."""
         return self.tracking.command
-
-    @property
-    def penalty_scale(self) -> float:
-        """Factor on the negative-weight reward terms (``tracking.penalty_scale``; a curriculum ramps it to 1)."""
-        return self.tracking.penalty_scale
-
-    @penalty_scale.setter
-    def penalty_scale(self, value: float) -> None:
-        self.tracking.penalty_scale = float(value)
 
     @property
     def timers(self) -> RewardTimers:

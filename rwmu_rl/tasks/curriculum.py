@@ -23,4 +23,17 @@ def scale_penalties(terms: dict[str, torch.Tensor], weights: dict[str, float], s
     return sum(v * (scale if weights[k] < 0 else 1.0) for k, v in terms.items())
 
 
-__all__ = ["penalty_ramp", "scale_penalties"]
+class ForwardsPenaltyScale:
+    """An env's ``penalty_scale``, the factor its task's step applies (``self.tracking``): what a trainer sets."""
+
+    @property
+    def penalty_scale(self) -> float:
+        """Factor on the negative-weight reward terms (``tracking.penalty_scale``; a curriculum ramps it to 1)."""
+        return self.tracking.penalty_scale
+
+    @penalty_scale.setter
+    def penalty_scale(self, value: float) -> None:
+        self.tracking.penalty_scale = float(value)
+
+
+__all__ = ["ForwardsPenaltyScale", "penalty_ramp", "scale_penalties"]
