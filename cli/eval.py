@@ -54,6 +54,9 @@ def build_parser() -> argparse.ArgumentParser:
     wm.add_argument("--dataset", required=True, metavar="NAME@vN", help="dataset version in the catalog")
     wm.add_argument("--horizon", type=int, default=200, help="predicted steps (default: %(default)s)")
     wm.add_argument("--history", type=int, default=32, help="M, logged history frames (default: %(default)s)")
+    wm.add_argument("--termination-forecast", type=int, nargs="+", default=[8, 40], metavar="N",
+                    help="score the termination head on held-out failures after N predicted steps, open loop, for "
+                         "each N: 8 is the training forecast, 40 how far an imagined fall unfolds (default: 8 40)")
     wm.add_argument("--episodes", type=int, metavar="K", help="at most K held-out episodes (default: all)")
     wm.add_argument("--starts-per-episode", type=int, default=8, help="rollout starts per episode (default: %(default)s)")
     wm.add_argument("--noise-std", type=float, nargs="+", default=[0.0], metavar="STD",
@@ -208,20 +211,22 @@ def cmd_world_model(args) -> None:
                         starts_per_episode=args.starts_per_episode, noise_std=tuple(args.noise_std), seed=args.seed)
     frames = catalog.frames(ref)
     report = evaluate_world_model(model, frames, catalog.profile(ref), config)
-    report.update(checkpoint=str(args.world_model), dataset=str(ref),
-                  termination_held_out=termination_scores(model, frames, episodes, history=args.history))
+    by_forecast = [termination_scores(model, frames, episodes, history=args.history, forecast=n)
+                   for n in args.termination_forecast]
+    report.update(checkpoint=str(args.world_model), dataset=str(ref), termination_held_out=by_forecast[0],
+                  termination_held_out_by_forecast=by_forecast)
     which = "the checkpoint's validation episodes" if episodes is not None else "all episodes (not its training data)"
     print(f"{ref}, {which}: {len(report['episodes'])} episode(s), {report['num_starts']} starts, "
           f"{args.history} history + {args.horizon} predicted steps")
     print(format_table(report))
-    t = report["termination_held_out"]
 
     def pct(v):
         return "n/a" if v is None else f"{100 * v:.1f}%"
 
-    print(f"termination head on {t['failures']} held-out failures, open loop ({t['forecast']} predicted steps after "
-          f"{args.history} logged, p > {t['threshold']:g}): recall {pct(t['recall'])}, precision "
-          f"{pct(t['precision'])}, false alarms {pct(t['false_alarm_rate'])} of {t['frames']} frames")
+    for t in by_forecast:
+        print(f"termination head on {t['failures']} held-out failures, open loop ({t['forecast']} predicted steps "
+              f"after {args.history} logged, p > {t['threshold']:g}): recall {pct(t['recall'])}, precision "
+              f"{pct(t['precision'])}, false alarms {pct(t['false_alarm_rate'])} of {t['frames']} frames")
     json_path, png_path = save_report(report, args.out or args.world_model.parent / f"eval-{ref.name}-v{ref.version}")
     print(f"saved {json_path}\nsaved {png_path}")
 

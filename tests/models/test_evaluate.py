@@ -179,7 +179,8 @@ def catalog_run(tmp_path, monkeypatch):
 def test_cli_writes_report_and_figure(catalog_run, tmp_path, capsys):
     catalog, ckpt, val = catalog_run
     code = eval_cli.main(["world-model", "--world-model", str(ckpt), "--dataset", "tiny@v1", "--catalog",
-                          str(catalog.root), "--history", "8", "--horizon", "20", "--noise-std", "0.1"])
+                          str(catalog.root), "--history", "8", "--horizon", "20", "--noise-std", "0.1",
+                          "--termination-forecast", "4", "30"])
     printed = capsys.readouterr()
     assert code == 0, printed.err
     out = tmp_path / "run" / "eval-tiny-v1"
@@ -188,6 +189,10 @@ def test_cli_writes_report_and_figure(catalog_run, tmp_path, capsys):
     assert "odometry.linear_velocity" in report["results"][1]["rel_l1"]
     assert (out / "figure.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and not list(out.glob(".*tmp*"))
     assert "rel L1 @20" in printed.out and "joint_states.effort" in printed.out and "saved" in printed.out
+    # The termination head at each forecast length; the first is the report's `termination_held_out`.
+    assert [t["forecast"] for t in report["termination_held_out_by_forecast"]] == [4, 30]
+    assert report["termination_held_out"] == report["termination_held_out_by_forecast"][0]
+    assert "(4 predicted steps after 8 logged" in printed.out and "(30 predicted steps after 8 logged" in printed.out
 
 
 def test_cli_errors_are_one_line(catalog_run, tmp_path, capsys):
