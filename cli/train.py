@@ -222,6 +222,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="as `rwmu-train policy --behaviour-policy`, for every lambda (default: off)")
     sw.add_argument("--behaviour-weight", type=float, default=1.0,
                     help="as `rwmu-train policy --behaviour-weight` (default: %(default)s)")
+    sw.add_argument("--task-penalty-start", type=float, default=PolicyTrainConfig.task_penalty_start,
+                    help="as `rwmu-train policy --task-penalty-start`, for every lambda (default: %(default)s = none)")
+    sw.add_argument("--task-penalty-ramp", type=int, default=PolicyTrainConfig.task_penalty_ramp,
+                    help="as `rwmu-train policy --task-penalty-ramp` (default: %(default)s)")
     sw.add_argument("--domain", choices=["sim", "real"], default="real", help="true dynamics to score on "
                                                                               "(default: %(default)s)")
     sw.add_argument("--episodes", type=int, default=32, help="scoring episodes per lambda (default: %(default)s)")
@@ -402,7 +406,8 @@ def cmd_sweep(args) -> int:
           f"{config.num_envs} envs x {ppo.num_steps_per_env} steps x {iterations} iterations each, scored on "
           f"{args.domain} ({args.episodes} episodes) -> {args.out}")
     report = lambda_sweep(args.lambdas, config, ppo, iterations, args.out, domain=args.domain,
-                          episodes=args.episodes, eval_steps=args.eval_steps, init_policy=args.init_policy)
+                          episodes=args.episodes, eval_steps=args.eval_steps, init_policy=args.init_policy,
+                          task_penalty_start=args.task_penalty_start, task_penalty_ramp=args.task_penalty_ramp)
     print(f"uncertainty {report['uncertainty']}; normalized return on {args.domain}:")
     for run in report["runs"]:
         last = run["curve"][-1] if run["curve"] else {}

@@ -33,11 +33,13 @@ def run_dir(out: Path, lam: float) -> Path:
 
 def lambda_sweep(lambdas: list[float], config: ImaginationConfig, ppo: PPOConfig, iterations: int, out: str | Path,
                  *, domain: str = "real", episodes: int = 32, eval_steps: int | None = None,
-                 save_interval: int = 50, init_policy: str | Path | None = None) -> dict:
+                 save_interval: int = 50, init_policy: str | Path | None = None, task_penalty_start: float = 1.0,
+                 task_penalty_ramp: int = 0) -> dict:
     """Train one MOPO-PPO policy per lambda (resuming runs already in ``out``), score each, write the report.
 
-    ``init_policy`` starts every run's actor from that checkpoint (``train_in_imagination``'s departure); the
-    config's ``behaviour_policy`` applies to every run alike.
+    ``init_policy`` starts every run's actor from that checkpoint and ``task_penalty_start`` / ``task_penalty_ramp``
+    give every run the task-penalty curriculum (``train_in_imagination``'s departures); the config's
+    ``behaviour_policy`` applies to every run alike.
 
     Returns:
         The report written to ``out/sweep.json``.
@@ -55,7 +57,8 @@ def lambda_sweep(lambdas: list[float], config: ImaginationConfig, ppo: PPOConfig
         env = ImaginationEnv(cfg)
         log.info("lambda %g: %s", lam, "resuming" if resume else "training")
         train_in_imagination(cfg, ppo, iterations, folder, save_interval=min(save_interval, max(iterations, 1)),
-                             resume=resume, env=env, init_policy=init_policy)
+                             resume=resume, env=env, init_policy=init_policy,
+                             task_penalty_start=task_penalty_start, task_penalty_ramp=task_penalty_ramp)
         curve = [json.loads(x) for x in (folder / "curve.jsonl").read_text().splitlines()]
         score = evaluate_policy(folder / "policy.pt", domain, episodes=episodes, steps=eval_steps)
         runs.append({"lambda": float(lam), "run": str(folder), "score": asdict(score),
@@ -68,6 +71,7 @@ def lambda_sweep(lambdas: list[float], config: ImaginationConfig, ppo: PPOConfig
               "iterations": iterations, "num_envs": config.num_envs, "steps_per_env": ppo.num_steps_per_env,
               "world_model": config.world_model, "dataset": config.dataset,
               "init_policy": str(init_policy) if init_policy is not None else None,
+              "task_penalty": {"start": task_penalty_start, "ramp_iterations": task_penalty_ramp},
               "penalty_model": config.penalty_model, "ensemble_with": list(config.ensemble_with),
               "behaviour_policy": config.behaviour_policy, "behaviour_weight": config.behaviour_weight,
               "eval": {"domain": domain, "episodes": episodes, "steps": eval_steps}, "runs": runs}

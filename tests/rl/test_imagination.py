@@ -533,7 +533,7 @@ def test_sweep_cli(world, tmp_path, capsys):
                            "--horizon", "5", "--domain", "sim", "--episodes", "2", "--eval-steps", "4",
                            "--uncertainty", "std-sum", "--catalog", str(world["catalog"].root),
                            "--init-policy", expert, "--behaviour-policy", expert, "--behaviour-weight", "0.5",
-                           "--out", str(out)]) == 0
+                           "--task-penalty-start", "0.2", "--task-penalty-ramp", "4", "--out", str(out)]) == 0
     printed = capsys.readouterr().out
     assert "uncertainty std-sum" in printed and "lambda 0 " in printed and "lambda 1 " in printed
     report = json.loads((out / "sweep.json").read_text())
@@ -543,6 +543,8 @@ def test_sweep_cli(world, tmp_path, capsys):
     obs = torch.randn(3, 48)
     torch.testing.assert_close(start(obs), load_policy(expert)(obs))
     assert start.meta["imagination"]["behaviour_weight"] == 0.5
+    curriculum = {"start": 0.2, "ramp_iterations": 4}  # every lambda's run has the curriculum
+    assert report["task_penalty"] == curriculum and start.meta["task_penalty"] == curriculum
 
 
 def test_every_env_restarts_from_the_dataset_every_restart_every_steps(world):
