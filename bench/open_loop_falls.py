@@ -7,6 +7,11 @@ Printed: the true tilt |g_xy| against the predicted one (mean, and the most tilt
 termination head's probability on the failure frame. A model right one step ahead but flat open loop cannot
 make an imagined gait fall, so PPO never pays for it.
 
+Then where the tilt is lost: projected gravity follows the base's angular velocity (dg/dt = -w x g in the body
+frame), so integrating the true w from the last history frame reproduces the true tilt, and integrating the
+model's own predicted w shows whether its w carries the fall's steady rotation. Printed with the mean over the
+horizon of w_xy (roll and pitch rate), true against predicted: a model whose w only oscillates loses the drift.
+
     python bench/open_loop_falls.py --dataset anymal-mix-rand@v1 --world-model A.pt B.pt
 """
 
@@ -51,6 +56,17 @@ def main() -> None:
     def tilt(x: torch.Tensor) -> torch.Tensor:
         return x[..., 6:8].norm(dim=-1)
 
+    def integrated(w: torch.Tensor) -> torch.Tensor:
+        """Gravity from the last history frame on, rotated by the angular velocities w (n, T, 3): (n, T, 3)."""
+        g, out = s[:, m - 1, 6:9], []
+        for t in range(w.shape[1]):
+            g = g - dt * torch.cross(w[:, t], g, dim=-1)
+            out.append(g := g / g.norm(dim=-1, keepdim=True))
+        return torch.stack(out, 1)
+
+    dt = 1.0 / catalog.info(args.dataset)["fps"]
+    rows_kin = []
+
     for path in args.world_model:
         model, _ = load_world_model(path)
         model.eval()
@@ -59,6 +75,15 @@ def main() -> None:
         cells = [f"{tilt(s[:, m + t - 1]).mean():.2f}/{tilt(out['state'][:, t - 1]).mean():.2f}/"
                  f"{tilt(out['head_states'][:, :, t - 1]).amax(0).mean():.2f}" for t in marks]
         print(f"{path[-44:]:44s}" + "".join(f"{c:>19s}" for c in cells) + f"{out['termination'][:, -1].mean():16.2f}")
+        w_pred = torch.cat([s[:, m - 1:m, 3:6], out["state"][:, :-1, 3:6]], 1)  # w of the frame each step starts on
+        rows_kin.append((path, integrated(w_pred), out["state"][:, :, 3:5].mean(1).norm(dim=-1).mean()))
+    true_kin = integrated(s[:, m - 1:m + h - 1, 3:6])
+    print(f"\ntilt from integrating w (dg/dt = -w x g): {'true w':>10s} " +
+          " ".join(f"{true_kin[:, t - 1, :2].norm(dim=-1).mean():.2f}" for t in marks) +
+          f"; mean w_xy over the horizon {s[:, m:, 3:5].mean(1).norm(dim=-1).mean():.2f} rad/s")
+    for path, kin, w_mean in rows_kin:
+        print(f"  {path[-44:]:44s} model w  " + " ".join(f"{kin[:, t - 1, :2].norm(dim=-1).mean():.2f}" for t in marks) +
+              f"; mean w_xy {w_mean:.2f} rad/s")
 
 
 if __name__ == "__main__":
