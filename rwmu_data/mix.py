@@ -165,8 +165,9 @@ def mix(catalog: Catalog, config: MixConfig, progress: Callable[[int, int], None
 def _draw(pool: list[tuple[str, int, int]], budget: int, shortest: int, label: str) -> list[tuple[str, int, int]]:
     """Whole episodes in pool order until ``budget`` is met exactly; at most two are trimmed, none below ``shortest``.
 
-    When the remainder r is under ``shortest``, the last whole episode taken gives up ``shortest - r`` frames and
-    the next one is cut to ``shortest``.
+    When the remainder r is under ``shortest``, the latest episode taken that can spare ``shortest - r`` frames
+    (and stay at least ``shortest`` long) gives them up and the next one is cut to ``shortest``: with short
+    episodes in the pool (a policy that falls in a second), the last one taken often cannot.
     """
     take, total = [], 0
     for r, e, n in pool:
@@ -177,9 +178,10 @@ def _draw(pool: list[tuple[str, int, int]], budget: int, shortest: int, label: s
         elif need >= shortest:
             take.append((r, e, need))
             total = budget
-        elif n >= shortest and take and take[-1][2] - (shortest - need) >= shortest:
-            pr, pe, pk = take[-1]
-            take[-1] = (pr, pe, pk - (shortest - need))
+        elif n >= shortest and (donor := next((j for j in range(len(take) - 1, -1, -1)
+                                               if take[j][2] - (shortest - need) >= shortest), None)) is not None:
+            pr, pe, pk = take[donor]
+            take[donor] = (pr, pe, pk - (shortest - need))
             take.append((r, e, shortest))
             total = budget
         else:

@@ -159,6 +159,17 @@ def test_no_piece_shorter_than_a_training_window(tmp_path, monkeypatch):
         mix(cat, MixConfig(name="m", budgets=[Budget(field="domain", value="sim", frames=30, sources=["s"])]))
 
 
+def test_an_earlier_long_episode_gives_up_frames_when_the_last_one_taken_is_short():
+    # 100 + 60 leave 30 of 190: the 60-frame episode cannot spare 20 and stay at 50, so the 100-frame one gives
+    # 20 (to 80) and the next is cut to 50: 80 + 60 + 50 = 190, two trims, none below 50.
+    from rwmu_data.mix import _draw
+
+    take = _draw([("a", 0, 100), ("a", 1, 60), ("a", 2, 100), ("a", 3, 100)], 190, 50, "sim")
+    assert take == [("a", 0, 80), ("a", 1, 60), ("a", 2, 50)]
+    with pytest.raises(MixError, match="add up to exactly 140"):  # 60 + 60 leave 20; neither can spare 30
+        _draw([("a", 0, 60), ("a", 1, 60), ("a", 2, 100)], 140, 50, "sim")
+
+
 def test_rewards_travel_through_a_mix_and_a_trimmed_episode_ends_on_zero(catalog):
     from rwmu_data.dataset import REWARD_KEY
     from rwmu_data.errors import CatalogError
