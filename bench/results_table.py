@@ -12,6 +12,7 @@ the table in --out (default results/anymal-velocity; the arm's: --out results/re
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import re
 from pathlib import Path
@@ -30,6 +31,15 @@ def _copy_relative(src: Path, dst: Path) -> None:
     root = str(Path.cwd().resolve()) + "/"
     blob["meta"] = blob["meta"].replace(root, "")
     torch.save(blob, dst)
+
+
+def _file_stem(algo: str) -> str:
+    """The row's checkpoint name: its algo in lower-case words; a long one (a file name holds 255 bytes) is cut and
+    ends on a hash of the whole, so that two long rows never share a file."""
+    stem = re.sub(r"[^a-z0-9]+", "-", algo.lower()).strip("-")
+    if len(stem) <= 240:
+        return stem
+    return stem[:200].rstrip("-") + "-" + hashlib.sha256(algo.encode()).hexdigest()[:12]
 
 
 def main() -> None:
@@ -60,7 +70,7 @@ def main() -> None:
         algo, rest = spec.split("=", 1)
         policy, _, wall = rest.partition(":")
         uses_wm = "PPO" in algo.upper() or algo.upper() in ("MOPO", "MBPO")
-        dst = out / (re.sub(r"[^a-z0-9]+", "-", algo.lower()).strip("-") + ".pt")
+        dst = out / (_file_stem(algo) + ".pt")
         _copy_relative(Path(policy), dst)
         score = evaluate_policy(dst, "real", args.episodes, args.seed)
         print(f"{algo}: {score.describe()}")
