@@ -33,6 +33,15 @@ def _copy_relative(src: Path, dst: Path) -> None:
     torch.save(blob, dst)
 
 
+def _relative(obj, root: str):
+    """``obj`` (a checkpoint's lineage or config) with every string's repository prefix ``root`` removed."""
+    if isinstance(obj, dict):
+        return {k: _relative(v, root) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return type(obj)(_relative(v, root) for v in obj)
+    return obj.replace(root, "") if isinstance(obj, str) else obj
+
+
 def _file_stem(algo: str) -> str:
     """The row's checkpoint name: its algo in lower-case words; a long one (a file name holds 255 bytes) is cut and
     ends on a hash of the whole, so that two long rows never share a file."""
@@ -62,8 +71,10 @@ def main() -> None:
     out.mkdir(parents=True, exist_ok=True)
     ckpt = load_checkpoint(args.world_model)
     wm_out = out / args.wm_name
-    save_checkpoint(wm_out, {k: ckpt[k] for k in ("model_config", "train_config", "model", "lineage", "metrics",
-                                                 "iteration") if k in ckpt})
+    root = str(Path.cwd().resolve()) + "/"
+    save_checkpoint(wm_out, {k: ckpt[k] if k == "model" else _relative(ckpt[k], root)
+                             for k in ("model_config", "train_config", "model", "lineage", "metrics", "iteration")
+                             if k in ckpt})
     path = out / "results.json"
     rows = json.loads(path.read_text()) if path.exists() else []
     for spec in args.row:
