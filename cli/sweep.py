@@ -54,6 +54,8 @@ def add_sweep_parser(sub) -> None:
                     help="as `rwmu-train policy --behaviour-policy`, for every lambda (default: off)")
     sw.add_argument("--behaviour-weight", type=float, default=1.0,
                     help="as `rwmu-train policy --behaviour-weight` (default: %(default)s)")
+    sw.add_argument("--behaviour-form", choices=["penalty", "kernel"], default="penalty",
+                    help="as `rwmu-train policy --behaviour-form` (default: %(default)s)")
     sw.add_argument("--task-penalty-start", type=float, default=PolicyTrainConfig.task_penalty_start,
                     help="as `rwmu-train policy --task-penalty-start`, for every lambda (default: %(default)s = none)")
     sw.add_argument("--task-penalty-ramp", type=int, default=PolicyTrainConfig.task_penalty_ramp,
@@ -91,7 +93,8 @@ def cmd_sweep(args) -> int:
                                penalty_model=str(args.penalty_model) if args.penalty_model else None,
                                ensemble_with=tuple(str(p) for p in args.ensemble_with),
                                behaviour_policy=str(args.behaviour_policy) if args.behaviour_policy else None,
-                               behaviour_weight=args.behaviour_weight, device=args.device)
+                               behaviour_weight=args.behaviour_weight, behaviour_form=args.behaviour_form,
+                               device=args.device)
     iterations = args.iterations if args.iterations is not None else preset.iterations
     print(f"lambda sweep {', '.join(f'{v:g}' for v in args.lambdas)} on {args.world_model} / {ref}: "
           f"{config.num_envs} envs x {ppo.num_steps_per_env} steps x {iterations} iterations each, scored on "

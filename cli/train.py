@@ -174,6 +174,10 @@ def build_parser() -> argparse.ArgumentParser:
     pol.add_argument("--behaviour-weight", type=float, default=PolicyTrainConfig.behaviour_weight,
                      help="weight of --behaviour-policy's term: at 1 an RMS deviation of one action unit costs what "
                           "perfect tracking earns (default: %(default)s)")
+    pol.add_argument("--behaviour-form", choices=["penalty", "kernel"], default=PolicyTrainConfig.behaviour_form,
+                     help="--behaviour-policy's term: `penalty` charges the squared distance; `kernel` pays instead "
+                          "weight * r_max * exp(-mean squared distance / 0.25), a bounded bonus that never makes "
+                          "ending an episode pay (for PPO from a random policy; default: %(default)s)")
     pol.add_argument("--save-interval", type=int, default=PolicyTrainConfig.save_interval, help="policy checkpoint every N iterations "
                                                                    "(default: %(default)s)")
     pol.add_argument("--seed", type=seed, default=PolicyTrainConfig.seed, help="seed (default: %(default)s)")

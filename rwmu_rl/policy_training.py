@@ -80,6 +80,7 @@ class PolicyTrainConfig:
     ensemble_with: tuple[str | Path, ...] = ()
     behaviour_policy: str | Path | None = None
     behaviour_weight: float = 1.0
+    behaviour_form: str = "penalty"
     save_interval: int = 50
     seed: int = 0
     device: str = "cpu"
@@ -151,7 +152,8 @@ def _train_in_imagination(config: PolicyTrainConfig, catalog: Catalog, ref: Data
         penalty_model=str(config.penalty_model) if config.penalty_model and lam > 0 else None,
         ensemble_with=tuple(str(p) for p in config.ensemble_with or ()),
         behaviour_policy=str(config.behaviour_policy) if config.behaviour_policy else None,
-        behaviour_weight=config.behaviour_weight, seed=config.seed, device=config.device)
+        behaviour_weight=config.behaviour_weight, behaviour_form=config.behaviour_form, seed=config.seed,
+        device=config.device)
     env = ImaginationEnv(imagination)
     if config.penalised and env.ensemble_size < 2:
         raise ImaginationError(f"--algo {config.algo} penalises the ensemble's disagreement, but {config.world_model} "
@@ -173,8 +175,10 @@ def _train_in_imagination(config: PolicyTrainConfig, catalog: Catalog, ref: Data
     if imagination.penalty_model:
         say(f"  uncertainty priced by {imagination.penalty_model}'s heads (departure)")
     if imagination.behaviour_policy:
-        say(f"  behaviour term (departure): {imagination.behaviour_weight:g} x r_max {env.r_max:.4g} x mean squared "
-            f"action distance from {imagination.behaviour_policy}")
+        measure = ("mean squared action distance" if imagination.behaviour_form == "penalty" else
+                   "exp(-mean squared action distance / 0.25), a bonus,")
+        say(f"  behaviour term (departure): {imagination.behaviour_weight:g} x r_max {env.r_max:.4g} x {measure} "
+            f"from {imagination.behaviour_policy}")
     say(f"  policies -> {out} (policy.pt, curve.jsonl, config.json" + (", tb/)" if kind == "ppo" else ")"))
     if kind == "sac" and (config.task_penalty_start != 1.0 or config.task_penalty_ramp):
         raise ImaginationError(f"--task-penalty-start / --task-penalty-ramp are a PPO curriculum; --algo "

@@ -20,6 +20,10 @@ PenaltyForm = Literal["excess", "ratio"]
 PENALTY_FORMS: tuple[str, ...] = get_args(PenaltyForm)
 FallRule = Literal["followed_head", "any_head"]
 FALL_RULES: tuple[str, ...] = get_args(FallRule)
+BehaviourForm = Literal["penalty", "kernel"]
+BEHAVIOUR_FORMS: tuple[str, ...] = get_args(BehaviourForm)
+BEHAVIOUR_KERNEL_WIDTH_SQ = 0.25
+"""The ``kernel`` behaviour term's squared width (action units^2): PPO's initial noise std (0.5), squared."""
 
 
 @dataclass(kw_only=True)
@@ -84,6 +88,12 @@ class ImaginationConfig:
     behaviour_weight: float = 1.0
     """Weight of the ``behaviour_policy`` term: at 1, an RMS deviation of one action unit (``action_scale`` rad,
     0.5 on the quadruped) costs what perfect tracking earns per step (``r_max``)."""
+    behaviour_form: BehaviourForm = "penalty"
+    """``penalty``: the cost above. ``kernel``: a bonus ``behaviour_weight * r_max * exp(-mean_j (a_j - a_bc_j)^2
+    / w^2)`` instead (DeepMimic's imitation reward; ``w^2 = BEHAVIOUR_KERNEL_WIDTH_SQ``, PPO's initial noise std
+    squared, so acting as BC with that noise earns e^-1 of it). Bounded and never negative, so ending an episode
+    never pays: from a random policy the penalty cost 5x the task's best reward per step and PPO learned to fall
+    (README, ninth session)."""
     head_mode: HeadMode = "random_per_env"
     """``random_per_env``: each env follows one randomly drawn head's mean until reset (the authors'); the heads
     are read from that one trajectory's GRU state, and u is their one-step disagreement. ``ensemble_mean``: every
@@ -161,6 +171,9 @@ class ImaginationConfig:
                                    "checkpoint such as `rwmu-train policy --algo bc`'s policy.pt")
         if not (math.isfinite(self.behaviour_weight) and self.behaviour_weight >= 0):
             raise ImaginationError(f"`behaviour_weight` must be a finite number >= 0, got {self.behaviour_weight!r}")
+        if self.behaviour_form not in BEHAVIOUR_FORMS:
+            raise ImaginationError(f"`behaviour_form` must be one of {', '.join(BEHAVIOUR_FORMS)}, got "
+                                   f"{self.behaviour_form!r}")
         if self.feedback not in ("mean", "sample"):
             raise ImaginationError(f"`feedback` must be 'mean' or 'sample', got {self.feedback!r}")
         if self.head_mode not in HEAD_MODES:
@@ -230,4 +243,4 @@ def _task_from_dict(d: dict) -> VelocityTaskConfig | ReachTaskConfig:
     return VelocityTaskConfig(**d)
 
 
-__all__ = ["FALL_RULES", "HEAD_MODES", "PENALTY_FORMS", "FallRule", "HeadMode", "ImaginationConfig", "PenaltyForm"]
+__all__ = ["BEHAVIOUR_FORMS", "BEHAVIOUR_KERNEL_WIDTH_SQ", "FALL_RULES", "HEAD_MODES", "PENALTY_FORMS", "BehaviourForm", "FallRule", "HeadMode", "ImaginationConfig", "PenaltyForm"]

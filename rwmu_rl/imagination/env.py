@@ -30,7 +30,7 @@ from rwmu_data.profile import Profile, load_profile
 from rwmu_models.model import ACTION_KEY, PRIVILEGED_KEY, STATE_KEY, WorldModel
 from rwmu_models.stack import ModelStack
 from rwmu_rl.errors import ImaginationError
-from rwmu_rl.imagination.config import HEAD_MODES, HeadMode, ImaginationConfig
+from rwmu_rl.imagination.config import BEHAVIOUR_KERNEL_WIDTH_SQ, HEAD_MODES, HeadMode, ImaginationConfig
 from rwmu_rl.imagination.penalty import data_uncertainty, relative_penalty
 from rwmu_rl.imagination.starts import StartHistories
 from rwmu_rl.imagination.stats import ImaginationStats
@@ -323,9 +323,10 @@ class ImaginationEnv:
         else:
             penalty = self.cfg.penalty_lambda * relative_penalty(epistemic, self.u_data, self.r_max, self.cfg.penalty_form)
         if deviation is not None:
-            behaviour_penalty = self.cfg.behaviour_weight * self.r_max * deviation
-            terms = terms | {"behaviour": -behaviour_penalty}
-            task_reward = task_reward - behaviour_penalty
+            behaviour = self.cfg.behaviour_weight * self.r_max * (
+                -deviation if self.cfg.behaviour_form == "penalty" else torch.exp(-deviation / BEHAVIOUR_KERNEL_WIDTH_SQ))
+            terms = terms | {"behaviour": behaviour}
+            task_reward = task_reward + behaviour
         reward = torch.where(finite, task_reward - penalty, 0.0)
         predicted = pred["termination"] > self.cfg.termination_threshold
         if self.cfg.fall_rule == "any_head":  # a fall of any head's own trajectory ends the env (pessimistic)

@@ -74,6 +74,7 @@ def lambda_sweep(lambdas: list[float], config: ImaginationConfig, ppo: PPOConfig
               "task_penalty": {"start": task_penalty_start, "ramp_iterations": task_penalty_ramp},
               "penalty_model": config.penalty_model, "ensemble_with": list(config.ensemble_with),
               "behaviour_policy": config.behaviour_policy, "behaviour_weight": config.behaviour_weight,
+              "behaviour_form": config.behaviour_form,
               "eval": {"domain": domain, "episodes": episodes, "steps": eval_steps}, "runs": runs}
     write_json(out / "sweep.json", report)
     sweep_figure(report, out / "sweep.png")

@@ -533,16 +533,16 @@ def test_sweep_cli(world, tmp_path, capsys):
                            "--horizon", "5", "--domain", "sim", "--episodes", "2", "--eval-steps", "4",
                            "--uncertainty", "std-sum", "--catalog", str(world["catalog"].root),
                            "--init-policy", expert, "--behaviour-policy", expert, "--behaviour-weight", "0.5",
-                           "--task-penalty-start", "0.2", "--task-penalty-ramp", "4", "--out", str(out)]) == 0
+                           "--behaviour-form", "kernel", "--task-penalty-start", "0.2", "--task-penalty-ramp", "4", "--out", str(out)]) == 0
     printed = capsys.readouterr().out
     assert "uncertainty std-sum" in printed and "lambda 0 " in printed and "lambda 1 " in printed
     report = json.loads((out / "sweep.json").read_text())
     assert report["uncertainty"] == "std-sum" and report["init_policy"] == expert
-    assert (report["behaviour_policy"], report["behaviour_weight"]) == (expert, 0.5)
+    assert (report["behaviour_policy"], report["behaviour_weight"], report["behaviour_form"]) == (expert, 0.5, "kernel")
     start = load_policy(out / "lambda1" / "policy_00000.pt")  # every lambda's run starts from the given actor
     obs = torch.randn(3, 48)
     torch.testing.assert_close(start(obs), load_policy(expert)(obs))
-    assert start.meta["imagination"]["behaviour_weight"] == 0.5
+    assert (start.meta["imagination"]["behaviour_weight"], start.meta["imagination"]["behaviour_form"]) == (0.5, "kernel")
     curriculum = {"start": 0.2, "ramp_iterations": 4}  # every lambda's run has the curriculum
     assert report["task_penalty"] == curriculum and start.meta["task_penalty"] == curriculum
 
@@ -746,6 +746,16 @@ def test_behaviour_term_charges_the_squared_distance_from_the_behaviour_policys_
         expected = 2.0 * 0.03 * (actions[t] - a_bc).square().mean(dim=1)
         torch.testing.assert_close(r0 - r1, expected, rtol=1e-5, atol=1e-7)
         assert extras["log"]["reward/behaviour"] == pytest.approx(-expected.mean().item(), rel=1e-5)
+    # The kernel form pays W * r_max * exp(-d / 0.25) instead: never negative, at most W * r_max.
+    kernel = make_env(world, penalty_lambda=0.0, behaviour_policy=bc, behaviour_weight=2.0, behaviour_form="kernel")
+    base = make_env(world, penalty_lambda=0.0)
+    for t in range(3):
+        a_bc = policy(kernel.get_observations()["policy"])
+        _, r0, _, _ = base.step(actions[t])
+        _, r2, _, _ = kernel.step(actions[t])
+        expected = 2.0 * 0.03 * torch.exp(-(actions[t] - a_bc).square().mean(dim=1) / 0.25)
+        torch.testing.assert_close(r2 - r0, expected, rtol=1e-5, atol=1e-7)
+    assert kernel.last_terms["behaviour"].min() >= 0 and kernel.last_terms["behaviour"].max() <= 0.06
     # Acting as the behaviour policy costs nothing.
     env = make_env(world, penalty_lambda=0.0, behaviour_policy=bc)
     env.step(policy(env.get_observations()["policy"]))
@@ -757,6 +767,8 @@ def test_behaviour_term_charges_the_squared_distance_from_the_behaviour_policys_
         make_config(world, behaviour_policy="missing.pt")
     with pytest.raises(ImaginationError, match="behaviour_weight"):
         make_config(world, behaviour_policy=bc, behaviour_weight=-1.0)
+    with pytest.raises(ImaginationError, match="behaviour_form"):
+        make_config(world, behaviour_policy=bc, behaviour_form="bonus")
 
 
 def test_penalty_model_prices_its_own_heads_disagreement_along_the_imagined_trajectory(world, tmp_path):
