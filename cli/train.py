@@ -177,7 +177,7 @@ def build_parser() -> argparse.ArgumentParser:
     pol.add_argument("--behaviour-form", choices=["penalty", "kernel"], default=PolicyTrainConfig.behaviour_form,
                      help="--behaviour-policy's term: `penalty` charges the squared distance; `kernel` pays instead "
                           "weight * r_max * exp(-mean squared distance / 0.25), a bounded bonus that never makes "
-                          "ending an episode pay (for PPO from a random policy; default: %(default)s)")
+                          "ending an episode pay, for PPO from a random policy (default: %(default)s)")
     pol.add_argument("--save-interval", type=int, default=PolicyTrainConfig.save_interval, help="policy checkpoint every N iterations "
                                                                    "(default: %(default)s)")
     pol.add_argument("--seed", type=seed, default=PolicyTrainConfig.seed, help="seed (default: %(default)s)")
