@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from cli.common import add_catalog_arg, seed
-from rwmu_rl.imagination.config import PENALTY_FORMS
+from rwmu_rl.imagination.config import BEHAVIOUR_FORMS, PENALTY_FORMS
 from rwmu_rl.policy_presets import PENALTY_REFERENCE, PENALTY_UNCERTAINTY
 from rwmu_rl.policy_training import PolicyTrainConfig
 
@@ -54,7 +54,7 @@ def add_sweep_parser(sub) -> None:
                     help="as `rwmu-train policy --behaviour-policy`, for every lambda (default: off)")
     sw.add_argument("--behaviour-weight", type=float, default=1.0,
                     help="as `rwmu-train policy --behaviour-weight` (default: %(default)s)")
-    sw.add_argument("--behaviour-form", choices=["penalty", "kernel"], default="penalty",
+    sw.add_argument("--behaviour-form", choices=BEHAVIOUR_FORMS, default=PolicyTrainConfig.behaviour_form,
                     help="as `rwmu-train policy --behaviour-form` (default: %(default)s)")
     sw.add_argument("--task-penalty-start", type=float, default=PolicyTrainConfig.task_penalty_start,
                     help="as `rwmu-train policy --task-penalty-start`, for every lambda (default: %(default)s = none)")

@@ -10,7 +10,7 @@ from pathlib import Path
 from cli.common import add_catalog_arg, run_main, seed
 from cli.sweep import add_sweep_parser, cmd_sweep
 from rwmu_data.counts import fmt_count
-from rwmu_rl.imagination.config import PENALTY_FORMS
+from rwmu_rl.imagination.config import BEHAVIOUR_FORMS, BEHAVIOUR_KERNEL_WIDTH_SQ, PENALTY_FORMS
 from rwmu_rl.policy_presets import ALGORITHMS
 from rwmu_rl.policy_training import PolicyTrainConfig
 from rwmu_rl.tasks.registry import TASKS
@@ -174,9 +174,10 @@ def build_parser() -> argparse.ArgumentParser:
     pol.add_argument("--behaviour-weight", type=float, default=PolicyTrainConfig.behaviour_weight,
                      help="weight of --behaviour-policy's term: at 1 an RMS deviation of one action unit costs what "
                           "perfect tracking earns (default: %(default)s)")
-    pol.add_argument("--behaviour-form", choices=["penalty", "kernel"], default=PolicyTrainConfig.behaviour_form,
+    pol.add_argument("--behaviour-form", choices=BEHAVIOUR_FORMS, default=PolicyTrainConfig.behaviour_form,
                      help="--behaviour-policy's term: `penalty` charges the squared distance; `kernel` pays instead "
-                          "weight * r_max * exp(-mean squared distance / 0.25), a bounded bonus that never makes "
+                          f"weight * r_max * exp(-mean squared distance / {BEHAVIOUR_KERNEL_WIDTH_SQ:g}), a bounded "
+                          "bonus that never makes "
                           "ending an episode pay, for PPO from a random policy (default: %(default)s)")
     pol.add_argument("--save-interval", type=int, default=PolicyTrainConfig.save_interval, help="policy checkpoint every N iterations "
                                                                    "(default: %(default)s)")

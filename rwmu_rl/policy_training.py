@@ -175,8 +175,10 @@ def _train_in_imagination(config: PolicyTrainConfig, catalog: Catalog, ref: Data
     if imagination.penalty_model:
         say(f"  uncertainty priced by {imagination.penalty_model}'s heads (departure)")
     if imagination.behaviour_policy:
+        from rwmu_rl.imagination.config import BEHAVIOUR_KERNEL_WIDTH_SQ
+
         measure = ("mean squared action distance" if imagination.behaviour_form == "penalty" else
-                   "exp(-mean squared action distance / 0.25), a bonus,")
+                   f"exp(-mean squared action distance / {BEHAVIOUR_KERNEL_WIDTH_SQ:g}), a bonus,")
         say(f"  behaviour term (departure): {imagination.behaviour_weight:g} x r_max {env.r_max:.4g} x {measure} "
             f"from {imagination.behaviour_policy}")
     say(f"  policies -> {out} (policy.pt, curve.jsonl, config.json" + (", tb/)" if kind == "ppo" else ")"))
