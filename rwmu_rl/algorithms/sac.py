@@ -20,6 +20,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from rwmu_rl.algorithms.replay import EpisodeStats, ReplayBuffer, step_targets
 from rwmu_rl.errors import SACError
 
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
@@ -139,34 +140,6 @@ class QNetwork(nn.Module):
 
     def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         return self.net(torch.cat([obs, action], dim=-1)).squeeze(-1)
-
-
-class ReplayBuffer:
-    """A preallocated ring of transitions (s, a, r, s', terminated) on one device."""
-
-    def __init__(self, capacity: int, obs_dim: int, action_dim: int, device: torch.device | str = "cpu"):
-        self.capacity, self.ptr, self.size = capacity, 0, 0
-        self.obs = torch.zeros(capacity, obs_dim, device=device)
-        self.action = torch.zeros(capacity, action_dim, device=device)
-        self.reward = torch.zeros(capacity, device=device)
-        self.next_obs = torch.zeros(capacity, obs_dim, device=device)
-        self.terminated = torch.zeros(capacity, device=device)
-
-    def add(self, obs, action, reward, next_obs, terminated) -> None:
-        """Append a batch (n, ...) at the write pointer, wrapping over the oldest rows."""
-        n = obs.shape[0]
-        skip = max(n - self.capacity, 0)  # a batch over the capacity: only its newest rows would survive
-        obs, action, reward, next_obs, terminated = (x[skip:] for x in (obs, action, reward, next_obs, terminated))
-        idx = (self.ptr + skip + torch.arange(n - skip, device=self.obs.device)) % self.capacity
-        self.obs[idx], self.action[idx], self.reward[idx] = obs, action, reward
-        self.next_obs[idx], self.terminated[idx] = next_obs, terminated.float()
-        self.ptr, self.size = (self.ptr + n) % self.capacity, min(self.size + n, self.capacity)
-
-    def sample(self, batch_size: int, generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
-        """A uniform batch (with replacement) of stored transitions."""
-        idx = torch.randint(self.size, (batch_size,), generator=generator, device=self.obs.device)
-        return {"obs": self.obs[idx], "action": self.action[idx], "reward": self.reward[idx],
-                "next_obs": self.next_obs[idx], "terminated": self.terminated[idx]}
 
 
 class SAC:
@@ -297,25 +270,6 @@ class SAC:
                 "policy/entropy": -log_prob.mean().item(), **extra}
 
 
-def step_targets(obs: torch.Tensor, next_obs: torch.Tensor, dones: torch.Tensor, extras: dict
-                 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """(next_obs to store, terminated, truncated) of a VecEnv step; all (num_envs, ...).
-
-    VecEnvs reset inside ``step``, so a done env returns the new episode's first observation. When the env
-    gives the final one in ``extras["final_observations"]`` (a tensor or a {"policy": ...} TensorDict), time-outs
-    bootstrap from it; otherwise from the pre-step observation: Q(s_T, .) ~ Q(s_{T-1}, .), rsl_rl PPO's
-    approximation (it adds gamma * V(s_{T-1}) to a time-out's reward). Terminated envs do not bootstrap,
-    so what is stored as their next observation does not matter.
-    """
-    truncated = extras.get("time_outs", torch.zeros_like(dones)).to(dones.device).bool() & dones.bool()
-    terminated = dones.bool() & ~truncated
-    final = extras.get("final_observations")
-    if final is not None and not isinstance(final, torch.Tensor):
-        final = final["policy"]
-    final = obs if final is None else final.to(obs.device)
-    return torch.where(dones.bool()[:, None], final, next_obs), terminated, truncated
-
-
 def train_sac(env, config: SACConfig, steps: int, out: str | Path | None = None, sac: SAC | None = None,
               meta: dict | None = None) -> list[dict]:
     """Train SAC on a batched rsl_rl ``VecEnv`` for ``steps`` batched env steps.
@@ -329,7 +283,7 @@ def train_sac(env, config: SACConfig, steps: int, out: str | Path | None = None,
     """
     obs = env.get_observations()["policy"]
     sac = sac or SAC(obs.shape[1], env.num_actions, config, getattr(env, "device", obs.device))
-    episode = _EpisodeStats(env.num_envs, sac.device)
+    episode = EpisodeStats(env.num_envs, sac.device)
     curve, stats = [], {}
     for step in range(1, steps + 1):
         action = sac.act(obs)
@@ -349,29 +303,6 @@ def train_sac(env, config: SACConfig, steps: int, out: str | Path | None = None,
         save_sac_policy(out / "policy.pt", sac, {"curve_tail": curve[-1:], **(meta or {})})
         (out / "curve.jsonl").write_text("".join(json.dumps(r) + "\n" for r in curve))
     return curve
-
-
-class _EpisodeStats:
-    """Running returns and lengths per env; mean of the episodes finished since the last pop."""
-
-    def __init__(self, num_envs: int, device: torch.device):
-        self.ret, self.len = torch.zeros(num_envs, device=device), torch.zeros(num_envs, device=device)
-        self.done_ret, self.done_len = [], []
-
-    def add(self, reward: torch.Tensor, dones: torch.Tensor) -> None:
-        self.ret += reward.to(self.ret.device)
-        self.len += 1
-        d = dones.to(self.ret.device).bool()
-        self.done_ret += self.ret[d].tolist()
-        self.done_len += self.len[d].tolist()
-        self.ret[d], self.len[d] = 0.0, 0.0
-
-    def pop(self) -> dict[str, float]:
-        n = len(self.done_ret)
-        record = {"episodes": n, "episode/return": sum(self.done_ret) / n if n else float("nan"),
-                  "episode/length": sum(self.done_len) / n if n else float("nan")}
-        self.done_ret, self.done_len = [], []
-        return record
 
 
 class SACPolicy(nn.Module):

@@ -30,8 +30,9 @@ from rwmu_data.profile import Profile, load_profile
 from rwmu_models.model import ACTION_KEY, PRIVILEGED_KEY, STATE_KEY, WorldModel
 from rwmu_models.stack import ModelStack
 from rwmu_rl.errors import ImaginationError
-from rwmu_rl.imagination.config import BEHAVIOUR_KERNEL_WIDTH_SQ, HEAD_MODES, HeadMode, ImaginationConfig
-from rwmu_rl.imagination.penalty import data_uncertainty, relative_penalty
+from rwmu_rl.imagination.config import HEAD_MODES, HeadMode, ImaginationConfig
+from rwmu_rl.imagination.loading import load_fitting_policy, load_penalty_model, stack_models
+from rwmu_rl.imagination.penalty import behaviour_term, data_uncertainty, relative_penalty
 from rwmu_rl.imagination.starts import StartHistories
 from rwmu_rl.imagination.stats import ImaginationStats
 from rwmu_rl.imagination.tasks import ImaginedVelocity, imagined_task
@@ -76,14 +77,15 @@ class ImaginationEnv:
         else:
             self.model_lineage = {}
         if c.ensemble_with and not isinstance(model, ModelStack):
-            model = self._stack(model, c.ensemble_with)
+            model = stack_models(model, c.ensemble_with, self.device)
         self.dataset_ref = c.dataset
         self.model = model.to(self.device).eval()  # stepped under no_grad: the model is frozen here
         if c.uncertainty is not None:
             from rwmu_models.config import UncertaintyConfig
 
             self.model.config = replace(self.model.config, uncertainty=UncertaintyConfig.parse(c.uncertainty))
-        self.penalty_model = self._load_penalty_model(c.penalty_model) if c.penalty_model is not None else None
+        self.penalty_model = load_penalty_model(c.penalty_model, self.model, c.uncertainty, self.device) \
+            if c.penalty_model is not None else None
         self.uncertainty = self.model.config.uncertainty.name
         if histories is None or isinstance(histories, Frames):
             frames = histories
@@ -146,8 +148,8 @@ class ImaginationEnv:
         self._pool_start, self._pool_hidden = self._encode_pool(c.history_pool)
         self.r_max = self.scorer.r_max
         """Per-step reward of perfect tracking: the unit of the relative and behaviour penalties."""
-        self.behaviour = self._load_policy(Path(c.behaviour_policy), "behaviour_policy") \
-            if c.behaviour_policy is not None else None
+        self.behaviour = None if c.behaviour_policy is None else load_fitting_policy(
+            Path(c.behaviour_policy), "behaviour_policy", self.num_obs, self.num_actions, self.device)
         self.u_data = None
         """The reference level of the epistemic uncertainty (``penalty_reference``), None for the raw penalty."""
         if c.penalty_reference != "none":
@@ -176,7 +178,7 @@ class ImaginationEnv:
     def _policy_uncertainty(self, path: Path, steps: int) -> float:
         """Mean epistemic uncertainty of ``path``'s mean action in this imagination for ``steps`` steps (the
         penalty's reference level); the envs and statistics are left fresh for training."""
-        policy = self._load_policy(path, "penalty_reference")
+        policy = load_fitting_policy(path, "penalty_reference", self.num_obs, self.num_actions, self.device)
         obs, total = self._observe()["policy"], 0.0
         for _ in range(steps):
             obs = self.step(policy(obs))[0]["policy"]
@@ -184,34 +186,6 @@ class ImaginationEnv:
         self.stats = ImaginationStats(self.device)
         self.steps_since_restart = 0
         return total / steps
-
-    def _load_penalty_model(self, path: str) -> WorldModel:
-        """The ``penalty_model``: an ensemble over the dynamics model's state and action layout, frozen here."""
-        from rwmu_models.checkpoint import load_world_model
-
-        model, _ = load_world_model(path, map_location=self.device)
-        mine, theirs = self.model.config, model.config
-        if (theirs.state_dim, theirs.action_dim) != (mine.state_dim, mine.action_dim):
-            raise ImaginationError(f"`penalty_model` {path}: state and action widths {theirs.state_dim}, "
-                                   f"{theirs.action_dim}; the dynamics model's are {mine.state_dim}, {mine.action_dim}")
-        if theirs.ensemble_size < 2:
-            raise ImaginationError(f"`penalty_model` {path} is an RWM (B = 1): it has no epistemic uncertainty; "
-                                   "train it with --ensemble 5")
-        if self.cfg.uncertainty is not None:
-            from rwmu_models.config import UncertaintyConfig
-
-            model.config = replace(theirs, uncertainty=UncertaintyConfig.parse(self.cfg.uncertainty))
-        return model.to(self.device).eval()
-
-    def _stack(self, model: WorldModel, paths: tuple[str, ...]) -> ModelStack:
-        """The dynamics model and the ``ensemble_with`` models as one deep ensemble."""
-        from rwmu_models.checkpoint import load_world_model
-        from rwmu_models.errors import ModelError
-
-        try:
-            return ModelStack([model, *(load_world_model(p, map_location=self.device)[0] for p in paths)])
-        except ModelError as err:
-            raise ImaginationError(f"`ensemble_with`: {err}") from None
 
     def _fill_task(self, robot: str) -> None:
         """The registry's task and action scale for ``robot``, where the config leaves them to the dataset."""
@@ -222,17 +196,6 @@ class ImaginationEnv:
             self.cfg.task = info.resolve("task_config")()
         if self.cfg.action_scale is None:
             self.cfg.action_scale = info.action_scale
-
-    def _load_policy(self, path: Path, field_name: str):
-        """A policy checkpoint that fits this imagination's observation and action widths."""
-        from rwmu_rl.behaviour.ppo import load_policy
-
-        policy = load_policy(path, device=str(self.device))
-        if policy.meta.get("obs_dim") != self.num_obs or policy.meta.get("num_actions") != self.num_actions:
-            raise ImaginationError(f"`{field_name}` {path}: a policy for {policy.meta.get('obs_dim')} -> "
-                                   f"{policy.meta.get('num_actions')}, this imagination needs {self.num_obs} -> "
-                                   f"{self.num_actions}")
-        return policy
 
     # ------------------------------------------------------------------------------------------- layout
     def _check_layout(self) -> None:
@@ -323,8 +286,7 @@ class ImaginationEnv:
         else:
             penalty = self.cfg.penalty_lambda * relative_penalty(epistemic, self.u_data, self.r_max, self.cfg.penalty_form)
         if deviation is not None:
-            behaviour = self.cfg.behaviour_weight * self.r_max * (
-                -deviation if self.cfg.behaviour_form == "penalty" else torch.exp(-deviation / BEHAVIOUR_KERNEL_WIDTH_SQ))
+            behaviour = behaviour_term(deviation, self.cfg.behaviour_weight, self.r_max, self.cfg.behaviour_form)
             terms = terms | {"behaviour": behaviour}
             task_reward = task_reward + behaviour
         reward = torch.where(finite, task_reward - penalty, 0.0)

@@ -1,4 +1,4 @@
-"""Reference levels for the uncertainty penalty: how uncertain the world model is on data-like behaviour.
+"""The terms MOPO-PPO adds to an imagined reward: the uncertainty penalty, its reference level, the behaviour term.
 
 MOPO subtracts ``lambda * u`` from every imagined reward. At lambda = 1 the authors' ``std-sum`` costs the walking
 expert 0.015 of its 0.022 per step on our quadruped data and a poor policy more than it earns (-0.014 net), so
@@ -17,6 +17,7 @@ import torch
 
 from rwmu_data.errors import ConfigError
 from rwmu_models.model import WorldModel
+from rwmu_rl.imagination.config import BEHAVIOUR_KERNEL_WIDTH_SQ
 
 
 @torch.no_grad()
@@ -70,3 +71,15 @@ def relative_penalty(u: torch.Tensor, u_data: float, r_max: float, form: str = "
     if form != "excess":
         raise ConfigError(f"`penalty_form` must be 'excess' or 'ratio', got {form!r}")
     return r_max * (u / u_data - 1.0).clamp(min=0.0)
+
+
+def behaviour_term(deviation: torch.Tensor, weight: float, r_max: float, form: str = "penalty") -> torch.Tensor:
+    """The behaviour term added to the reward for ``deviation``, the mean squared distance of the action from the
+    behaviour policy's (num_envs,). ``penalty``: ``-weight * r_max * deviation``, unbounded below (from a random
+    policy it can pay PPO to end the episode). ``kernel``: ``weight * r_max * exp(-deviation / w^2)``, a bonus in
+    [0, weight * r_max] (``w^2 = BEHAVIOUR_KERNEL_WIDTH_SQ``), so an ended episode only loses future bonus."""
+    if form == "penalty":
+        return -weight * r_max * deviation
+    if form != "kernel":
+        raise ConfigError(f"`behaviour_form` must be 'penalty' or 'kernel', got {form!r}")
+    return weight * r_max * torch.exp(-deviation / BEHAVIOUR_KERNEL_WIDTH_SQ)

@@ -714,6 +714,18 @@ def test_ratio_penalty_prices_u_in_units_of_r_max_at_the_reference_level(world):
         make_config(world, penalty_form="relative")
 
 
+def test_behaviour_term_by_hand():
+    """``penalty``: -W r_max d, unbounded below; ``kernel``: W r_max exp(-d / 0.25), in [0, W r_max]."""
+    from rwmu_rl.imagination.penalty import behaviour_term
+
+    d = torch.tensor([0.0, 0.25, 1.0, 100.0])
+    torch.testing.assert_close(behaviour_term(d, 2.0, 0.03, "penalty"), torch.tensor([0.0, -0.015, -0.06, -6.0]))
+    e = torch.tensor([1.0, math.exp(-1.0), math.exp(-4.0), 0.0])
+    torch.testing.assert_close(behaviour_term(d, 2.0, 0.03, "kernel"), 0.06 * e)
+    with pytest.raises(ConfigError, match="behaviour_form"):
+        behaviour_term(d, 2.0, 0.03, "gauss")
+
+
 def test_penalty_reference_can_be_a_policy_in_this_imagination(world, tmp_path):
     from dataclasses import asdict
 
