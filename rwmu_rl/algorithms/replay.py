@@ -1,6 +1,6 @@
 """The transitions of a batched VecEnv: a replay ring, a step's bootstrap targets, finished episodes' statistics.
 
-Shared by the off-policy learners (SAC on imagination, CQL's offline data, branched rollouts).
+SAC's storage, which CQL (offline data) and the branched MBPO / MOPO rollouts fill through the SAC agent.
 """
 
 from __future__ import annotations
