@@ -31,11 +31,20 @@ log = logging.getLogger(__name__)
 
 def collect(config: CollectConfig, out: Path, progress: Callable[[int, int], None] | None = None) -> CollectReport:
     """Run the behaviour policies and write one MCAP log per env under ``out``; ``progress(done, total)`` is called
-    every 5% of the budget."""
-    if config.task == "reach-franka":
-        from rwmu_rl.collect.reach import collect_reach
+    every 5% of the budget. The same config writes the same logs: the policies sample their actions from torch's
+    global generator (rsl_rl takes none), so it is seeded with ``config.seed`` inside a forked RNG state, which
+    leaves the caller's untouched."""
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(config.seed)
+        if config.task == "reach-franka":
+            from rwmu_rl.collect.reach import collect_reach
 
-        return collect_reach(config, out, progress)
+            return collect_reach(config, out, progress)
+        return _collect_velocity(config, out, progress)
+
+
+def _collect_velocity(config: CollectConfig, out: Path, progress: Callable[[int, int], None] | None) -> CollectReport:
+    """:func:`collect` for the legged robots."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     habits = config.log_habits

@@ -84,6 +84,24 @@ def test_real_logs_have_robot_habits_and_ingest(policy, tmp_path):
     assert report.timeline["joint_states"] == "header" and report.timeline["action"] == "log"
 
 
+@pytest.mark.parametrize("domain,randomize", [("real", "none"), ("sim", "dynamics")])
+def test_the_same_seed_writes_the_same_logs_and_another_seed_does_not(policy, tmp_path, domain, randomize):
+    """Sampled actions (the tiers' setting) come from torch's global generator: collect must seed it, or a rerun
+    of the README's commands gives other data (and dataset hashes) than the ones its numbers came from."""
+    def run(seed: int, caller_seed: int, name: str) -> list[bytes]:
+        torch.manual_seed(caller_seed)
+        state = torch.random.get_rng_state()
+        cfg = CollectConfig(tier="random", domain=domain, transitions=2 * 60, policies=[str(policy)], num_envs=2,
+                            randomize=randomize, seed=seed)
+        logs = [f.read_bytes() for f in collect(cfg, tmp_path / name).files]
+        assert torch.equal(torch.random.get_rng_state(), state)  # the caller's generator is left as it was
+        return logs
+
+    first = run(0, caller_seed=1, name="a")
+    assert run(0, caller_seed=2, name="b") == first
+    assert run(1, caller_seed=1, name="c") != first
+
+
 def test_collect_rejects_bad_configs(policy):
     from rwmu_rl.collect.collect import CollectError
 
@@ -98,25 +116,42 @@ def test_collect_rejects_bad_configs(policy):
 
 
 @pytest.mark.parametrize("domain", ["sim", "real"])
-def test_failed_episodes_end_on_a_frame_that_meets_the_termination_rule(domain, tmp_path):
+def test_failed_episodes_end_on_a_frame_that_meets_the_termination_rule(domain, tmp_path, monkeypatch):
+    """The log shows tilt and thigh contacts, not the base's contact sensor: a fall on the base alone is marked by
+    the ``/episode`` failure marker only, and must be counted as such (here from the simulator's own flags)."""
     from rwmu_rl.behaviour.tiers import tier_policies
+    from rwmu_rl.envs.velocity_env import VelocityEnv
     from rwmu_rl.tasks.velocity.terminations import compute_terminations
 
+    profile, task = load_profile("anymal_d"), VelocityTaskConfig.anymal_d()
+    base_only = []
+    step = VelocityEnv.step
+
+    def recording_step(self, actions):
+        out = step(self, actions)
+        shown, _, _ = compute_terminations(task, self.last_state, self.episode_length_buf * 0)
+        base_only.append(int((self.last_terminated & ~shown).sum()))
+        return out
+
+    monkeypatch.setattr(VelocityEnv, "step", recording_step)
     rep = collect(CollectConfig(tier="random", domain=domain, transitions=4 * 150, policies=tier_policies("random"),
                                 num_envs=4, seed=3), tmp_path)
     assert rep.failures >= 3  # the random tier falls within seconds
-    profile, task = load_profile("anymal_d"), VelocityTaskConfig.anymal_d()
-    outcomes = []
+    outcomes, unseen = [], 0
     for path in rep.files:
         episodes, _ = read_log(path, profile, IngestConfig(min_frames=1))
         for ep in episodes:
             state = split_features(profile, {k: torch.from_numpy(v) for k, v in ep.data.items()})
             failed, _, _ = compute_terminations(task, state, torch.zeros(len(ep), dtype=torch.long))
             outcomes.append(ep.meta["outcome"])
-            # The last frame of a failure shows the fall (tilt or thigh contact); no frame before it does.
-            assert bool(failed[-1]) == bool(ep.data["next.done"][-1]) == (ep.meta["outcome"] == "failure")
+            # The last frame of a failure shows the fall (tilt or thigh contact) unless the base alone touched;
+            # only a failure has next.done; no frame before the last shows a fall.
+            assert bool(ep.data["next.done"][-1]) == (ep.meta["outcome"] == "failure")
+            assert not failed[-1] or ep.meta["outcome"] == "failure"
+            unseen += ep.meta["outcome"] == "failure" and not failed[-1]
             assert not failed[:-1].any()
     assert outcomes.count("failure") == rep.failures
+    assert unseen == sum(base_only) < rep.failures
 
 
 def test_reward_column_holds_the_simulators_reward_of_every_step(sim_run, tmp_path, monkeypatch):
