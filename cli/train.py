@@ -179,6 +179,13 @@ def build_parser() -> argparse.ArgumentParser:
                           f"weight * r_max * exp(-mean squared distance / {BEHAVIOUR_KERNEL_WIDTH_SQ:g}), a bounded "
                           "bonus that never makes "
                           "ending an episode pay, for PPO from a random policy (default: %(default)s)")
+    pol.add_argument("--behaviour-clone-epochs", type=int, default=PolicyTrainConfig.behaviour_clone_epochs,
+                     metavar="N",
+                     help="PPO in imagination: after every update, N passes of behaviour cloning over the rollout's "
+                          "observations pull the actor's mean action toward --behaviour-policy's (MSE, its own Adam "
+                          "at PPO's initial learning rate, 1e-3); a direct pull where a reward term mostly prices the exploration "
+                          "noise; combine with --behaviour-weight 0 for cloning alone; a departure from the paper "
+                          "(default: %(default)s, off)")
     pol.add_argument("--save-interval", type=int, default=PolicyTrainConfig.save_interval, help="policy checkpoint every N iterations "
                                                                    "(default: %(default)s)")
     pol.add_argument("--seed", type=seed, default=PolicyTrainConfig.seed, help="seed (default: %(default)s)")

@@ -81,6 +81,8 @@ class PolicyTrainConfig:
     behaviour_policy: str | Path | None = None
     behaviour_weight: float = 1.0
     behaviour_form: str = "penalty"
+    behaviour_clone_epochs: int = 0
+    """PPO: passes of cloning ``behaviour_policy``'s mean action after every update (ClonePPO); 0: off."""
     save_interval: int = 50
     seed: int = 0
     device: str = "cpu"
@@ -185,6 +187,12 @@ def _train_in_imagination(config: PolicyTrainConfig, catalog: Catalog, ref: Data
     if kind == "sac" and (config.task_penalty_start != 1.0 or config.task_penalty_ramp):
         raise ImaginationError(f"--task-penalty-start / --task-penalty-ramp are a PPO curriculum; --algo "
                                f"{config.algo} trains SAC: drop them")
+    if config.behaviour_clone_epochs and (kind != "ppo" or not config.behaviour_policy):
+        raise ImaginationError("--behaviour-clone-epochs clones --behaviour-policy after each PPO update: give "
+                               f"--behaviour-policy CKPT and a PPO --algo (mopo-ppo, mbpo-ppo), not {config.algo}")
+    if config.behaviour_clone_epochs:
+        say(f"  behaviour cloning (departure): {config.behaviour_clone_epochs} pass(es) over each rollout toward "
+            f"{config.behaviour_policy}'s mean action after every PPO update")
     if config.task_penalty_ramp:
         say(f"  task penalties x{config.task_penalty_start:g} at iteration 0, ramped to 1 over "
             f"{config.task_penalty_ramp} iterations (a curriculum: departure)")
@@ -194,7 +202,9 @@ def _train_in_imagination(config: PolicyTrainConfig, catalog: Catalog, ref: Data
     else:
         from rwmu_rl.imagination import imagination_ppo, train_in_imagination
 
-        ppo = imagination_ppo(num_steps_per_env=steps_per_env)
+        clone = {"behaviour_clone": str(config.behaviour_policy),
+                 "behaviour_clone_epochs": config.behaviour_clone_epochs} if config.behaviour_clone_epochs else {}
+        ppo = imagination_ppo(num_steps_per_env=steps_per_env, **clone)
         curve = train_in_imagination(imagination, ppo, iterations, out,
                                      save_interval=min(config.save_interval, max(iterations, 1)),
                                      resume=config.resume, env=env, init_policy=config.init_policy,

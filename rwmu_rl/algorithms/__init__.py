@@ -1,4 +1,5 @@
-"""Policy optimisers beyond rsl_rl's PPO: SAC for the MBPO and MOPO baselines (rwm-u.tex), CQL."""
+"""Policy optimisers beyond rsl_rl's PPO: SAC for the MBPO and MOPO baselines (rwm-u.tex), CQL, BC, IQL; PPO with a
+behaviour-cloning phase is :mod:`rwmu_rl.algorithms.clone_ppo` (imported by rsl_rl's runner from its class name)."""
 
 from rwmu_rl.algorithms.branched import train_branched_sac
 from rwmu_rl.algorithms.sac import (

@@ -41,6 +41,11 @@ class PPOConfig:
     and PPO learned to fall within 0.3 s (two 50-iteration runs); 0.5 starts calmer."""
     obs_normalization: bool = True
     """Running mean/std normalisation of observations (saved with the policy)."""
+    behaviour_clone: str | None = None
+    """A policy checkpoint to clone after every update (:class:`~rwmu_rl.algorithms.clone_ppo.ClonePPO`, a
+    departure from the paper); None: plain PPO."""
+    behaviour_clone_epochs: int = 1
+    """Cloning passes over the rollout per update (with ``behaviour_clone``)."""
 
     def runner_cfg(self, save_interval: int) -> dict:
         """rsl_rl 5.x runner configuration."""
@@ -55,7 +60,10 @@ class PPOConfig:
             "algorithm": {"class_name": "rsl_rl.algorithms:PPO", "learning_rate": self.learning_rate,
                           "num_learning_epochs": self.num_learning_epochs, "num_mini_batches": self.num_mini_batches,
                           "desired_kl": self.desired_kl, "gamma": self.gamma, "lam": self.lam,
-                          "clip_param": self.clip_param, "entropy_coef": self.entropy_coef, "schedule": "adaptive"},
+                          "clip_param": self.clip_param, "entropy_coef": self.entropy_coef, "schedule": "adaptive"}
+            | ({"class_name": "rwmu_rl.algorithms.clone_ppo:ClonePPO", "clone_policy": self.behaviour_clone,
+                "clone_epochs": self.behaviour_clone_epochs, "clone_lr": self.learning_rate}
+               if self.behaviour_clone else {}),
             "logger": "tensorboard", "multi_gpu": None,
         }
 

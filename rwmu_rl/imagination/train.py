@@ -7,7 +7,8 @@ gives MBPO-PPO whatever lambda says. A run's folder::
 
     OUT/
     ├── config.json          imagination config, PPO config, lineage (world model, dataset version)
-    ├── curve.jsonl          one line per PPO iteration: imagined return, reward, penalty, epistemic
+    ├── curve.jsonl          one line per PPO iteration: imagined return, reward, penalty, epistemic (and the
+    │                        behaviour-cloning distance before and after the phase, with ``behaviour_clone``)
     ├── policy_00000.pt      the initial policy, then one every save interval (``save_policy`` format)
     ├── policy.pt            the latest policy (same file as the last policy_XXXXX.pt)
     ├── runner_last.pt       rsl_rl's optimizer and model state: what ``resume`` continues from
@@ -127,10 +128,14 @@ def train_in_imagination(config: ImaginationConfig, ppo: PPOConfig | None, itera
         """One line per iteration, from the imagination's own statistics."""
         done, env.stats.completed = env.stats.completed, []
         scale = env.scorer.tracking.penalty_scale
+        cloned = list(getattr(runner.alg, "clone_log", ()))  # ClonePPO's (mse before, after) per update
+        if cloned:
+            runner.alg.clone_log.clear()
         return [{"iteration": first + i + 1, "env_steps": (first + i + 1) * ppo.num_steps_per_env * env.num_envs,
                  "imagined_return": st["mean_return"], "mean_length": st["mean_length"], "episodes": st["episodes"],
                  "step_reward": st["mean_step_reward"], "penalty": st["mean_step_penalty"],
                  "epistemic": st["mean_epistemic"], "task_penalty_scale": scale, "wall_s": round(wall_s, 2)}
+                | ({"clone_mse_before": cloned[i][0], "clone_mse_after": cloned[i][1]} if i < len(cloned) else {})
                 for i, st in enumerate(done)]
 
     return run_ppo(env, ppo, out, iterations=iterations, save_interval=save_interval, resume=resume,

@@ -858,3 +858,41 @@ def test_ensemble_with_stacks_the_heads_of_models_trained_apart(world, tmp_path)
                                              "lineage": {}})
     with pytest.raises(ImaginationError, match="`ensemble_with`: stacked world model 1"):
         make_env(world, ensemble_with=(str(tmp_path / "narrow.pt"),))
+
+
+def test_behaviour_cloning_phase_pulls_the_mean_action_to_the_behaviour_policy(world, tmp_path):
+    from rwmu_rl.algorithms.clone_ppo import clone_loss
+    from rwmu_rl.behaviour.tiers import tier_policies
+
+    assert clone_loss(torch.tensor([[1.0, 2.0], [0.0, 0.0]]), torch.zeros(2, 2)).item() == pytest.approx(1.25)
+    expert = tier_policies("expert")[0]
+    config = make_config(world, num_envs=8, restart_every=5)
+    curve = train_in_imagination(config, imagination_ppo(num_steps_per_env=5, behaviour_clone=expert,
+                                                         behaviour_clone_epochs=25), 4, tmp_path / "run")
+    before, after = [c["clone_mse_before"] for c in curve], [c["clone_mse_after"] for c in curve]
+    assert all(a < b for a, b in zip(after, before)) and after[-1] < 0.3 * before[0]
+    policy = load_policy(tmp_path / "run" / "policy.pt")  # what the checkpoint holds is the cloned actor
+    assert policy.meta["ppo"]["behaviour_clone"] == expert and policy.meta["ppo"]["behaviour_clone_epochs"] == 25
+    # No passes: the phase only measures; plain PPO writes no clone columns.
+    measured = train_in_imagination(config, imagination_ppo(num_steps_per_env=5, behaviour_clone=expert,
+                                                            behaviour_clone_epochs=0), 1, tmp_path / "zero")
+    assert measured[0]["clone_mse_after"] == measured[0]["clone_mse_before"] > 0
+    plain = train_in_imagination(config, imagination_ppo(num_steps_per_env=5), 1, tmp_path / "plain")
+    assert "clone_mse_before" not in plain[0]
+
+
+def test_behaviour_cloning_needs_a_behaviour_policy_and_ppo(world, tmp_path, capsys):
+    args = ["policy", "--world-model", str(world["ckpt"]), "--dataset", "tiny", "--num-envs", "4",
+            "--iterations", "1", "--steps-per-env", "4", "--history", str(M), "--horizon", "5",
+            "--catalog", str(world["catalog"].root), "--behaviour-clone-epochs", "2"]
+    assert train_cli.main([*args, "--algo", "mbpo-ppo", "--out", str(tmp_path / "a")]) == 2
+    assert "give --behaviour-policy CKPT" in capsys.readouterr().err
+    from rwmu_rl.behaviour.tiers import tier_policies
+
+    expert = tier_policies("expert")[0]
+    assert train_cli.main([*args, "--algo", "mbpo", "--behaviour-policy", expert, "--out", str(tmp_path / "b")]) == 2
+    assert "a PPO --algo" in capsys.readouterr().err
+    assert train_cli.main([*args, "--algo", "mbpo-ppo", "--behaviour-policy", expert, "--behaviour-weight", "0",
+                           "--out", str(tmp_path / "c")]) == 0
+    assert "behaviour cloning (departure): 2 pass(es)" in capsys.readouterr().out
+    assert load_policy(tmp_path / "c" / "policy.pt").meta["ppo"]["behaviour_clone_epochs"] == 2
