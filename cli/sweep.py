@@ -56,6 +56,9 @@ def add_sweep_parser(sub) -> None:
                     help="as `rwmu-train policy --behaviour-weight` (default: %(default)s)")
     sw.add_argument("--behaviour-form", choices=BEHAVIOUR_FORMS, default=PolicyTrainConfig.behaviour_form,
                     help="as `rwmu-train policy --behaviour-form` (default: %(default)s)")
+    sw.add_argument("--behaviour-clone-epochs", type=int, default=PolicyTrainConfig.behaviour_clone_epochs,
+                    metavar="N", help="as `rwmu-train policy --behaviour-clone-epochs`, for every lambda "
+                                      "(default: %(default)s, off)")
     sw.add_argument("--task-penalty-start", type=float, default=PolicyTrainConfig.task_penalty_start,
                     help="as `rwmu-train policy --task-penalty-start`, for every lambda (default: %(default)s = none)")
     sw.add_argument("--task-penalty-ramp", type=int, default=PolicyTrainConfig.task_penalty_ramp,
@@ -83,7 +86,13 @@ def cmd_sweep(args) -> int:
     preset = PRESETS[("ppo", args.preset)]
     catalog = Catalog(args.catalog)
     ref = catalog.resolve(args.dataset)
-    ppo = imagination_ppo(num_steps_per_env=args.steps_per_env or preset.steps_per_env)
+    if args.behaviour_clone_epochs and not args.behaviour_policy:
+        from rwmu_rl.imagination import ImaginationError
+
+        raise ImaginationError("--behaviour-clone-epochs clones --behaviour-policy: give --behaviour-policy CKPT")
+    clone = {"behaviour_clone": str(args.behaviour_policy),
+             "behaviour_clone_epochs": args.behaviour_clone_epochs} if args.behaviour_clone_epochs else {}
+    ppo = imagination_ppo(num_steps_per_env=args.steps_per_env or preset.steps_per_env, **clone)
     config = ImaginationConfig(world_model=str(args.world_model), dataset=str(ref), catalog=str(catalog.root),
                                num_envs=args.num_envs or preset.num_envs, history=args.history,
                                max_episode_length=args.horizon, restart_every=ppo.num_steps_per_env,

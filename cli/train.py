@@ -183,9 +183,12 @@ def build_parser() -> argparse.ArgumentParser:
                      metavar="N",
                      help="PPO in imagination: after every update, N passes of behaviour cloning over the rollout's "
                           "observations pull the actor's mean action toward --behaviour-policy's (MSE, its own Adam "
-                          "at PPO's initial learning rate, 1e-3); a direct pull where a reward term mostly prices the exploration "
+                          "at --behaviour-clone-lr); a direct pull where a reward term mostly prices the exploration "
                           "noise; combine with --behaviour-weight 0 for cloning alone; a departure from the paper "
                           "(default: %(default)s, off)")
+    pol.add_argument("--behaviour-clone-lr", type=float, default=PolicyTrainConfig.behaviour_clone_lr, metavar="LR",
+                     help="the cloning phase's Adam learning rate: with the passes, how hard the pull is "
+                          "(default: %(default)s)")
     pol.add_argument("--save-interval", type=int, default=PolicyTrainConfig.save_interval, help="policy checkpoint every N iterations "
                                                                    "(default: %(default)s)")
     pol.add_argument("--seed", type=seed, default=PolicyTrainConfig.seed, help="seed (default: %(default)s)")

@@ -12,6 +12,7 @@ default lambda (1 for the penalised learners, 0 otherwise), the imagination env,
 
 from __future__ import annotations
 
+import math
 import sys
 import time
 from collections.abc import Callable
@@ -83,6 +84,8 @@ class PolicyTrainConfig:
     behaviour_form: str = "penalty"
     behaviour_clone_epochs: int = 0
     """PPO: passes of cloning ``behaviour_policy``'s mean action after every update (ClonePPO); 0: off."""
+    behaviour_clone_lr: float = 1e-3
+    """PPO: the cloning phase's Adam learning rate."""
     save_interval: int = 50
     seed: int = 0
     device: str = "cpu"
@@ -190,9 +193,11 @@ def _train_in_imagination(config: PolicyTrainConfig, catalog: Catalog, ref: Data
     if config.behaviour_clone_epochs and (kind != "ppo" or not config.behaviour_policy):
         raise ImaginationError("--behaviour-clone-epochs clones --behaviour-policy after each PPO update: give "
                                f"--behaviour-policy CKPT and a PPO --algo (mopo-ppo, mbpo-ppo), not {config.algo}")
+    if not (config.behaviour_clone_lr > 0 and math.isfinite(config.behaviour_clone_lr)):
+        raise ImaginationError(f"--behaviour-clone-lr must be a finite number > 0, got {config.behaviour_clone_lr!r}")
     if config.behaviour_clone_epochs:
         say(f"  behaviour cloning (departure): {config.behaviour_clone_epochs} pass(es) over each rollout toward "
-            f"{config.behaviour_policy}'s mean action after every PPO update")
+            f"{config.behaviour_policy}'s mean action after every PPO update (Adam, lr {config.behaviour_clone_lr:g})")
     if config.task_penalty_ramp:
         say(f"  task penalties x{config.task_penalty_start:g} at iteration 0, ramped to 1 over "
             f"{config.task_penalty_ramp} iterations (a curriculum: departure)")
@@ -202,8 +207,8 @@ def _train_in_imagination(config: PolicyTrainConfig, catalog: Catalog, ref: Data
     else:
         from rwmu_rl.imagination import imagination_ppo, train_in_imagination
 
-        clone = {"behaviour_clone": str(config.behaviour_policy),
-                 "behaviour_clone_epochs": config.behaviour_clone_epochs} if config.behaviour_clone_epochs else {}
+        clone = {"behaviour_clone": str(config.behaviour_policy), "behaviour_clone_epochs": config.behaviour_clone_epochs,
+                 "behaviour_clone_lr": config.behaviour_clone_lr} if config.behaviour_clone_epochs else {}
         ppo = imagination_ppo(num_steps_per_env=steps_per_env, **clone)
         curve = train_in_imagination(imagination, ppo, iterations, out,
                                      save_interval=min(config.save_interval, max(iterations, 1)),

@@ -43,6 +43,8 @@ class ClonePPO(PPO):
 
         if not isinstance(clone_epochs, int) or isinstance(clone_epochs, bool) or clone_epochs < 0:
             raise ImaginationError(f"`behaviour_clone_epochs` must be an integer >= 0, got {clone_epochs!r}")
+        if not clone_lr > 0:
+            raise ImaginationError(f"`behaviour_clone_lr` must be > 0, got {clone_lr!r}")
         self.clone_target = load_policy(clone_policy, device=str(self.device))
         self.clone_epochs = clone_epochs
         self.clone_optimizer = torch.optim.Adam(self.actor.parameters(), lr=clone_lr)

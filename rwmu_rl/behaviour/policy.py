@@ -46,6 +46,8 @@ class PPOConfig:
     departure from the paper); None: plain PPO."""
     behaviour_clone_epochs: int = 1
     """Cloning passes over the rollout per update (with ``behaviour_clone``)."""
+    behaviour_clone_lr: float = 1e-3
+    """The cloning phase's Adam learning rate (fixed; PPO's own adapts to its KL)."""
 
     def runner_cfg(self, save_interval: int) -> dict:
         """rsl_rl 5.x runner configuration."""
@@ -62,7 +64,7 @@ class PPOConfig:
                           "desired_kl": self.desired_kl, "gamma": self.gamma, "lam": self.lam,
                           "clip_param": self.clip_param, "entropy_coef": self.entropy_coef, "schedule": "adaptive"}
             | ({"class_name": "rwmu_rl.algorithms.clone_ppo:ClonePPO", "clone_policy": self.behaviour_clone,
-                "clone_epochs": self.behaviour_clone_epochs, "clone_lr": self.learning_rate}
+                "clone_epochs": self.behaviour_clone_epochs, "clone_lr": self.behaviour_clone_lr}
                if self.behaviour_clone else {}),
             "logger": "tensorboard", "multi_gpu": None,
         }

@@ -533,7 +533,8 @@ def test_sweep_cli(world, tmp_path, capsys):
                            "--horizon", "5", "--domain", "sim", "--episodes", "2", "--eval-steps", "4",
                            "--uncertainty", "std-sum", "--catalog", str(world["catalog"].root),
                            "--init-policy", expert, "--behaviour-policy", expert, "--behaviour-weight", "0.5",
-                           "--behaviour-form", "kernel", "--task-penalty-start", "0.2", "--task-penalty-ramp", "4", "--out", str(out)]) == 0
+                           "--behaviour-form", "kernel", "--behaviour-clone-epochs", "1", "--task-penalty-start", "0.2",
+                           "--task-penalty-ramp", "4", "--out", str(out)]) == 0
     printed = capsys.readouterr().out
     assert "uncertainty std-sum" in printed and "lambda 0 " in printed and "lambda 1 " in printed
     report = json.loads((out / "sweep.json").read_text())
@@ -543,6 +544,7 @@ def test_sweep_cli(world, tmp_path, capsys):
     obs = torch.randn(3, 48)
     torch.testing.assert_close(start(obs), load_policy(expert)(obs))
     assert (start.meta["imagination"]["behaviour_weight"], start.meta["imagination"]["behaviour_form"]) == (0.5, "kernel")
+    assert start.meta["ppo"]["behaviour_clone"] == expert and start.meta["ppo"]["behaviour_clone_epochs"] == 1
     curriculum = {"start": 0.2, "ramp_iterations": 4}  # every lambda's run has the curriculum
     assert report["task_penalty"] == curriculum and start.meta["task_penalty"] == curriculum
 
@@ -895,4 +897,8 @@ def test_behaviour_cloning_needs_a_behaviour_policy_and_ppo(world, tmp_path, cap
     assert train_cli.main([*args, "--algo", "mbpo-ppo", "--behaviour-policy", expert, "--behaviour-weight", "0",
                            "--out", str(tmp_path / "c")]) == 0
     assert "behaviour cloning (departure): 2 pass(es)" in capsys.readouterr().out
-    assert load_policy(tmp_path / "c" / "policy.pt").meta["ppo"]["behaviour_clone_epochs"] == 2
+    ppo = load_policy(tmp_path / "c" / "policy.pt").meta["ppo"]
+    assert (ppo["behaviour_clone_epochs"], ppo["behaviour_clone_lr"]) == (2, 1e-3)
+    assert train_cli.main([*args, "--algo", "mbpo-ppo", "--behaviour-policy", expert, "--behaviour-clone-lr", "0",
+                           "--out", str(tmp_path / "d")]) == 2
+    assert "--behaviour-clone-lr must be" in capsys.readouterr().err
