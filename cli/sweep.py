@@ -59,6 +59,8 @@ def add_sweep_parser(sub) -> None:
     sw.add_argument("--behaviour-clone-epochs", type=int, default=PolicyTrainConfig.behaviour_clone_epochs,
                     metavar="N", help="as `rwmu-train policy --behaviour-clone-epochs`, for every lambda "
                                       "(default: %(default)s, off)")
+    sw.add_argument("--behaviour-clone-lr", type=float, default=PolicyTrainConfig.behaviour_clone_lr, metavar="LR",
+                    help="as `rwmu-train policy --behaviour-clone-lr` (default: %(default)s)")
     sw.add_argument("--task-penalty-start", type=float, default=PolicyTrainConfig.task_penalty_start,
                     help="as `rwmu-train policy --task-penalty-start`, for every lambda (default: %(default)s = none)")
     sw.add_argument("--task-penalty-ramp", type=int, default=PolicyTrainConfig.task_penalty_ramp,
@@ -90,9 +92,10 @@ def cmd_sweep(args) -> int:
         from rwmu_rl.imagination import ImaginationError
 
         raise ImaginationError("--behaviour-clone-epochs clones --behaviour-policy: give --behaviour-policy CKPT")
-    clone = {"behaviour_clone": str(args.behaviour_policy),
-             "behaviour_clone_epochs": args.behaviour_clone_epochs} if args.behaviour_clone_epochs else {}
-    ppo = imagination_ppo(num_steps_per_env=args.steps_per_env or preset.steps_per_env, **clone)
+    from rwmu_rl.imagination.train import clone_settings
+
+    ppo = imagination_ppo(num_steps_per_env=args.steps_per_env or preset.steps_per_env, **clone_settings(
+        args.behaviour_policy, args.behaviour_clone_epochs, args.behaviour_clone_lr))
     config = ImaginationConfig(world_model=str(args.world_model), dataset=str(ref), catalog=str(catalog.root),
                                num_envs=args.num_envs or preset.num_envs, history=args.history,
                                max_episode_length=args.horizon, restart_every=ppo.num_steps_per_env,

@@ -206,10 +206,10 @@ def _train_in_imagination(config: PolicyTrainConfig, catalog: Catalog, ref: Data
                    config.updates_per_step or budget.updates_per_step, out, say)
     else:
         from rwmu_rl.imagination import imagination_ppo, train_in_imagination
+        from rwmu_rl.imagination.train import clone_settings
 
-        clone = {"behaviour_clone": str(config.behaviour_policy), "behaviour_clone_epochs": config.behaviour_clone_epochs,
-                 "behaviour_clone_lr": config.behaviour_clone_lr} if config.behaviour_clone_epochs else {}
-        ppo = imagination_ppo(num_steps_per_env=steps_per_env, **clone)
+        ppo = imagination_ppo(num_steps_per_env=steps_per_env, **clone_settings(
+            config.behaviour_policy, config.behaviour_clone_epochs, config.behaviour_clone_lr))
         curve = train_in_imagination(imagination, ppo, iterations, out,
                                      save_interval=min(config.save_interval, max(iterations, 1)),
                                      resume=config.resume, env=env, init_policy=config.init_policy,

@@ -41,6 +41,14 @@ def imagination_ppo(**overrides) -> PPOConfig:
     return PPOConfig(**{"num_steps_per_env": IMAGINATION_STEPS_PER_ENV, **overrides})
 
 
+def clone_settings(policy: str | Path | None, epochs: int, lr: float = 1e-3) -> dict:
+    """:class:`PPOConfig` fields that make PPO clone ``policy`` for ``epochs`` passes after every update
+    (:class:`~rwmu_rl.algorithms.clone_ppo.ClonePPO`); ``epochs`` 0: none, plain PPO."""
+    if not epochs:
+        return {}
+    return {"behaviour_clone": str(policy), "behaviour_clone_epochs": epochs, "behaviour_clone_lr": lr}
+
+
 def algorithm_name(env: ImaginationEnv) -> str:
     """MOPO-PPO with an ensemble and a penalty, else MBPO-PPO."""
     return "MOPO-PPO" if env.ensemble_size > 1 and env.cfg.penalty_lambda > 0 else "MBPO-PPO"
@@ -163,4 +171,4 @@ def _warm_start(actor: torch.nn.Module, path: Path, env: ImaginationEnv, ppo: PP
     log.info("actor initialised from %s (%s)", path, meta.get("algorithm"))
 
 
-__all__ = ["IMAGINATION_STEPS_PER_ENV", "algorithm_name", "imagination_ppo", "train_in_imagination"]
+__all__ = ["IMAGINATION_STEPS_PER_ENV", "algorithm_name", "clone_settings", "imagination_ppo", "train_in_imagination"]
