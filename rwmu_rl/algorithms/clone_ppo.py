@@ -6,11 +6,14 @@ Why not a reward term: a bonus or penalty on the distance of the *sampled* actio
 from the data's from one on it, and PPO can only follow it through the log-probabilities of noisy samples. A
 supervised step on the mean is the direct pull (as TD3+BC's term, as PPG's auxiliary phase beside PPO). It runs as
 its own phase with its own Adam at a fixed learning rate (PPO's KL-adapted one fell to 1e-5 in tests and would
-make the pull's strength depend on the run), so the rsl_rl update is used as it is.
+make the pull's strength depend on the run), so the rsl_rl update is used as it is. Its Adam state travels in
+``runner_last.pt`` with PPO's, so a resumed run continues the phase rather than restarting its moments.
 A departure from the paper, which trains MOPO-PPO from scratch on the penalised reward alone.
 """
 
 from __future__ import annotations
+
+import time
 
 import torch
 from rsl_rl.algorithms import PPO
@@ -27,7 +30,8 @@ def clone_loss(mean_action: torch.Tensor, behaviour_action: torch.Tensor) -> tor
 
 class ClonePPO(PPO):
     """rsl_rl's PPO, then ``clone_epochs`` passes of behaviour cloning over the rollout (``num_mini_batches``
-    minibatches each). ``clone_log`` holds one ``(mse_before, mse_after)`` per update for the training curve.
+    minibatches each). ``clone_log`` holds one ``(mse_before, mse_after, seconds)`` per update for the training
+    curve: the distances before and after the phase and the phase's wall time.
 
     Args:
         clone_policy: the behaviour policy checkpoint (its mean action is the target).
@@ -48,10 +52,11 @@ class ClonePPO(PPO):
         self.clone_target = load_policy(clone_policy, device=str(self.device))
         self.clone_epochs = clone_epochs
         self.clone_optimizer = torch.optim.Adam(self.actor.parameters(), lr=clone_lr)
-        self.clone_log: list[tuple[float, float]] = []
+        self.clone_log: list[tuple[float, float, float]] = []
 
     def update(self) -> dict[str, float]:
         losses = super().update()  # leaves the rollout in storage (clear() only rewinds its cursor)
+        t0 = time.perf_counter()
         obs = self.storage.observations.flatten(0, 1)["policy"]
         with torch.no_grad():
             target = self.clone_target(obs)
@@ -69,8 +74,19 @@ class ClonePPO(PPO):
                 self.clone_optimizer.step()
         with torch.no_grad():
             after = clone_loss(self._mean(obs), target).item()
-        self.clone_log.append((before, after))
+        self.clone_log.append((before, after, time.perf_counter() - t0))
         return losses | {"behaviour_clone": after}
+
+    def save(self) -> dict:
+        return super().save() | {"clone_optimizer_state_dict": self.clone_optimizer.state_dict()}
+
+    def load(self, loaded_dict: dict, load_cfg: dict | None, strict: bool) -> bool:
+        """rsl_rl's load, then the phase's Adam state when the checkpoint has one (a run saved before cloning
+        was switched on has none: the phase starts fresh)."""
+        resumed = super().load(loaded_dict, load_cfg, strict)
+        if "clone_optimizer_state_dict" in loaded_dict and (load_cfg is None or load_cfg.get("optimizer")):
+            self.clone_optimizer.load_state_dict(loaded_dict["clone_optimizer_state_dict"])
+        return resumed
 
     def _mean(self, obs: torch.Tensor) -> torch.Tensor:
         return self.actor(TensorDict({"policy": obs}, batch_size=[obs.shape[0]]))

@@ -8,10 +8,12 @@ gives MBPO-PPO whatever lambda says. A run's folder::
     OUT/
     ├── config.json          imagination config, PPO config, lineage (world model, dataset version)
     ├── curve.jsonl          one line per PPO iteration: imagined return, reward, penalty, epistemic (and the
-    │                        behaviour-cloning distance before and after the phase, with ``behaviour_clone``)
+    │                        behaviour-cloning distance before and after the phase and its seconds, with
+    │                        ``behaviour_clone``)
     ├── policy_00000.pt      the initial policy, then one every save interval (``save_policy`` format)
     ├── policy.pt            the latest policy (same file as the last policy_XXXXX.pt)
-    ├── runner_last.pt       rsl_rl's optimizer and model state: what ``resume`` continues from
+    ├── runner_last.pt       rsl_rl's optimizers and model state (the cloning phase's Adam too): what
+    │                        ``resume`` continues from
     └── tb/                  rsl_rl's TensorBoard scalars (losses, KL, each reward term, penalty)
 """
 
@@ -136,14 +138,15 @@ def train_in_imagination(config: ImaginationConfig, ppo: PPOConfig | None, itera
         """One line per iteration, from the imagination's own statistics."""
         done, env.stats.completed = env.stats.completed, []
         scale = env.scorer.tracking.penalty_scale
-        cloned = list(getattr(runner.alg, "clone_log", ()))  # ClonePPO's (mse before, after) per update
+        cloned = list(getattr(runner.alg, "clone_log", ()))  # ClonePPO's (mse before, after, seconds) per update
         if cloned:
             runner.alg.clone_log.clear()
         return [{"iteration": first + i + 1, "env_steps": (first + i + 1) * ppo.num_steps_per_env * env.num_envs,
                  "imagined_return": st["mean_return"], "mean_length": st["mean_length"], "episodes": st["episodes"],
                  "step_reward": st["mean_step_reward"], "penalty": st["mean_step_penalty"],
                  "epistemic": st["mean_epistemic"], "task_penalty_scale": scale, "wall_s": round(wall_s, 2)}
-                | ({"clone_mse_before": cloned[i][0], "clone_mse_after": cloned[i][1]} if i < len(cloned) else {})
+                | ({"clone_mse_before": cloned[i][0], "clone_mse_after": cloned[i][1], "clone_s": round(cloned[i][2], 3)}
+                   if i < len(cloned) else {})
                 for i, st in enumerate(done)]
 
     return run_ppo(env, ppo, out, iterations=iterations, save_interval=save_interval, resume=resume,

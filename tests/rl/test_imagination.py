@@ -869,10 +869,21 @@ def test_behaviour_cloning_phase_pulls_the_mean_action_to_the_behaviour_policy(w
     assert clone_loss(torch.tensor([[1.0, 2.0], [0.0, 0.0]]), torch.zeros(2, 2)).item() == pytest.approx(1.25)
     expert = tier_policies("expert")[0]
     config = make_config(world, num_envs=8, restart_every=5)
-    curve = train_in_imagination(config, imagination_ppo(num_steps_per_env=5, behaviour_clone=expert,
-                                                         behaviour_clone_epochs=25), 4, tmp_path / "run")
+    ppo = imagination_ppo(num_steps_per_env=5, behaviour_clone=expert, behaviour_clone_epochs=25)
+    curve = train_in_imagination(config, ppo, 4, tmp_path / "run")
     before, after = [c["clone_mse_before"] for c in curve], [c["clone_mse_after"] for c in curve]
     assert all(a < b for a, b in zip(after, before)) and after[-1] < 0.3 * before[0]
+    assert all(c["clone_s"] > 0 for c in curve)
+
+    def clone_steps() -> int:  # Adam steps of the phase's optimizer, as runner_last.pt holds them
+        state = torch.load(tmp_path / "run" / "runner_last.pt", weights_only=True)["clone_optimizer_state_dict"]
+        return max(int(p["step"]) for p in state["state"].values())
+
+    per_update = 25 * ppo.num_mini_batches  # 40 samples in minibatches of 10
+    assert clone_steps() == 4 * per_update
+    # A resumed run continues the phase's Adam moments instead of restarting them.
+    train_in_imagination(config, ppo, 6, tmp_path / "run", resume=True)
+    assert clone_steps() == 6 * per_update
     policy = load_policy(tmp_path / "run" / "policy.pt")  # what the checkpoint holds is the cloned actor
     assert policy.meta["ppo"]["behaviour_clone"] == expert and policy.meta["ppo"]["behaviour_clone_epochs"] == 25
     # No passes: the phase only measures; plain PPO writes no clone columns.
