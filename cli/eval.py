@@ -91,8 +91,13 @@ def build_parser() -> argparse.ArgumentParser:
     im.add_argument("--ensemble-with", type=Path, nargs="+", default=(), metavar="CKPT",
                     help="as `rwmu-train policy --ensemble-with`: more world models whose heads join "
                          "--world-model's (default: none)")
+    im.add_argument("--imagine-domain", choices=["real", "sim"], default="real",
+                    help="the world a world model trained with --domain-input imagines (its domain input, the start histories' too: start from that domain's data); ignored by other models (default: %(default)s)")
     im.add_argument("--compare", choices=["sim", "real"], help="also score each policy on this MuJoCo world")
     im.add_argument("--true-episodes", type=int, default=64, help="with --compare: episodes (default: %(default)s)")
+    im.add_argument("--true-from", type=Path, metavar="GATE_JSON",
+                    help="take each policy's true score from an earlier --compare report (--json) instead of running "
+                         "the MuJoCo world again, e.g. to gate several world models against one truth (default: none)")
     im.add_argument("--json", type=Path, metavar="OUT", help="write {\"policies\": [...]} here")
     im.add_argument("--seed", type=seed, default=0, help="seed of starts, heads, commands (default: %(default)s)")
     im.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (default: %(default)s)")
@@ -115,10 +120,16 @@ def cmd_imagination(args) -> None:
     config = ImaginationConfig(world_model=str(args.world_model), dataset=str(ref), catalog=str(catalog.root),
                                num_envs=args.episodes, history=args.history, obs_noise=args.obs_noise,
                                head_mode=args.head_mode, fall_rule=args.fall_rule, feedback=args.feedback,
-                               ensemble_with=tuple(str(p) for p in args.ensemble_with), seed=args.seed, device=args.device)
+                               domain=args.imagine_domain, ensemble_with=tuple(str(p) for p in args.ensemble_with),
+                               seed=args.seed, device=args.device)
+    known = _true_scores(args.true_from, [str(p) for p in args.policy]) if args.true_from else None
     scores = evaluate_in_imagination([str(p) for p in args.policy], config, episodes=args.episodes, steps=args.steps)
     rows = [asdict(s) for s in scores]
-    if args.compare:
+    if known is not None:
+        for row in rows:
+            row["true"] = known[row["policy"]]
+        args.compare = rows[0]["true"]["domain"]
+    elif args.compare:
         for row in rows:
             true = evaluate_policy(row["policy"], args.compare, args.true_episodes)
             row["true"] = {"domain": args.compare, "normalized_return": true.normalized_return_mean,
@@ -135,7 +146,8 @@ def cmd_imagination(args) -> None:
             line += f"{r['true']['normalized_return']:>11.3f}{100 * r['true']['failure_rate']:>7.1f}%"
         print(line)
     report = {"world_model": str(args.world_model), "dataset": str(ref), "episodes": args.episodes,
-              "steps": scores[0].steps, "obs_noise": args.obs_noise, "policies": rows}
+              "steps": scores[0].steps, "obs_noise": args.obs_noise, "imagine_domain": args.imagine_domain,
+              "policies": rows}
     if args.compare:
         rho = spearman([r["normalized_return"] for r in rows], [r["true"]["normalized_return"] for r in rows])
         gap = max(abs(r["failure_rate"] - r["true"]["failure_rate"]) for r in rows)
@@ -145,6 +157,26 @@ def cmd_imagination(args) -> None:
     if args.json:
         write_json(args.json, report)
         print(f"saved {args.json}")
+
+
+def _true_scores(path: Path, policies: list[str]) -> dict[str, dict]:
+    """Each policy's ``true`` entry in an earlier gate report; a clear error for a policy or file it lacks."""
+    import json
+
+    from rwmu_data.errors import ConfigError
+
+    try:
+        rows = json.loads(Path(path).read_text())["policies"]
+        known = {str(r["policy"]): r["true"] for r in rows if "true" in r}
+    except (OSError, ValueError, KeyError, TypeError) as err:
+        raise ConfigError(f"--true-from {path}: not a gate report written with --compare and --json ({err})") from None
+    missing = [p for p in policies if p not in known]
+    if missing:
+        raise ConfigError(f"--true-from {path}: no true score for {missing[0]}" + (f" and {len(missing) - 1} more"
+                         if len(missing) > 1 else "") + "; run with --compare for them, or drop --true-from")
+    if len({t["domain"] for t in known.values()}) != 1:
+        raise ConfigError(f"--true-from {path}: its true scores come from more than one domain")
+    return known
 
 
 def cmd_policy(args) -> None:

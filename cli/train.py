@@ -20,6 +20,7 @@ EPILOG = """examples:
   rwmu-train world-model --dataset anymal-real@v1 --ensemble 1    RWM (no uncertainty)
   rwmu-train world-model --dataset anymal-mix@v2 --preset paper --device cuda
   rwmu-train world-model --dataset anymal-real@v1 --out runs/wm --resume
+  rwmu-train world-model --dataset anymal-mix@v1 --domain-input   one model of both worlds, imagined as real
   rwmu-train policy --world-model runs/wm/best.pt --dataset anymal-real@v1     MOPO-PPO, lambda 1, cpu preset
   rwmu-train policy --algo mbpo-ppo --world-model runs/wm/best.pt --dataset anymal-real@v1
   rwmu-train policy --algo mopo --world-model runs/wm/best.pt --dataset anymal-real@v1   SAC, 5-step branches
@@ -70,6 +71,11 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--init", type=Path, metavar="CKPT",
                    help="start from this world model's weights and normalisation (same model options), with a fresh "
                         "optimizer and schedule: fine-tuning, e.g. with a longer --forecast (default: random weights)")
+    w.add_argument("--domain-input", action="store_true",
+                   help="tell the GRU each episode's domain (sim or real, from the dataset's episode metadata) as a "
+                        "one-hot input, so that imagination can run as real (--imagine-domain); with --init from a "
+                        "model without it, its weights on the domain start at zero. A departure from the paper "
+                        "(default: off)")
     w.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_catalog_arg(w)
 
@@ -145,6 +151,8 @@ def build_parser() -> argparse.ArgumentParser:
     pol.add_argument("--obs-noise", type=float, default=PolicyTrainConfig.obs_noise,
                      help="observation noise on the policy's inputs in imagination, in units of the real robot's "
                           "sensor noise (a policy meant for the robot must bear it); 0: clean (default: %(default)s)")
+    pol.add_argument("--imagine-domain", choices=["real", "sim"], default=PolicyTrainConfig.imagine_domain,
+                     help="the world a world model trained with --domain-input imagines (its domain input, the start histories' too: start from that domain's data); ignored by other models (default: %(default)s)")
     pol.add_argument("--restart-every", type=int,
                      help="PPO: every env restarts from a fresh dataset history every this many steps, as "
                           "rwm-u.tex Algorithm 1; 0: only failures and --horizon restart (default: --steps-per-env)")
@@ -323,7 +331,8 @@ def _world_model(args, device: str, world: int, say) -> int:
                                  else ""))
     say(f"  checkpoints -> {out} (best.pt, last.pt, run.json, tb/)")
     result = train_world_model(
-        catalog.checked_path(ref), {"ensemble_size": args.ensemble}, config, out_dir=out, resume=args.resume,
+        catalog.checked_path(ref),
+        {"ensemble_size": args.ensemble, "domains": ("sim", "real") if args.domain_input else ()}, config, out_dir=out, resume=args.resume,
         lineage={"dataset": str(ref), "content_hash": lin["content_hash"], "profile": lin["profile"]["name"]},
         progress=not args.no_progress, init=args.init)
     m = result.metrics

@@ -48,8 +48,12 @@ class WindowConfig:
     failure_fraction: float = 0.0
     """Share of each batch drawn from the windows whose last frame is a failure (when any exist); the rest
     uniformly. Failures are one frame per failed episode: uniform draws show them too rarely to learn."""
+    domains: tuple[str, ...] = ()
+    """Domain names (e.g. ``("sim", "real")``): each batch then holds ``domain``, the index in this tuple of every
+    window's episode ``domain`` (episode metadata), for a world model that reads it. (): no ``domain``."""
 
     def __post_init__(self):
+        self.domains = tuple(self.domains)
         if not (isinstance(self.failure_fraction, (int, float)) and 0.0 <= self.failure_fraction < 1.0):
             raise WindowError(f"`failure_fraction` must be in [0, 1), got {self.failure_fraction!r}")
         for name in ("history", "forecast", "batch_size"):
@@ -165,6 +169,8 @@ class WindowSampler:
         self._episode_index = np.asarray(cols["episode_index"], dtype=np.int64)
         self._bounds = frames.episode_bounds()
         self._all_starts = valid_starts(self._bounds, np.asarray(cols[DONE_KEY], dtype=bool), cfg.length)
+        self.domain = torch.from_numpy(frame_domains(frames, cfg.domains)).to(device) if cfg.domains else None
+        """(num_frames,) int64 index into ``config.domains`` of each frame's episode domain; None without domains."""
         self._offsets = torch.arange(cfg.length, device=device)
         self._select(episodes)
 
@@ -203,7 +209,8 @@ class WindowSampler:
 
         Returns:
             Feature key -> (batch, history + forecast, D) float32; ``next.done`` (batch, history + forecast)
-            bool; ``start`` (batch,) int64 row of each window's first frame.
+            bool; ``start`` (batch,) int64 row of each window's first frame; with ``config.domains``, ``domain``
+            (batch,) int64.
         """
         b = self.config.batch_size if batch_size is None else batch_size
         gen = self._generator if generator is None else generator
@@ -217,6 +224,8 @@ class WindowSampler:
         out = {k: v.index_select(0, rows).view(b, self.config.length, -1) for k, v in self.data.items()}
         out[DONE_KEY] = self.done.index_select(0, rows).view(b, self.config.length)
         out["start"] = start
+        if self.domain is not None:
+            out["domain"] = self.domain.index_select(0, start)
         return out
 
     def _select(self, episodes: Sequence[int] | None) -> None:
@@ -249,3 +258,21 @@ class WindowSampler:
         self.failure_starts = self.starts[ends_in_failure]
         """Starts of the windows whose last frame is a failure. Shape: (num_failure_windows,), int64."""
         self._generator = torch.Generator(device=self._offsets.device).manual_seed(cfg.seed)
+
+
+def frame_domains(frames: Frames, domains: tuple[str, ...]) -> np.ndarray:
+    """Each frame's episode ``domain`` as an index into ``domains``, (num_frames,) int64; a clear error for an
+    episode without one."""
+    bounds = frames.episode_bounds()
+    if len(frames.episodes) != len(bounds):
+        raise WindowError(f"the dataset lists {len(frames.episodes)} episodes in its metadata but its frames hold "
+                          f"{len(bounds)}; re-ingest it, or train without --domain-input")
+    per_episode = np.empty(len(bounds), dtype=np.int64)
+    for i, meta in enumerate(frames.episodes):
+        name = meta.get("domain")
+        if name not in domains:
+            raise WindowError(f"episode {meta.get('episode_index', i)} has domain {name!r}, not one of {domains}; "
+                              "a domain-conditioned world model needs each episode's `domain` in the dataset's "
+                              "rwmu/episodes.jsonl (ingest records it), or train without --domain-input")
+        per_episode[i] = domains.index(name)
+    return np.repeat(per_episode, bounds[:, 1] - bounds[:, 0])

@@ -96,9 +96,16 @@ class WorldModelConfig:
     """Floor on the normalization std of each dimension, raw units: a constant column does not divide by 0."""
     uncertainty: UncertaintyConfig = field(default_factory=UncertaintyConfig)
     """Definition of the epistemic uncertainty returned by ``WorldModel.step``."""
+    domains: tuple[str, ...] = ()
+    """Domains the GRU is told a history comes from, as a one-hot input beside state and action (``("sim",
+    "real")``: each episode's ``domain`` in the dataset), so that one model holds both worlds and imagination can
+    run as ``real``. A departure from the paper, whose model sees no such input. (): no domain input."""
 
     def __post_init__(self):
         _check_int(self, "state_dim", "action_dim", "ensemble_size", "gru_hidden", "gru_layers")
+        self.domains = tuple(self.domains)
+        if len(set(self.domains)) != len(self.domains) or not all(isinstance(d, str) and d for d in self.domains):
+            raise ModelError(f"`domains` must be distinct non-empty names such as ('sim', 'real'), got {self.domains!r}")
         _check_int(self, "privileged_dim", minimum=0)
         self.head_hidden = tuple(self.head_hidden)
         if not all(isinstance(h, int) and not isinstance(h, bool) and h >= 1 for h in self.head_hidden):
@@ -115,6 +122,7 @@ class WorldModelConfig:
         """Plain data (lists, numbers, strings) for checkpoints and JSON."""
         d = dataclasses.asdict(self)
         d["head_hidden"] = list(self.head_hidden)
+        d["domains"] = list(self.domains)
         return d
 
     @classmethod

@@ -193,7 +193,7 @@ def _rollout_metrics(model: WorldModel, batch: dict[str, torch.Tensor], members:
     if noise_std > 0:
         noise = torch.randn(history.shape, generator=generator, device=history.device, dtype=history.dtype)
         history = history + noise_std * model.state_std * noise
-    roll = model.rollout(history, actions[:, :m], actions[:, m:-1])
+    roll = model.rollout(history, actions[:, :m], actions[:, m:-1], domain=batch.get("domain"))
     true = states[:, m:]
     u = model.config.uncertainty
     normalized = u.space == "normalized"
@@ -218,6 +218,19 @@ def _rollout_metrics(model: WorldModel, batch: dict[str, torch.Tensor], members:
         out["term_hits"], out["term_pos"] = (said == done).sum(dim=0), done.sum(dim=0)
         out["term_found"] = (said & done).sum(dim=0)
     return out
+
+
+def _window_domains(frames: Frames, domains: tuple[str, ...], starts: np.ndarray,
+                    device: torch.device) -> torch.Tensor | None:
+    """The domain index of each window's episode, for a domain-conditioned model; None for one without."""
+    if not domains:
+        return None
+    from rwmu_data.windows import WindowError, frame_domains
+
+    try:
+        return torch.from_numpy(frame_domains(frames, domains)[starts]).to(device)
+    except WindowError as err:
+        raise ModelError(str(err)) from None
 
 
 def _corr(x: np.ndarray, y: np.ndarray) -> dict[str, float | None]:
@@ -258,12 +271,15 @@ def evaluate_world_model(model: WorldModel, frames: Frames, profile: Profile, co
     rows = starts[:, None] + np.arange(config.window)
     keys = [k for k in (STATE_KEY, ACTION_KEY, PRIVILEGED_KEY, DONE_KEY) if k in cols]
     device = model.state_mean.device
+    domain = _window_domains(frames, c.domains, starts, device)
     results, example = [], None
     for i, noise_std in enumerate(config.noise_levels):
         generator = torch.Generator(device=device).manual_seed(config.seed + i)
         parts = []
         for lo in range(0, len(starts), config.batch_size):
             batch = {k: torch.as_tensor(cols[k][rows[lo:lo + config.batch_size]], device=device) for k in keys}
+            if domain is not None:  # each window in its own episode's domain
+                batch["domain"] = domain[lo:lo + config.batch_size]
             part = _rollout_metrics(model, batch, members.to(device), config.history, noise_std, generator)
             if example is None:
                 example = _example(batch[STATE_KEY][0], part["roll"], groups, names, config,
@@ -364,12 +380,14 @@ def termination_scores(model: WorldModel, frames: Frames, episodes: list[int] | 
         pick.append(own[np.linspace(0, len(own) - 1, min(negatives_per_episode, len(own))).astype(int)])
     chosen = np.unique(np.concatenate(pick)) if pick else np.zeros(0, dtype=np.int64)
     device = model.state_mean.device
+    domain = _window_domains(frames, model.config.domains, chosen, device)
     probs, targets = [], []
     for lo in range(0, len(chosen), batch):
         rows = chosen[lo:lo + batch, None] + np.arange(length)[None]
         s = torch.from_numpy(np.asarray(cols[STATE_KEY], dtype=np.float32)[rows]).to(device)
         a = torch.from_numpy(np.asarray(cols[ACTION_KEY], dtype=np.float32)[rows]).to(device)
-        logits = model.forecast(s, a, history=history)["termination"]  # (B, b, N)
+        d = None if domain is None else domain[lo:lo + batch]
+        logits = model.forecast(s, a, history=history, domain=d)["termination"]  # (B, b, N)
         probs.append(torch.sigmoid(logits).mean(dim=0).cpu().numpy().ravel())
         targets.append(done[rows[:, history:]].ravel())
     p = np.concatenate(probs) if probs else np.zeros(0)

@@ -45,7 +45,8 @@ def forecast_loss(model: WorldModel, batch: dict[str, torch.Tensor], config: Tra
 
     Args:
         model: the world model.
-        batch: ``WindowSampler.sample()`` output: state/action/privileged (batch, M + N, D), next.done (batch, M + N).
+        batch: ``WindowSampler.sample()`` output: state/action/privileged (batch, M + N, D), next.done (batch, M + N),
+            and ``domain`` (batch,) for a model with ``config.domains``.
         config: loss, decay, weights, history M.
         weights: bootstrap weights (B, batch), or None for none.
         feedback: override of ``config.feedback`` ("mean" for deterministic validation).
@@ -59,7 +60,8 @@ def forecast_loss(model: WorldModel, batch: dict[str, torch.Tensor], config: Tra
     m = config.history
     states, actions = batch[STATE_KEY], batch[ACTION_KEY]
     if out is None:
-        out = model.forecast(states, actions, history=m, feedback=feedback or config.feedback, generator=generator)
+        out = model.forecast(states, actions, history=m, feedback=feedback or config.feedback, generator=generator,
+                             domain=batch.get("domain"))
     target = model.normalize_state(states[:, m:])  # (b, N, S)
     n = target.shape[1]
     step_w = config.decay ** torch.arange(1, n + 1, device=target.device, dtype=target.dtype) / n  # alpha^k / N

@@ -12,6 +12,10 @@ all heads), and in the autoregressive forecast each head runs on its own fed-bac
 its own rows of the GRU batch (``B * batch``), so no hidden state passes between heads.
 
 Recurrent state is passed in and returned: ``hidden`` has shape (gru_layers, batch, gru_hidden).
+
+A model with ``config.domains`` (a departure from the paper) also reads which world a history comes from: a
+one-hot of the domain beside state and action at every GRU input. Every method then takes ``domain``: an index
+into ``config.domains`` (:meth:`WorldModel.domain_index`) for all rows, or one per batch row, shape (batch,).
 """
 
 from __future__ import annotations
@@ -80,7 +84,7 @@ class WorldModel(nn.Module):
         super().__init__()
         self.config = c = config
         s, a, p = c.state_dim, c.action_dim, c.privileged_dim
-        self.gru = nn.GRU(s + a, c.gru_hidden, c.gru_layers, batch_first=True)
+        self.gru = nn.GRU(s + a + len(c.domains), c.gru_hidden, c.gru_layers, batch_first=True)
         widths = [c.gru_hidden, *c.head_hidden]
         self.heads = nn.ModuleList(EnsembleLinear(c.ensemble_size, i, o) for i, o in itertools.pairwise(widths))
         self.head_out = EnsembleLinear(c.ensemble_size, widths[-1], 2 * s)  # residual mean and raw log-std
@@ -141,8 +145,33 @@ class WorldModel(nn.Module):
         out = self.aux(features).float()
         return out[..., :-1], out[..., -1]
 
-    def _inputs(self, state_n: torch.Tensor, action_n: torch.Tensor) -> torch.Tensor:
-        return torch.cat([state_n, action_n], dim=-1)
+    def domain_index(self, name: str) -> int:
+        """Index of a domain name in ``config.domains``, for the ``domain`` argument."""
+        if name not in self.config.domains:
+            known = ", ".join(self.config.domains) or "none: the model has no domain input"
+            raise ModelError(f"the world model knows the domains ({known}), not {name!r}")
+        return self.config.domains.index(name)
+
+    def _inputs(self, state_n: torch.Tensor, action_n: torch.Tensor, domain: torch.Tensor | int | None = None,
+                batch_axis: int = 0) -> torch.Tensor:
+        """GRU input [state, action] (..., S + A), and the domain's one-hot when the model has ``domains``.
+
+        ``domain``: an int for every row, or (batch,) indices along ``batch_axis`` of ``state_n``'s leading axes.
+        """
+        x = torch.cat([state_n, action_n], dim=-1)
+        k = len(self.config.domains)
+        if not k:
+            return x
+        if domain is None:
+            raise ModelError(f"this world model reads the domain of its input ({', '.join(self.config.domains)}); "
+                             "pass `domain` (on the command line: --imagine-domain)")
+        lead = x.shape[:-1]
+        onehot = F.one_hot(torch.as_tensor(domain, device=x.device).long(), k).to(x.dtype)
+        if onehot.dim() == 2:  # one domain per batch row
+            shape = [1] * len(lead)
+            shape[batch_axis] = lead[batch_axis]
+            onehot = onehot.view(*shape, k)
+        return torch.cat([x, onehot.expand(*lead, k)], dim=-1)
 
     # ----------------------------------------------------------------------------------- imagination API
     def init_hidden(self, batch: int) -> torch.Tensor:
@@ -150,7 +179,8 @@ class WorldModel(nn.Module):
         c = self.config
         return torch.zeros(c.gru_layers, batch, c.gru_hidden, device=self.state_mean.device)
 
-    def warmup(self, states: torch.Tensor, actions: torch.Tensor, hidden: torch.Tensor | None = None) -> torch.Tensor:
+    def warmup(self, states: torch.Tensor, actions: torch.Tensor, hidden: torch.Tensor | None = None,
+               domain: torch.Tensor | int | None = None) -> torch.Tensor:
         """Encode a history of (state, action) pairs into a GRU state.
 
         To start imagination from a dataset history of M frames whose last action the policy chooses,
@@ -162,18 +192,20 @@ class WorldModel(nn.Module):
             states: raw states, shape (batch, T, state_dim).
             actions: raw actions applied at those states, shape (batch, T, action_dim).
             hidden: GRU state before the first pair, (gru_layers, batch, gru_hidden); None: zeros.
+            domain: the histories' domain (module docstring); only for a model with ``config.domains``.
 
         Returns:
             GRU state after the T pairs, shape (gru_layers, batch, gru_hidden).
         """
         if states.shape[1] == 0:
             return self.init_hidden(states.shape[0]) if hidden is None else hidden
-        x = self._inputs(self.normalize_state(states), self.normalize_action(actions))
+        x = self._inputs(self.normalize_state(states), self.normalize_action(actions), domain)
         _, hidden = self.gru(x, hidden)
         return hidden
 
     def step(self, state: torch.Tensor, action: torch.Tensor, hidden: torch.Tensor,
-             head: torch.Tensor | None = None) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
+             head: torch.Tensor | None = None,
+             domain: torch.Tensor | int | None = None) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
         """Predict the next state from the current state and action, advancing the GRU one step.
 
         Args:
@@ -182,6 +214,7 @@ class WorldModel(nn.Module):
             hidden: GRU state, shape (gru_layers, batch, gru_hidden).
             head: per-env head index in [0, B), shape (batch,), int64 (the authors' imagination draws
                 one head per env until reset); None: the ensemble mean.
+            domain: the domain imagined (module docstring); only for a model with ``config.domains``.
 
         Returns:
             (prediction, new_hidden). Prediction keys (raw dataset units):
@@ -194,11 +227,11 @@ class WorldModel(nn.Module):
             - ``termination``: probability that the next state is a failure (``next.done`` of the next frame). (batch,)
         """
         state_n = self.normalize_state(state)
-        out, hidden = self.gru(self._inputs(state_n, self.normalize_action(action))[:, None], hidden)
+        out, hidden = self.gru(self._inputs(state_n, self.normalize_action(action), domain)[:, None], hidden)
         return self._predict(out[:, 0], state_n, head), hidden
 
-    def step_heads(self, states: torch.Tensor, action: torch.Tensor,
-                   hidden: torch.Tensor) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
+    def step_heads(self, states: torch.Tensor, action: torch.Tensor, hidden: torch.Tensor,
+                   domain: torch.Tensor | int | None = None) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
         """Advance B trajectories, one per head, each fed back its own head's mean, under the same action.
 
         This is imagination as the heads were trained (:meth:`forecast`: every head on its own fed-back
@@ -209,6 +242,7 @@ class WorldModel(nn.Module):
             states: raw current state of every head's trajectory, shape (B, batch, state_dim).
             action: raw action applied in all of them, shape (batch, action_dim).
             hidden: GRU states, head-major, shape (gru_layers, B * batch, gru_hidden).
+            domain: the domain imagined, an int or (batch,); only for a model with ``config.domains``.
 
         Returns:
             (prediction, new_hidden). Prediction keys (raw units), per head:
@@ -219,8 +253,8 @@ class WorldModel(nn.Module):
         """
         e, b, _ = states.shape
         state_n = self.normalize_state(states)
-        x = self._inputs(state_n, self.normalize_action(action).expand(e, b, -1)).reshape(e * b, 1, -1)
-        out, hidden = self.gru(x, hidden)
+        x = self._inputs(state_n, self.normalize_action(action).expand(e, b, -1), domain, batch_axis=1)
+        out, hidden = self.gru(x.reshape(e * b, 1, -1), hidden)
         features = out[:, 0].reshape(e, b, -1)
         delta, log_std = self._heads(features)
         means_n = state_n.float() + delta
@@ -258,12 +292,14 @@ class WorldModel(nn.Module):
         return head_spread(head_means_n, self.config.uncertainty, self.denormalize_state)
 
     @torch.no_grad()
-    def teacher_forced(self, states: torch.Tensor, actions: torch.Tensor) -> dict[str, torch.Tensor]:
+    def teacher_forced(self, states: torch.Tensor, actions: torch.Tensor,
+                       domain: torch.Tensor | int | None = None) -> dict[str, torch.Tensor]:
         """One-step predictions along logged frames: frame t+1 from the true frames 0..t (one GRU pass).
 
         Args:
             states: raw states, shape (batch, T, state_dim).
             actions: raw actions applied at those states, shape (batch, T, action_dim).
+            domain: the frames' domain; only for a model with ``config.domains``.
 
         Returns:
             :meth:`step`'s keys (ensemble mean) with a time axis after the batch axis: predictions of frames 1..T,
@@ -271,14 +307,14 @@ class WorldModel(nn.Module):
         """
         b, t, _ = states.shape
         state_n = self.normalize_state(states)
-        out, _ = self.gru(self._inputs(state_n, self.normalize_action(actions)))
+        out, _ = self.gru(self._inputs(state_n, self.normalize_action(actions), domain))
         pred = self._predict(out.reshape(b * t, -1), state_n.reshape(b * t, -1), None)
         return {k: v.reshape(v.shape[0], b, t, *v.shape[2:]) if k == "head_states" else v.reshape(b, t, *v.shape[1:])
                 for k, v in pred.items()}
 
     @torch.no_grad()
     def rollout(self, history_states: torch.Tensor, history_actions: torch.Tensor, future_actions: torch.Tensor,
-                head: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+                head: torch.Tensor | None = None, domain: torch.Tensor | int | None = None) -> dict[str, torch.Tensor]:
         """Autoregressive open-loop rollout from a history, feeding back the ``state`` prediction.
 
         Args:
@@ -286,23 +322,24 @@ class WorldModel(nn.Module):
             history_actions: raw actions of frames 0..M-1, shape (batch, M, action_dim).
             future_actions: raw actions of frames M..M+T-2, shape (batch, T - 1, action_dim).
             head: per-env head index (batch,), or None for the ensemble mean.
+            domain: the domain imagined; only for a model with ``config.domains``.
 
         Returns:
             :meth:`step`'s keys stacked on a time axis after the batch axis: predictions of frames
             M..M+T-1, e.g. ``state`` (batch, T, state_dim), ``head_states`` (B, batch, T, state_dim).
         """
-        hidden = self.warmup(history_states[:, :-1], history_actions[:, :-1])
-        pred, hidden = self.step(history_states[:, -1], history_actions[:, -1], hidden, head)
+        hidden = self.warmup(history_states[:, :-1], history_actions[:, :-1], domain=domain)
+        pred, hidden = self.step(history_states[:, -1], history_actions[:, -1], hidden, head, domain)
         preds = [pred]
         for t in range(future_actions.shape[1]):
-            pred, hidden = self.step(pred["state"], future_actions[:, t], hidden, head)
+            pred, hidden = self.step(pred["state"], future_actions[:, t], hidden, head, domain)
             preds.append(pred)
         return {k: torch.stack([p[k] for p in preds], dim=2 if k == "head_states" else 1) for k in preds[0]}
 
     # ----------------------------------------------------------------------------------- training API
     def forecast(self, states: torch.Tensor, actions: torch.Tensor, *, history: int,
-                 feedback: Literal["mean", "sample"] = "mean",
-                 generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
+                 feedback: Literal["mean", "sample"] = "mean", generator: torch.Generator | None = None,
+                 domain: torch.Tensor | int | None = None) -> dict[str, torch.Tensor]:
         """Teacher-forced history, then an N-step autoregressive forecast per head, for training.
 
         The GRU consumes frames 0..M-1 once (shared by all heads); then each head's prediction of
@@ -318,6 +355,7 @@ class WorldModel(nn.Module):
             history: M.
             feedback: feed back each head's mean, or a reparameterized sample ``mean + std * eps``.
             generator: torch generator for the sample noise.
+            domain: each window's domain, (batch,) or an int; only for a model with ``config.domains``.
 
         Returns:
             Normalized units, k = 0..N-1 predicts frame M+k:
@@ -333,7 +371,7 @@ class WorldModel(nn.Module):
             raise ModelError(f"`history` must be in [1, {length - 1}] for windows of {length} frames, got {m}")
         state_n = self.normalize_state(states)
         action_n = self.normalize_action(actions)
-        out, hidden = self.gru(self._inputs(state_n[:, :m], action_n[:, :m]))
+        out, hidden = self.gru(self._inputs(state_n[:, :m], action_n[:, :m], domain))
         features = out[:, -1]  # (b, H), shared by every head
         hidden = hidden.repeat(1, e, 1)  # (L, e * b, H), row = head * b + i
         last = state_n[:, m - 1].expand(e, b, -1)
@@ -354,7 +392,7 @@ class WorldModel(nn.Module):
             feds.append(fed)
             if k == n - 1:  # the last frame's action answers nothing we predict (a terminal frame's is held)
                 break
-            x = self._inputs(fed, action_n[:, m + k].expand(e, b, -1)).reshape(e * b, 1, -1)
+            x = self._inputs(fed, action_n[:, m + k].expand(e, b, -1), domain, batch_axis=1).reshape(e * b, 1, -1)
             out, hidden = self.gru(x, hidden)
             features = out[:, 0].reshape(e, b, -1)
             last = fed

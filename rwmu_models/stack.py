@@ -35,11 +35,12 @@ class ModelStack(nn.Module):
         first = members[0].config
         for i, m in enumerate(members[1:], start=1):
             c = m.config
-            mine = (c.state_dim, c.action_dim, c.privileged_dim, c.gru_layers)
-            theirs = (first.state_dim, first.action_dim, first.privileged_dim, first.gru_layers)
+            mine = (c.state_dim, c.action_dim, c.privileged_dim, c.gru_layers, c.domains)
+            theirs = (first.state_dim, first.action_dim, first.privileged_dim, first.gru_layers, first.domains)
             if mine != theirs:
-                raise ModelError(f"stacked world model {i} has (state, action, privileged, GRU layers) widths {mine}, "
-                                 f"the first has {theirs}; stack models trained on one robot's layout")
+                raise ModelError(f"stacked world model {i} has (state, action, privileged, GRU layers) widths and "
+                                 f"domains {mine}, the first has {theirs}; stack models trained on one robot's layout "
+                                 "with the same --domain-input")
         self.members = nn.ModuleList(members)
         self.config = replace(first, ensemble_size=sum(m.config.ensemble_size for m in members))
         """The first member's config with ``ensemble_size`` = all heads; its ``uncertainty`` defines ``epistemic``."""
@@ -73,17 +74,23 @@ class ModelStack(nn.Module):
         """Zero GRU states of all members side by side. Shape: (gru_layers, batch, sum of gru_hidden)."""
         return torch.cat([m.init_hidden(batch) for m in self.members], dim=-1)
 
-    def warmup(self, states: torch.Tensor, actions: torch.Tensor, hidden: torch.Tensor | None = None) -> torch.Tensor:
+    def domain_index(self, name: str) -> int:
+        return self.members[0].domain_index(name)
+
+    def warmup(self, states: torch.Tensor, actions: torch.Tensor, hidden: torch.Tensor | None = None,
+               domain: torch.Tensor | int | None = None) -> torch.Tensor:
         """Every member encodes the history (:meth:`WorldModel.warmup`); their GRU states side by side."""
         parts = self._split(hidden) if hidden is not None else [None] * len(self.members)
-        return torch.cat([m.warmup(states, actions, h) for m, h in zip(self.members, parts, strict=True)], dim=-1)
+        return torch.cat([m.warmup(states, actions, h, domain) for m, h in zip(self.members, parts, strict=True)],
+                         dim=-1)
 
     def step(self, state: torch.Tensor, action: torch.Tensor, hidden: torch.Tensor,
-             head: torch.Tensor | None = None) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
+             head: torch.Tensor | None = None,
+             domain: torch.Tensor | int | None = None) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
         """:meth:`WorldModel.step` over all members: ``head`` indexes the K*B heads; None: the mean of all heads.
         Contacts, termination and aleatoric std are the followed head's member's (the std: that member's mean over its
         heads, as :meth:`WorldModel.step` with ``head=None`` gives it); for None, their mean over members."""
-        preds, hiddens = zip(*(m.step(state, action, h) for m, h in zip(self.members, self._split(hidden),
+        preds, hiddens = zip(*(m.step(state, action, h, domain=domain) for m, h in zip(self.members, self._split(hidden),
                                                                          strict=True)), strict=True)
         heads = torch.cat([p["head_states"] for p in preds])  # (K*B, n, S) raw
         stds = torch.cat([p["aleatoric_std"][None].expand(b, -1, -1) for p, b in zip(preds, self._sizes, strict=True)])
@@ -101,8 +108,8 @@ class ModelStack(nn.Module):
                 "epistemic": self.epistemic(self.normalize_state(heads)), "privileged": contacts,
                 "termination": term}, torch.cat(hiddens, dim=-1)
 
-    def step_heads(self, states: torch.Tensor, action: torch.Tensor,
-                   hidden: torch.Tensor) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
+    def step_heads(self, states: torch.Tensor, action: torch.Tensor, hidden: torch.Tensor,
+                   domain: torch.Tensor | int | None = None) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
         """:meth:`WorldModel.step_heads` with member k stepping trajectories k*B .. k*B + B - 1 on its own GRU slice.
 
         Args: states (K*B, batch, S) raw; action (batch, A) raw; hidden (gru_layers, K*B*batch, sum of gru_hidden).
@@ -114,7 +121,7 @@ class ModelStack(nn.Module):
         lo, col = 0, 0
         for m, b, w in zip(self.members, self._sizes, self._widths, strict=True):
             h = grid[:, lo:lo + b, :, col:col + w].reshape(layers, b * n, w)
-            pred, h = m.step_heads(states[lo:lo + b], action, h)
+            pred, h = m.step_heads(states[lo:lo + b], action, h, domain)
             new[:, lo:lo + b, :, col:col + w] = h.view(layers, b, n, w)
             out.append(pred)
             lo, col = lo + b, col + w
@@ -128,7 +135,7 @@ class ModelStack(nn.Module):
         bounds = torch.tensor(self._sizes, device=head.device).cumsum(0)
         return torch.bucketize(head, bounds, right=True)
 
-    def teacher_forced(self, states, actions):
+    def teacher_forced(self, states, actions, domain=None):
         raise ModelError("a model stack has no teacher-forced pass; use `penalty_reference` a policy or 'none'")
 
     def rollout(self, *args, **kwargs):

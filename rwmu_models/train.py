@@ -139,7 +139,8 @@ class WorldModelTrainer:
         for lo in range(first, end, chunk):
             part = {k: v[lo:min(lo + chunk, end)] for k, v in vb.items()}
             with autocast(cfg):
-                out = model.forecast(part[STATE_KEY], part[ACTION_KEY], history=m, feedback="mean")
+                out = model.forecast(part[STATE_KEY], part[ACTION_KEY], history=m, feedback="mean",
+                                     domain=part.get("domain"))
                 _, metrics = forecast_loss(model, part, cfg, out=out)
             w = len(part["start"])
             for k, v in metrics.items():
@@ -260,7 +261,7 @@ class WorldModelTrainer:
             ModelError: the checkpoint was trained with another model or training config, or on other data.
         """
         ckpt = load_checkpoint(path, self.device)
-        if ckpt["model_config"] != self.model.config.to_dict():
+        if WorldModelConfig.from_dict(ckpt["model_config"]).to_dict() != self.model.config.to_dict():
             raise ModelError(f"{path} holds a model with config {ckpt['model_config']}, not "
                              f"{self.model.config.to_dict()}; resume with the same model options")
         mine, theirs = self.config.to_dict(), ckpt["train_config"]
@@ -339,7 +340,8 @@ def build_trainer(frames: Frames, model_config: WorldModelConfig | dict[str, Any
     keys = tuple(k for k in (STATE_KEY, ACTION_KEY, PRIVILEGED_KEY) if k in cols and
                  (k != PRIVILEGED_KEY or model_config.privileged_dim))
     wcfg = WindowConfig(history=config.history, forecast=config.forecast, batch_size=config.batch_size,
-                        seed=config.seed, device=config.device, keys=keys, failure_fraction=config.failure_windows)
+                        seed=config.seed, device=config.device, keys=keys, failure_fraction=config.failure_windows,
+                        domains=model_config.domains)
     train = WindowSampler(frames, wcfg, episodes=train_ids)
     val = train.subset(val_ids)
     val.config = dataclasses.replace(wcfg, failure_fraction=0.0)  # validation draws windows as they come
@@ -398,20 +400,36 @@ def train_world_model(dataset: str | Path | Frames, model_config: WorldModelConf
 
 
 def _init_from(trainer: WorldModelTrainer, path: Path) -> None:
-    """Load ``path``'s weights and normalisation into the trainer's model; record where they came from."""
+    """Load ``path``'s weights and normalisation into the trainer's model; record where they came from.
+
+    A checkpoint without a domain input may start a model with one (``domains``): the GRU's weights on the domain
+    one-hot start at zero, so the model starts as the checkpoint and learns what the domain changes.
+    """
     ckpt = load_checkpoint(path, trainer.device)
     mine = trainer.model.config.to_dict()
-    if ckpt.get("model_config") != mine:
-        diff = ", ".join(f"{k}: {ckpt.get('model_config', {}).get(k)!r} -> {v!r}" for k, v in mine.items()
-                         if ckpt.get("model_config", {}).get(k) != v)
+    try:
+        theirs_cfg = WorldModelConfig.from_dict(ckpt["model_config"]).to_dict()
+    except (KeyError, TypeError, ModelError) as err:
+        raise ModelError(f"--init {path}: no readable model_config ({err}); give a `rwmu-train world-model` "
+                         "checkpoint") from None
+    added_domains = not theirs_cfg["domains"] and mine["domains"]
+    if added_domains:
+        theirs_cfg["domains"] = mine["domains"]
+    if theirs_cfg != mine:
+        diff = ", ".join(f"{k}: {theirs_cfg.get(k)!r} -> {v!r}" for k, v in mine.items() if theirs_cfg.get(k) != v)
         raise ModelError(f"--init {path}: its model config differs from this run's ({diff}); fine-tune with the "
                          "same model options (ensemble size, widths) on data of the same layout")
-    trainer.model.load_state_dict(ckpt["model"])
+    weights = dict(ckpt["model"])
+    if added_domains:
+        w = weights["gru.weight_ih_l0"]
+        weights["gru.weight_ih_l0"] = torch.cat([w, w.new_zeros(w.shape[0], len(mine["domains"]))], dim=1)
+    trainer.model.load_state_dict(weights)
     theirs = ckpt.get("lineage", {})
     trainer.lineage["init"] = {"checkpoint": str(path.resolve()), "dataset": theirs.get("dataset"),
                                "content_hash": theirs.get("content_hash"),
                                "iterations": int(ckpt.get("iteration", 0)),
-                               "forecast": ckpt.get("train_config", {}).get("forecast")}
+                               "forecast": ckpt.get("train_config", {}).get("forecast"),
+                               "domains_added": list(mine["domains"]) if added_domains else []}
     log.info("initialised from %s (iteration %s)", path, ckpt.get("iteration"))
 
 

@@ -62,7 +62,8 @@ def rollout_episode(model: WorldModel, episode: Episode, *, start: int, history:
                          f"frames and at least one predicted frame; lower --start or --history")
     s = torch.from_numpy(np.ascontiguousarray(episode.data[STATE_KEY][start:start + history + horizon]))
     a = torch.from_numpy(np.ascontiguousarray(episode.data[ACTION_KEY][start:start + history + horizon]))
-    out = model.rollout(s[None, :history], a[None, :history], a[None, history:history + horizon - 1])
+    domain = model.domain_index(episode.meta.get("domain")) if model.config.domains else None  # the episode's own
+    out = model.rollout(s[None, :history], a[None, :history], a[None, history:history + horizon - 1], domain=domain)
     return Rollout(truth=s.numpy(), prediction=out["state"][0].numpy(), heads=out["head_states"][:, 0].numpy(),
                    aleatoric_std=out["aleatoric_std"][0].numpy(), epistemic=out["epistemic"][0].numpy(),
                    privileged=out["privileged"][0].numpy(), termination=out["termination"][0].numpy(),

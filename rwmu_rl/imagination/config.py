@@ -124,6 +124,10 @@ class ImaginationConfig:
     obs_noise: float = 0.0
     """Gaussian noise on the policy observation, as a multiple of the ``real`` domain's sensor noise (1.0: lin vel
     0.05 m/s, ang vel 0.05 rad/s, gravity 0.02, joint vel 0.1 rad/s); 0: clean. Rewards use the clean state."""
+    domain: str = "real"
+    """The world a domain-conditioned world model (``rwmu-train world-model --domain-input``) imagines: its domain
+    one-hot at every GRU input, the start histories' included, so start from that domain's data (e.g. the real
+    part, ``anymal-real@v1``) to keep history and flag consistent. Ignored by a model without a domain input."""
     termination_threshold: float = 0.5
     """A predicted termination probability above this ends the episode as a failure."""
     task: VelocityTaskConfig | ReachTaskConfig | None = None
@@ -183,6 +187,8 @@ class ImaginationConfig:
         if self.fall_rule == "any_head" and self.head_mode != "head_trajectories":
             raise ImaginationError("`fall_rule` 'any_head' needs `head_mode` 'head_trajectories' (every head on its "
                                    f"own trajectory), got {self.head_mode!r}")
+        if not isinstance(self.domain, str) or not self.domain:
+            raise ImaginationError(f"`domain` must be a domain name such as 'real' or 'sim', got {self.domain!r}")
         if not 0.0 < self.termination_threshold < 1.0:
             raise ImaginationError(f"`termination_threshold` must be in (0, 1), got {self.termination_threshold!r}")
         if self.action_scale is not None and not self.action_scale > 0:

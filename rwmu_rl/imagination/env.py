@@ -27,6 +27,7 @@ from tensordict import TensorDict
 
 from rwmu_data.dataset import Frames, read_frames
 from rwmu_data.profile import Profile, load_profile
+from rwmu_models.errors import ModelError
 from rwmu_models.model import ACTION_KEY, PRIVILEGED_KEY, STATE_KEY, WorldModel
 from rwmu_models.stack import ModelStack
 from rwmu_rl.errors import ImaginationError
@@ -87,6 +88,9 @@ class ImaginationEnv:
         self.penalty_model = load_penalty_model(c.penalty_model, self.model, c.uncertainty, self.device) \
             if c.penalty_model is not None else None
         self.uncertainty = self.model.config.uncertainty.name
+        self.domain = self._domain_of(self.model)
+        """Index of ``config.domain`` in a domain-conditioned model's domains; None for a model without them."""
+        self.penalty_domain = self._domain_of(self.penalty_model) if self.penalty_model is not None else None
         if histories is None or isinstance(histories, Frames):
             frames = histories
             if frames is None:
@@ -160,7 +164,7 @@ class ImaginationEnv:
             if c.penalty_reference == "data":
                 try:
                     self.u_data = data_uncertainty(self.model, self.histories, history=c.history, steps=steps,
-                                                   samples=1024, generator=self._gen)["mean"]
+                                                   samples=1024, generator=self._gen, domain=self.domain)["mean"]
                 except ValueError as err:
                     raise ImaginationError(f"`penalty_reference` 'data': {err} (`restart_every`)") from None
             else:
@@ -186,6 +190,14 @@ class ImaginationEnv:
         self.stats = ImaginationStats(self.device)
         self.steps_since_restart = 0
         return total / steps
+
+    def _domain_of(self, model) -> int | None:
+        if not model.config.domains:
+            return None
+        try:
+            return model.domain_index(self.cfg.domain)
+        except ModelError as err:
+            raise ImaginationError(f"`domain` {self.cfg.domain!r}: {err}") from None
 
     def _fill_task(self, robot: str) -> None:
         """The registry's task and action scale for ``robot``, where the config leaves them to the dataset."""
@@ -259,14 +271,15 @@ class ImaginationEnv:
             pred, next_state, contacts = self._step_heads()
         else:
             head = self.head if self.cfg.head_mode == "random_per_env" else None
-            pred, self.hidden = self.model.step(self.state, self.joint_targets(self.action), self.hidden, head)
+            pred, self.hidden = self.model.step(self.state, self.joint_targets(self.action), self.hidden, head,
+                                                self.domain)
             next_state, contacts = pred["state"], pred["privileged"]
             if self.cfg.feedback == "sample":
                 next_state = next_state + pred["aleatoric_std"] * torch.randn(
                     next_state.shape, generator=self._gen, device=self.device)
         if self.penalty_model is not None:  # its heads' disagreement on this very (state, action)
             priced, self.penalty_hidden = self.penalty_model.step(self.state, self.joint_targets(self.action),
-                                                                  self.penalty_hidden)
+                                                                  self.penalty_hidden, domain=self.penalty_domain)
             pred = pred | {"epistemic": priced["epistemic"], "dynamics_epistemic": pred["epistemic"]}
         if contacts.shape[-1] == 0:
             contacts = None
@@ -325,7 +338,8 @@ class ImaginationEnv:
 
     def _step_heads(self) -> tuple[dict[str, torch.Tensor], torch.Tensor, torch.Tensor]:
         """``head_trajectories``: step every head's trajectory; the prediction of the head each env follows."""
-        pred, self.hidden = self.model.step_heads(self.head_state, self.joint_targets(self.action), self.hidden)
+        pred, self.hidden = self.model.step_heads(self.head_state, self.joint_targets(self.action), self.hidden,
+                                                  self.domain)
         heads = pred["head_states"]
         if self.cfg.feedback == "sample":
             heads = heads + pred["aleatoric_std"] * torch.randn(heads.shape, generator=self._gen, device=self.device)
@@ -352,7 +366,7 @@ class ImaginationEnv:
         hidden = []
         for lo in range(0, size, chunk):
             rows = self._history_rows(start[lo:lo + chunk])[:, :-1]
-            hidden.append(self.model.warmup(h.state[rows], h.action[rows]))
+            hidden.append(self.model.warmup(h.state[rows], h.action[rows], domain=self.domain))
         return start, torch.cat(hidden, dim=1)
 
     @torch.no_grad()
@@ -368,7 +382,7 @@ class ImaginationEnv:
         rows = self._history_rows(start)  # (k, M)
         states, targets = h.state[rows], h.action[rows]  # (k, M, S), (k, M, A)
         # GRU state after frames 0..M-2; frame M-1 is stepped with the policy's action (WorldModel.warmup).
-        warm = self.model.warmup(states[:, :-1], targets[:, :-1]) if self._pool_start is None \
+        warm = self.model.warmup(states[:, :-1], targets[:, :-1], domain=self.domain) if self._pool_start is None \
             else self._pool_hidden[:, pick]
         if self.trajectories:  # every head's trajectory starts from the same encoded history
             layers, _, width = self.hidden.shape
@@ -377,7 +391,8 @@ class ImaginationEnv:
         else:
             self.hidden[:, ids] = warm
         if self.penalty_model is not None:
-            self.penalty_hidden[:, ids] = self.penalty_model.warmup(states[:, :-1], targets[:, :-1])
+            self.penalty_hidden[:, ids] = self.penalty_model.warmup(states[:, :-1], targets[:, :-1],
+                                                                    domain=self.penalty_domain)
         self.state[ids] = states[:, -1]
         self.history_start[ids] = start
         # The action that led into frame M-1, in policy units: what the observation's last action shows.

@@ -22,7 +22,8 @@ from rwmu_rl.imagination.config import BEHAVIOUR_KERNEL_WIDTH_SQ
 
 @torch.no_grad()
 def data_uncertainty(model: WorldModel, histories, *, history: int, steps: int, samples: int = 512,
-                     feed: str = "logged", generator: torch.Generator | None = None) -> dict[str, float]:
+                     feed: str = "logged", generator: torch.Generator | None = None,
+                     domain: int | None = None) -> dict[str, float]:
     """Epistemic uncertainty (``model.config.uncertainty``) of the world model on the data's own frames.
 
     Args:
@@ -34,6 +35,7 @@ def data_uncertainty(model: WorldModel, histories, *, history: int, steps: int, 
         feed: ``logged``: every prediction from the logged frames before it (teacher forcing: the data's own
             states, the level of a policy that behaves like the data); ``open-loop``: the model's own predictions
             fed back under the logged actions, which drift since they ignore the imagined state.
+        domain: the domain a domain-conditioned model imagines (``WorldModel.domain_index``); None without one.
 
     Returns:
         ``mean``, ``median`` and ``p90`` of u over all predicted steps, and ``windows`` used.
@@ -51,10 +53,10 @@ def data_uncertainty(model: WorldModel, histories, *, history: int, steps: int, 
     rows = pick[:, None] + torch.arange(m + steps - 1, device=long.device)
     states, actions = histories.state[rows], histories.action[rows]
     if feed == "logged":
-        u = model.teacher_forced(states, actions)["epistemic"][:, m - 2:]  # predictions of frames M-1 .. M+steps-2
+        u = model.teacher_forced(states, actions, domain)["epistemic"][:, m - 2:]  # predictions of frames M-1 .. M+steps-2
     elif feed == "open-loop":
         head = torch.randint(model.config.ensemble_size, (samples,), generator=generator, device=long.device)
-        u = model.rollout(states[:, :m], actions[:, :m], actions[:, m:], head=head)["epistemic"]
+        u = model.rollout(states[:, :m], actions[:, :m], actions[:, m:], head=head, domain=domain)["epistemic"]
     else:
         raise ConfigError(f"`feed` must be 'logged' or 'open-loop', got {feed!r}")
     u = u.flatten().float()

@@ -11,13 +11,15 @@ STIFFNESS = 1.0
 DAMPING = 0.2
 
 
-def oscillator_step(x: np.ndarray, v: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def oscillator_step(x: np.ndarray, v: np.ndarray, u: np.ndarray,
+                    stiffness: float = STIFFNESS) -> tuple[np.ndarray, np.ndarray]:
     """Semi-implicit Euler of x'' = -k x - c x' + u."""
-    v = v + DT * (-STIFFNESS * x - DAMPING * v + u)
+    v = v + DT * (-stiffness * x - DAMPING * v + u)
     return x + DT * v, v
 
 
-def oscillator_frames(num_episodes: int = 12, length: int = 120, seed: int = 0, amplitude: float = 1.0) -> Frames:
+def oscillator_frames(num_episodes: int = 12, length: int = 120, seed: int = 0, amplitude: float = 1.0,
+                      stiffness: float = STIFFNESS) -> Frames:
     """A damped linear oscillator driven by random actions.
 
     State (x, v); action u ~ U[-1, 1] held for 5 steps; privileged: contact = x > 0 (0/1);
@@ -34,7 +36,7 @@ def oscillator_frames(num_episodes: int = 12, length: int = 120, seed: int = 0, 
             privs.append((float(x > 0),))
             eps.append(e)
             idx.append(t)
-            x, v = oscillator_step(np.float64(x), np.float64(v), np.float64(u_hold[t]))
+            x, v = oscillator_step(np.float64(x), np.float64(v), np.float64(u_hold[t]), stiffness)
     columns = {
         "observation.state": np.asarray(states, dtype=np.float32),
         "action": np.asarray(actions, dtype=np.float32),

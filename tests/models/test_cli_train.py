@@ -58,6 +58,14 @@ def test_world_model_trains_saves_and_resumes(catalog, tmp_path, capsys):
     assert train.main(tuned_args) == 2
     assert "model config differs" in capsys.readouterr().err
 
+    # --domain-input on top of it: the GRU reads each episode's domain, its weights on it starting at zero.
+    told_args = ["world-model", "--dataset", "tiny@v1", "--ensemble", "2", "--out", str(tmp_path / "told"), *TINY,
+                 "--init", str(out / "last.pt"), "--domain-input"]
+    assert train.main(told_args) == 0, capsys.readouterr().err
+    told, ckpt = load_world_model(tmp_path / "told" / "last.pt")
+    assert told.config.domains == ("sim", "real") and ckpt["lineage"]["init"]["domains_added"] == ["sim", "real"]
+    assert told.gru.input_size == 45 + 12 + 2
+
 
 def test_world_model_errors_are_one_line(catalog, capsys):
     assert train.main(["world-model", "--dataset", "missing@v1", *TINY]) == 2

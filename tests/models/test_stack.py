@@ -89,8 +89,12 @@ def test_a_model_stacked_with_itself_keeps_its_mean_and_uncertainty(pair):
 
 def test_members_must_share_the_robot_layout(pair):
     a, _ = pair
-    with pytest.raises(ModelError, match=r"stacked world model 1 has .* widths \(6, 2, 3, 2\)"):
+    with pytest.raises(ModelError, match=r"stacked world model 1 has .* widths and domains \(6, 2, 3, 2, \(\)\)"):
         ModelStack([a, member(2, ensemble_size=2, gru_hidden=16, state_dim=6)])
+    told = WorldModel(WorldModelConfig(state_dim=5, action_dim=2, privileged_dim=3, ensemble_size=2, gru_hidden=16,
+                                       head_hidden=(8,), domains=("sim", "real")))
+    with pytest.raises(ModelError, match=r"domains \(5, 2, 3, 2, \('sim', 'real'\)\).*same --domain-input"):
+        ModelStack([a, told])
     with pytest.raises(ModelError, match="at least two"):
         ModelStack([a])
     with pytest.raises(ModelError, match="no teacher-forced pass"):

@@ -17,6 +17,7 @@ from rwmu_data.errors import ConfigError
 from rwmu_data.profile import load_profile
 from rwmu_models.checkpoint import load_world_model, save_checkpoint
 from rwmu_models.config import WorldModelConfig
+from rwmu_models.evaluate import spearman
 from rwmu_models.model import WorldModel, normalization_stats
 from rwmu_rl.behaviour.evaluate import evaluate_policy
 from rwmu_rl.behaviour.ppo import load_policy
@@ -134,9 +135,9 @@ def test_reset_reencodes_a_full_m_frame_history_without_failures(world, monkeypa
     calls = []
     original = WorldModel.warmup
 
-    def spy(self, states, actions, hidden=None):
+    def spy(self, states, actions, hidden=None, domain=None):
         calls.append(states.shape[1])
-        return original(self, states, actions, hidden)
+        return original(self, states, actions, hidden, domain)
 
     monkeypatch.setattr(WorldModel, "warmup", spy)
     # A certain predicted failure: every env resets after every step, from a new history.
@@ -601,6 +602,27 @@ def test_eval_imagination_cli_writes_the_policies_json(world, tmp_path, capsys):
     assert [p["policy"] for p in report["policies"]] == pols
     assert set(report["policies"][0]) >= {"policy", "normalized_return", "failure_rate", "epistemic"}
     assert "imagined" in capsys.readouterr().out
+    # --true-from takes the true column from an earlier report (here: made up) and ranks against it, no MuJoCo.
+    truth = {"policies": [{"policy": p, "true": {"domain": "real", "normalized_return": r, "failure_rate": 0.5,
+                                                 "episodes": 64}} for p, r in zip(pols, (0.3, 0.1, 0.2), strict=True)]}
+    (tmp_path / "truth.json").write_text(json.dumps(truth))
+    again = tmp_path / "again.json"
+    rc = eval_cli.main(["imagination", "--world-model", str(world["ckpt"]), "--dataset", world["ref"],
+                        "--catalog", str(world["catalog"].root), "--policy", *pols, "--episodes", "4",
+                        "--steps", "10", "--history", str(M), "--json", str(again),
+                        "--true-from", str(tmp_path / "truth.json")])
+    assert rc in (0, None)
+    second = json.loads(again.read_text())
+    assert [p["true"]["normalized_return"] for p in second["policies"]] == [0.3, 0.1, 0.2]
+    imagined = [p["normalized_return"] for p in second["policies"]]
+    assert second["spearman"] == pytest.approx(spearman(imagined, [0.3, 0.1, 0.2]))
+    assert second["max_failure_rate_gap"] == pytest.approx(max(abs(p["failure_rate"] - 0.5)
+                                                               for p in second["policies"]))
+    assert second["imagine_domain"] == "real"
+    rc = eval_cli.main(["imagination", "--world-model", str(world["ckpt"]), "--dataset", world["ref"],
+                        "--catalog", str(world["catalog"].root), "--policy", *pols, "random:0.5", "--episodes", "4",
+                        "--steps", "10", "--history", str(M), "--true-from", str(tmp_path / "truth.json")])
+    assert rc == 2 and "no true score for random:0.5" in capsys.readouterr().err
 
 
 def test_policy_training_in_imagination_never_builds_a_simulator(world, tmp_path, monkeypatch):
@@ -913,3 +935,35 @@ def test_behaviour_cloning_needs_a_behaviour_policy_and_ppo(world, tmp_path, cap
     assert train_cli.main([*args, "--algo", "mbpo-ppo", "--behaviour-policy", expert, "--behaviour-clone-lr", "0",
                            "--out", str(tmp_path / "d")]) == 2
     assert "--behaviour-clone-lr must be" in capsys.readouterr().err
+
+
+def test_a_domain_conditioned_model_imagines_the_configured_domain(world, tmp_path):
+    # The env feeds the model the domain of ImaginationConfig.domain at every GRU input, histories included: its
+    # first step equals the model's teacher-forced pass over the M frames under that domain, and the two domains
+    # imagine different next states. An unknown domain is refused by name; a model without the input ignores it.
+    torch.manual_seed(1)
+    config = WorldModelConfig(state_dim=45, action_dim=12, privileged_dim=8, ensemble_size=3, gru_hidden=32,
+                              gru_layers=2, head_hidden=(32,), domains=("sim", "real"))
+    model = WorldModel(config)
+    model.set_normalization(normalization_stats(world["frames"].columns))
+    ckpt = tmp_path / "wm_domains.pt"
+    save_checkpoint(ckpt, {"model_config": config.to_dict(), "model": model.state_dict(), "lineage": {}})
+    policy_action = 0.2 * torch.ones(16, 12)
+    firsts = {}
+    for domain in ("sim", "real"):
+        env = make_env(world, world_model=str(ckpt), head_mode="ensemble_mean", domain=domain)
+        assert env.domain == ("sim", "real").index(domain)
+        rows = env.history_start[:, None] + torch.arange(M)
+        s = torch.from_numpy(world["frames"].columns["observation.state"])[rows]
+        a = torch.from_numpy(world["frames"].columns["action"])[rows].clone()
+        a[:, -1] = env.joint_targets(policy_action)
+        expected = env.model.rollout(s, a, a[:, :0], domain=env.domain)["state"][:, 0]
+        env.step(policy_action)
+        torch.testing.assert_close(env.last_prediction["state"], expected, rtol=1e-5, atol=1e-5)
+        firsts[domain] = env.last_prediction["state"]
+        traj = make_env(world, world_model=str(ckpt), head_mode="head_trajectories", domain=domain)
+        traj.step(policy_action)  # every head's trajectory under the same domain
+    assert not torch.allclose(firsts["sim"], firsts["real"])
+    with pytest.raises(ImaginationError, match=r"`domain` 'moon': .*knows the domains \(sim, real\)"):
+        make_env(world, world_model=str(ckpt), domain="moon")
+    assert make_env(world, domain="moon").domain is None
