@@ -92,7 +92,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="as `rwmu-train policy --ensemble-with`: more world models whose heads join "
                          "--world-model's (default: none)")
     im.add_argument("--imagine-domain", choices=["real", "sim"], default="real",
-                    help="the world a world model trained with --domain-input imagines (its domain input, the start histories' too: start from that domain's data); ignored by other models (default: %(default)s)")
+                    help="as `rwmu-train policy --imagine-domain` (default: %(default)s)")
     im.add_argument("--compare", choices=["sim", "real"], help="also score each policy on this MuJoCo world")
     im.add_argument("--true-episodes", type=int, default=64, help="with --compare: episodes (default: %(default)s)")
     im.add_argument("--true-from", type=Path, metavar="GATE_JSON",
@@ -125,10 +125,10 @@ def cmd_imagination(args) -> None:
     known = _true_scores(args.true_from, [str(p) for p in args.policy]) if args.true_from else None
     scores = evaluate_in_imagination([str(p) for p in args.policy], config, episodes=args.episodes, steps=args.steps)
     rows = [asdict(s) for s in scores]
+    truth = next(iter(known.values()))["domain"] if known else args.compare  # the world the true column comes from
     if known is not None:
         for row in rows:
             row["true"] = known[row["policy"]]
-        args.compare = rows[0]["true"]["domain"]
     elif args.compare:
         for row in rows:
             true = evaluate_policy(row["policy"], args.compare, args.true_episodes)
@@ -138,17 +138,17 @@ def cmd_imagination(args) -> None:
     print(f"imagination on {args.world_model} from {ref}, {args.episodes} episodes of "
           f"{scores[0].steps} steps per policy, obs noise x{args.obs_noise:g}")
     head = f"{'policy':<48}{'imagined':>10}{'falls':>8}{'epistemic':>11}"
-    print(head + (f"{'true ' + args.compare:>11}{'falls':>8}" if args.compare else ""))
+    print(head + (f"{'true ' + truth:>11}{'falls':>8}" if truth else ""))
     for r in rows:
         line = (f"{str(r['policy'])[-47:]:<48}{r['normalized_return']:>10.3f}{100 * r['failure_rate']:>7.1f}%"
                 f"{r['epistemic']:>11.3g}")
-        if args.compare:
+        if truth:
             line += f"{r['true']['normalized_return']:>11.3f}{100 * r['true']['failure_rate']:>7.1f}%"
         print(line)
     report = {"world_model": str(args.world_model), "dataset": str(ref), "episodes": args.episodes,
               "steps": scores[0].steps, "obs_noise": args.obs_noise, "imagine_domain": args.imagine_domain,
               "policies": rows}
-    if args.compare:
+    if truth:
         rho = spearman([r["normalized_return"] for r in rows], [r["true"]["normalized_return"] for r in rows])
         gap = max(abs(r["failure_rate"] - r["true"]["failure_rate"]) for r in rows)
         report.update(spearman=rho, max_failure_rate_gap=gap)

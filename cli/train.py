@@ -152,7 +152,8 @@ def build_parser() -> argparse.ArgumentParser:
                      help="observation noise on the policy's inputs in imagination, in units of the real robot's "
                           "sensor noise (a policy meant for the robot must bear it); 0: clean (default: %(default)s)")
     pol.add_argument("--imagine-domain", choices=["real", "sim"], default=PolicyTrainConfig.imagine_domain,
-                     help="the world a world model trained with --domain-input imagines (its domain input, the start histories' too: start from that domain's data); ignored by other models (default: %(default)s)")
+                     help="the world a world model trained with --domain-input imagines (its domain input, the start "
+                          "histories' too: start from that domain's data); ignored by other models (default: %(default)s)")
     pol.add_argument("--restart-every", type=int,
                      help="PPO: every env restarts from a fresh dataset history every this many steps, as "
                           "rwm-u.tex Algorithm 1; 0: only failures and --horizon restart (default: --steps-per-env)")
@@ -331,8 +332,9 @@ def _world_model(args, device: str, world: int, say) -> int:
                                  else ""))
     say(f"  checkpoints -> {out} (best.pt, last.pt, run.json, tb/)")
     result = train_world_model(
-        catalog.checked_path(ref),
-        {"ensemble_size": args.ensemble, "domains": ("sim", "real") if args.domain_input else ()}, config, out_dir=out, resume=args.resume,
+        catalog.checked_path(ref), {"ensemble_size": args.ensemble,
+                                    "domains": ("sim", "real") if args.domain_input else ()},
+        config, out_dir=out, resume=args.resume,
         lineage={"dataset": str(ref), "content_hash": lin["content_hash"], "profile": lin["profile"]["name"]},
         progress=not args.no_progress, init=args.init)
     m = result.metrics
