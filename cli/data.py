@@ -118,6 +118,13 @@ def build_parser() -> argparse.ArgumentParser:
                         "(friction, payload, motor strength, latency, joint friction and damping), clean data for "
                         "a world model (default: %(default)s)")
     c.add_argument("--deterministic", action="store_true", help="mean actions instead of sampled ones")
+    c.add_argument("--action-noise", type=float, default=0.0, metavar="STD",
+                   help="perturbation data for a world model: add a temporally correlated perturbation to every "
+                        "action, its std (policy units) drawn per episode in [0, STD], so the logs hold joint "
+                        "motions the behaviour never takes, from nudges to falls; 0: none (default: %(default)s)")
+    c.add_argument("--noise-correlation", type=float, default=0.95, metavar="RHO",
+                   help="per-step correlation of --action-noise; 0.95 at 50 Hz lasts about 0.4 s (default: "
+                        "%(default)s)")
     c.add_argument("--seed", type=seed, default=0)
     c.add_argument("--ingest", metavar="NAME", help="ingest the logs into the catalog as NAME@vN")
     c.add_argument("--min-frames", type=int, default=MIN_EPISODE_FRAMES,
@@ -274,7 +281,8 @@ def cmd_collect(args) -> None:
     config = CollectConfig(task=args.task, tier=args.tier, domain=args.domain,
                            transitions=parse_budget(args.transitions), policies=policies, num_envs=args.num_envs,
                            deterministic=args.deterministic, randomize=args.randomize, seed=args.seed,
-                           min_frames=args.min_frames)
+                           min_frames=args.min_frames, action_noise=args.action_noise,
+                           noise_correlation=args.noise_correlation)
     t0 = time.perf_counter()
 
     def progress(done: int, total: int) -> None:

@@ -21,7 +21,7 @@ import torch
 from rwmu_data.profile import load_profile
 from rwmu_data.robot_log import RobotLogWriter
 from rwmu_rl.behaviour.ppo import load_policy
-from rwmu_rl.collect.config import NS, CollectConfig, CollectError, CollectReport, EnvLog, StepBudget, act
+from rwmu_rl.collect.config import NS, ActionNoise, CollectConfig, CollectError, CollectReport, EnvLog, StepBudget, act
 from rwmu_rl.quat import quat_rotate_inverse
 from rwmu_rl.tasks.registry import TASKS
 from rwmu_rl.tasks.state import join_features
@@ -129,6 +129,7 @@ def _collect_velocity(config: CollectConfig, out: Path, progress: Callable[[int,
         start_episode(i)
     global_sub = np.zeros(config.num_envs, dtype=np.int64)  # physics steps since the episode start
     budget = StepBudget(config, progress)
+    perturb = ActionNoise(config, nj)
     while not budget.met:
         obs = env.get_observations()["policy"]
         actions = torch.zeros(config.num_envs, nj)
@@ -136,6 +137,7 @@ def _collect_velocity(config: CollectConfig, out: Path, progress: Callable[[int,
             m = which == k
             if m.any():
                 actions[m] = act(pol, obs[m], config.deterministic)
+        actions = perturb(actions)
         targets = env.joint_targets(actions.clamp(-10.0, 10.0)).double().numpy()
         command = env.command.double().numpy()
         for i, lg in enumerate(logs):
@@ -183,6 +185,7 @@ def _collect_velocity(config: CollectConfig, out: Path, progress: Callable[[int,
             lg.t_ns += NS  # the robot is reset: one second without data
             global_sub[i] = 0
             which[i] = int(rng.integers(len(policies)))
+            perturb.reset(i)
             start_episode(i)
     for i, lg in enumerate(logs):  # episodes still running end as time-outs
         lg.events.append((lg.t_ns + 1_000_000, writers[i].marker, (lg.t_ns + 1_000_000, "end")))

@@ -52,6 +52,12 @@ class CollectConfig:
     """Keep the simulator's true state and reward at every control tick in the report (for tests)."""
     min_frames: int = MIN_EPISODE_FRAMES
     """Episodes shorter than this do not count towards ``transitions``."""
+    action_noise: float = 0.0
+    """Largest std, in policy units, of a temporally correlated perturbation added to the policy's actions. Each
+    episode draws its own std uniformly in [0, action_noise], so the data holds joint motions the behaviour never
+    takes, from a nudge to a fall; 0: none. Perturbation data for a world model, not a behaviour tier."""
+    noise_correlation: float = 0.95
+    """Per-step correlation of that perturbation (AR(1)): 0.95 at 50 Hz lasts about 0.4 s, a stride's time."""
 
     def __post_init__(self):
         if self.task not in TASKS:
@@ -69,6 +75,9 @@ class CollectConfig:
             raise CollectError("`transitions`, `num_envs` and `min_frames` must be >= 1")
         if not self.policies:
             raise CollectError("give at least one policy checkpoint")
+        if self.action_noise < 0 or not 0 <= self.noise_correlation < 1:
+            raise CollectError(f"`action_noise` must be >= 0 and `noise_correlation` in [0, 1), got "
+                               f"{self.action_noise} and {self.noise_correlation}")
 
     @property
     def log_habits(self) -> LogHabits:
@@ -133,6 +142,35 @@ class EnvLog:
         return n
 
 
+class ActionNoise:
+    """The AR(1) action perturbation of ``CollectConfig.action_noise``: eps <- rho eps + sqrt(1 - rho^2) sigma n,
+    so each env's perturbation has std sigma (drawn per episode) whatever rho. Its own seeded generator keeps the
+    logs of a config without noise as they were."""
+
+    def __init__(self, config: CollectConfig, num_actions: int):
+        self.top, self.rho = config.action_noise, config.noise_correlation
+        self.rng = np.random.default_rng([config.seed, 1])
+        self.sigma = np.zeros((config.num_envs, 1))
+        self.eps = np.zeros((config.num_envs, num_actions))
+        for i in range(config.num_envs):
+            self.reset(i)
+
+    def reset(self, i: int) -> None:
+        """A new episode for env ``i``: a fresh std and a perturbation drawn from its stationary law."""
+        if self.top > 0:
+            self.sigma[i] = self.rng.uniform(0.0, self.top)
+            self.eps[i] = self.sigma[i] * self.rng.standard_normal(self.eps.shape[1])
+
+    def __call__(self, actions: torch.Tensor) -> torch.Tensor:
+        """``actions`` perturbed for this step, then the perturbation advanced one step."""
+        if self.top == 0:
+            return actions
+        out = actions + torch.from_numpy(self.eps).to(actions.dtype)
+        shock = self.rng.standard_normal(self.eps.shape)
+        self.eps = self.rho * self.eps + np.sqrt(1.0 - self.rho ** 2) * self.sigma * shock
+        return out
+
+
 def act(policy: Policy, obs: torch.Tensor, deterministic: bool) -> torch.Tensor:
     """A behaviour policy's actions on ``obs``: sampled from its Gaussian as in training, or its mean."""
     from tensordict import TensorDict
@@ -142,4 +180,4 @@ def act(policy: Policy, obs: torch.Tensor, deterministic: bool) -> torch.Tensor:
         return policy.actor(td, stochastic_output=not deterministic)
 
 
-__all__ = ["NS", "CollectConfig", "CollectError", "CollectReport", "EnvLog", "StepBudget", "Tier", "act"]
+__all__ = ["NS", "ActionNoise", "CollectConfig", "CollectError", "CollectReport", "EnvLog", "StepBudget", "Tier", "act"]

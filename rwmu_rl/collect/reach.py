@@ -21,7 +21,7 @@ import torch
 from rwmu_data.profile import load_profile
 from rwmu_data.robot_log import RobotLogWriter
 from rwmu_rl.behaviour.ppo import PolicyError, load_policy
-from rwmu_rl.collect.config import NS, CollectConfig, CollectError, CollectReport, EnvLog, StepBudget, act
+from rwmu_rl.collect.config import NS, ActionNoise, CollectConfig, CollectError, CollectReport, EnvLog, StepBudget, act
 from rwmu_rl.envs.reach_env import ReachEnv, reach_world_config
 from rwmu_rl.tasks.reach.rewards import TOOL_DOWN
 from rwmu_rl.tasks.registry import resolve_task
@@ -113,6 +113,7 @@ def collect_reach(config: CollectConfig, out: Path, progress=None) -> CollectRep
         start_episode(i)
     substep = np.zeros(n, dtype=np.int64)  # physics steps since each env's episode start
     budget = StepBudget(config, progress)
+    perturb = ActionNoise(config, 7)
     while not budget.met:
         obs = env.get_observations()["policy"]
         actions = torch.zeros(n, 7)
@@ -120,6 +121,7 @@ def collect_reach(config: CollectConfig, out: Path, progress=None) -> CollectRep
             m = which == k
             if m.any():
                 actions[m] = act(pol, obs[m], config.deterministic)
+        actions = perturb(actions)
         targets = env.joint_targets(actions.clamp(-env.cfg.action_clip, env.cfg.action_clip)).double().numpy()
         command = env.command.double().numpy()
         for i, lg in enumerate(logs):
@@ -148,6 +150,7 @@ def collect_reach(config: CollectConfig, out: Path, progress=None) -> CollectRep
             logs[i].t_ns += NS  # the arm is reset: one second without data
             substep[i] = 0
             which[i] = int(rng.integers(len(policies)))
+            perturb.reset(i)
             start_episode(i)
     for i in range(n):  # episodes still running end as time-outs
         end_episode(i)

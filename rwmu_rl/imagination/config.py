@@ -128,6 +128,10 @@ class ImaginationConfig:
     """The world a domain-conditioned world model (``rwmu-train world-model --domain-input``) imagines: its domain
     one-hot at every GRU input, the start histories' included, so start from that domain's data (e.g. the real
     part, ``anymal-real@v1``) to keep history and flag consistent. Ignored by a model without a domain input."""
+    starts: Literal["anywhere", "episode_start"] = "anywhere"
+    """Where start histories lie: ``anywhere`` in the dataset's episodes (rwm-u.tex: dataset states), or only at
+    each episode's ``episode_start`` (its first M frames: the robot M steps after its reset), the like-for-like
+    start for comparing with ``rwmu-eval policy``, whose episodes begin at reset."""
     termination_threshold: float = 0.5
     """A predicted termination probability above this ends the episode as a failure."""
     task: VelocityTaskConfig | ReachTaskConfig | None = None
@@ -156,6 +160,11 @@ class ImaginationConfig:
                                    f"got {self.max_episode_length!r}")
         if not (math.isfinite(self.penalty_lambda) and self.penalty_lambda >= 0):
             raise ImaginationError(f"`penalty_lambda` must be a finite number >= 0, got {self.penalty_lambda!r}")
+        if self.starts not in ("anywhere", "episode_start"):
+            raise ImaginationError(f"`starts` must be 'anywhere' or 'episode_start', got {self.starts!r}")
+        if self.starts == "episode_start" and self.penalty_reference == "data":
+            raise ImaginationError("`penalty_reference` 'data' measures u along logged windows from any start; "
+                                   "with `starts` 'episode_start' use a policy checkpoint or 'none'")
         if self.penalty_reference not in ("none", "data") and not Path(self.penalty_reference).is_file():
             raise ImaginationError(f"`penalty_reference` must be 'none', 'data' or a policy checkpoint, got "
                                    f"{self.penalty_reference!r} (no such file)")

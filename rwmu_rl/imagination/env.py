@@ -101,7 +101,8 @@ class ImaginationEnv:
                 root = catalog.checked_path(c.dataset)
                 profile = profile or catalog.profile(c.dataset)
                 frames = read_frames(Path(root), keys=[STATE_KEY, ACTION_KEY, PRIVILEGED_KEY])
-            histories = StartHistories.from_frames(frames, c.history, self.device)
+            histories = StartHistories.from_frames(frames, c.history, self.device,
+                                                   episode_start=c.starts == "episode_start")
         self.histories = histories
         if c.task is None or c.action_scale is None:
             self._fill_task(profile.name if profile is not None else "anymal_d")

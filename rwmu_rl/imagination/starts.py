@@ -16,7 +16,8 @@ from rwmu_rl.errors import ImaginationError
 class StartHistories:
     """Every valid M-frame start history of a dataset, as tensors on the env's device.
 
-    ``starts`` are rows s with [s, s + M) inside one episode and no ``next.done`` in it.
+    ``starts`` are rows s with [s, s + M) inside one episode and no ``next.done`` in it; with ``episode_start``
+    only each episode's first row, so that imagined episodes begin M steps after a robot's reset, as true ones do.
     """
 
     state: torch.Tensor
@@ -29,7 +30,8 @@ class StartHistories:
     """(num_histories,) int64 first row of each valid history."""
 
     @classmethod
-    def from_frames(cls, frames: Frames, history: int, device: torch.device | str) -> StartHistories:
+    def from_frames(cls, frames: Frames, history: int, device: torch.device | str,
+                    episode_start: bool = False) -> StartHistories:
         cols = frames.columns
         for key in (STATE_KEY, ACTION_KEY):
             if key not in cols:
@@ -42,7 +44,10 @@ class StartHistories:
         cum = np.concatenate([[0], np.cumsum(done, dtype=np.int64)])
         fits = rows + history <= episode_end
         last = np.minimum(rows + history, len(done))
-        starts = rows[fits & (cum[last] - cum[rows] == 0)]  # no failure anywhere in [s, s + M)
+        valid = fits & (cum[last] - cum[rows] == 0)  # no failure anywhere in [s, s + M)
+        if episode_start:
+            valid &= rows == np.repeat(bounds[:, 0], bounds[:, 1] - bounds[:, 0])
+        starts = rows[valid]
         if len(starts) == 0:
             longest = int((bounds[:, 1] - bounds[:, 0]).max(initial=0))
             raise ImaginationError(f"no history of {history} frames without a failure fits in the dataset's "

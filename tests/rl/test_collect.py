@@ -102,6 +102,47 @@ def test_the_same_seed_writes_the_same_logs_and_another_seed_does_not(policy, tm
     assert run(1, caller_seed=1, name="c") != first
 
 
+def test_action_noise_has_each_episodes_std_and_correlation():
+    """The AR(1) perturbation keeps the std drawn for the episode at every step, and its lag-1 correlation is rho."""
+    from rwmu_rl.collect.config import ActionNoise
+
+    cfg = CollectConfig(tier="expert", domain="sim", transitions=10, policies=["unused"], num_envs=4000,
+                        action_noise=0.6, noise_correlation=0.9)
+    noise = ActionNoise(cfg, 12)
+    sigma = noise.sigma[:, 0].copy()
+    assert sigma.min() >= 0 and sigma.max() <= 0.6 and abs(sigma.mean() - 0.3) < 0.01
+    zero = torch.zeros(4000, 12)
+    eps = torch.stack([noise(zero) for _ in range(200)]).double()  # (steps, envs, actions)
+    std = eps.std(dim=(0, 2)).numpy()
+    assert np.allclose(std, sigma, rtol=0.35, atol=0.01) and abs(np.median(std / sigma) - 1) < 0.03
+    lag1 = (eps[1:] * eps[:-1]).sum() / (eps * eps).sum()
+    assert abs(float(lag1) - 0.9) < 0.01
+    noise.reset(0)
+    assert noise.sigma[0, 0] != sigma[0]
+    off = ActionNoise(CollectConfig(tier="expert", domain="sim", transitions=10, policies=["unused"]), 12)
+    assert off(zero) is zero
+
+
+def test_collect_with_action_noise_logs_the_perturbed_targets(policy, tmp_path):
+    """The logged action is the joint target the robot was sent: the policy's action plus the perturbation."""
+    from rwmu_rl.collect.config import ActionNoise
+
+    base = {"tier": "random", "domain": "sim", "transitions": 2 * 60, "policies": [str(policy)], "num_envs": 2,
+            "deterministic": True, "seed": 4}
+    plain = collect(CollectConfig(**base), tmp_path / "plain")
+    noisy_cfg = CollectConfig(**base, action_noise=0.5)
+    noisy = collect(noisy_cfg, tmp_path / "noisy")
+    first_eps = ActionNoise(noisy_cfg, 12).eps
+    profile = load_profile("anymal_d")
+    for i in range(2):
+        a0 = read_log(plain.files[i], profile, IngestConfig(min_frames=40))[0][0].data["action"][0]
+        b0 = read_log(noisy.files[i], profile, IngestConfig(min_frames=40))[0][0].data["action"][0]
+        # Same reset, same deterministic policy: the first targets differ by action_scale * the first perturbation.
+        np.testing.assert_allclose(b0 - a0, 0.5 * first_eps[i], atol=1e-5)
+    with pytest.raises(Exception, match="noise_correlation"):
+        CollectConfig(**base, action_noise=0.5, noise_correlation=1.0)
+
+
 def test_collect_rejects_bad_configs(policy):
     from rwmu_rl.collect.collect import CollectError
 

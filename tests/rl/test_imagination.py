@@ -174,6 +174,20 @@ def test_reset_reencodes_a_full_m_frame_history_without_failures(world, monkeypa
     assert failed_last_start - 1 in env.histories.starts.tolist()
 
 
+def test_episode_start_histories_are_each_episodes_first_m_frames(world):
+    """``starts='episode_start'``: every reset's history is an episode's first M frames, failed episodes' too
+    (their failure lies past the history), so an imagined episode begins M steps after the robot's reset."""
+    env = make_env(world, model=quiet_model(world, termination_logit=20.0), starts="episode_start")
+    assert env.histories.starts.tolist() == [i * EPISODE_FRAMES for i in range(4)]
+    for _ in range(3):  # a certain failure: every step resets every env from a fresh draw
+        assert set(env.history_start.tolist()) <= {0, 40, 80, 120}
+        env.step(torch.zeros(16, 12))
+    with pytest.raises(ImaginationError, match="starts"):
+        make_config(world, starts="reset")
+    with pytest.raises(ImaginationError, match="episode_start"):
+        make_config(world, starts="episode_start", penalty_reference="data")
+
+
 def test_first_step_equals_a_teacher_forced_pass_over_the_m_frames(world):
     env = make_env(world, head_mode="ensemble_mean")
     rows = env.history_start[:, None] + torch.arange(M)
@@ -610,9 +624,10 @@ def test_eval_imagination_cli_writes_the_policies_json(world, tmp_path, capsys):
     rc = eval_cli.main(["imagination", "--world-model", str(world["ckpt"]), "--dataset", world["ref"],
                         "--catalog", str(world["catalog"].root), "--policy", *pols, "--episodes", "4",
                         "--steps", "10", "--history", str(M), "--json", str(again),
-                        "--true-from", str(tmp_path / "truth.json")])
+                        "--true-from", str(tmp_path / "truth.json"), "--starts", "episode-start"])
     assert rc in (0, None)
     second = json.loads(again.read_text())
+    assert report["starts"] == "anywhere" and second["starts"] == "episode-start"
     assert [p["true"]["normalized_return"] for p in second["policies"]] == [0.3, 0.1, 0.2]
     imagined = [p["normalized_return"] for p in second["policies"]]
     assert second["spearman"] == pytest.approx(spearman(imagined, [0.3, 0.1, 0.2]))
