@@ -93,6 +93,8 @@ def build_parser() -> argparse.ArgumentParser:
                          "--world-model's (default: none)")
     im.add_argument("--imagine-domain", choices=["real", "sim"], default="real",
                     help="as `rwmu-train policy --imagine-domain` (default: %(default)s)")
+    im.add_argument("--gravity", choices=["predicted", "integrated"], default="predicted",
+                    help="as `rwmu-train policy --gravity` (default: %(default)s)")
     im.add_argument("--starts", choices=["anywhere", "episode-start"], default="anywhere",
                     help="start histories anywhere in the dataset's episodes (the paper's), or only each episode's "
                          "first --history frames, a robot just after its reset, as --compare's true episodes "
@@ -125,7 +127,7 @@ def cmd_imagination(args) -> None:
                                num_envs=args.episodes, history=args.history, obs_noise=args.obs_noise,
                                head_mode=args.head_mode, fall_rule=args.fall_rule, feedback=args.feedback,
                                domain=args.imagine_domain, ensemble_with=tuple(str(p) for p in args.ensemble_with),
-                               starts=args.starts.replace("-", "_"), seed=args.seed, device=args.device)
+                               starts=args.starts.replace("-", "_"), gravity=args.gravity, seed=args.seed, device=args.device)
     known = _true_scores(args.true_from, [str(p) for p in args.policy]) if args.true_from else None
     scores = evaluate_in_imagination([str(p) for p in args.policy], config, episodes=args.episodes, steps=args.steps)
     rows = [asdict(s) for s in scores]
@@ -151,7 +153,7 @@ def cmd_imagination(args) -> None:
         print(line)
     report = {"world_model": str(args.world_model), "dataset": str(ref), "episodes": args.episodes,
               "steps": scores[0].steps, "obs_noise": args.obs_noise, "imagine_domain": args.imagine_domain,
-              "starts": args.starts, "policies": rows}
+              "starts": args.starts, "gravity": args.gravity, "policies": rows}
     if truth:
         rho = spearman([r["normalized_return"] for r in rows], [r["true"]["normalized_return"] for r in rows])
         gap = max(abs(r["failure_rate"] - r["true"]["failure_rate"]) for r in rows)

@@ -44,6 +44,8 @@ def add_sweep_parser(sub) -> None:
                     help="as `rwmu-train policy --fall-rule` (default: %(default)s)")
     sw.add_argument("--obs-noise", type=float, default=1.0, help="observation noise in units of the real robot's "
                                                                   "(default: %(default)s)")
+    sw.add_argument("--gravity", choices=["predicted", "integrated"], default="predicted",
+                    help="as `rwmu-train policy --gravity` (default: %(default)s)")
     sw.add_argument("--imagine-domain", choices=["real", "sim"], default="real",
                     help="as `rwmu-train policy --imagine-domain` (default: %(default)s)")
     sw.add_argument("--init-policy", type=Path, metavar="CKPT",
@@ -102,7 +104,7 @@ def cmd_sweep(args) -> int:
                                num_envs=args.num_envs or preset.num_envs, history=args.history,
                                max_episode_length=args.horizon, restart_every=ppo.num_steps_per_env,
                                obs_noise=args.obs_noise, uncertainty=args.uncertainty, seed=args.seed,
-                               domain=args.imagine_domain,
+                               domain=args.imagine_domain, gravity=args.gravity,
                                penalty_reference=args.penalty_reference, penalty_form=args.penalty_form,
                                head_mode=args.head_mode, fall_rule=args.fall_rule,
                                penalty_model=str(args.penalty_model) if args.penalty_model else None,

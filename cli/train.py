@@ -154,6 +154,11 @@ def build_parser() -> argparse.ArgumentParser:
     pol.add_argument("--imagine-domain", choices=["real", "sim"], default=PolicyTrainConfig.imagine_domain,
                      help="the world a world model trained with --domain-input imagines (its domain input, the start "
                           "histories' too: start from that domain's data); ignored by other models (default: %(default)s)")
+    pol.add_argument("--gravity", choices=["predicted", "integrated"], default=PolicyTrainConfig.gravity,
+                     help="imagined projected gravity: the model's prediction, or integrated: the last one turned by the "
+                          "step's mean predicted angular velocity (dg/dt = g x omega), so that the imagined tilt is "
+                          "what the predicted roll and pitch rates add up to (legged robots; a departure) (default: "
+                          "%(default)s)")
     pol.add_argument("--restart-every", type=int,
                      help="PPO: every env restarts from a fresh dataset history every this many steps, as "
                           "rwm-u.tex Algorithm 1; 0: only failures and --horizon restart (default: --steps-per-env)")

@@ -72,6 +72,8 @@ class PolicyTrainConfig:
     obs_noise: float = 1.0
     imagine_domain: str = "real"
     """PPO: the world a domain-conditioned world model imagines (``ImaginationConfig.domain``)."""
+    gravity: str = "predicted"
+    """Imagined gravity: the model's, or ``integrated`` from its angular velocity (``ImaginationConfig.gravity``)."""
     restart_every: int | None = None
     """PPO: restart every env from a fresh history this often; None: every iteration (``steps_per_env``)."""
     init_policy: str | Path | None = None
@@ -153,6 +155,7 @@ def _train_in_imagination(config: PolicyTrainConfig, catalog: Catalog, ref: Data
         world_model=str(config.world_model), dataset=str(ref), catalog=str(catalog.root), num_envs=num_envs,
         history=config.history, max_episode_length=horizon, restart_every=restart, penalty_lambda=lam,
         uncertainty=config.uncertainty, obs_noise=config.obs_noise, domain=config.imagine_domain,
+        gravity=config.gravity,
         penalty_reference=config.penalty_reference if lam > 0 else "none", penalty_form=config.penalty_form,
         history_pool=config.history_pool,
         head_mode=config.head_mode, fall_rule=config.fall_rule, feedback=config.feedback,

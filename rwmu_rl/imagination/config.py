@@ -132,6 +132,11 @@ class ImaginationConfig:
     """Where start histories lie: ``anywhere`` in the dataset's episodes (rwm-u.tex: dataset states), or only at
     each episode's ``episode_start`` (its first M frames: the robot M steps after its reset), the like-for-like
     start for comparing with ``rwmu-eval policy``, whose episodes begin at reset."""
+    gravity: Literal["predicted", "integrated"] = "predicted"
+    """Imagined projected gravity: the model's ``predicted`` one (on the unit sphere), or ``integrated``, the last
+    one rotated by the step's mean predicted angular velocity (legged robots; a departure from the paper, a
+    kinematic identity the model's outputs need not keep). Open loop under gaits the data lacks, the model's
+    gravity keeps the base level while its roll and pitch rates still turn it (README, eighteenth session)."""
     termination_threshold: float = 0.5
     """A predicted termination probability above this ends the episode as a failure."""
     task: VelocityTaskConfig | ReachTaskConfig | None = None
@@ -160,6 +165,8 @@ class ImaginationConfig:
                                    f"got {self.max_episode_length!r}")
         if not (math.isfinite(self.penalty_lambda) and self.penalty_lambda >= 0):
             raise ImaginationError(f"`penalty_lambda` must be a finite number >= 0, got {self.penalty_lambda!r}")
+        if self.gravity not in ("predicted", "integrated"):
+            raise ImaginationError(f"`gravity` must be 'predicted' or 'integrated', got {self.gravity!r}")
         if self.starts not in ("anywhere", "episode_start"):
             raise ImaginationError(f"`starts` must be 'anywhere' or 'episode_start', got {self.starts!r}")
         if self.starts == "episode_start" and self.penalty_reference == "data":

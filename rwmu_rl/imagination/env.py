@@ -113,6 +113,7 @@ class ImaginationEnv:
         self._gen = torch.Generator(device=self.device).manual_seed(c.seed)
         self.scorer = imagined_task(task, self.profile, n, self._gen, self.device)
         """The task's side of imagination: observation, commands, reward and failure rules (:mod:`.tasks`)."""
+        self.scorer.integrate_gravity = c.gravity == "integrated"
         self._check_layout()
         self.num_actions = self.scorer.num_actions
         self.num_obs = self.scorer.num_obs
@@ -291,7 +292,7 @@ class ImaginationEnv:
         next_state = torch.where(finite[:, None], next_state, self.state)  # a diverged env ends below
         if contacts is not None:
             contacts = torch.where(finite[:, None], contacts, 0.0)
-        next_state = self.scorer.project(next_state)
+        next_state = self.scorer.project(next_state, self.state)
         self.episode_length_buf += 1
         task_reward, terms, failed, why = self.scorer.score(self.state, next_state, contacts, self.action,
                                                             self.prev_action, self.episode_length_buf)
@@ -345,7 +346,7 @@ class ImaginationEnv:
         if self.cfg.feedback == "sample":
             heads = heads + pred["aleatoric_std"] * torch.randn(heads.shape, generator=self._gen, device=self.device)
         ok = torch.isfinite(heads).all(dim=-1, keepdim=True)
-        self.head_state = torch.where(ok, self.scorer.project(heads), self.head_state)
+        self.head_state = torch.where(ok, self.scorer.project(heads, self.head_state), self.head_state)
         rows = torch.arange(self.num_envs, device=self.device)
         pick = {k: pred[k][self.head, rows] for k in ("head_states", "aleatoric_std", "privileged", "termination")}
         pred = {"state": pick.pop("head_states"), "head_states": pred["head_states"], "epistemic": pred["epistemic"],

@@ -30,6 +30,17 @@ from rwmu_rl.tasks.velocity.terminations import compute_terminations
 STATE_KEY, PRIVILEGED_KEY = "observation.state", "observation.privileged"
 
 
+def rotate_gravity(g: torch.Tensor, omega: torch.Tensor, dt: float) -> torch.Tensor:
+    """Body-frame gravity ``g`` (..., 3) after ``dt`` s of constant body angular velocity ``omega`` (..., 3): the
+    exact solution of dg/dt = g x omega, a rotation of g by -|omega| dt about omega (Rodrigues)."""
+    speed = omega.norm(dim=-1, keepdim=True)
+    axis = omega / speed.clamp_min(1e-9)
+    angle = -speed * dt
+    cos, sin = torch.cos(angle), torch.sin(angle)
+    along = (axis * g).sum(dim=-1, keepdim=True)
+    return g * cos + torch.cross(axis, g, dim=-1) * sin + axis * along * (1.0 - cos)
+
+
 class ImaginedVelocity:
     """Base-velocity tracking (quadruped, humanoid) on predicted states and contact probabilities."""
 
@@ -45,6 +56,9 @@ class ImaginedVelocity:
         self.tracking = VelocityTask(task, num_envs, generator, device)
         """Commands, reward timers and the step's reward and failures, as the MuJoCo env runs them."""
         self.gravity_cols: list[int] = []
+        self.ang_vel_cols: list[int] = []
+        self.integrate_gravity = False
+        """Set by the env (``ImaginationConfig.gravity``): carry gravity by the predicted angular velocity."""
 
     @property
     def command(self) -> torch.Tensor:
@@ -63,7 +77,9 @@ class ImaginedVelocity:
             raise ImaginationError("the task scores contacts but the world model predicts no privileged features; "
                                    "train it on a dataset with `observation.privileged`")
         probe = torch.arange(state_dim, dtype=torch.float32)[None]  # column numbers as values
-        self.gravity_cols = self.robot_state(probe, None).projected_gravity_b[0].long().tolist()
+        cut = self.robot_state(probe, None)
+        self.gravity_cols = cut.projected_gravity_b[0].long().tolist()
+        self.ang_vel_cols = cut.base_ang_vel_b[0].long().tolist()
 
     def robot_state(self, state: torch.Tensor, privileged: torch.Tensor | None) -> RobotState:
         """Cut raw state (num_envs, state_dim) and privileged (num_envs, P) features into a RobotState."""
@@ -72,14 +88,20 @@ class ImaginedVelocity:
             feats[PRIVILEGED_KEY] = privileged
         return split_features(self.profile, feats)
 
-    def project(self, state: torch.Tensor) -> torch.Tensor:
+    def project(self, state: torch.Tensor, prev: torch.Tensor | None = None) -> torch.Tensor:
         """The state with its predicted projected gravity put back on the unit sphere.
 
         A model free to predict any 3-vector drifts off it (norm 1.4 seen in a rollout), and then a tilt rule on
-        g_z never fires; the direction is what the model knows, the norm is physics."""
+        g_z never fires; the direction is what the model knows, the norm is physics. With ``integrate_gravity``
+        and the state ``prev`` it follows, gravity is instead ``prev``'s rotated by the step's mean predicted
+        angular velocity (the body-frame kinematics dg/dt = g x omega): the tilt then is what the model's own
+        roll and pitch rates add up to, where its gravity output alone keeps the base level open loop."""
         g = self.gravity_cols
         out = state.clone()
-        out[..., g] = state[..., g] / state[..., g].norm(dim=-1, keepdim=True).clamp_min(1e-6)
+        if self.integrate_gravity and prev is not None:
+            w = self.ang_vel_cols
+            out[..., g] = rotate_gravity(prev[..., g], 0.5 * (prev[..., w] + state[..., w]), self.task.dt_s)
+        out[..., g] = out[..., g] / out[..., g].norm(dim=-1, keepdim=True).clamp_min(1e-6)
         return out
 
     def noise_std(self, real) -> torch.Tensor:
@@ -155,7 +177,7 @@ class ImaginedReach:
         if state_dim != 21:
             raise ImaginationError(f"the reach task needs the 21-wide franka_reach state, the model's is {state_dim}")
 
-    def project(self, state: torch.Tensor) -> torch.Tensor:
+    def project(self, state: torch.Tensor, prev: torch.Tensor | None = None) -> torch.Tensor:
         """The state with its predicted end-effector quaternion made a unit, sign-canonical quaternion again."""
         quat = state[..., 17:21]
         quat = quat_canonical(quat / quat.norm(dim=-1, keepdim=True).clamp_min(1e-6), TOOL_DOWN)

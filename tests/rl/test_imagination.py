@@ -584,6 +584,44 @@ def test_predicted_gravity_is_put_back_on_the_unit_sphere_and_the_tilt_rule_sees
     assert not env.last_terminated[:4].any() and env.last_terminated[4:8].all() and not env.last_terminated[8:].any()
 
 
+def test_rotate_gravity_by_hand():
+    """A roll rate of 1 rad/s for 0.1 s turns upright gravity to (0, -sin 0.1, -cos 0.1) in the body frame
+    (R_x(phi)^T (0, 0, -1)); a yaw rate leaves it alone; the norm is kept."""
+    from rwmu_rl.imagination.tasks import rotate_gravity
+
+    g = torch.tensor([[0.0, 0.0, -1.0], [0.0, 0.0, -1.0], [0.3, -0.2, -0.93]])
+    w = torch.tensor([[1.0, 0.0, 0.0], [0.0, 0.0, 2.0], [0.4, -1.5, 0.7]])
+    out = rotate_gravity(g, w, 0.1)
+    torch.testing.assert_close(out[0], torch.tensor([0.0, -math.sin(0.1), -math.cos(0.1)]))
+    torch.testing.assert_close(out[1], g[1])
+    torch.testing.assert_close(out[2].norm(), g[2].norm())
+    # Small steps agree with dg/dt = g x omega.
+    torch.testing.assert_close(rotate_gravity(g, w, 1e-3), g + 1e-3 * torch.cross(g, w, dim=-1), atol=1e-5, rtol=0)
+
+
+@pytest.mark.parametrize("gravity", ["predicted", "integrated"])
+def test_integrated_gravity_follows_the_predicted_angular_velocity(world, gravity):
+    """A model that predicts 'nothing changes' keeps gravity where it is; integrated, the gravity turns by the
+    state's angular velocity every step, on the followed trajectory and on every head's."""
+    from rwmu_rl.imagination.tasks import rotate_gravity
+
+    for head_mode in ("random_per_env", "head_trajectories"):
+        env = make_env(world, model=quiet_model(world, termination_logit=-20.0), gravity=gravity,
+                       head_mode=head_mode)
+        g, w = env.scorer.gravity_cols, env.scorer.ang_vel_cols
+        assert g == [6, 7, 8] and w == [3, 4, 5]
+        before = env.state.clone()
+        env.step(torch.zeros(16, 12))
+        expected = before[:, g] / before[:, g].norm(dim=-1, keepdim=True)
+        if gravity == "integrated":
+            expected = rotate_gravity(expected, before[:, w], 0.02)
+        torch.testing.assert_close(env.state[:, g], expected)
+        if head_mode == "head_trajectories":
+            torch.testing.assert_close(env.head_state[:, :, g], expected.expand(3, -1, -1))
+    with pytest.raises(ImaginationError, match="gravity"):
+        make_config(world, gravity="kinematic")
+
+
 def test_imagined_scores_see_failures_and_use_the_policy_evaluation_normaliser(world):
     from rwmu_rl.behaviour.tiers import tier_policies
     from rwmu_rl.imagination.evaluate import evaluate_in_imagination
