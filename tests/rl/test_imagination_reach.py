@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import mujoco
 import numpy as np
 import pytest
@@ -13,7 +15,7 @@ from rwmu_data.profile import load_profile
 from rwmu_models.checkpoint import save_checkpoint
 from rwmu_models.config import WorldModelConfig
 from rwmu_models.model import WorldModel, normalization_stats
-from rwmu_rl.imagination import ImaginationConfig, ImaginationEnv
+from rwmu_rl.imagination import ImaginationConfig, ImaginationEnv, ImaginationError
 from rwmu_rl.robots.arm import ArmModel
 from rwmu_rl.tasks.reach.commands import sample_target_poses
 from rwmu_rl.tasks.reach.config import ReachTaskConfig
@@ -66,6 +68,8 @@ def test_the_arm_imagines_the_reach_task_from_the_registry(arm):
     torch.testing.assert_close(env.command, expected)
     obs = env.get_observations()["policy"]
     torch.testing.assert_close(obs, torch.cat([env.state, env.command, env.action], dim=-1))  # obs noise is off
+    with pytest.raises(ImaginationError, match="legged robot"):  # the arm has no base to turn
+        ImaginationEnv(replace(arm, gravity="integrated"))
 
 
 def test_reach_rewards_are_the_task_terms_of_the_predicted_state_and_nothing_fails(arm):
