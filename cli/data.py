@@ -51,7 +51,9 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--profile", required=True, help="shipped profile name (see `rwmu-data profiles`) or a .toml path")
     m.add_argument("--domain", required=True, choices=["sim", "real"], help="where the logs come from")
     m.add_argument("--name", required=True, help="dataset name; a new version name@vN is created")
-    m.add_argument("--tier", choices=["random", "medium", "expert", "mixed"], help="behaviour tier, if known")
+    m.add_argument("--tier", choices=["random", "medium", "expert", "mixed", "perturbed"],
+                   help="behaviour tier, if known; perturbed: a behaviour's actions under added noise (default: the "
+                        "tier a log from `rwmu-data collect` records, else none)")
     m.add_argument("--timeline", choices=["header", "log"], default="header",
                    help="header: header stamps where messages have them, log_time elsewhere; log: log_time "
                         "everywhere (default: %(default)s)")
@@ -121,7 +123,8 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--action-noise", type=float, default=0.0, metavar="STD",
                    help="perturbation data for a world model: add a temporally correlated perturbation to every "
                         "action, its std (policy units) drawn per episode in [0, STD], so the logs hold joint "
-                        "motions the behaviour never takes, from nudges to falls; 0: none (default: %(default)s)")
+                        "motions the behaviour never takes, from nudges to falls; their episodes are labelled tier "
+                        "'perturbed'; 0: none (default: %(default)s)")
     c.add_argument("--noise-correlation", type=float, default=0.95, metavar="RHO",
                    help="per-step correlation of --action-noise; 0.95 at 50 Hz lasts about 0.4 s (default: "
                         "%(default)s)")
@@ -293,8 +296,8 @@ def cmd_collect(args) -> None:
     print(f"recorded {rep.transitions:,} transitions in {rep.episodes} episodes ({rep.failures} failures), "
           f"{rep.messages:,} messages in {len(rep.files)} files under {args.out} in {rep.seconds:.0f} s")
     if args.ingest:
-        _ingest(rep.files, load_profile(TASKS[args.task].profile), args.domain, args.ingest, args.catalog, args.tier,
-                IngestConfig(min_frames=args.min_frames))
+        _ingest(rep.files, load_profile(TASKS[args.task].profile), args.domain, args.ingest, args.catalog,
+                config.labelled_tier, IngestConfig(min_frames=args.min_frames))
 
 
 def cmd_export(args) -> None:

@@ -71,6 +71,8 @@ class FileReport:
     frames: int = 0
     dropped_short_episodes: int = 0
     dropped_frames: dict[str, int] = field(default_factory=dict)
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    """The log's named key-value records (MCAP Metadata); ``rwmu.collect``: how ``rwmu-data collect`` made it."""
 
     def to_dict(self) -> dict:
         return dict(self.__dict__)
@@ -134,6 +136,7 @@ def read_log(path: str | Path, profile: Profile, config: IngestConfig | None = N
             buffer.add(msg, message.log_time, config.timeline)
 
     report.messages = counts
+    report.metadata = mlog.metadata
     if mlog.truncation is not None:
         report.truncation = mlog.truncation.describe()
     report.corrupt_chunks = [f"corrupt chunk at offset {off} ({why})" for off, why in mlog.corrupt_chunks]
@@ -328,7 +331,8 @@ def ingest_logs(files: list[str | Path], profile: Profile, *, domain: str, name:
 
     Args:
         domain: "sim" or "real", recorded per episode.
-        tier: the behaviour tier (random/medium/expert/mixed) if known.
+        tier: the behaviour tier (random/medium/expert/mixed, or perturbed) if known; None: the tier a log made
+            by ``rwmu-data collect`` records in its ``rwmu.collect`` metadata, if any.
         on_file: called with each FileReport as soon as its file is read (for progress output).
 
     Returns:
@@ -367,8 +371,8 @@ def ingest_logs(files: list[str | Path], profile: Profile, *, domain: str, name:
                 on_file(rep)
             for ep in eps:
                 ep.meta["domain"] = domain
-                if tier:
-                    ep.meta["tier"] = tier
+                if tier or rep.metadata.get("rwmu.collect", {}).get("tier"):
+                    ep.meta["tier"] = tier or rep.metadata["rwmu.collect"]["tier"]
                 ep.meta["file_report"] = rep.file
                 yield ep
 

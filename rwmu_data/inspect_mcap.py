@@ -71,6 +71,8 @@ class McapInspection:
     """(byte offset, reason) of damaged chunks skipped mid-file; the chunks after them were read."""
     chunks: dict[str, int] = field(default_factory=dict)
     """Chunks per compression (``zstd``, ``lz4``, ``none``); empty for an unchunked file."""
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    """Named key-value records (MCAP Metadata), e.g. ``rwmu.collect``: how ``rwmu-data collect`` made the log."""
 
     @property
     def start_ns(self) -> int | None:
@@ -89,6 +91,7 @@ class McapInspection:
                 "end_ns": self.end_ns, "duration_s": self.duration_s, "chunks": self.chunks,
                 "truncation": self.truncation.describe() if self.truncation else None,
                 "corrupt_chunks": [{"offset": o, "reason": r} for o, r in self.corrupt_chunks],
+                "metadata": self.metadata,
                 "channels": [{**asdict(c), "rate_hz": c.rate_hz} for c in self.channels]}
 
     @property
@@ -181,7 +184,7 @@ def inspect_mcap(path: str | Path) -> McapInspection:
     return McapInspection(
         path=log.path, size_bytes=log.path.stat().st_size, profile=header.profile if header else None,
         library=header.library if header else None, truncation=log.truncation, corrupt_chunks=log.corrupt_chunks,
-        chunks=log.chunks,
+        chunks=log.chunks, metadata=log.metadata,
         channels=sorted(summaries.values(), key=lambda c: (c.topic, c.channel_id)))
 
 
@@ -200,6 +203,12 @@ def _stamp(t_ns: int | None) -> str:
     return f"{datetime.fromtimestamp(t_ns / 1e9, UTC).isoformat(timespec='milliseconds')} ({t_ns} ns)"
 
 
+def _short(value: str, width: int = 60) -> str:
+    """One line of at most ``width`` characters (rosbag2 stores a whole YAML document as one value)."""
+    line = " ".join(value.split())
+    return line if len(line) <= width else f"{line[:width]}... ({len(value):,} chars)"
+
+
 def format_inspection(insp: McapInspection) -> str:
     """A few header lines and a fixed-width table of channels, for a terminal."""
     dur = f"{insp.duration_s:.3f} s" if insp.duration_s is not None else "-"
@@ -216,6 +225,8 @@ def format_inspection(insp: McapInspection) -> str:
         "chunks:    " + (", ".join(f"{k} {v:,}" for k, v in sorted(insp.chunks.items())) or "none (unchunked)"),
         f"truncated: {insp.truncation.describe() if insp.truncation else 'no'}",
         *(f"corrupt chunk at offset {off:,} ({why}): its messages were skipped" for off, why in insp.corrupt_chunks),
+        *(f"metadata:  {name}: " + ", ".join(f"{k}={_short(v)}" for k, v in data.items())
+          for name, data in sorted(insp.metadata.items())),
         "",
     ]
     head = ("topic", "type", "encoding", "count", "rate Hz", "decodes")

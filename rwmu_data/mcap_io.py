@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from mcap.exceptions import EndOfFile, InvalidMagic, McapError
-from mcap.records import Channel, Chunk, Footer, Message, Schema
+from mcap.records import Channel, Chunk, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoderFactory
 from mcap_ros2.decoder import DecoderFactory as Ros2DecoderFactory
@@ -160,6 +160,8 @@ class McapLog:
         """(byte offset, reason) of each chunk whose data would not decompress or failed its CRC: skipped."""
         self.chunks: dict[str, int] = {}
         """Chunks read, per compression (``zstd``, ``lz4``, ``none`` for uncompressed)."""
+        self.metadata: dict[str, dict[str, str]] = {}
+        """The file's named key-value records (MCAP Metadata), e.g. ``rwmu.collect``."""
 
     def messages(self, topics: set[str] | None = None) -> Iterator[tuple[Channel, Message]]:
         """Yield ``(channel, message)`` in file order, for ``topics`` only if given."""
@@ -217,6 +219,8 @@ class McapLog:
             self.channels[record.id] = record
         elif isinstance(record, Schema):
             self.schemas[record.id] = record
+        elif isinstance(record, Metadata):
+            self.metadata[record.name] = dict(record.metadata)
 
     def schema_of(self, channel: Channel) -> Schema | None:
         return self.schemas.get(channel.schema_id) if channel.schema_id else None

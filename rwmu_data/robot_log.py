@@ -58,6 +58,11 @@ class RobotLogWriter:
             self._schemas[short] = self._writer.register_msgdef(full_name(short), msgdef(short))
         return self._schemas[short]
 
+    def metadata(self, name: str, data: dict[str, object]) -> None:
+        """A named key-value record (MCAP Metadata) saying how the log was made; ingest keeps it in the file's
+        report, so the dataset's lineage carries it. Values are written as strings."""
+        self._writer.add_metadata(name, {str(k): str(v) for k, v in data.items()})
+
     def write(self, topic: str, datatype: str, msg: dict, log_ns: int) -> None:
         """Write any known message type given as a dict."""
         self._writer.write_message(topic, self._schema(datatype), msg, log_time=int(log_ns), publish_time=int(log_ns))

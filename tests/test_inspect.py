@@ -125,3 +125,25 @@ def test_not_mcap_raises_ingest_error(tmp_path):
     path.write_text("not a recording")
     with pytest.raises(IngestError, match="notes.mcap"):
         inspect_mcap(path)
+
+
+def test_metadata_records_are_shown(tmp_path):
+    """A log's MCAP metadata (how rwmu-data collect made it) reaches inspect's table and JSON; fixtures have none."""
+    from rwmu_data.robot_log import RobotLogWriter
+
+    with RobotLogWriter(tmp_path / "m.mcap") as w:
+        w.metadata("rwmu.collect", {"tier": "perturbed", "action_noise": 0.8})
+        w.array("/policy/action", 1_000, [0.0, 1.0])
+    insp = inspect_mcap(tmp_path / "m.mcap")
+    assert insp.metadata == {"rwmu.collect": {"tier": "perturbed", "action_noise": "0.8"}}
+    assert "metadata:  rwmu.collect: tier=perturbed, action_noise=0.8" in format_inspection(insp)
+    assert insp.to_json()["metadata"] == insp.metadata
+    assert inspect_mcap(tmp_path / "m.mcap").channel("/policy/action").message_count == 1
+    if FIXTURE_FILES:  # rosbag2 stores its bag description as one long YAML value: shown on one short line
+        assert fixture("rosbag2/talker.mcap").metadata == {}
+        bag = fixture("rosbag2/only_services.mcap")
+        assert list(bag.metadata) == ["rosbag2"] and "storage_identifier: mcap" in \
+            bag.metadata["rosbag2"]["serialized_metadata"]
+        line = next(x for x in format_inspection(bag).splitlines() if x.startswith("metadata:"))
+        assert line.startswith("metadata:  rosbag2: serialized_metadata=version: 8 storage_identifier: mcap") and \
+            line.endswith(" chars)") and len(line) < 140

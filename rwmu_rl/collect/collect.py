@@ -69,6 +69,8 @@ def _collect_velocity(config: CollectConfig, out: Path, progress: Callable[[int,
     every = {s: habits.every(s, physics_hz) for s in ("joint_states", "imu", "odometry", "contacts")}
     files = [out / f"{config.domain}_{config.tier}_{i:03d}.mcap" for i in range(config.num_envs)]
     writers = [RobotLogWriter(f) for f in files]
+    for i, w in enumerate(writers):
+        w.metadata("rwmu.collect", {**config.log_metadata(), "env": i})
     logs = [EnvLog(w, config.t0_ns) for w in writers]
     dt_phys_ns = round(robot.timestep_s * NS)
     dt_ns = dt_phys_ns * robot.decimation

@@ -5,6 +5,7 @@
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -78,6 +79,19 @@ class CollectConfig:
         if self.action_noise < 0 or not 0 <= self.noise_correlation < 1:
             raise CollectError(f"`action_noise` must be >= 0 and `noise_correlation` in [0, 1), got "
                                f"{self.action_noise} and {self.noise_correlation}")
+
+    @property
+    def labelled_tier(self) -> str:
+        """The tier the episodes are labelled with: ``tier``, or ``perturbed`` under ``action_noise``, whose
+        episodes are no longer the behaviour's (so ``rwmu-data mix --tier expert=...`` never draws them)."""
+        return "perturbed" if self.action_noise > 0 else self.tier
+
+    def log_metadata(self) -> dict[str, str]:
+        """How a log was made, for its ``rwmu.collect`` metadata record (ingest reads ``tier`` from it)."""
+        return {"task": self.task, "tier": self.labelled_tier, "behaviour_tier": self.tier, "domain": self.domain,
+                "policies": json.dumps([Path(p).name for p in self.policies]), "deterministic": str(self.deterministic),
+                "randomize": str(self.randomize), "seed": str(self.seed), "action_noise": str(self.action_noise),
+                "noise_correlation": str(self.noise_correlation)}
 
     @property
     def log_habits(self) -> LogHabits:

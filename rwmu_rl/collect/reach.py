@@ -59,6 +59,8 @@ def collect_reach(config: CollectConfig, out: Path, progress=None) -> CollectRep
     noise = env.cfg.domain.noise_std
     files = [out / f"{config.domain}_{config.tier}_{i:03d}.mcap" for i in range(n)]
     writers = [RobotLogWriter(f) for f in files]
+    for i, w in enumerate(writers):
+        w.metadata("rwmu.collect", {**config.log_metadata(), "env": i})
     logs = [EnvLog(w, config.t0_ns) for w in writers]
     dt_phys_ns = round(robot.timestep_s * NS)
     dt_ns = dt_phys_ns * robot.decimation

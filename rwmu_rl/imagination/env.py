@@ -111,12 +111,8 @@ class ImaginationEnv:
         self.profile = profile or load_profile(task.robot if velocity else "franka_reach")
         self.num_envs = n = c.num_envs
         self._gen = torch.Generator(device=self.device).manual_seed(c.seed)
-        self.scorer = imagined_task(task, self.profile, n, self._gen, self.device)
+        self.scorer = imagined_task(task, self.profile, n, self._gen, self.device, c.gravity == "integrated")
         """The task's side of imagination: observation, commands, reward and failure rules (:mod:`.tasks`)."""
-        if c.gravity == "integrated" and not velocity:
-            raise ImaginationError("`gravity` 'integrated' turns a legged robot's base gravity by its angular "
-                                   f"velocity; the {self.profile.name} task has neither: use 'predicted'")
-        self.scorer.integrate_gravity = c.gravity == "integrated"
         self._check_layout()
         self.num_actions = self.scorer.num_actions
         self.num_obs = self.scorer.num_obs

@@ -45,7 +45,7 @@ class ImaginedVelocity:
     """Base-velocity tracking (quadruped, humanoid) on predicted states and contact probabilities."""
 
     def __init__(self, task: VelocityTaskConfig, profile: Profile, num_envs: int, generator: torch.Generator,
-                 device: torch.device):
+                 device: torch.device, integrate_gravity: bool = False):
         self.task, self.profile, self.device = task, profile, device
         self.num_actions = task.num_joints
         self.num_obs = observation_dim(task.num_joints)
@@ -57,8 +57,8 @@ class ImaginedVelocity:
         """Commands, reward timers and the step's reward and failures, as the MuJoCo env runs them."""
         self.gravity_cols: list[int] = []
         self.ang_vel_cols: list[int] = []
-        self.integrate_gravity = False
-        """Set by the env (``ImaginationConfig.gravity``): carry gravity by the predicted angular velocity."""
+        self.integrate_gravity = integrate_gravity
+        """``ImaginationConfig.gravity`` 'integrated': carry gravity by the predicted angular velocity."""
 
     @property
     def command(self) -> torch.Tensor:
@@ -216,11 +216,19 @@ ImaginedTask = ImaginedVelocity | ImaginedReach
 
 
 def imagined_task(task: VelocityTaskConfig | ReachTaskConfig, profile: Profile, num_envs: int,
-                  generator: torch.Generator, device: torch.device) -> ImaginedTask:
-    """The imagination side of ``task`` for envs on ``device``, drawing commands from ``generator``."""
+                  generator: torch.Generator, device: torch.device, integrate_gravity: bool = False) -> ImaginedTask:
+    """The imagination side of ``task`` for envs on ``device``, drawing commands from ``generator``;
+    ``integrate_gravity``: gravity carried by the predicted angular velocity (legged robots only).
+
+    Raises:
+        ImaginationError: ``integrate_gravity`` for a task without a floating base (the arm).
+    """
     if isinstance(task, ReachTaskConfig):
+        if integrate_gravity:
+            raise ImaginationError("`gravity` 'integrated' turns a legged robot's base gravity by its angular "
+                                   f"velocity; the {profile.name} task has neither: use 'predicted'")
         return ImaginedReach(task, profile, num_envs, generator, device)
-    return ImaginedVelocity(task, profile, num_envs, generator, device)
+    return ImaginedVelocity(task, profile, num_envs, generator, device, integrate_gravity)
 
 
 __all__ = ["ImaginedReach", "ImaginedTask", "ImaginedVelocity", "imagined_task"]

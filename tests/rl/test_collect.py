@@ -1,5 +1,6 @@
 """Collection -> MCAP -> ingest: the dataset holds the simulator's states, and its rewards are the simulator's."""
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -139,6 +140,13 @@ def test_collect_with_action_noise_logs_the_perturbed_targets(policy, tmp_path):
         b0 = read_log(noisy.files[i], profile, IngestConfig(min_frames=40))[0][0].data["action"][0]
         # Same reset, same deterministic policy: the first targets differ by action_scale * the first perturbation.
         np.testing.assert_allclose(b0 - a0, 0.5 * first_eps[i], atol=1e-5)
+    # Each log says how it was made; perturbed episodes are labelled so, never as the behaviour's tier.
+    made = [read_log(f, profile, IngestConfig(min_frames=40))[1].metadata["rwmu.collect"] for f in noisy.files]
+    assert [(m["tier"], m["behaviour_tier"], m["action_noise"], m["env"]) for m in made] == \
+        [("perturbed", "random", "0.5", "0"), ("perturbed", "random", "0.5", "1")]
+    assert json.loads(made[0]["policies"]) == [policy.name] and made[0]["seed"] == "4"
+    assert read_log(plain.files[0], profile, IngestConfig(min_frames=40))[1].metadata["rwmu.collect"]["tier"] == \
+        "random"
     with pytest.raises(Exception, match="noise_correlation"):
         CollectConfig(**base, action_noise=0.5, noise_correlation=1.0)
 
@@ -206,6 +214,9 @@ def test_reward_column_holds_the_simulators_reward_of_every_step(sim_run, tmp_pa
     catalog = Catalog(tmp_path / "catalog")
     ref, _ = ingest_logs(sim_run.files, load_profile("anymal_d"), domain="sim", name="sim", catalog=catalog,
                          config=IngestConfig(min_frames=40))
+    # No --tier given: the tier comes from each log's rwmu.collect record, and the lineage keeps the record.
+    assert {ep["tier"] for ep in catalog.frames(ref).episodes} == {"random"}
+    assert catalog.lineage(ref)["sources"][0]["report"]["metadata"]["rwmu.collect"]["domain"] == "sim"
     new, settings = add_rewards(catalog, str(ref))
     assert str(new) == "sim@v2" and settings["task"] == "anymal-velocity"
     lin = catalog.lineage(new)
