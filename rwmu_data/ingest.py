@@ -369,10 +369,11 @@ def ingest_logs(files: list[str | Path], profile: Profile, *, domain: str, name:
             reports.append(rep)
             if on_file is not None:
                 on_file(rep)
+            label = tier or rep.metadata.get("rwmu.collect", {}).get("tier")
             for ep in eps:
                 ep.meta["domain"] = domain
-                if tier or rep.metadata.get("rwmu.collect", {}).get("tier"):
-                    ep.meta["tier"] = tier or rep.metadata["rwmu.collect"]["tier"]
+                if label:
+                    ep.meta["tier"] = label
                 ep.meta["file_report"] = rep.file
                 yield ep
 
