@@ -8,7 +8,7 @@ import sys
 import time
 from pathlib import Path
 
-from cli.common import add_catalog_arg, assignment, positive_seconds, run_main, seed
+from cli.common import add_catalog_arg, assignment, finite_numbers, positive_seconds, run_main, seed, writing_under
 from rwmu_data.counts import fmt_count
 from rwmu_data.dataset import MIN_EPISODE_FRAMES
 from rwmu_rl.envs.domains import RANDOMIZE_MODES
@@ -51,9 +51,10 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--profile", required=True, help="shipped profile name (see `rwmu-data profiles`) or a .toml path")
     m.add_argument("--domain", required=True, choices=["sim", "real"], help="where the logs come from")
     m.add_argument("--name", required=True, help="dataset name; a new version name@vN is created")
-    m.add_argument("--tier", choices=["random", "medium", "expert", "mixed", "perturbed"],
-                   help="behaviour tier, if known; perturbed: a behaviour's actions under added noise (default: the "
-                        "tier a log from `rwmu-data collect` records, else none)")
+    m.add_argument("--tier", choices=["random", "medium", "expert", "mixed", "perturbed", "history"],
+                   help="behaviour tier, if known; perturbed: a behaviour's actions under added noise; history: a PPO "
+                        "training run's rollouts (default: the tier a log from `rwmu-data collect` or `rwmu-train "
+                        "behaviour --log-history` records, else none)")
     m.add_argument("--timeline", choices=["header", "log"], default="header",
                    help="header: header stamps where messages have them, log_time elsewhere; log: log_time "
                         "everywhere (default: %(default)s)")
@@ -61,6 +62,11 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--min-frames", type=int, default=MIN_EPISODE_FRAMES, help="drop shorter episodes (default: %(default)s)")
     m.add_argument("--topic", action="append", default=[], type=assignment, metavar="STREAM=/TOPIC",
                    help="override a profile topic, e.g. --topic imu=/sensors/imu (repeatable)")
+    m.add_argument("--keep-damaged", action="store_true",
+                   help="keep the messages of chunks that fail their CRC (the report and the lineage say so); "
+                        "default: drop them")
+    m.add_argument("--drop-nonfinite", action="store_true",
+                   help="drop frames holding NaN or inf, and say so in the lineage; default: refuse the file")
     add_catalog_arg(m)
 
     lr = ing_sub.add_parser("lerobot", help="bring an existing LeRobot v3 dataset into the catalog",
@@ -87,6 +93,9 @@ def build_parser() -> argparse.ArgumentParser:
                          "or ignore it when it marks every episode end (default: %(default)s)")
     lr.add_argument("--min-frames", type=int, default=MIN_EPISODE_FRAMES,
                     help="drop shorter episodes (default: %(default)s)")
+    lr.add_argument("--drop-nonfinite", action="store_true",
+                    help="drop frames holding NaN or inf (an episode is split around them), and say so in the "
+                         "lineage; default: refuse the dataset")
     add_catalog_arg(lr)
 
     c = sub.add_parser("collect", help="drive the MuJoCo robot with behaviour policies and log it like a robot (MCAP)",
@@ -128,6 +137,10 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--noise-correlation", type=float, default=0.95, metavar="RHO",
                    help="per-step correlation of --action-noise; 0.95 at 50 Hz lasts about 0.4 s (default: "
                         "%(default)s)")
+    c.add_argument("--failure-rule", choices=["paper", "thigh"], default="paper",
+                   help="legged robots: what ends an episode as a failure (its last frame next.done). paper: base "
+                        "contact or tilt past 70 deg, a thigh contact is a penalty (rwm-u.tex); thigh: a thigh "
+                        "contact too, rwmu's rule before the twentieth session (default: %(default)s)")
     c.add_argument("--seed", type=seed, default=0)
     c.add_argument("--ingest", metavar="NAME", help="ingest the logs into the catalog as NAME@vN")
     c.add_argument("--min-frames", type=int, default=MIN_EPISODE_FRAMES,
@@ -204,7 +217,7 @@ def build_parser() -> argparse.ArgumentParser:
     mx.add_argument("--name", help="output dataset name (default: PROFILE-mix)")
     mx.add_argument("--seed", type=seed, default=0, help="episode draw order (default: %(default)s)")
     add_catalog_arg(mx)
-    return p
+    return finite_numbers(p)
 
 
 def cmd_demo(args) -> None:
@@ -230,7 +243,8 @@ def cmd_ingest(args) -> None:
     if args.format == "lerobot":
         return _ingest_lerobot(args)
     profile = load_profile(args.profile, dict(args.topic))
-    config = IngestConfig(timeline=args.timeline, gap_s=args.gap_s, min_frames=args.min_frames)
+    config = IngestConfig(timeline=args.timeline, gap_s=args.gap_s, min_frames=args.min_frames,
+                          keep_damaged=args.keep_damaged, drop_nonfinite=args.drop_nonfinite)
     _ingest(args.files, profile, args.domain, args.name, args.catalog, args.tier, config)
 
 
@@ -243,11 +257,13 @@ def _ingest_lerobot(args) -> None:
     t = time.perf_counter()
     ref, rep = ingest_lerobot(args.path, load_profile(args.profile), name=args.name, catalog=catalog,
                               domain=args.domain, tier=args.tier, rename=dict(args.rename), done=args.done,
-                              min_frames=args.min_frames)
+                              min_frames=args.min_frames, drop_nonfinite=args.drop_nonfinite)
     print(f"created {ref}: {rep.frames:,} frames in {rep.episodes} episode(s) ({rep.failures} failed) from "
           f"{args.path} in {time.perf_counter() - t:.1f} s; domain and tier from {rep.metadata_from}")
     if rep.dropped_short_episodes:
         print(f"  dropped {rep.dropped_short_episodes} episode(s) under {args.min_frames} frames")
+    for key, n in rep.nonfinite.items():
+        print(f"  dropped {n:,} frames with NaN or inf in {key} (--drop-nonfinite)")
     if rep.ignored_features:
         print(f"  not in profile {args.profile}, left out: {', '.join(rep.ignored_features)}")
     print(f"  at {catalog.path(ref)}")
@@ -285,7 +301,7 @@ def cmd_collect(args) -> None:
                            transitions=parse_budget(args.transitions), policies=policies, num_envs=args.num_envs,
                            deterministic=args.deterministic, randomize=args.randomize, seed=args.seed,
                            min_frames=args.min_frames, action_noise=args.action_noise,
-                           noise_correlation=args.noise_correlation)
+                           noise_correlation=args.noise_correlation, failure_rule=args.failure_rule)
     t0 = time.perf_counter()
 
     def progress(done: int, total: int) -> None:
@@ -317,7 +333,8 @@ def cmd_reward(args) -> None:
 
     catalog = Catalog(args.catalog)
     t = time.perf_counter()
-    ref, settings = add_rewards(catalog, args.dataset, args.name)
+    with writing_under(catalog.root):
+        ref, settings = add_rewards(catalog, args.dataset, args.name)
     lin = catalog.lineage(ref)
     print(f"created {ref}: {lin['frames']:,} frames of {catalog.resolve(args.dataset)} with next.reward "
           f"({settings['task']} rewards, dt {settings['dt_s']} s) in {time.perf_counter() - t:.1f} s")
@@ -389,7 +406,8 @@ def cmd_mix(args) -> None:
     def progress(done: int, total: int) -> None:
         print(f"  {done / total:4.0%}  {done} of {total} episodes written, {time.perf_counter() - t:.0f} s", flush=True)
 
-    result = mix(catalog, MixConfig(name=name, budgets=budgets, seed=args.seed), progress)
+    with writing_under(catalog.root / name):
+        result = mix(catalog, MixConfig(name=name, budgets=budgets, seed=args.seed), progress)
     for b in budgets:
         print(f"  {b.label}: {result.taken[b.label]:,} frames in {result.episodes[b.label]} episodes "
               f"from {', '.join(str(catalog.resolve(s)) for s in b.sources)}")

@@ -25,8 +25,15 @@ def format_file_report(rep: FileReport) -> str:
     lines = [line]
     lines += [f"      dropped {n:,} frames: {reason}" for reason, n in rep.dropped_frames.items()]
     lines += [f"      skipped channel {topic}: {why}" for topic, why in rep.skipped_channels.items()]
+    lines += [f"      rejected {n:,} messages ({why})" if stream == "decode" else
+              f"      rejected {n:,} {stream} messages: {why}" for stream, reasons in rep.rejected.items()
+              for why, n in reasons.items()]
     if rep.truncation:
         lines.append(f"      {rep.truncation}")
+    lines += [f"      {chunk}" for chunk in rep.corrupt_chunks]
+    lines += [f"      damage: {what}" for what in rep.damage]
+    if rep.integrity and not rep.checked:
+        lines.append(f"      integrity: {rep.integrity}")
     return "\n".join(lines)
 
 

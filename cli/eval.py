@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from cli.common import add_catalog_arg, run_main, seed
+from cli.common import add_catalog_arg, finite_numbers, run_main, seed
 from rwmu_rl.tasks.registry import TASKS
 
 EPILOG = """examples:
@@ -43,6 +43,10 @@ def build_parser() -> argparse.ArgumentParser:
                           "end-effector position, its target a point in 3D), reward terms, falls (open with "
                           "`rerun FILE.rrd`)")
     pol.add_argument("--rrd-episodes", type=int, default=4, help="episodes in --rrd (default: %(default)s)")
+    pol.add_argument("--failure-rule", choices=["paper", "thigh"], default="paper",
+                     help="legged robots: what ends an episode as a failure. paper: the base touching the ground or a "
+                          "tilt past 70 deg (rwm-u.tex; a thigh contact is a penalty); thigh: a thigh contact too "
+                          "(rwmu's rule before the twentieth session, to re-score old results) (default: %(default)s)")
     wm = sub.add_parser("world-model", help="autoregressive error and uncertainty of a world model on a dataset",
                         description="Roll the model out for --horizon steps from --history logged frames on held-out "
                                     "episodes (the checkpoint's validation episodes on its own dataset, else all), "
@@ -50,8 +54,23 @@ def build_parser() -> argparse.ArgumentParser:
                                     "epistemic and aleatoric uncertainty per step and feature group, their "
                                     "correlation, contact and termination accuracy, per noise level) and figure.png.")
     wm.add_argument("--world-model", "--checkpoint", dest="world_model", required=True, type=Path, metavar="CKPT",
-                    help="world-model checkpoint, best.pt or last.pt (--checkpoint: the old name)")
-    wm.add_argument("--dataset", required=True, metavar="NAME@vN", help="dataset version in the catalog")
+                    nargs="+", help="world-model checkpoint, best.pt or last.pt (--checkpoint: the old name); with "
+                                    "--kick, several models side by side")
+    wm.add_argument("--dataset", metavar="NAME@vN", help="dataset version in the catalog (not with --kick)")
+    wm.add_argument("--kick", type=Path, metavar="POLICY",
+                    help="the kick test instead (rwmu_rl.diagnostics.kick): POLICY (a walking checkpoint, e.g. BC's) "
+                         "walks on MuJoCo twice with the same seed, the second time with a random offset on every "
+                         "joint's action; of the robots that fall, how many does each model call open loop under the "
+                         "true actions, from warm (--history frames) and cold (one frame) starts, with how many "
+                         "false alarms on the plain run; and the curve over the termination threshold")
+    wm.add_argument("--kick-domain", choices=["sim", "real"], default="real",
+                    help="with --kick: the MuJoCo world of the true runs (default: %(default)s)")
+    wm.add_argument("--kick-std", type=float, default=1.5,
+                    help="with --kick: std of each joint's offset, policy units (default: %(default)s)")
+    wm.add_argument("--kick-length", type=int, default=10, help="with --kick: kicked steps (default: %(default)s)")
+    wm.add_argument("--kick-episodes", type=int, default=128, help="with --kick: robots (default: %(default)s)")
+    wm.add_argument("--failure-rule", choices=["paper", "thigh"], default="paper",
+                    help="with --kick: what a true fall is and what the task-rule calls check (default: %(default)s)")
     wm.add_argument("--horizon", type=int, default=200, help="predicted steps (default: %(default)s)")
     wm.add_argument("--history", type=int, default=32, help="M, logged history frames (default: %(default)s)")
     wm.add_argument("--termination-forecast", type=int, nargs="+", default=[8, 40], metavar="N",
@@ -62,7 +81,8 @@ def build_parser() -> argparse.ArgumentParser:
     wm.add_argument("--noise-std", type=float, nargs="+", default=[0.0], metavar="STD",
                     help="Gaussian noise on the history states, normalized units; 0.0 always runs (default: 0.0)")
     wm.add_argument("--seed", type=seed, default=0, help="seed of the input noise (default: %(default)s)")
-    wm.add_argument("--out", type=Path, help="report folder (default: next to the checkpoint, eval-NAME-vN/)")
+    wm.add_argument("--out", type=Path, help="report folder (default: next to the checkpoint, eval-NAME-vN/); with "
+                                             "--kick a JSON file (default: runs/eval/kick-POLICY-DOMAIN.json)")
     add_catalog_arg(wm)
     im = sub.add_parser("imagination", help="score policies in imagination: the gate before training in it",
                         description="For each policy, one imagined episode per env with its mean action, every policy "
@@ -104,11 +124,23 @@ def build_parser() -> argparse.ArgumentParser:
     im.add_argument("--true-from", type=Path, metavar="GATE_JSON",
                     help="take each policy's true score from an earlier --compare report (--json) instead of running "
                          "the MuJoCo world again, e.g. to gate several world models against one truth (default: none)")
+    im.add_argument("--warmup", choices=["warm", "cold"], default="warm",
+                    help="how an imagined episode starts: warm, the GRU run over the history's first M - 1 frames; "
+                         "cold, its last frame alone from a zero GRU state (the authors') (default: %(default)s)")
+    im.add_argument("--exits", choices=["termination_head", "head_and_rules"], default="termination_head",
+                    help="what ends an imagined episode as a failure: the termination head (the authors'), or also "
+                         "the task's rules on the predicted state and contacts (default: %(default)s)")
+    im.add_argument("--obs-noise-form", choices=["gaussian", "uniform"], default="gaussian",
+                    help="gaussian: --obs-noise times the real robot's sensor stds; uniform: the authors' widths "
+                         "(default: %(default)s)")
+    im.add_argument("--push-interval", type=int, nargs=2, metavar=("LO", "HI"), default=(0, 0),
+                    help="imagined pushes of up to 0.5 m/s every U[LO, HI] steps (the authors': 48 96); 0 0: none "
+                         "(default: 0 0)")
     im.add_argument("--json", type=Path, metavar="OUT", help="write {\"policies\": [...]} here")
     im.add_argument("--seed", type=seed, default=0, help="seed of starts, heads, commands (default: %(default)s)")
     im.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (default: %(default)s)")
     add_catalog_arg(im)
-    return p
+    return finite_numbers(p)
 
 
 def cmd_imagination(args) -> None:
@@ -127,7 +159,9 @@ def cmd_imagination(args) -> None:
                                num_envs=args.episodes, history=args.history, obs_noise=args.obs_noise,
                                head_mode=args.head_mode, fall_rule=args.fall_rule, feedback=args.feedback,
                                domain=args.imagine_domain, ensemble_with=tuple(str(p) for p in args.ensemble_with),
-                               starts=args.starts.replace("-", "_"), gravity=args.gravity, seed=args.seed, device=args.device)
+                               starts=args.starts.replace("-", "_"), gravity=args.gravity, warmup=args.warmup,
+                               exits=args.exits, obs_noise_form=args.obs_noise_form,
+                               push_interval=tuple(args.push_interval), seed=args.seed, device=args.device)
     known = _true_scores(args.true_from, [str(p) for p in args.policy]) if args.true_from else None
     scores = evaluate_in_imagination([str(p) for p in args.policy], config, episodes=args.episodes, steps=args.steps)
     rows = [asdict(s) for s in scores]
@@ -153,7 +187,8 @@ def cmd_imagination(args) -> None:
         print(line)
     report = {"world_model": str(args.world_model), "dataset": str(ref), "episodes": args.episodes,
               "steps": scores[0].steps, "obs_noise": args.obs_noise, "imagine_domain": args.imagine_domain,
-              "starts": args.starts, "gravity": args.gravity, "policies": rows}
+              "starts": args.starts, "gravity": args.gravity, "warmup": args.warmup, "exits": args.exits,
+              "obs_noise_form": args.obs_noise_form, "push_interval": list(args.push_interval), "policies": rows}
     if truth:
         rho = spearman([r["normalized_return"] for r in rows], [r["true"]["normalized_return"] for r in rows])
         gap = max(abs(r["failure_rate"] - r["true"]["failure_rate"]) for r in rows)
@@ -196,7 +231,8 @@ def cmd_policy(args) -> None:
 
         args.task = resolve_task(load_policy(args.policy).meta, args.task, args.policy)
         recorder = TrueEpisodeRecorder(min(args.rrd_episodes, args.episodes))
-    score = evaluate_policy(args.policy, args.domain, args.episodes, args.seed, task=args.task, observer=recorder)
+    score = evaluate_policy(args.policy, args.domain, args.episodes, args.seed, task=args.task, observer=recorder,
+                            failure_rule=args.failure_rule)
     print(score.describe())
     if recorder is not None:
         _save_rrd(args, recorder, score)
@@ -230,7 +266,39 @@ def _score_path(policy: Path, domain: str) -> Path:
     return policy.with_name(name)
 
 
+def cmd_kick(args) -> None:
+    import json
+
+    from rwmu_models.checkpoint import load_world_model
+    from rwmu_rl.diagnostics.kick import KickConfig, config_dict, format_kick, kick_report, true_runs
+
+    config = KickConfig(policy=str(args.kick), domain=args.kick_domain, kick=args.kick_std, length=args.kick_length,
+                        episodes=args.kick_episodes, history=args.history, failure_rule=args.failure_rule,
+                        seed=args.seed if args.seed else KickConfig.seed)
+    models = [(path, load_world_model(path)[0]) for path in args.world_model]  # every file checked before the runs
+    runs = true_runs(config)
+    print(f"{args.kick} on {config.domain}: the two runs differ by {runs.identical_before_kick:.1e} before the kick")
+    reports = []
+    for path, model in models:
+        report = kick_report(model, runs, config) | {"world_model": str(path)}
+        reports.append(report)
+        print(f"\n{path}\n{format_kick(report, config)}")
+    out = args.out or Path("runs/eval") / f"kick-{args.kick.stem}-{config.domain}.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps({"config": config_dict(config), "models": reports}, indent=2))
+    print(f"saved {out}")
+
+
 def cmd_world_model(args) -> None:
+    if args.kick is not None:
+        return cmd_kick(args)
+    from rwmu_models.errors import ModelError
+
+    if args.dataset is None:
+        raise ModelError("rwmu-eval world-model needs --dataset NAME@vN (or --kick POLICY for the kick test)")
+    if len(args.world_model) != 1:
+        raise ModelError("rwmu-eval world-model: one --world-model at a time (several only with --kick)")
+    args.world_model = args.world_model[0]
     from rwmu_data.catalog import Catalog
     from rwmu_models.checkpoint import load_world_model
     from rwmu_models.evaluate import (

@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from cli.common import run_main
+from cli.common import finite_numbers, run_main
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -16,7 +16,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--policy", required=True, type=Path, help="policy checkpoint (.pt, weights only)")
     p.add_argument("--format", default="onnx", choices=["onnx", "torchscript"])
     p.add_argument("--out", type=Path, help="default: the policy's path with .onnx or .ts.pt")
-    return p
+    return finite_numbers(p)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from cli.common import add_catalog_arg, seed
+from cli.common import add_catalog_arg, count, finite_float, seed
 from rwmu_rl.imagination.config import BEHAVIOUR_FORMS, PENALTY_FORMS
 from rwmu_rl.policy_presets import PENALTY_REFERENCE, PENALTY_UNCERTAINTY
 from rwmu_rl.policy_training import PolicyTrainConfig
@@ -19,7 +19,7 @@ def add_sweep_parser(sub) -> None:
                                     "score each final policy on the true dynamics (--domain), and write sweep.json "
                                     "and sweep.png to --out. Rerunning the same command resumes unfinished runs.")
     sw.add_argument("--lambda", dest="lambdas", required=True, metavar="L1,L2,...",
-                    type=lambda text: [float(v) for v in text.split(",") if v.strip()],
+                    type=lambda text: [finite_float(v) for v in text.split(",") if v.strip()],
                     help="penalty weights, e.g. 0,0.2,0.5,1,2,5")
     sw.add_argument("--world-model", type=Path, required=True, metavar="CKPT", help="RWM-U checkpoint")
     sw.add_argument("--dataset", required=True, metavar="NAME@vN", help="dataset version of the start histories")
@@ -71,8 +71,8 @@ def add_sweep_parser(sub) -> None:
                     help="as `rwmu-train policy --task-penalty-ramp` (default: %(default)s)")
     sw.add_argument("--domain", choices=["sim", "real"], default="real", help="true dynamics to score on "
                                                                               "(default: %(default)s)")
-    sw.add_argument("--episodes", type=int, default=32, help="scoring episodes per lambda (default: %(default)s)")
-    sw.add_argument("--eval-steps", type=int, help="steps per scoring episode (default: the task's: 1000 for the "
+    sw.add_argument("--episodes", type=count, default=32, help="scoring episodes per lambda (default: %(default)s)")
+    sw.add_argument("--eval-steps", type=count, help="steps per scoring episode (default: the task's: 1000 for the "
                                                      "legged robots, 600 for the arm)")
     sw.add_argument("--seed", type=seed, default=0)
     sw.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (default: %(default)s)")
@@ -98,10 +98,12 @@ def cmd_sweep(args) -> int:
         raise ImaginationError("--behaviour-clone-epochs clones --behaviour-policy: give --behaviour-policy CKPT")
     from rwmu_rl.imagination.train import clone_settings
 
-    ppo = imagination_ppo(num_steps_per_env=args.steps_per_env or preset.steps_per_env, **clone_settings(
+    steps_per_env = preset.steps_per_env if args.steps_per_env is None else args.steps_per_env  # 0 is refused
+    ppo = imagination_ppo(num_steps_per_env=steps_per_env, **clone_settings(
         args.behaviour_policy, args.behaviour_clone_epochs, args.behaviour_clone_lr))
     config = ImaginationConfig(world_model=str(args.world_model), dataset=str(ref), catalog=str(catalog.root),
-                               num_envs=args.num_envs or preset.num_envs, history=args.history,
+                               num_envs=preset.num_envs if args.num_envs is None else args.num_envs,
+                               history=args.history,
                                max_episode_length=args.horizon, restart_every=ppo.num_steps_per_env,
                                obs_noise=args.obs_noise, uncertainty=args.uncertainty, seed=args.seed,
                                domain=args.imagine_domain, gravity=args.gravity,

@@ -7,12 +7,13 @@ import sys
 from dataclasses import fields
 from pathlib import Path
 
-from cli.common import add_catalog_arg, run_main, seed
+from cli.common import add_catalog_arg, count, finite_numbers, run_main, seed
 from cli.sweep import add_sweep_parser, cmd_sweep
 from rwmu_data.counts import fmt_count
 from rwmu_rl.imagination.config import BEHAVIOUR_FORMS, BEHAVIOUR_KERNEL_WIDTH_SQ, PENALTY_FORMS
 from rwmu_rl.policy_presets import ALGORITHMS
 from rwmu_rl.policy_training import PolicyTrainConfig
+from rwmu_rl.recipes import RECIPES, recipe_fields, recipe_help
 from rwmu_rl.tasks.registry import TASKS
 
 EPILOG = """examples:
@@ -61,9 +62,16 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--feedback", choices=["mean", "sample"], help="fed back in the forecast (default: sample)")
     w.add_argument("--failure-windows", type=float, help="share of each batch drawn from windows that end on a failure, "
                                                          "so that the model sees falls often enough (default: 0.05)")
+    w.add_argument("--normalizer", choices=["data", "authors"],
+                   help="state normaliser: data (each dimension's std over the training episodes) or authors (their "
+                        "fixed stds by state group, tight on attitude: gravity 0.02, roll and pitch rate 0.3; "
+                        "anymal_d only) (default: data)")
     w.add_argument("--precision", choices=["auto", "fp32", "bf16"], help="autocast (default: auto)")
     w.add_argument("--val-every", type=int, help="validate every this many iterations (default: the preset's)")
     w.add_argument("--val-windows", type=int, help="fixed validation windows (default: the preset's)")
+    w.add_argument("--checkpoint-every", type=count, default=50, metavar="N",
+                   help="write last.pt every N iterations (and at the end): a killed run resumes from there with "
+                        "--resume (default: %(default)s)")
     w.add_argument("--seed", type=seed, help="seed (default: 0)")
     w.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (default: %(default)s)")
     w.add_argument("--out", type=Path, help="run folder (default: runs/world-model/NAME-vN-bB-PRESET)")
@@ -88,6 +96,9 @@ def build_parser() -> argparse.ArgumentParser:
                                      "--rollout-length steps from dataset histories. Writes policy.pt (score it with "
                                      "`rwmu-eval policy`), curve.jsonl, config.json and tb/ to --out.",
                          formatter_class=argparse.RawDescriptionHelpFormatter)
+    pol.add_argument("--recipe", choices=list(RECIPES), default=PolicyTrainConfig.recipe,
+                     help="a named set of settings measured together; it sets the defaults of the options it names, "
+                          "and an option you give wins. " + recipe_help() + " (default: %(default)s)")
     pol.add_argument("--algo", choices=list(ALGORITHMS), default=PolicyTrainConfig.algo, help="learner (default: %(default)s)")
     pol.add_argument("--world-model", type=Path, metavar="CKPT",
                      help="world-model checkpoint (best.pt of `rwmu-train world-model`); all but cql, bc and iql need it")
@@ -151,6 +162,28 @@ def build_parser() -> argparse.ArgumentParser:
     pol.add_argument("--obs-noise", type=float, default=PolicyTrainConfig.obs_noise,
                      help="observation noise on the policy's inputs in imagination, in units of the real robot's "
                           "sensor noise (a policy meant for the robot must bear it); 0: clean (default: %(default)s)")
+    pol.add_argument("--obs-noise-form", choices=["gaussian", "uniform"], default=PolicyTrainConfig.obs_noise_form,
+                     help="gaussian: --obs-noise times the real robot's sensor stds; uniform: U(-a, a) with the authors' "
+                          "a (lin vel 0.1, ang vel 0.2, gravity 0.05, joint pos 0.01, joint vel 1.5) times --obs-noise "
+                          "(default: %(default)s)")
+    pol.add_argument("--warmup", choices=["warm", "cold"], default=PolicyTrainConfig.warmup,
+                     help="how an imagined episode starts: warm, the GRU run over the M - 1 dataset frames before the "
+                          "start frame (rwm-u.tex); cold, the start frame alone from a zero GRU state, at every reset "
+                          "(the authors' code) (default: %(default)s)")
+    pol.add_argument("--exits", choices=["termination_head", "head_and_rules"], default=PolicyTrainConfig.exits,
+                     help="what ends an imagined episode as a failure: the world model's termination head (the "
+                          "authors'), or also the task's rules on the predicted state and contacts (tilt, terminating "
+                          "contacts; rwmu's before the twentieth session) (default: %(default)s)")
+    pol.add_argument("--push-interval", type=int, nargs=2, metavar=("LO", "HI"), default=PolicyTrainConfig.push_interval,
+                     help="imagined pushes: every U[LO, HI] steps each env's predicted base x, y velocity gets a kick "
+                          "of up to --push-speed (the authors': 48 96); 0 0: none (default: %(default)s)")
+    pol.add_argument("--push-speed", type=float, default=PolicyTrainConfig.push_speed,
+                     help="largest imagined push per axis, m/s (default: %(default)s)")
+    pol.add_argument("--init-std", type=float, default=PolicyTrainConfig.init_std,
+                     help="PPO: the actor's initial action std (Isaac Lab and the authors: 1.0) (default: %(default)s)")
+    pol.add_argument("--no-obs-normalization", dest="obs_normalization", action="store_false",
+                     help="PPO: no running observation normaliser in the actor and critic (the authors' offline "
+                          "recipe) (default: normalised)")
     pol.add_argument("--imagine-domain", choices=["real", "sim"], default=PolicyTrainConfig.imagine_domain,
                      help="the world a world model trained with --domain-input imagines (its domain input, the start "
                           "histories' too: start from that domain's data); ignored by other models (default: %(default)s)")
@@ -210,6 +243,9 @@ def build_parser() -> argparse.ArgumentParser:
     pol.add_argument("--out", type=Path, help="run folder (default: runs/policy/NAME-vN-ALGO-lambdaL)")
     pol.add_argument("--resume", action="store_true", help="PPO: continue the run in --out from its runner_last.pt")
     add_catalog_arg(pol)
+    # A recipe fills the options it names that were not given: mark their defaults, the help still shows them.
+    pol.set_defaults(**{name: RecipeDefault(getattr(PolicyTrainConfig, name)) for name in recipe_fields()
+                        if getattr(PolicyTrainConfig, name, None) is not None})
 
     add_sweep_parser(sub)
 
@@ -240,6 +276,17 @@ def build_parser() -> argparse.ArgumentParser:
     beh.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N: the env's tensors and PPO (MuJoCo "
                                                     "steps on the CPU either way) (default: %(default)s)")
     beh.add_argument("--resume", action="store_true", help="continue the run in --out")
+    beh.add_argument("--log-history", type=Path, metavar="DIR",
+                     help="also log the training rollouts of the first --log-envs envs as robot logs (MCAP, as "
+                          "`rwmu-data collect` writes them, clean states), one file per env per --save-interval, "
+                          "tier `history` for `rwmu-data ingest mcap DIR/*.mcap --profile P --domain sim` (legged robots; "
+                          "an empty DIR unless --resume)")
+    beh.add_argument("--log-envs", type=count, default=8, metavar="K",
+                     help="--log-history: how many envs to log (default: %(default)s)")
+    beh.add_argument("--log-every", type=count, default=1, metavar="N",
+                     help="--log-history: log every N-th iteration (default: %(default)s: all); with N > 1 each "
+                          "logged iteration is a file of --steps-per-env frames per env (24 by default, under "
+                          "ingest's 50-frame minimum: raise --steps-per-env or ingest with --min-frames)")
 
     tiers = sub.add_parser("tiers", help="score a behaviour run's checkpoints and pick random/medium/expert/mixed",
                            description="Evaluate every policy_*.pt of a run on sim, choose the tiers (random = "
@@ -249,10 +296,10 @@ def build_parser() -> argparse.ArgumentParser:
     tiers.add_argument("--run", type=Path, required=True, help="a `rwmu-train behaviour` run folder")
     tiers.add_argument("--out", type=Path, default=Path("rwmu_rl/behaviour/checkpoints"),
                        help="folder for the tiers' checkpoints and tiers.json (default: %(default)s)")
-    tiers.add_argument("--episodes", type=int, default=32, help="scoring episodes per checkpoint (default: %(default)s)")
-    tiers.add_argument("--eval-steps", "--steps", dest="eval_steps", type=int, default=500,
+    tiers.add_argument("--episodes", type=count, default=32, help="scoring episodes per checkpoint (default: %(default)s)")
+    tiers.add_argument("--eval-steps", "--steps", dest="eval_steps", type=count, default=500,
                        help="steps per scoring episode, as `sweep --eval-steps` (default: %(default)s)")
-    return p
+    return finite_numbers(p)
 
 
 def cmd_behaviour(args) -> int:
@@ -274,9 +321,16 @@ def cmd_behaviour(args) -> int:
     if ppo:
         config.ppo = dataclasses.replace(config.resolved_ppo, **ppo)
     out = args.out or Path(TASKS[args.task].default_out)
-    curve = train_behaviour(config, out, resume=args.resume)
+    history = None
+    if args.log_history is not None:
+        from rwmu_rl.collect.history import HistoryConfig
+
+        history = HistoryConfig(out=args.log_history, num_envs=args.log_envs, every=args.log_every)
+    curve = train_behaviour(config, out, resume=args.resume, history=history)
     last = curve[-1] if curve else {}
     print(f"behaviour policy in {out}: iteration {last.get('iteration')}, mean return {last.get('mean_return')}")
+    if history is not None:
+        print(f"training history in {history.out}: {len(list(Path(history.out).glob('*.mcap')))} MCAP logs")
     return 0
 
 
@@ -323,9 +377,16 @@ def _world_model(args, device: str, world: int, say) -> int:
     overrides = {k: v for k, v in {
         "iterations": args.iterations, "batch_size": args.batch_size, "history": args.history,
         "forecast": args.forecast, "lr": args.lr, "loss": args.loss, "nll_beta": args.nll_beta, "feedback": args.feedback,
-        "failure_windows": args.failure_windows, "precision": args.precision, "val_every": args.val_every, "val_windows": args.val_windows,
+        "failure_windows": args.failure_windows, "normalizer": args.normalizer, "precision": args.precision, "val_every": args.val_every, "val_windows": args.val_windows,
+        "checkpoint_every": args.checkpoint_every,
         "seed": args.seed}.items() if v is not None}
     config = TrainConfig.preset(args.preset, device=device, **overrides)
+    robot = (lin.get("profile") or {}).get("name")
+    if config.normalizer == "authors" and robot != "anymal_d":
+        from rwmu_models.errors import ModelError
+
+        raise ModelError(f"--normalizer authors: the authors' fixed stds are for the anymal_d layout, {ref} is "
+                         f"{robot!r}; use --normalizer data")
     config.val_every = min(config.val_every, config.iterations)
     config.checkpoint_every = min(config.checkpoint_every, config.iterations)
     out = args.out or Path("runs") / "world-model" / f"{ref.name}-v{ref.version}-b{args.ensemble}-{args.preset}"
@@ -350,10 +411,27 @@ def _world_model(args, device: str, world: int, say) -> int:
     return 0
 
 
+class RecipeDefault:
+    """An option's default that a ``--recipe`` may replace: shown in ``--help`` as the value itself."""
+
+    def __init__(self, value):
+        self.value = value
+
+    def __str__(self) -> str:
+        return str(self.value)
+
+
+def policy_config(args) -> PolicyTrainConfig:
+    """The ``policy`` command's config: the recipe's settings under the options given."""
+    given = {f.name: getattr(args, f.name) for f in fields(PolicyTrainConfig) if f.name != "recipe"}
+    given = {k: v for k, v in given.items() if v is not None and not isinstance(v, RecipeDefault)}
+    return PolicyTrainConfig.from_recipe(args.recipe, **given)
+
+
 def cmd_policy(args) -> int:
     from rwmu_rl.policy_training import train_policy
 
-    train_policy(PolicyTrainConfig(**{f.name: getattr(args, f.name) for f in fields(PolicyTrainConfig)}))
+    train_policy(policy_config(args))
     return 0
 
 

@@ -9,7 +9,7 @@ import sys
 import time
 from pathlib import Path
 
-from cli.common import add_catalog_arg, port, run_main, seed
+from cli.common import add_catalog_arg, finite_numbers, interrupt_handled, port, run_main, seed
 from rwmu_data.errors import RwmuError
 
 EPILOG = """examples:
@@ -75,7 +75,7 @@ def build_parser() -> argparse.ArgumentParser:
     im.add_argument("--seed", type=seed, default=0, help="seed of starts and commands (default: %(default)s)")
     add_catalog_arg(im)
     _add_output(im)
-    return p
+    return finite_numbers(p)
 
 
 def cmd_dataset(args) -> None:
@@ -168,7 +168,8 @@ def _finish(rec, url: str | None, args) -> None:
             if done.returncode != 0:
                 raise RwmuError(f"the rerun viewer exited with code {done.returncode}; without a display use "
                                 "--save FILE.rrd (open it elsewhere) or --serve")
-    except KeyboardInterrupt:
+    except KeyboardInterrupt:  # the way to stop serving: exit 0
+        interrupt_handled()
         print("stopped serving")
     finally:
         rec.disconnect()

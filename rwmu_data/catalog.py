@@ -38,8 +38,15 @@ log = logging.getLogger(__name__)
 
 CATALOG_ENV = "RWMU_CATALOG"
 LINEAGE_FILE = "rwmu/lineage.json"
-_NAME = re.compile(r"^[a-z0-9][a-z0-9._-]{0,63}$")
-_REF = re.compile(r"^(?P<name>[^@]+?)(?:@v(?P<version>\d+))?$")
+# Always used with fullmatch: `$` also matches before a trailing newline, and "name\n" would become a folder that
+# no command can address.
+_NAME = re.compile(r"[a-z0-9][a-z0-9._-]{0,63}")
+_REF = re.compile(r"(?P<name>[^@]+?)(?:@v(?P<version>\d+))?")
+TIERS = ("random", "medium", "expert", "mixed", "perturbed", "history")
+"""Behaviour tiers an episode may carry (``tier``); ``history``: the rollouts of a PPO training run (``rwmu-train
+behaviour --log-history``); None or absent: unknown."""
+DOMAINS = ("sim", "real")
+"""Domains an episode may carry (``domain``)."""
 
 
 def default_catalog() -> Path:
@@ -59,12 +66,12 @@ class DatasetRef:
 
     @classmethod
     def parse(cls, text: str) -> DatasetRef:
-        m = _REF.match(text.strip())
+        m = _REF.fullmatch(text.strip())
         if not m:
-            raise CatalogError(f"dataset reference {text!r} must look like 'name' or 'name@v3'")
+            raise CatalogError(f"dataset reference {_shown(text)} must look like 'name' or 'name@v3'")
         name = m["name"]
-        if not _NAME.match(name):
-            raise CatalogError(f"dataset name {name!r} must be lower-case letters, digits, '.', '_' or '-' "
+        if not _NAME.fullmatch(name):
+            raise CatalogError(f"dataset name {_shown(name)} must be lower-case letters, digits, '.', '_' or '-' "
                                "(at most 64, starting with a letter or digit)")
         return cls(name, int(m["version"]) if m["version"] else None)
 
@@ -110,7 +117,7 @@ class Catalog:
         if not self.root.is_dir():
             return []
         return sorted(p.name for p in self.root.iterdir()  # a folder no writer could name is not a dataset
-                      if p.is_dir() and _NAME.match(p.name) and self.versions(p.name))
+                      if p.is_dir() and _NAME.fullmatch(p.name) and self.versions(p.name))
 
     def versions(self, name: str) -> list[int]:
         folder = self.root / name
@@ -174,6 +181,8 @@ class Catalog:
             lacking = [k for k in needs if not isinstance(data, dict) or k not in data]
             if lacking:
                 out.append(f"{rel} lacks {', '.join(lacking)}")
+            if rel == "meta/stats.json" and isinstance(data, dict):
+                out += _nonfinite_stats(data)
         parquets = sorted((root / "data").rglob("*.parquet"))
         if not parquets:
             out.append("data/ holds no parquet file")
@@ -214,8 +223,8 @@ class Catalog:
         ``episodes`` may be a generator (e.g. one log file at a time). ``lineage`` holds the
         caller's sources/parents, parameters and seed; the catalog adds the rest.
         """
-        if not _NAME.match(name):
-            raise CatalogError(f"dataset name {name!r} must be lower-case letters, digits, '.', '_' or '-' "
+        if not isinstance(name, str) or not _NAME.fullmatch(name):
+            raise CatalogError(f"dataset name {_shown(name)} must be lower-case letters, digits, '.', '_' or '-' "
                                "(at most 64, starting with a letter or digit; no '@': the version is added for you)")
         folder = self.root / name
         folder.mkdir(parents=True, exist_ok=True)
@@ -276,16 +285,20 @@ class Catalog:
         ref = self.resolve(ref)
         root = self.path(ref)
         problems = self.problems(ref)
-        if problems:
+        if any(_NONFINITE_STATS not in p for p in problems):
             return problems
-        try:
-            return self._validate_deep(ref, root)
+        try:  # NaN in the stats: the frames say where
+            return self._validate_deep(ref, root) or problems
         except Exception as e:  # noqa: BLE001 - whatever a damaged file raises is the finding
             return [f"cannot read the version ({type(e).__name__}: {str(e)[:160]})"]
 
     def _validate_deep(self, ref: DatasetRef, root: Path) -> list[str]:
         problems = []
         lin = self.lineage(ref)
+        if (lin.get("name"), lin.get("version")) != (ref.name, ref.version):  # a copied or linked version folder
+            problems.append(f"the lineage is that of {lin.get('name')}@v{lin.get('version')}, but the folder is {ref} "
+                            f"({root}{' -> ' + str(root.resolve()) if root.is_symlink() else ''}): a copy or link of "
+                            "another version; remove it and write the version again (ingest, mix)")
         actual = content_hash(root)
         if actual != lin.get("content_hash"):
             problems.append(f"content hash {actual[:12]} differs from lineage {str(lin.get('content_hash'))[:12]}: "
@@ -311,8 +324,13 @@ class Catalog:
         for key, col in frames.columns.items():
             if col.dtype != np.float32:
                 continue
-            if not np.isfinite(col).all():
-                problems.append(f"{key}: {int((~np.isfinite(col)).sum())} non-finite values")
+            bad = ~np.isfinite(col.reshape(len(col), -1)).all(axis=1)
+            if bad.any():
+                first = int(np.argmax(bad))
+                ep = int(np.searchsorted(bounds[:, 1], first, side="right")) if len(bounds) else 0
+                problems.append(f"{key}: NaN or inf in {int(bad.sum()):,} frames (first: frame {first}, in episode "
+                                f"{ep}); a model trained on them is poisoned: re-ingest with --drop-nonfinite")
+                continue  # its stats are NaN too; nothing more to compare
             s = stats.get(key)
             if s is None:
                 problems.append(f"{key}: missing from meta/stats.json")
@@ -343,6 +361,24 @@ class Catalog:
         return out
 
 
+_NONFINITE_STATS = "NaN or inf statistics"
+
+
+def _nonfinite_stats(stats: dict) -> list[str]:
+    """Features whose meta/stats.json min, max or mean is NaN or inf: their frames hold such values (cheap to see)."""
+    out = []
+    for key, s in stats.items():
+        if not isinstance(s, dict):
+            continue
+        try:
+            values = [np.asarray(s[k], dtype=np.float64) for k in ("min", "max", "mean") if k in s]
+        except (TypeError, ValueError):
+            continue
+        if any(not np.isfinite(v).all() for v in values):
+            out.append(f"meta/stats.json: {key} has {_NONFINITE_STATS}, so its frames hold NaN or inf")
+    return out
+
+
 class _Summary:
     """Counts episodes and frames per domain and tier as episodes stream past."""
 
@@ -352,6 +388,7 @@ class _Summary:
 
     def watch(self, episodes: Iterable[Episode]):
         for ep in episodes:
+            _check_labels(ep.meta, self.episodes)
             self.episodes += 1
             for field in ("domain", "tier"):
                 key = (field, str(ep.meta.get(field) or "unknown"))
@@ -360,6 +397,24 @@ class _Summary:
 
     def by(self, field: str) -> dict[str, int]:
         return {v: n for (f, v), n in sorted(self.frames.items()) if f == field}
+
+
+def _check_labels(meta: dict, index: int) -> None:
+    """An episode's domain and tier, from the user or from a log's own metadata record, are names from a fixed list:
+    they go into file metadata, listings and `mix --tier` labels (a log once carried tier '../../etc/passwd')."""
+    for field, allowed in (("domain", DOMAINS), ("tier", TIERS)):
+        value = meta.get(field)
+        if value is not None and value not in allowed:
+            source = meta.get("source") if isinstance(meta.get("source"), dict) else {}
+            where = meta.get("file_report") or source.get("file") or f"episode {index}"
+            raise CatalogError(f"{_shown(where)}: episode {field} {_shown(value)} (from its metadata) is not one of "
+                               f"{', '.join(allowed)}; give --{field} explicitly or fix the log's metadata record")
+
+
+def _shown(value: object, limit: int = 80) -> str:
+    """``repr(value)`` for a message, cut past ``limit`` characters (a 5,000-character name stays readable)."""
+    text = repr(value)
+    return text if len(text) <= limit else f"{text[:limit]}... ({len(str(value)):,} characters)"
 
 
 def _remove_orphans(folder: Path) -> None:

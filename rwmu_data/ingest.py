@@ -27,6 +27,9 @@ from rwmu_data.streams import field_values, make_buffers
 log = logging.getLogger(__name__)
 
 MARKER_TOPIC = "/episode"
+LOG_RECORDS = ("rwmu.collect", "rwmu.history")
+"""Metadata records whose ``tier`` labels a log's episodes when no tier is given: ``rwmu-data collect``'s, and a
+training history's (``rwmu-train behaviour --log-history``)."""
 
 
 @dataclass(kw_only=True)
@@ -40,6 +43,10 @@ class IngestConfig:
     min_frames: int = MIN_EPISODE_FRAMES
     """Episodes shorter than this are dropped (and counted)."""
     marker_topic: str = MARKER_TOPIC
+    keep_damaged: bool = False
+    """Keep the messages of chunks that fail their CRC (the file report and the lineage say so); default: drop them."""
+    drop_nonfinite: bool = False
+    """Drop frames holding NaN or inf (the report counts them); default: refuse the file, nothing is written."""
 
     def __post_init__(self):
         if self.timeline not in ("header", "log"):
@@ -65,7 +72,15 @@ class FileReport:
     """Median log_time - header stamp per header-stamped stream."""
     truncation: str | None = None
     corrupt_chunks: list[str] = field(default_factory=list)
-    """"corrupt chunk at offset N (reason)" for each damaged chunk skipped mid-file."""
+    """"damaged chunk at byte N: reason; its fate" for each chunk that failed its CRC or would not decompress."""
+    damage: list[str] = field(default_factory=list)
+    """Every other sign of damage: unreadable records, a data section that disagrees with the file's summary."""
+    integrity: str = ""
+    """How far the file vouches for its bytes (chunk CRCs, or none: damage to its messages cannot be detected)."""
+    checked: bool = False
+    """Whether the file carries CRCs over all its messages, so that damage to them is detected."""
+    nonfinite: dict[str, dict] = field(default_factory=dict)
+    """Per feature: frames holding NaN or inf (``frames``) and the first of their times (``first_t_ns``)."""
     segments: int = 0
     episodes: int = 0
     frames: int = 0
@@ -76,6 +91,11 @@ class FileReport:
 
     def to_dict(self) -> dict:
         return dict(self.__dict__)
+
+    @property
+    def damaged(self) -> bool:
+        """Whether the file showed any damage: truncated, a damaged chunk, an unreadable or missing record."""
+        return bool(self.truncation or self.corrupt_chunks or self.damage)
 
 
 def sha256_file(path: str | Path) -> str:
@@ -90,12 +110,13 @@ def read_log(path: str | Path, profile: Profile, config: IngestConfig | None = N
     """Turn one MCAP file into episodes of the profile's features.
 
     Raises:
-        IngestError: not an MCAP file, or a profile topic is absent or unusable (the message names it).
+        IngestError: not an MCAP file or damaged beyond reading, a profile topic is absent or unusable, or frames
+            would hold non-finite values (without ``drop_nonfinite``); the message names the file and the fix.
     """
     config = config or IngestConfig()
     path = Path(path)
-    mlog = McapLog(path)
-    report = FileReport(file=path.name, sha256=sha256_file(path))
+    mlog = McapLog(path, keep_damaged=config.keep_damaged)
+    report = FileReport(file=path.name, sha256="")
     buffers = make_buffers(profile)
     by_topic = {s.topic: buffers[name] for name, s in profile.streams.items()}
     wanted = set(by_topic) | {config.marker_topic}
@@ -135,11 +156,14 @@ def read_log(path: str | Path, profile: Profile, config: IngestConfig | None = N
         else:
             buffer.add(msg, message.log_time, config.timeline)
 
+    report.sha256 = sha256_file(path)  # after reading: a file damaged from its start fails before hashing it all
     report.messages = counts
     report.metadata = mlog.metadata
     if mlog.truncation is not None:
         report.truncation = mlog.truncation.describe()
-    report.corrupt_chunks = [f"corrupt chunk at offset {off} ({why})" for off, why in mlog.corrupt_chunks]
+    report.corrupt_chunks = [f"damaged chunk at byte {off} ({why})" for off, why in mlog.corrupt_chunks]
+    report.damage = list(mlog.damage)
+    report.integrity, report.checked = mlog.integrity, mlog.checked
     if decode_errors:
         report.rejected["decode"] = decode_errors
 
@@ -172,6 +196,13 @@ def read_log(path: str | Path, profile: Profile, config: IngestConfig | None = N
     for a, b, outcome in _segments(streams, markers, round(config.gap_s * 1e9)):
         report.segments += 1
         episodes += _segment_episodes(profile, streams, a, b, outcome, config, report)
+    if report.nonfinite and not config.drop_nonfinite:
+        t_first = min(int(s[0]) for s, _ in streams.values())
+        per = "; ".join(f"{key} in {v['frames']:,} frames (first at "
+                        + ", ".join(f"{(t - t_first) / 1e9:.3f} s" for t in v["first_t_ns"])
+                        + f" into the log, t = {v['first_t_ns'][0]} ns)" for key, v in report.nonfinite.items())
+        raise IngestError(f"{path}: frames would hold non-finite values (NaN, inf, or past float32's range): {per}. "
+                          "Nothing was written. Fix the log, or pass --drop-nonfinite to drop those frames")
     report.episodes = len(episodes)
     report.frames = sum(len(e) for e in episodes)
     for ep in episodes:
@@ -288,9 +319,11 @@ def _segment_episodes(profile: Profile, streams: dict, a: int, b: int, outcome: 
         valid &= ok
         ages[name] = age
 
-    features = {key: np.concatenate([field_values(profile.streams[s.stream], profile.joints, rows[s.stream], s)
-                                     for s in feat.segments], axis=1).astype(np.float32)
-                for key, feat in profile.features.items()}
+    with np.errstate(over="ignore", invalid="ignore"):  # float32 overflow becomes inf, refused just below
+        features = {key: np.concatenate([field_values(profile.streams[s.stream], profile.joints, rows[s.stream], s)
+                                         for s in feat.segments], axis=1).astype(np.float32)
+                    for key, feat in profile.features.items()}
+    valid &= _finite_frames(features, valid, grid, config, report)
 
     episodes = []
     spans = runs(valid)
@@ -318,6 +351,24 @@ def _segment_episodes(profile: Profile, streams: dict, a: int, b: int, outcome: 
     return episodes
 
 
+def _finite_frames(features: dict[str, np.ndarray], valid: np.ndarray, grid: np.ndarray, config: IngestConfig,
+                   report: FileReport) -> np.ndarray:
+    """Frames whose every value is finite; the others are counted per feature in ``report.nonfinite``."""
+    finite = np.ones(len(grid), dtype=bool)
+    for key, v in features.items():
+        bad = valid & ~np.isfinite(v).all(axis=1)
+        if not bad.any():
+            continue
+        entry = report.nonfinite.setdefault(key, {"frames": 0, "first_t_ns": []})
+        entry["frames"] += int(bad.sum())
+        entry["first_t_ns"] = (entry["first_t_ns"] + grid[bad][:3].tolist())[:3]
+        finite &= ~bad
+    if config.drop_nonfinite and not finite.all():
+        key = "non-finite values (--drop-nonfinite)"
+        report.dropped_frames[key] = report.dropped_frames.get(key, 0) + int((~finite).sum())
+    return finite
+
+
 def _percentiles(age_ns: np.ndarray) -> dict[str, float]:
     ms = np.abs(age_ns.astype(np.float64)) / 1e6
     p50, p95 = np.percentile(ms, [50, 95])
@@ -331,8 +382,9 @@ def ingest_logs(files: list[str | Path], profile: Profile, *, domain: str, name:
 
     Args:
         domain: "sim" or "real", recorded per episode.
-        tier: the behaviour tier (random/medium/expert/mixed, or perturbed) if known; None: the tier a log made
-            by ``rwmu-data collect`` records in its ``rwmu.collect`` metadata, if any.
+        tier: the behaviour tier (random/medium/expert/mixed, perturbed or history) if known; None: the tier a log
+            records in its ``rwmu.collect`` (``rwmu-data collect``) or ``rwmu.history`` (``rwmu-train behaviour
+            --log-history``) metadata, if any.
         on_file: called with each FileReport as soon as its file is read (for progress output).
 
     Returns:
@@ -369,7 +421,8 @@ def ingest_logs(files: list[str | Path], profile: Profile, *, domain: str, name:
             reports.append(rep)
             if on_file is not None:
                 on_file(rep)
-            label = tier or rep.metadata.get("rwmu.collect", {}).get("tier")
+            label = tier or next((rep.metadata[r]["tier"] for r in LOG_RECORDS if "tier" in rep.metadata.get(r, {})),
+                                 None)
             for ep in eps:
                 ep.meta["domain"] = domain
                 if label:

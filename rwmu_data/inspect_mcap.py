@@ -8,15 +8,11 @@ from __future__ import annotations
 
 import contextlib
 import io
-import os
-import struct
 from dataclasses import asdict, dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
 
-from mcap.exceptions import McapError
-from mcap.records import Channel, Header, Schema
-from mcap.stream_reader import StreamReader
+from mcap.records import Channel, Schema
 
 from rwmu_data.mcap_io import ChannelDecoders, McapLog, Truncation
 
@@ -68,7 +64,11 @@ class McapInspection:
     truncation: Truncation | None = None
     """Set when the file has no footer (a recording that crashed); everything before the cut was read."""
     corrupt_chunks: list[tuple[int, str]] = field(default_factory=list)
-    """(byte offset, reason) of damaged chunks skipped mid-file; the chunks after them were read."""
+    """(byte offset, reason) of damaged chunks (failed CRC, would not decompress); the chunks after them were read."""
+    damage: list[str] = field(default_factory=list)
+    """Every other sign of damage (unreadable records, a summary that disagrees with the data)."""
+    integrity: str = ""
+    """How far the file can vouch for its bytes: chunk CRCs, a data section CRC, or none (damage undetectable)."""
     chunks: dict[str, int] = field(default_factory=dict)
     """Chunks per compression (``zstd``, ``lz4``, ``none``); empty for an unchunked file."""
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
@@ -91,6 +91,7 @@ class McapInspection:
                 "end_ns": self.end_ns, "duration_s": self.duration_s, "chunks": self.chunks,
                 "truncation": self.truncation.describe() if self.truncation else None,
                 "corrupt_chunks": [{"offset": o, "reason": r} for o, r in self.corrupt_chunks],
+                "damage": self.damage, "integrity": self.integrity,
                 "metadata": self.metadata,
                 "channels": [{**asdict(c), "rate_hz": c.rate_hz} for c in self.channels]}
 
@@ -125,16 +126,6 @@ def _one_line(e: Exception) -> str:
     return text[0][:200] if text else type(e).__name__
 
 
-def _read_header(path: Path) -> Header | None:
-    """The MCAP header (the first record), reading only its few bytes; None if it is not there."""
-    with open(path, "rb") as f:
-        try:
-            record = next(iter(StreamReader(f, record_size_limit=os.path.getsize(path) + 1).records), None)
-        except (McapError, ValueError, struct.error):
-            return None
-    return record if isinstance(record, Header) else None
-
-
 def _summary(channel: Channel, schema: Schema | None) -> ChannelSummary:
     return ChannelSummary(channel_id=channel.id, topic=channel.topic, schema_name=schema.name if schema else "",
                           schema_encoding=schema.encoding if schema else "", message_encoding=channel.message_encoding)
@@ -153,10 +144,9 @@ def inspect_mcap(path: str | Path) -> McapInspection:
     """Read ``path`` once and summarize every channel, decoding only its first message.
 
     Raises:
-        IngestError: the file is missing or is not MCAP.
+        IngestError: the file is missing, is not MCAP, or is damaged from its first record on.
     """
     log = McapLog(path)
-    header = _read_header(log.path)
     decoders = ChannelDecoders()
     summaries: dict[int, ChannelSummary] = {}
     for channel, message in log.messages():
@@ -181,10 +171,11 @@ def inspect_mcap(path: str | Path) -> McapInspection:
             schema = log.schema_of(channel)
             summaries[channel.id] = s = _summary(channel, schema)
             _get_decoder(decoders, channel, schema, s)
+    header = log.header
     return McapInspection(
         path=log.path, size_bytes=log.path.stat().st_size, profile=header.profile if header else None,
         library=header.library if header else None, truncation=log.truncation, corrupt_chunks=log.corrupt_chunks,
-        chunks=log.chunks, metadata=log.metadata,
+        damage=log.damage, integrity=log.integrity, chunks=log.chunks, metadata=log.metadata,
         channels=sorted(summaries.values(), key=lambda c: (c.topic, c.channel_id)))
 
 
@@ -223,8 +214,10 @@ def format_inspection(insp: McapInspection) -> str:
         f"end:       {_stamp(insp.end_ns)}",
         f"duration:  {dur}",
         "chunks:    " + (", ".join(f"{k} {v:,}" for k, v in sorted(insp.chunks.items())) or "none (unchunked)"),
+        f"integrity: {insp.integrity}",
         f"truncated: {insp.truncation.describe() if insp.truncation else 'no'}",
-        *(f"corrupt chunk at offset {off:,} ({why}): its messages were skipped" for off, why in insp.corrupt_chunks),
+        *(f"damaged chunk at byte {off:,}: {why}" for off, why in insp.corrupt_chunks),
+        *(f"damage:    {what}" for what in insp.damage),
         *(f"metadata:  {name}: " + ", ".join(f"{k}={_short(v)}" for k, v in data.items())
           for name, data in sorted(insp.metadata.items())),
         "",

@@ -23,7 +23,7 @@ from rwmu_data.errors import MixError
 
 log = logging.getLogger(__name__)
 
-_BUDGET = re.compile(r"^(?P<num>\d+(?:\.\d+)?)(?P<unit>[kKmM]?)$")
+_BUDGET = re.compile(r"(?P<num>\d+(?:\.\d+)?)(?P<unit>[kKmM]?)")  # fullmatch: `$` passes a trailing newline
 
 
 def parse_budget(text: str) -> int:
@@ -33,7 +33,7 @@ def parse_budget(text: str) -> int:
         MixError: not a whole, positive number of transitions.
     """
     t = str(text).strip().replace("_", "").replace(",", "")
-    m = _BUDGET.match(t)
+    m = _BUDGET.fullmatch(t)
     if not m:
         raise MixError(f"budget {text!r} must be a count like 200000, 800k or 1.2M")
     scale = {"": 1, "k": 1_000, "m": 1_000_000}[m["unit"].lower()]

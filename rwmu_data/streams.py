@@ -6,6 +6,7 @@ message); derived fields such as projected gravity are computed afterwards on wh
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -39,7 +40,12 @@ def header_stamp_ns(msg) -> int | None:
     nsec = getattr(st, "nanosec", None)
     if nsec is None:
         nsec = getattr(st, "nsec", 0)
-    t = int(sec) * 1_000_000_000 + int(nsec)
+    try:  # JSON may carry 1e400 (inf), a 400-digit integer or a string: one bad message, not an OverflowError
+        t = int(sec) * 1_000_000_000 + int(nsec)
+    except (OverflowError, TypeError, ValueError):
+        raise RejectedMessage(f"header stamp {str(sec)[:24]} s {str(nsec)[:24]} ns is not a time") from None
+    if not 0 <= t < 1 << 63:
+        raise RejectedMessage("header stamp outside 0 .. 2^63 - 1 ns")
     return t if t else None
 
 
@@ -57,7 +63,15 @@ def canonical_quat(q_xyzw: np.ndarray, reference=(0.0, 0.0, 0.0, 1.0)) -> np.nda
 
 
 class RejectedMessage(Exception):
-    """A message that cannot fill its stream (a joint missing, a short array); counted, not fatal."""
+    """A message that cannot fill its stream (a joint missing or named twice, a short array); counted, not fatal."""
+
+
+QUAT_NORM_TOL = 0.01
+"""How far from 1 a quaternion's norm may be. Drivers publish unit quaternions (float32 rounding is ~1e-7); an
+all-zero one is ROS's "no orientation estimate", from which no gravity direction can be made."""
+
+QUAT_COLUMNS = {"imu": 0, "odometry": 9, "pose": 3}
+"""Where each stream kind's orientation quaternion (x, y, z, w) sits in its raw row."""
 
 
 @dataclass
@@ -68,6 +82,8 @@ class StreamBuffer:
     joints: tuple[str, ...]
     array_len: int = 0
     """For array streams: how many leading elements the profile's segments need."""
+    uses_orientation: bool = False
+    """Whether a profile segment is made from the stream's quaternion (gravity, orientation): then it must be unit."""
     stamps: list[int] = field(default_factory=list)
     rows: list[list[float]] = field(default_factory=list)
     rejected: dict[str, int] = field(default_factory=dict)
@@ -84,6 +100,8 @@ class StreamBuffer:
             row = self._row(msg)
             if untyped:  # JSON may carry strings or nulls where CDR guarantees numbers: one bad message, not NaN
                 row = [float(x) for x in row]
+            if self.uses_orientation:
+                self._check_quat(row)
             t = header_stamp_ns(msg) if timeline == "header" else None
         except RejectedMessage as e:
             self.rejected[str(e)] = self.rejected.get(str(e), 0) + 1
@@ -109,8 +127,20 @@ class StreamBuffer:
             missing = [w for w in wanted if w not in pos]
             if missing:
                 raise RejectedMessage(f"message lacks {missing[:3]}{'...' if len(missing) > 3 else ''}")
+            if len(pos) < len(key):  # the last of a repeated name would silently win
+                twice = sorted({n for n in key if key.count(n) > 1} & set(wanted))
+                if twice:
+                    raise RejectedMessage(f"message names {twice[:3]}{'...' if len(twice) > 3 else ''} more than once")
             idx = self._index_cache[key] = [pos[w] for w in wanted]
         return idx
+
+    def _check_quat(self, row) -> None:
+        i = QUAT_COLUMNS[self.stream.kind]
+        q = [float(x) for x in row[i:i + 4]]
+        norm = math.sqrt(sum(x * x for x in q))
+        if not math.isfinite(norm) or abs(norm - 1.0) > QUAT_NORM_TOL:
+            why = "all zero (no orientation estimate)" if norm == 0 else f"of norm {norm:.3g}"
+            raise RejectedMessage(f"orientation quaternion {why}, not a unit quaternion")
 
     def _row(self, msg) -> list[float]:
         kind = self.stream.kind
@@ -198,5 +228,7 @@ def make_buffers(profile: Profile) -> dict[str, StreamBuffer]:
     for name, stream in profile.streams.items():
         need = max((s.offset + s.dim for f in profile.features.values() for s in f.segments if s.stream == name),
                    default=0)
-        out[name] = StreamBuffer(stream=stream, joints=profile.joints, array_len=need)
+        quat = any(s.stream == name and s.field in ("projected_gravity", "orientation")
+                   for f in profile.features.values() for s in f.segments) and stream.kind in QUAT_COLUMNS
+        out[name] = StreamBuffer(stream=stream, joints=profile.joints, array_len=need, uses_orientation=quat)
     return out

@@ -44,8 +44,9 @@ class UncertaintyConfig:
     tuned for one does not transfer to the other. Recorded in every checkpoint.
     """
 
-    stat: Literal["var", "std"] = "var"
-    """Statistic of the head means over the ensemble axis: population variance or standard deviation."""
+    stat: Literal["var", "std", "bstd"] = "var"
+    """Statistic of the head means over the ensemble axis: population variance or standard deviation, or ``bstd``
+    the Bessel-corrected standard deviation (over B - 1, ``torch.std``'s default), the authors' code."""
     reduce: Literal["mean", "sum"] = "mean"
     """Reduction over state dimensions."""
     space: Literal["normalized", "raw"] = "normalized"
@@ -56,8 +57,8 @@ class UncertaintyConfig:
         """``STAT-REDUCE[-SPACE]``, e.g. ``var-mean`` (the paper's) or ``std-sum`` (the authors' code)."""
         parts = text.split("-")
         if len(parts) not in (2, 3):
-            raise ModelError(f"uncertainty {text!r}: write STAT-REDUCE[-SPACE], e.g. var-mean, std-sum or "
-                             "std-sum-raw (STAT var|std, REDUCE mean|sum, SPACE normalized|raw)")
+            raise ModelError(f"uncertainty {text!r}: write STAT-REDUCE[-SPACE], e.g. var-mean, std-sum, bstd-sum or "
+                             "std-sum-raw (STAT var|std|bstd, REDUCE mean|sum, SPACE normalized|raw)")
         return cls(**dict(zip(("stat", "reduce", "space"), parts)))
 
     @property
@@ -65,7 +66,7 @@ class UncertaintyConfig:
         return f"{self.stat}-{self.reduce}" + ("" if self.space == "normalized" else f"-{self.space}")
 
     def __post_init__(self):
-        _check_choice(self, "stat", ("var", "std"))
+        _check_choice(self, "stat", ("var", "std", "bstd"))
         _check_choice(self, "reduce", ("mean", "sum"))
         _check_choice(self, "space", ("normalized", "raw"))
 
@@ -180,6 +181,11 @@ class TrainConfig:
     termination_pos_weight: float = 10.0
     """Weight of a failure frame in the termination BCE (``pos_weight``): failures are one frame per failed
     episode, so an unweighted head learns to never fire."""
+    normalizer: Literal["data", "authors"] = "data"
+    """State normaliser: ``data``, each dimension's std over the training episodes; ``authors``, the authors' fixed
+    stds by state group (``rwmu_models.normalizer``; anymal_d layout only), tight on attitude (gravity 0.02, roll and
+    pitch rate 0.3), so that a tilt error costs 11-19x more in the loss and in u than under the data's spread. The
+    means are the data's either way."""
     failure_windows: float = 0.05
     """Share of each training batch drawn from the windows that end on a failure (0: uniform windows only),
     so that the termination head and the dynamics see falls often enough (DESIGN: world model)."""
@@ -210,6 +216,7 @@ class TrainConfig:
         _check_choice(self, "feedback", ("mean", "sample"))
         _check_choice(self, "lr_schedule", ("constant", "cosine"))
         _check_choice(self, "precision", ("auto", "fp32", "bf16"))
+        _check_choice(self, "normalizer", ("data", "authors"))
         for name in ("lr", "decay"):
             if not getattr(self, name) > 0:
                 raise ModelError(f"`{name}` must be > 0, got {getattr(self, name)!r}")

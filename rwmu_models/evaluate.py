@@ -200,7 +200,7 @@ def _rollout_metrics(model: WorldModel, batch: dict[str, torch.Tensor], members:
     space = model.normalize_state if normalized else (lambda x: x)
     power = 2 if u.stat == "var" else 1
     heads = space(roll["head_states"])
-    spread = heads.var(dim=0, unbiased=False) if u.stat == "var" else heads.std(dim=0, unbiased=False)
+    spread = heads.var(dim=0, unbiased=False) if u.stat == "var" else heads.std(dim=0, unbiased=u.stat == "bstd")
     sigma = roll["aleatoric_std"] / model.state_std if normalized else roll["aleatoric_std"]
     # Reduce over each group's dims like UncertaintyConfig.reduce; `all` then equals the model's epistemic.
     reduce = members / members.sum(dim=0) if u.reduce == "mean" else members

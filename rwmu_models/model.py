@@ -407,6 +407,8 @@ def head_spread(head_means_n: torch.Tensor, u: UncertaintyConfig, denormalize) -
     # Population variance across heads, written out: torch's var over the leading axis of a (B, n, S)
     # tensor was 18x slower here (68 vs 3.7 ms at n = 4096), a quarter of an imagination step.
     var = (x - x.mean(dim=0)).square().mean(dim=0)
+    if u.stat == "bstd":  # Bessel: sum of squares over B - 1
+        var = var * (x.shape[0] / max(x.shape[0] - 1, 1))
     spread = var if u.stat == "var" else var.sqrt()
     return spread.mean(dim=-1) if u.reduce == "mean" else spread.sum(dim=-1)
 

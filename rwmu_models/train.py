@@ -21,7 +21,7 @@ import numpy as np
 import torch
 
 from rwmu_data.dataset import Frames, read_frames
-from rwmu_data.files import write_json
+from rwmu_data.files import remove_stale_temporaries, write_json
 from rwmu_data.windows import WindowConfig, WindowSampler, split_episodes
 from rwmu_models import distributed
 from rwmu_models.checkpoint import load_checkpoint, save_checkpoint
@@ -29,6 +29,7 @@ from rwmu_models.config import TrainConfig, WorldModelConfig
 from rwmu_models.errors import ModelError
 from rwmu_models.loss import autocast, forecast_loss
 from rwmu_models.model import ACTION_KEY, PRIVILEGED_KEY, STATE_KEY, WorldModel, normalization_stats
+from rwmu_models.normalizer import fixed_state_stats
 
 log = logging.getLogger(__name__)
 
@@ -112,10 +113,16 @@ class WorldModelTrainer:
                                          + list(metrics.values()))
         clip = cfg.grad_clip if cfg.grad_clip > 0 else math.inf
         grad_norm = torch.nn.utils.clip_grad_norm_(model.parameters(), clip)
-        self.optimizer.step()
-        self.iteration += 1
         out = {k: float(v) for k, v in metrics.items()}
         out["grad_norm"] = float(grad_norm)
+        if not (math.isfinite(out["loss"]) and math.isfinite(out["grad_norm"])):  # the same on every rank (reduced)
+            raise ModelError(f"training stopped at iteration {self.iteration + 1}: the loss is {out['loss']:g} and the "
+                             f"gradient norm {out['grad_norm']:g}, not finite numbers (the weights were not updated). "
+                             "The data may hold non-finite or huge values (check it with `rwmu-data validate "
+                             f"{self.lineage.get('dataset', 'NAME@vN')}`), or the learning rate {cfg.lr:g} is too high "
+                             "(--lr)")
+        self.optimizer.step()
+        self.iteration += 1
         out["lr"] = cfg.lr_at(self.iteration - 1)
         return out
 
@@ -188,6 +195,7 @@ class WorldModelTrainer:
                 last = it == cfg.iterations
                 if it % cfg.val_every == 0 or last or not self.metrics:
                     self.metrics = self.validate()
+                    self._check_finite_validation()
                     self._scalars("val", self.metrics)
                     if progress:
                         bar.write(f"iteration {it}: val loss {self.metrics['loss']:.4f}, "
@@ -203,7 +211,16 @@ class WorldModelTrainer:
                 self._writer.flush()
         if not self.metrics:
             self.metrics = self.validate()
+            self._check_finite_validation()
         return self.metrics
+
+    def _check_finite_validation(self) -> None:
+        """A validation loss of nan or inf ends the run: it would be reported as the run's result with exit 0."""
+        loss = self.metrics.get("loss", math.nan)
+        if not math.isfinite(loss):
+            raise ModelError(f"training stopped at iteration {self.iteration}: the validation loss is {loss:g}; the "
+                             "held-out episodes may hold non-finite or huge values (check the dataset with `rwmu-data "
+                             f"validate {self.lineage.get('dataset', 'NAME@vN')}`), or the model diverged (lower --lr)")
 
     def _scalars(self, prefix: str, values: dict[str, float]) -> None:
         if self.out_dir is None or not distributed.is_main():
@@ -348,7 +365,8 @@ def build_trainer(frames: Frames, model_config: WorldModelConfig | dict[str, Any
     torch.manual_seed(config.seed)
     model = WorldModel(model_config)
     rows = np.flatnonzero(np.isin(cols["episode_index"], train_ids))
-    model.set_normalization(normalization_stats({k: cols[k] for k in keys}, rows, model_config.min_std))
+    stats = normalization_stats({k: cols[k] for k in keys}, rows, model_config.min_std)
+    model.set_normalization(fixed_state_stats(stats, config.normalizer))
     lineage = {**(lineage or {}), "train_episodes": train_ids, "val_episodes": val_ids,
                "train_windows": train.num_windows, "val_windows": val.num_windows, "tools": _tool_versions()}
     trainer = WorldModelTrainer(model, train, val, config, out_dir=out_dir, lineage=lineage)
@@ -380,6 +398,8 @@ def train_world_model(dataset: str | Path | Frames, model_config: WorldModelConf
     """
     frames = dataset if isinstance(dataset, Frames) else read_frames(Path(dataset))
     out_dir = Path(out_dir)
+    if out_dir.is_dir() and distributed.is_main():
+        remove_stale_temporaries(out_dir)  # a run killed (-9) while it wrote a checkpoint left one
     trainer = build_trainer(frames, model_config, config, out_dir=out_dir, lineage=lineage, init=init)
     if resume:
         last = out_dir / "last.pt"

@@ -38,6 +38,9 @@ class PolicyTrainConfig:
 
     dataset: str
     """Dataset version (NAME@vN): start histories, real transitions (SAC), or the training data (cql, bc, iql)."""
+    recipe: str = "paper"
+    """The named recipe these settings came from (:data:`~rwmu_rl.recipes.RECIPES`; :meth:`from_recipe` fills its
+    fields): recorded in the run's config and the policy's metadata."""
     algo: str = "mopo-ppo"
     """One of :data:`~rwmu_rl.policy_presets.ALGORITHMS`."""
     world_model: str | Path | None = None
@@ -74,6 +77,20 @@ class PolicyTrainConfig:
     """PPO: the world a domain-conditioned world model imagines (``ImaginationConfig.domain``)."""
     gravity: str = "predicted"
     """Imagined gravity: the model's, or ``integrated`` from its angular velocity (``ImaginationConfig.gravity``)."""
+    warmup: str = "warm"
+    """PPO / SAC: how a reset encodes its start history, ``warm`` or ``cold`` (``ImaginationConfig.warmup``)."""
+    exits: str = "termination_head"
+    """What ends an imagined episode (``ImaginationConfig.exits``): the termination head, or also the task's rules."""
+    push_interval: tuple[int, int] = (0, 0)
+    """Imagined pushes every U[lo, hi] steps (``ImaginationConfig.push_interval``); (0, 0): none."""
+    push_speed: float = 0.5
+    """Largest imagined push per axis, m/s."""
+    obs_noise_form: str = "gaussian"
+    """``gaussian`` (the real robot's sensor stds) or ``uniform`` (the authors' widths), times ``obs_noise``."""
+    init_std: float = 0.5
+    """PPO: the actor's initial action std (Isaac Lab and the authors: 1.0)."""
+    obs_normalization: bool = True
+    """PPO: rsl_rl's running observation normaliser (the authors' offline recipe: off)."""
     restart_every: int | None = None
     """PPO: restart every env from a fresh history this often; None: every iteration (``steps_per_env``)."""
     init_policy: str | Path | None = None
@@ -97,11 +114,43 @@ class PolicyTrainConfig:
     """Run folder; None: ``runs/policy/NAME-vN-ALGO[-lambdaL]``."""
     resume: bool = False
 
+    @classmethod
+    def from_recipe(cls, recipe: str = "paper", **given) -> PolicyTrainConfig:
+        """A config of recipe ``recipe`` (:data:`~rwmu_rl.recipes.RECIPES`); ``given`` fields win over it.
+
+        Raises:
+            ImaginationError: an unknown recipe, or one that needs a field not given.
+        """
+        from rwmu_rl.recipes import recipe_settings
+
+        return cls(**recipe_settings(recipe, given), recipe=recipe)
+
     def __post_init__(self) -> None:
+        from rwmu_rl.recipes import RECIPES
+
+        if self.recipe not in RECIPES:
+            raise ImaginationError(f"`recipe` must be one of {', '.join(RECIPES)}, got {self.recipe!r}")
+        self.push_interval = tuple(self.push_interval)
+        if not (math.isfinite(self.init_std) and self.init_std > 0):
+            raise ImaginationError(f"`init_std` must be a finite number > 0, got {self.init_std!r}")
         if self.algo not in ALGORITHMS:
             raise ImaginationError(f"algo {self.algo!r} is not one of {sorted(ALGORITHMS)}")
         if self.preset not in ("cpu", "paper"):
             raise ImaginationError(f"preset {self.preset!r} is not cpu or paper")
+        # A budget of 0 is refused, never read as "the preset's" (None is the preset's).
+        for name, low in (("num_envs", 1), ("iterations", 0), ("steps_per_env", 1), ("updates_per_step", 1),
+                          ("gradient_steps", 1), ("horizon", 1), ("restart_every", 0), ("history_pool", 0),
+                          ("rollout_length", 1), ("batch_size", 1), ("behaviour_clone_epochs", 0),
+                          ("task_penalty_ramp", 0), ("save_interval", 1)):
+            value = getattr(self, name)
+            if value is not None and (not isinstance(value, int) or isinstance(value, bool) or value < low):
+                raise ImaginationError(f"`{name}` (--{name.replace('_', '-')}) must be a whole number >= {low}, "
+                                       f"got {value!r}")
+        for name in ("penalty_lambda", "real_ratio", "cql_alpha", "obs_noise", "task_penalty_start",
+                     "behaviour_weight", "behaviour_clone_lr"):
+            value = getattr(self, name)
+            if value is not None and not math.isfinite(value):
+                raise ImaginationError(f"`{name}` must be a finite number, got {value!r}")
 
     @property
     def penalised(self) -> bool:
@@ -146,8 +195,8 @@ def _train_in_imagination(config: PolicyTrainConfig, catalog: Catalog, ref: Data
     if not config.penalised and lam != 0:
         raise ImaginationError(f"--algo {config.algo} has no uncertainty penalty; drop --lambda {lam:g} or use "
                                f"--algo {config.algo.replace('mbpo', 'mopo')}")
-    num_envs = config.num_envs or budget.num_envs
-    steps_per_env = config.steps_per_env or budget.steps_per_env
+    num_envs = budget.num_envs if config.num_envs is None else config.num_envs
+    steps_per_env = budget.steps_per_env if config.steps_per_env is None else config.steps_per_env
     iterations = config.iterations if config.iterations is not None else budget.iterations
     horizon = config.rollout_length if kind == "sac" else config.horizon
     restart = 0 if kind == "sac" else (steps_per_env if config.restart_every is None else config.restart_every)
@@ -155,7 +204,8 @@ def _train_in_imagination(config: PolicyTrainConfig, catalog: Catalog, ref: Data
         world_model=str(config.world_model), dataset=str(ref), catalog=str(catalog.root), num_envs=num_envs,
         history=config.history, max_episode_length=horizon, restart_every=restart, penalty_lambda=lam,
         uncertainty=config.uncertainty, obs_noise=config.obs_noise, domain=config.imagine_domain,
-        gravity=config.gravity,
+        gravity=config.gravity, warmup=config.warmup, exits=config.exits, push_interval=config.push_interval,
+        push_speed=config.push_speed, obs_noise_form=config.obs_noise_form,
         penalty_reference=config.penalty_reference if lam > 0 else "none", penalty_form=config.penalty_form,
         history_pool=config.history_pool,
         head_mode=config.head_mode, fall_rule=config.fall_rule, feedback=config.feedback,
@@ -173,7 +223,8 @@ def _train_in_imagination(config: PolicyTrainConfig, catalog: Catalog, ref: Data
     out = Path(config.out or Path("runs") / "policy" / f"{ref.name}-v{ref.version}-{config.algo}-lambda{lam:g}")
     shape = (f"{num_envs} branches of {horizon} steps, {iterations} x {steps_per_env} batched steps"
              if kind == "sac" else f"{num_envs} envs x {steps_per_env} steps, {iterations} iterations")
-    say(f"{'resuming' if config.resume else 'training'} {name} in imagination ({config.preset} preset): world model "
+    say(f"{'resuming' if config.resume else 'training'} {name} in imagination ({config.preset} preset, recipe "
+        f"{config.recipe}): world model "
         f"{config.world_model} (B = {env.ensemble_size}), histories of {imagination.history} frames from {ref}, "
         f"lambda {lam:g} on {env.uncertainty} uncertainty ("
         + (f"penalty x{imagination.penalty_scale:g} per unit" if env.u_data is None else
@@ -208,18 +259,20 @@ def _train_in_imagination(config: PolicyTrainConfig, catalog: Catalog, ref: Data
             f"{config.task_penalty_ramp} iterations (a curriculum: departure)")
     if kind == "sac":
         _train_sac(config, env, imagination, name, catalog, ref, steps_per_env * iterations,
-                   config.updates_per_step or budget.updates_per_step, out, say)
+                   budget.updates_per_step if config.updates_per_step is None else config.updates_per_step, out,
+                   say)
     else:
         from rwmu_rl.imagination import imagination_ppo, train_in_imagination
         from rwmu_rl.imagination.train import clone_settings
 
-        ppo = imagination_ppo(num_steps_per_env=steps_per_env, **clone_settings(
+        ppo = imagination_ppo(num_steps_per_env=steps_per_env, init_std=config.init_std,
+                              obs_normalization=config.obs_normalization, **clone_settings(
             config.behaviour_policy, config.behaviour_clone_epochs, config.behaviour_clone_lr))
         curve = train_in_imagination(imagination, ppo, iterations, out,
                                      save_interval=min(config.save_interval, max(iterations, 1)),
                                      resume=config.resume, env=env, init_policy=config.init_policy,
                                      task_penalty_start=config.task_penalty_start,
-                                     task_penalty_ramp=config.task_penalty_ramp)
+                                     task_penalty_ramp=config.task_penalty_ramp, recipe=config.recipe)
         if curve:
             c = curve[-1]
             ret = "n/a (no episode ended)" if c["imagined_return"] is None else f"{c['imagined_return']:.3f}"
@@ -275,7 +328,7 @@ def _train_on_dataset(config: PolicyTrainConfig, catalog: Catalog, ref: DatasetR
     transitions = dataset_transitions(catalog.frames(ref), profile, task, action_scale=scale)
     layout = {"task": task_name, "action_scale": scale, "default_pose": default_pose}
     lineage = {"dataset": str(ref), "content_hash": catalog.lineage(ref)["content_hash"]}
-    steps = config.gradient_steps or config.budget.gradient_steps
+    steps = config.budget.gradient_steps if config.gradient_steps is None else config.gradient_steps
     out = Path(config.out or Path("runs") / "policy" / f"{ref.name}-v{ref.version}-{config.algo}")
     n = transitions["obs"].shape[0]
     say(f"training {config.algo.upper()} on {ref}: {fmt_count(n)} transitions, "

@@ -55,6 +55,15 @@ def rollout_episode(model: WorldModel, episode: Episode, *, start: int, history:
     """Roll ``model`` out from ``history`` logged frames at ``start`` under the logged actions, ``horizon`` steps."""
     from rwmu_models.errors import ModelError
 
+    if history < 1:
+        raise ModelError(f"--history {history}: a rollout starts from at least one logged frame; give --history >= 1 "
+                         "(default 32, the paper's M)")
+    for key, dim in ((STATE_KEY, model.config.state_dim), (ACTION_KEY, model.config.action_dim)):
+        found = episode.data[key].shape[1] if key in episode.data else None
+        if found != dim:
+            raise ModelError(f"the world model takes {key!r} of width {dim}, the dataset's is "
+                             f"{found if found is not None else 'missing'}: it is another robot's; use a world model "
+                             "trained on this robot's data")
     n = len(episode)
     horizon = min(horizon, n - start - history)
     if start < 0 or horizon < 1:

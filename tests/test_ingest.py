@@ -638,3 +638,73 @@ def test_third_party_channels_mapped_onto_any_stream_never_crash(path):
         for stream in ("joint_states", "imu", "odometry", "contacts", "command", "action"):
             with pytest.raises(IngestError):
                 read_log(path, load_profile("anymal_d", {stream: topic}))
+
+
+# --- impossible values (issue 38 item 2, issue 37) -------------------------------------------------------
+
+def odd_joint_state(rec: Recorder, s: float, *, names=MSG_JOINTS, position: dict[str, float] | None = None,
+                    effort: dict[str, float] | None = None) -> None:
+    """A joint state like Recorder.joint_states, with some values (or names) replaced."""
+    pos = {n: s + j / 16 for j, n in enumerate(JOINTS)} | {"GRIPPER": 999.0}
+    p = [(position or {}).get(n, pos[n]) for n in names]
+    e = [(effort or {}).get(n, 1000 + pos[n]) for n in names]
+    rec._add(s + 0.5, lambda w, lt: w.joint_state("/joint_states", ns(s), lt, names, p, [-pos[n] for n in names], e))
+
+
+def base_log(tmp_path: Path, anymal, extra: Callable[[Recorder], None] | None = None, name: str = "x.mcap"):
+    """Frames at 1, 21, ..., 401 ms (21); each uses the joint state and IMU sample stamped 1 ms before it."""
+    rec = Recorder()
+    regular(rec, 0, 400)
+    if extra is not None:
+        extra(rec)
+    return rec.save(tmp_path / name)
+
+
+def test_nonfinite_frames_are_refused_with_counts_and_times_or_dropped(tmp_path, anymal):
+    (reference,), _ = read_log(base_log(tmp_path, anymal, name="ref.mcap"), anymal, IngestConfig(min_frames=1))
+    assert len(reference) == 21
+
+    def poison(rec):
+        odd_joint_state(rec, 100.5, position={"LF_KFE": math.nan})  # the sample of the frame at 101 ms
+        odd_joint_state(rec, 140.5, effort={"RH_HAA": 1e39})  # finite in float64, inf in float32: frame 141 ms
+
+    path = base_log(tmp_path, anymal, poison)
+    with pytest.raises(IngestError, match=r"x.mcap: frames would hold non-finite values .*observation.state in 2 "
+                                          r"frames \(first at 0.101 s, 0.141 s into the log") as err:
+        read_log(path, anymal, IngestConfig(min_frames=1))
+    assert "--drop-nonfinite" in str(err.value) and "\n" not in str(err.value)
+    episodes, report = read_log(path, anymal, IngestConfig(min_frames=1, drop_nonfinite=True))
+    # Frames 5 (101 ms) and 7 (141 ms) dropped: episodes of frames 0-4, 6 and 8-20, otherwise unchanged.
+    assert [len(e) for e in episodes] == [5, 1, 13]
+    assert report.dropped_frames["non-finite values (--drop-nonfinite)"] == 2
+    assert report.nonfinite["observation.state"] == {"frames": 2, "first_t_ns": [ns(101), ns(141)]}
+    kept = np.r_[0:5, 6, 8:21]
+    for key in reference.data:
+        assert_array_equal(np.concatenate([e.data[key] for e in episodes]), reference.data[key][kept])
+
+
+def test_a_joint_named_twice_or_a_zero_quaternion_rejects_the_message(tmp_path, anymal):
+    reference, _ = read_log(base_log(tmp_path, anymal, name="ref.mcap"), anymal, IngestConfig(min_frames=1))
+
+    def odd(rec):
+        # Without the check the duplicate's 55.0 would win for LF_HAA, and gravity would read upright.
+        odd_joint_state(rec, 100.5, names=(*MSG_JOINTS, "LF_HAA"), position={"LF_HAA": 55.0})
+        rec.imu(100.75, orientation=(0.0, 0.0, 0.0, 0.0))
+        rec.imu(140.75, orientation=(0.0, 0.0, 0.0, 2.0))
+
+    episodes, report = read_log(base_log(tmp_path, anymal, odd), anymal, IngestConfig(min_frames=1))
+    assert report.rejected["joint_states"] == {"message names ['LF_HAA'] more than once": 1}
+    assert report.rejected["imu"] == {
+        "orientation quaternion all zero (no orientation estimate), not a unit quaternion": 1,
+        "orientation quaternion of norm 2, not a unit quaternion": 1}
+    for key in reference[0].data:  # the frames use the samples before the rejected ones
+        assert_array_equal(episodes[0].data[key], reference[0].data[key])
+
+
+def test_an_imu_without_orientation_estimates_is_an_error_that_says_why(tmp_path, anymal):
+    rec = Recorder()
+    regular(rec, 0, 200, skip=("imu",))
+    for k in range(81):
+        rec.imu(2.5 * k, orientation=(0.0, 0.0, 0.0, 0.0))
+    with pytest.raises(IngestError, match=r"/imu: every message rejected \(orientation quaternion all zero"):
+        read_log(rec.save(tmp_path / "noq.mcap"), anymal)

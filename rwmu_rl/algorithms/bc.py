@@ -15,7 +15,7 @@ from pathlib import Path
 import torch
 from tensordict import TensorDict
 
-from rwmu_rl.algorithms.sac import SACError
+from rwmu_rl.algorithms.sac import SACError, check_finite_losses
 from rwmu_rl.behaviour.policy import PPOConfig, build_actor, save_policy
 
 
@@ -80,6 +80,7 @@ def train_bc(transitions: dict[str, torch.Tensor], config: BCConfig, steps: int,
         loss.backward()
         opt.step()
         running += float(loss.detach())
+        check_finite_losses({"loss/action_mse": running}, step, "BC")
         if step % config.log_interval == 0 or step == steps:
             curve.append({"step": step, "loss/action_mse": running / (step - (curve[-1]["step"] if curve else 0))})
             running = 0.0

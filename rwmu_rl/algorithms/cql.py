@@ -22,7 +22,7 @@ from pathlib import Path
 
 import torch
 
-from rwmu_rl.algorithms.sac import SAC, SACConfig, SACError, save_sac_policy
+from rwmu_rl.algorithms.sac import SAC, SACConfig, SACError, check_finite_losses, save_sac_policy
 
 
 @dataclass(kw_only=True)
@@ -118,6 +118,7 @@ def train_cql(transitions: dict[str, torch.Tensor], config: CQLConfig, steps: in
     curve = []
     for step in range(1, steps + 1):
         stats = agent.update()
+        check_finite_losses(stats, step, "CQL")
         if step % agent.cfg.log_interval == 0 or step == steps:
             curve.append({"step": step, **stats})
     if out is not None:

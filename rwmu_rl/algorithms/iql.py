@@ -19,7 +19,7 @@ import torch
 from torch import nn
 
 from rwmu_rl.algorithms.bc import _save, fitted_actor, mean_action
-from rwmu_rl.algorithms.sac import SACError
+from rwmu_rl.algorithms.sac import SACError, check_finite_losses
 from rwmu_rl.behaviour.ppo import PPOConfig
 
 
@@ -111,6 +111,7 @@ def train_iql(transitions: dict[str, torch.Tensor], config: IQLConfig, steps: in
         for key, val in (("loss/value", loss_v), ("loss/critic", loss_q), ("loss/actor", loss_pi),
                          ("advantage/mean", adv.mean())):
             sums[key] = sums.get(key, 0.0) + float(val.detach())
+        check_finite_losses(sums, step, "IQL")
         count += 1
         if step % config.log_interval == 0 or step == steps:
             curve.append({"step": step, **{k: val / count for k, val in sums.items()}})

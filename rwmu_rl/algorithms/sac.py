@@ -270,6 +270,19 @@ class SAC:
                 "policy/entropy": -log_prob.mean().item(), **extra}
 
 
+def check_finite_losses(losses: dict[str, float], step: int, learner: str) -> None:
+    """Stop a learner whose loss is nan or inf: its weights are lost, and "training done" would be a lie.
+
+    Raises:
+        SACError: names the first non-finite value and the step.
+    """
+    for key, value in losses.items():
+        if isinstance(value, float) and not math.isfinite(value):
+            raise SACError(f"{learner} training stopped at gradient step {step}: {key} is {value:g}, not a finite "
+                           "number; the data (or the world model's predictions) may hold non-finite or huge values "
+                           "(check the dataset with `rwmu-data validate NAME@vN`), or the learning rate is too high")
+
+
 def train_sac(env, config: SACConfig, steps: int, out: str | Path | None = None, sac: SAC | None = None,
               meta: dict | None = None) -> list[dict]:
     """Train SAC on a batched rsl_rl ``VecEnv`` for ``steps`` batched env steps.
@@ -293,6 +306,7 @@ def train_sac(env, config: SACConfig, steps: int, out: str | Path | None = None,
         sac.process_step(obs, action, reward, stored_next, terminated, truncated)
         for _ in range(sac.cfg.updates_per_step if sac.ready else 0):
             stats = sac.update()
+            check_finite_losses(stats, step, "SAC")
         episode.add(reward, dones)
         obs = next_obs.to(sac.device)
         if step % sac.cfg.log_interval == 0 or step == steps:

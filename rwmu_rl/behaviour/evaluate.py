@@ -31,6 +31,7 @@ import torch
 
 from rwmu_rl.behaviour.ppo import Policy, PolicyError, load_policy
 from rwmu_rl.envs.velocity_env import VelocityEnv
+from rwmu_rl.errors import TaskError
 from rwmu_rl.tasks.registry import TASKS, resolve_task
 
 
@@ -77,7 +78,8 @@ class ReachScore:
 
 def evaluate_policy(policy: str | Path | Callable[[torch.Tensor], torch.Tensor], domain: str = "sim",
                     episodes: int = 64, seed: int = 1, steps: int | None = None,
-                    task: str | None = None, observer: Callable[..., None] | None = None) -> PolicyScore | ReachScore:
+                    task: str | None = None, observer: Callable[..., None] | None = None,
+                    failure_rule: str | None = None) -> PolicyScore | ReachScore:
     """Run ``episodes`` episodes with the policy's mean action on its task's robot and score them.
 
     Args:
@@ -89,6 +91,8 @@ def evaluate_policy(policy: str | Path | Callable[[torch.Tensor], torch.Tensor],
         task: the task to run on; None: the checkpoint's own ``meta["task"]`` (required for a callable).
         observer: called after every step as ``observer(env, command, reward, alive)``, ``alive`` the episodes
             still running before the step (e.g. ``rwmu-eval policy --rrd``'s recorder).
+        failure_rule: the legged task's failure rule (``VelocityTaskConfig.with_failure_rule``: ``paper``, base
+            contact or tilt; ``thigh``, a thigh contact too); None: the task's default (``paper``).
 
     Raises:
         PolicyError: no such checkpoint, ``task`` differs from the checkpoint's, or its task has no robot here.
@@ -105,9 +109,17 @@ def evaluate_policy(policy: str | Path | Callable[[torch.Tensor], torch.Tensor],
             raise PolicyError(f"task {task!r} has no MuJoCo robot here; the tasks are {sorted(TASKS)}")
         task_name = task
     if TASKS[task_name].kind == "reach":
+        if failure_rule not in (None, "paper"):
+            raise PolicyError(f"`failure_rule` {failure_rule!r}: the {task_name} task has no failures; leave it out")
         return evaluate_reach(policy, domain, episodes, seed, steps, observer)
     world = TASKS[task_name].resolve("world")
-    env = VelocityEnv(world(domain, num_envs=episodes, seed=seed, safe_commands=False))
+    world_cfg = world(domain, num_envs=episodes, seed=seed, safe_commands=False)
+    if failure_rule is not None:
+        try:
+            world_cfg.task = world_cfg.task.with_failure_rule(failure_rule)
+        except TaskError as err:
+            raise PolicyError(str(err)) from None
+    env = VelocityEnv(world_cfg)
     task = env.task
     length = steps or task.episode_length_steps
     best = (task.weights.track_lin_vel_xy + task.weights.track_ang_vel_z) * length

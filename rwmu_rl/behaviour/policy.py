@@ -49,6 +49,12 @@ class PPOConfig:
     behaviour_clone_lr: float = 1e-3
     """The cloning phase's Adam learning rate (fixed; PPO's own adapts to its KL)."""
 
+    def __post_init__(self) -> None:
+        for name in ("num_steps_per_env", "num_learning_epochs", "num_mini_batches"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+                raise PolicyError(f"`{name}` must be an integer >= 1, got {value!r}")
+
     def runner_cfg(self, save_interval: int) -> dict:
         """rsl_rl 5.x runner configuration."""
         model = {"class_name": "rsl_rl.models:MLPModel", "hidden_dims": list(self.hidden_dims),

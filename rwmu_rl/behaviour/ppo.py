@@ -18,6 +18,7 @@ from __future__ import annotations
 import logging
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import torch
 
@@ -34,6 +35,9 @@ from rwmu_rl.behaviour.runner import make_runner, run_ppo
 from rwmu_rl.errors import PolicyError
 from rwmu_rl.tasks.curriculum import penalty_ramp
 from rwmu_rl.tasks.registry import TASKS, TaskName, check_task
+
+if TYPE_CHECKING:
+    from rwmu_rl.collect.history import HistoryConfig
 
 log = logging.getLogger(__name__)
 
@@ -110,11 +114,13 @@ class BehaviourConfig:
         return penalty_ramp(self.penalty_start, max(self.penalty_ramp_iterations, 1), iteration)
 
 
-def training_env(config: BehaviourConfig):
-    """The batched ``sim`` env ``config`` trains on, as the task registry builds it (world, then env class)."""
+def training_env(config: BehaviourConfig, record_substeps: bool = False):
+    """The batched ``sim`` env ``config`` trains on, as the task registry builds it (world, then env class);
+    ``record_substeps`` keeps each step's physics substeps for a log (the legged robots; the physics is the same)."""
     info = TASKS[config.task]
+    world = {"record_substeps": True} if record_substeps else {}
     env = info.resolve("env")(info.resolve("world")("sim", num_envs=config.num_envs, randomize=config.randomize,
-                                                    seed=config.seed, device=config.device))
+                                                    seed=config.seed, device=config.device, **world))
     spread = config.spread_time_outs
     if spread is None:
         spread = info.recipe.get("spread_time_outs", False)
@@ -125,17 +131,35 @@ def training_env(config: BehaviourConfig):
     return env
 
 
-def train_behaviour(config: BehaviourConfig, out: Path, resume: bool = False) -> list[dict]:
+def train_behaviour(config: BehaviourConfig, out: Path, resume: bool = False,
+                    history: HistoryConfig | None = None) -> list[dict]:
     """Train with PPO on ``config.task``'s env; write ``policy_XXXXX.pt`` checkpoints and ``curve.jsonl`` under ``out``.
+
+    Args:
+        history: also log the first envs' training rollouts as robot logs (:mod:`rwmu_rl.collect.history`); the
+            training is the same with or without.
 
     Returns:
         The training curve: one record per save interval (iteration, env steps, mean episode return/length).
+
+    Raises:
+        PolicyError: ``history.out`` already holds logs and the run does not resume.
     """
     ppo = config.resolved_ppo
     out = Path(out)
+    if history is not None and not (resume and (out / "runner_last.pt").exists()) and \
+            any(Path(history.out).glob("*.mcap")):
+        raise PolicyError(f"--log-history {history.out} already holds MCAP logs, and this run starts afresh: their "
+                          "histories would mix; give an empty folder, or --resume the run that wrote them")
     out.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(config.seed)
-    env = training_env(config)
+    env = training_env(config, record_substeps=history is not None)
+    logged = None
+    if history is not None:
+        from rwmu_rl.collect.history import HistoryLogger
+
+        logged = HistoryLogger(env, history, task=config.task, seed=config.seed, randomize=config.randomize,
+                               steps_per_iteration=ppo.num_steps_per_env)
     info = TASKS[config.task]
     meta_base = {"task": config.task, "profile": info.profile, "obs_dim": info.obs_dim,
                  "num_actions": info.num_actions, "action_scale": env.cfg.action_scale,
@@ -147,6 +171,8 @@ def train_behaviour(config: BehaviourConfig, out: Path, resume: bool = False) ->
             raise PolicyError(f"`weight_curriculum` names {term!r}; the task's terms are {[k for k, _ in weights.items()]}")
 
     def before_chunk(iteration: int) -> None:
+        if logged is not None:
+            logged.begin_chunk(iteration, min(iteration + config.save_interval, config.iterations) - 1)
         env.penalty_scale = config.penalty_scale(iteration)
         for term, weight, at in config.resolved_curriculum:
             if iteration >= at and getattr(weights, term) != weight:
@@ -155,15 +181,21 @@ def train_behaviour(config: BehaviourConfig, out: Path, resume: bool = False) ->
 
     def records(runner, first: int, last: int, wall_s: float) -> list[dict]:
         """One line per chunk: rsl_rl's running mean episode return and length."""
+        if logged is not None:  # the chunk's history, complete before its checkpoint
+            logged.end_chunk()
         rew, lens = list(runner.logger.rewbuffer), list(runner.logger.lenbuffer)
         return [{"iteration": last, "env_steps": last * ppo.num_steps_per_env * env.num_envs,
                  "mean_return": sum(rew) / max(len(rew), 1), "mean_length": sum(lens) / max(len(lens), 1),
                  "penalty_scale": env.penalty_scale, "wall_s": round(wall_s, 1)}]
 
-    return run_ppo(env, ppo, out, iterations=config.iterations, save_interval=config.save_interval, resume=resume,
-                   meta_base=meta_base, records=records, before_chunk=before_chunk,
-                   final_metrics=lambda rec: {"final/mean_return": rec["mean_return"],
-                                              "final/mean_length": rec["mean_length"]})
+    try:
+        return run_ppo(env if logged is None else logged, ppo, out, iterations=config.iterations,
+                       save_interval=config.save_interval, resume=resume, meta_base=meta_base, records=records,
+                       before_chunk=before_chunk, final_metrics=lambda rec: {"final/mean_return": rec["mean_return"],
+                                                                             "final/mean_length": rec["mean_length"]})
+    finally:
+        if logged is not None:
+            logged.close()
 
 
 __all__ = ["RANDOM_POLICY", "REACH_WEIGHT_CURRICULUM", "BehaviourConfig", "PPOConfig", "Policy", "PolicyError",

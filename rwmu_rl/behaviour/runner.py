@@ -7,6 +7,7 @@ from __future__ import annotations
 import functools
 import json
 import logging
+import re
 import shutil
 import time
 from collections.abc import Callable
@@ -15,7 +16,9 @@ from typing import Any
 
 import torch
 
+from rwmu_data.files import atomic_write, remove_stale_temporaries
 from rwmu_rl.behaviour.policy import PPOConfig, save_policy
+from rwmu_rl.errors import PolicyError
 
 log = logging.getLogger(__name__)
 
@@ -99,18 +102,17 @@ def run_ppo(env, ppo: PPOConfig, out: Path, *, iterations: int, save_interval: i
         The whole training curve (a resumed run's earlier lines included).
     """
     out = Path(out)
+    remove_stale_temporaries(out)  # a run killed (-9) while it wrote a checkpoint left one
     runner = make_runner(env, ppo, save_interval, out / "tb", str(env.device))
     last = out / "runner_last.pt"
     resuming = resume and last.exists()
     if on_runner is not None:
         on_runner(runner, resuming)
     if resuming:
-        state = torch.load(last, map_location=env.device, weights_only=True)  # rsl_rl's own load unpickles; this is data only
-        runner.alg.load(state, None, strict=True)
-        runner.current_learning_iteration = state["iter"]
+        _load_runner(runner, last, env.device)
         log.info("resumed from iteration %d", runner.current_learning_iteration)
     curve_path = out / "curve.jsonl"
-    curve = [json.loads(x) for x in curve_path.read_text().splitlines()] if resume and curve_path.exists() else []
+    curve = _resumed_curve(curve_path, runner.current_learning_iteration)  # a fresh start (0) keeps none
     done_it = runner.current_learning_iteration
 
     def save(iteration: int) -> None:
@@ -130,7 +132,7 @@ def run_ppo(env, ppo: PPOConfig, out: Path, *, iterations: int, save_interval: i
         chunk = min(save_interval, iterations - done_it)
         if before_chunk is not None:
             before_chunk(done_it)
-        runner.learn(chunk)
+        _learn(runner, chunk, last)
         first, done_it = done_it, runner.current_learning_iteration + 1
         runner.current_learning_iteration = done_it
         lines = records(runner, first, done_it, time.perf_counter() - t0)
@@ -145,6 +147,65 @@ def run_ppo(env, ppo: PPOConfig, out: Path, *, iterations: int, save_interval: i
     if curve:
         runner.record_hparams(meta_base | {"iterations": iterations}, final_metrics(curve[-1]))
     return curve
+
+
+def _load_runner(runner, path: Path, device) -> None:
+    """Load ``runner_last.pt`` as data (rsl_rl's own load unpickles); a damaged file is a one-line error."""
+    try:
+        state = torch.load(path, map_location=device, weights_only=True)
+        runner.alg.load(state, None, strict=True)
+        iteration = int(state["iter"])
+    except Exception as e:  # noqa: BLE001 - torch and rsl_rl raise many types for damaged or foreign files
+        raise PolicyError(f"--resume: {path} is not a readable PPO checkpoint of this run ({type(e).__name__}: "
+                          f"{str(e)[:120]}); restore it, or delete the run folder {path.parent} to start again") \
+            from None
+    runner.current_learning_iteration = iteration
+
+
+def _resumed_curve(path: Path, iteration: int) -> list[dict]:
+    """The curve of a run that continues from ``iteration`` (0: a fresh start): lines past it, written before a kill
+    cut the run short of its checkpoint, are dropped on disk too, so that the curve matches the checkpoint."""
+    if not path.exists():
+        return []
+    lines = path.read_text().splitlines()
+    curve = []
+    for line in lines:
+        try:
+            rec = json.loads(line)
+        except ValueError:  # a line cut short by the kill
+            break
+        if not isinstance(rec, dict) or not isinstance(rec.get("iteration"), int) or rec["iteration"] > iteration:
+            break
+        curve.append(rec)
+    if len(curve) != len(lines):
+        log.info("%s: %d line(s) past iteration %d (the checkpoint) dropped", path, len(lines) - len(curve), iteration)
+        atomic_write(path, lambda tmp: tmp.write_text("".join(json.dumps(r) + "\n" for r in curve)))
+    return curve
+
+
+def _learn(runner, iterations: int, last: Path) -> None:
+    """``runner.learn``, stopped with a one-line error when PPO meets nan or inf (a diverged loss, or a world model
+    that predicts them): rsl_rl raises a ValueError from its env check, torch a ValueError or RuntimeError from the
+    action distribution."""
+    def weights_finite() -> bool:
+        return all(bool(torch.isfinite(p).all()) for m in (runner.alg.actor, runner.alg.critic) for p in m.parameters())
+
+    error = None
+    try:
+        runner.learn(iterations)
+    except (ValueError, RuntimeError) as e:
+        error = e
+    finite = weights_finite()
+    if finite and error is None:
+        return
+    if finite and not re.search(r"\b(nan|inf)\b", str(error), re.IGNORECASE):
+        raise error
+    reason = (str(error)[:160].rstrip(".") if finite else
+              "the policy's weights became nan or inf (a loss that was not finite)")
+    kept = f"{last} keeps the last saved iteration" if last.exists() else "nothing was saved"
+    raise PolicyError(f"PPO training stopped near iteration {runner.current_learning_iteration + 1}: {reason}. "
+                      f"{kept}; check the world model and dataset for non-finite values, or lower the learning "
+                      "rate") from None
 
 
 __all__ = ["make_runner", "run_ppo"]

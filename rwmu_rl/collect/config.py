@@ -59,6 +59,10 @@ class CollectConfig:
     takes, from a nudge to a fall; 0: none. Perturbation data for a world model, not a behaviour tier."""
     noise_correlation: float = 0.95
     """Per-step correlation of that perturbation (AR(1)): 0.95 at 50 Hz lasts about 0.4 s, a stride's time."""
+    failure_rule: Literal["paper", "thigh"] = "paper"
+    """Legged robots: what ends an episode as a failure, and so marks its last frame ``next.done``
+    (``VelocityTaskConfig.with_failure_rule``). ``paper``: base contact or tilt (a thigh contact is a penalty);
+    ``thigh``: a thigh contact too, rwmu's rule before the twentieth session."""
 
     def __post_init__(self):
         if self.task not in TASKS:
@@ -76,6 +80,10 @@ class CollectConfig:
             raise CollectError("`transitions`, `num_envs` and `min_frames` must be >= 1")
         if not self.policies:
             raise CollectError("give at least one policy checkpoint")
+        if self.failure_rule not in ("paper", "thigh"):
+            raise CollectError(f"`failure_rule` must be 'paper' or 'thigh', got {self.failure_rule!r}")
+        if self.failure_rule != "paper" and TASKS[self.task].kind != "velocity":
+            raise CollectError(f"`failure_rule` {self.failure_rule!r}: the {self.task} task has no failures")
         if self.action_noise < 0 or not 0 <= self.noise_correlation < 1:
             raise CollectError(f"`action_noise` must be >= 0 and `noise_correlation` in [0, 1), got "
                                f"{self.action_noise} and {self.noise_correlation}")
@@ -91,7 +99,7 @@ class CollectConfig:
         return {"task": self.task, "tier": self.labelled_tier, "behaviour_tier": self.tier, "domain": self.domain,
                 "policies": json.dumps([Path(p).name for p in self.policies]), "deterministic": str(self.deterministic),
                 "randomize": str(self.randomize), "seed": str(self.seed), "action_noise": str(self.action_noise),
-                "noise_correlation": str(self.noise_correlation)}
+                "noise_correlation": str(self.noise_correlation), "failure_rule": self.failure_rule}
 
     @property
     def log_habits(self) -> LogHabits:

@@ -20,8 +20,14 @@ PenaltyForm = Literal["excess", "ratio"]
 PENALTY_FORMS: tuple[str, ...] = get_args(PenaltyForm)
 FallRule = Literal["followed_head", "any_head"]
 FALL_RULES: tuple[str, ...] = get_args(FallRule)
+Exits = Literal["termination_head", "head_and_rules"]
+EXITS: tuple[str, ...] = get_args(Exits)
+Starts = Literal["warm", "cold"]
 BehaviourForm = Literal["penalty", "kernel"]
 BEHAVIOUR_FORMS: tuple[str, ...] = get_args(BehaviourForm)
+AUTHORS_OBS_NOISE = {"base_lin_vel": 0.1, "base_ang_vel": 0.2, "gravity": 0.05, "joint_pos": 0.01, "joint_vel": 1.5}
+"""Half-widths of the authors' uniform policy observation noise (legged_gym / Isaac Lab's ANYmal-D velocity task:
+m/s, rad/s, unit gravity, rad, rad/s), at ``obs_noise`` 1 with ``obs_noise_form`` 'uniform'."""
 BEHAVIOUR_KERNEL_WIDTH_SQ = 0.25
 """The ``kernel`` behaviour term's squared width (action units^2): PPO's initial noise std (0.5), squared."""
 
@@ -139,6 +145,25 @@ class ImaginationConfig:
     gravity keeps the base level while its roll and pitch rates still turn it (README, eighteenth session)."""
     termination_threshold: float = 0.5
     """A predicted termination probability above this ends the episode as a failure."""
+    exits: Exits = "termination_head"
+    """What ends an imagined episode as a failure. ``termination_head`` (the authors' and DESIGN's default): only
+    the world model's termination head (trained on the task's failure label) and a diverged prediction.
+    ``head_and_rules``: also the task's failure rules on the predicted state and contacts (tilt, a terminating
+    contact's probability), rwmu's exits before the twentieth session: they give PPO more ways to end an episode."""
+    warmup: Starts = "warm"
+    """How a reset encodes its start. ``warm``: the GRU runs over the first M - 1 frames of the drawn history
+    (rwm-u.tex Algorithm 1's dataset histories). ``cold``: only the history's last frame, from a zero GRU state,
+    as the authors' offline code does at every reset (REFERENCE "The authors' offline recipe"; measured on one
+    model: cold starts call 66% of kick falls with 32% false alarms, warm ones 6% with 0%)."""
+    push_interval: tuple[int, int] = (0, 0)
+    """Imagined pushes: every U[lo, hi] steps (drawn per env) the predicted base x and y velocity get a
+    U(-push_speed, push_speed) kick, as the authors' imagination does (48-96 steps, 0.5 m/s). (0, 0): none."""
+    push_speed: float = 0.5
+    """Largest push per axis, m/s."""
+    obs_noise_form: Literal["gaussian", "uniform"] = "gaussian"
+    """``gaussian``: ``obs_noise`` times the ``real`` robot's sensor noise stds. ``uniform``: the authors' policy
+    observation noise U(-n, n), n = ``obs_noise`` times (lin vel 0.1, ang vel 0.2, gravity 0.05, joint pos 0.01,
+    joint vel 1.5; command and last action clean)."""
     task: VelocityTaskConfig | ReachTaskConfig | None = None
     """Reward, termination and command settings; contacts count above ``task.contact_threshold`` (0.5). None: the
     task of the dataset's robot in the task registry (``VelocityTaskConfig.anymal_d()`` for ``anymal_d``, the G1's
@@ -205,6 +230,19 @@ class ImaginationConfig:
                                    f"own trajectory), got {self.head_mode!r}")
         if not isinstance(self.domain, str) or not self.domain:
             raise ImaginationError(f"`domain` must be a domain name such as 'real' or 'sim', got {self.domain!r}")
+        if self.exits not in EXITS:
+            raise ImaginationError(f"`exits` must be one of {', '.join(EXITS)}, got {self.exits!r}")
+        if self.warmup not in ("warm", "cold"):
+            raise ImaginationError(f"`warmup` must be 'warm' or 'cold', got {self.warmup!r}")
+        if self.obs_noise_form not in ("gaussian", "uniform"):
+            raise ImaginationError(f"`obs_noise_form` must be 'gaussian' or 'uniform', got {self.obs_noise_form!r}")
+        self.push_interval = tuple(self.push_interval)
+        lo_hi = self.push_interval
+        if (len(lo_hi) != 2 or not all(isinstance(v, int) and not isinstance(v, bool) for v in lo_hi)
+                or not (lo_hi == (0, 0) or 1 <= lo_hi[0] <= lo_hi[1])):
+            raise ImaginationError(f"`push_interval` must be (0, 0) or integers 1 <= lo <= hi, got {self.push_interval!r}")
+        if not (math.isfinite(self.push_speed) and self.push_speed >= 0):
+            raise ImaginationError(f"`push_speed` must be a finite number >= 0, got {self.push_speed!r}")
         if not 0.0 < self.termination_threshold < 1.0:
             raise ImaginationError(f"`termination_threshold` must be in (0, 1), got {self.termination_threshold!r}")
         if self.action_scale is not None and not self.action_scale > 0:
@@ -265,4 +303,4 @@ def _task_from_dict(d: dict) -> VelocityTaskConfig | ReachTaskConfig:
     return VelocityTaskConfig(**d)
 
 
-__all__ = ["BEHAVIOUR_FORMS", "BEHAVIOUR_KERNEL_WIDTH_SQ", "FALL_RULES", "HEAD_MODES", "PENALTY_FORMS", "BehaviourForm", "FallRule", "HeadMode", "ImaginationConfig", "PenaltyForm"]
+__all__ = ["AUTHORS_OBS_NOISE", "BEHAVIOUR_FORMS", "BEHAVIOUR_KERNEL_WIDTH_SQ", "EXITS", "FALL_RULES", "HEAD_MODES", "PENALTY_FORMS", "BehaviourForm", "Exits", "FallRule", "HeadMode", "ImaginationConfig", "PenaltyForm", "Starts"]

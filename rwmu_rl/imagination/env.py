@@ -31,7 +31,7 @@ from rwmu_models.errors import ModelError
 from rwmu_models.model import ACTION_KEY, PRIVILEGED_KEY, STATE_KEY, WorldModel
 from rwmu_models.stack import ModelStack
 from rwmu_rl.errors import ImaginationError
-from rwmu_rl.imagination.config import HEAD_MODES, HeadMode, ImaginationConfig
+from rwmu_rl.imagination.config import AUTHORS_OBS_NOISE, HEAD_MODES, HeadMode, ImaginationConfig
 from rwmu_rl.imagination.loading import load_fitting_policy, load_penalty_model, stack_models
 from rwmu_rl.imagination.penalty import behaviour_term, data_uncertainty, relative_penalty
 from rwmu_rl.imagination.starts import StartHistories
@@ -117,7 +117,17 @@ class ImaginationEnv:
         self.num_actions = self.scorer.num_actions
         self.num_obs = self.scorer.num_obs
         self.obs_noise_std = None
-        if c.obs_noise > 0:
+        self.obs_noise_uniform = None
+        """Half-widths (num_obs,) of the ``uniform`` observation noise, the authors' kind; None: not that form."""
+        if c.obs_noise > 0 and c.obs_noise_form == "uniform":
+            if not velocity:
+                raise ImaginationError("`obs_noise_form` 'uniform' is the legged robots' (the authors' ANYmal noise); "
+                                       "use 'gaussian' for the arm")
+            from rwmu_rl.tasks.velocity.observations import observation_noise_std
+
+            self.obs_noise_uniform = c.obs_noise * observation_noise_std(
+                self.num_actions, **AUTHORS_OBS_NOISE).to(self.device)
+        elif c.obs_noise > 0:
             if velocity:
                 from rwmu_rl.envs.domains import real_domain
 
@@ -149,6 +159,10 @@ class ImaginationEnv:
         self.action = torch.zeros(n, self.num_actions, device=self.device)
         self.prev_action = torch.zeros(n, self.num_actions, device=self.device)
         self.episode_return = torch.zeros(n, device=self.device)
+        self.push_timer = torch.zeros(n, dtype=torch.long, device=self.device)
+        """Steps until each env's next imagined push (``push_interval``)."""
+        if c.push_interval != (0, 0) and not velocity:
+            raise ImaginationError("`push_interval`: imagined pushes kick a legged robot's base; the arm has none")
         self.stats = ImaginationStats(self.device)
         self._pool_start, self._pool_hidden = self._encode_pool(c.history_pool)
         self.r_max = self.scorer.r_max
@@ -249,6 +263,8 @@ class ImaginationEnv:
         obs = self.scorer.observe(self.state, self.action)
         if self.obs_noise_std is not None:
             obs = obs + self.obs_noise_std * torch.randn(obs.shape, generator=self._gen, device=self.device)
+        if self.obs_noise_uniform is not None:
+            obs = obs + self.obs_noise_uniform * (2 * torch.rand(obs.shape, generator=self._gen, device=self.device) - 1)
         return TensorDict({"policy": obs}, batch_size=[self.num_envs], device=self.device)
 
     @torch.no_grad()
@@ -305,11 +321,16 @@ class ImaginationEnv:
             task_reward = task_reward + behaviour
         reward = torch.where(finite, task_reward - penalty, 0.0)
         predicted = pred["termination"] > self.cfg.termination_threshold
+        rules = self.cfg.exits == "head_and_rules"
         if self.cfg.fall_rule == "any_head":  # a fall of any head's own trajectory ends the env (pessimistic)
-            heads_fell = (pred["head_termination"] > self.cfg.termination_threshold) | self.scorer.failures(
-                self.head_state, pred["head_privileged"] if pred["head_privileged"].shape[-1] else None)
+            heads_fell = pred["head_termination"] > self.cfg.termination_threshold
+            if rules:
+                heads_fell = heads_fell | self.scorer.failures(
+                    self.head_state, pred["head_privileged"] if pred["head_privileged"].shape[-1] else None)
             predicted = predicted | heads_fell.any(dim=0)
-        terminated = failed | predicted | ~finite
+        terminated = predicted | ~finite
+        if rules:
+            terminated = terminated | failed
         truncated = (self.episode_length_buf >= self.max_episode_length) & ~terminated
         self.steps_since_restart += 1
         if self.cfg.restart_every and self.steps_since_restart >= self.cfg.restart_every:
@@ -328,6 +349,8 @@ class ImaginationEnv:
         if "dynamics_epistemic" in pred:
             extras["log"]["uncertainty/dynamics_epistemic"] = pred["dynamics_epistemic"].mean()
         self.state = next_state
+        if self.cfg.push_interval != (0, 0):
+            self._push(~dones)
         self.last_prediction, self.last_reward, self.last_penalty = pred, reward, penalty
         self.last_terminated, self.last_truncated, self.last_terms = terminated, truncated, terms
         if dones.any():
@@ -351,6 +374,27 @@ class ImaginationEnv:
         pred = {"state": pick.pop("head_states"), "head_states": pred["head_states"], "epistemic": pred["epistemic"],
                 "head_privileged": pred["privileged"], "head_termination": pred["termination"], **pick}
         return pred, heads[self.head, rows], pred["privileged"]
+
+    def _push(self, running: torch.Tensor) -> None:
+        """Kick the base x, y velocity of the running envs whose push timer ran out (the authors' imagined pushes,
+        after the step is scored, so the next observation and step see it, as Isaac Lab's interval events)."""
+        self.push_timer -= 1
+        due = running & (self.push_timer <= 0)
+        if not due.any():
+            return
+        ids = due.nonzero().squeeze(-1)
+        kick = self.cfg.push_speed * (2 * torch.rand(len(ids), 2, generator=self._gen, device=self.device) - 1)
+        cols = self.scorer.lin_vel_cols[:2]
+        self.state[ids[:, None], torch.tensor(cols, device=self.device)] += kick
+        if self.trajectories:
+            for i, col in enumerate(cols):
+                self.head_state[:, ids, col] += kick[:, i]
+        self._draw_push_timer(ids)
+
+    def _draw_push_timer(self, ids: torch.Tensor) -> None:
+        lo, hi = self.cfg.push_interval
+        if hi:
+            self.push_timer[ids] = torch.randint(lo, hi + 1, (len(ids),), generator=self._gen, device=self.device)
 
     # ------------------------------------------------------------------------------------------- resets
     def _history_rows(self, start: torch.Tensor) -> torch.Tensor:
@@ -382,9 +426,15 @@ class ImaginationEnv:
             start = self._pool_start[pick]
         rows = self._history_rows(start)  # (k, M)
         states, targets = h.state[rows], h.action[rows]  # (k, M, S), (k, M, A)
-        # GRU state after frames 0..M-2; frame M-1 is stepped with the policy's action (WorldModel.warmup).
-        warm = self.model.warmup(states[:, :-1], targets[:, :-1], domain=self.domain) if self._pool_start is None \
-            else self._pool_hidden[:, pick]
+        cold = self.cfg.warmup == "cold"
+        # GRU state after frames 0..M-2; frame M-1 is stepped with the policy's action (WorldModel.warmup). Cold:
+        # frame M-1 alone, from a zero GRU state (the authors').
+        if cold:
+            warm = self.model.init_hidden(len(ids))
+        elif self._pool_start is None:
+            warm = self.model.warmup(states[:, :-1], targets[:, :-1], domain=self.domain)
+        else:
+            warm = self._pool_hidden[:, pick]
         if self.trajectories:  # every head's trajectory starts from the same encoded history
             layers, _, width = self.hidden.shape
             self.hidden.view(layers, self.ensemble_size, self.num_envs, width)[:, :, ids] = warm[:, None]
@@ -392,8 +442,8 @@ class ImaginationEnv:
         else:
             self.hidden[:, ids] = warm
         if self.penalty_model is not None:
-            self.penalty_hidden[:, ids] = self.penalty_model.warmup(states[:, :-1], targets[:, :-1],
-                                                                    domain=self.penalty_domain)
+            self.penalty_hidden[:, ids] = self.penalty_model.init_hidden(len(ids)) if cold else \
+                self.penalty_model.warmup(states[:, :-1], targets[:, :-1], domain=self.penalty_domain)
         self.state[ids] = states[:, -1]
         self.history_start[ids] = start
         # The action that led into frame M-1, in policy units: what the observation's last action shows.
@@ -405,6 +455,7 @@ class ImaginationEnv:
         self.scorer.reset(mask, ids, None if h.privileged is None else h.privileged[rows])
         self.episode_length_buf[ids] = 0
         self.episode_return[ids] = 0.0
+        self._draw_push_timer(ids)
 
 
 __all__ = ["HEAD_MODES", "HeadMode", "ImaginationConfig", "ImaginationEnv", "ImaginationError", "ImaginationStats",

@@ -57,6 +57,7 @@ class ImaginedVelocity:
         """Commands, reward timers and the step's reward and failures, as the MuJoCo env runs them."""
         self.gravity_cols: list[int] = []
         self.ang_vel_cols: list[int] = []
+        self.lin_vel_cols: list[int] = []
         self.integrate_gravity = integrate_gravity
         """``ImaginationConfig.gravity`` 'integrated': carry gravity by the predicted angular velocity."""
 
@@ -80,6 +81,7 @@ class ImaginedVelocity:
         cut = self.robot_state(probe, None)
         self.gravity_cols = cut.projected_gravity_b[0].long().tolist()
         self.ang_vel_cols = cut.base_ang_vel_b[0].long().tolist()
+        self.lin_vel_cols = cut.base_lin_vel_b[0].long().tolist()
 
     def robot_state(self, state: torch.Tensor, privileged: torch.Tensor | None) -> RobotState:
         """Cut raw state (num_envs, state_dim) and privileged (num_envs, P) features into a RobotState."""

@@ -59,7 +59,7 @@ def algorithm_name(env: ImaginationEnv) -> str:
 def train_in_imagination(config: ImaginationConfig, ppo: PPOConfig | None, iterations: int, out: str | Path, *,
                          save_interval: int = 50, resume: bool = False, env: ImaginationEnv | None = None,
                          init_policy: str | Path | None = None, task_penalty_start: float = 1.0,
-                         task_penalty_ramp: int = 0) -> list[dict]:
+                         task_penalty_ramp: int = 0, recipe: str | None = None) -> list[dict]:
     """Train a policy with PPO in imagination and write policies, a curve and TensorBoard scalars to ``out``.
 
     Args:
@@ -77,6 +77,7 @@ def train_in_imagination(config: ImaginationConfig, ppo: PPOConfig | None, itera
             linearly to 1 over ``task_penalty_ramp`` iterations (:mod:`rwmu_rl.tasks.curriculum`, as ``rwmu-train
             behaviour``'s curriculum; updated at every save interval). 1.0 / 0: none, as the paper. The uncertainty
             penalty is not scaled.
+        recipe: the named recipe of the settings (``rwmu-train policy --recipe``), recorded in the metadata.
 
     Returns:
         The training curve, one record per iteration (see the module docstring).
@@ -116,7 +117,8 @@ def train_in_imagination(config: ImaginationConfig, ppo: PPOConfig | None, itera
                  "obs_dim": env.num_obs, "num_actions": env.num_actions, "action_scale": config.action_scale,
                  "default_pose": env.default_pose.tolist(), "ppo": asdict(ppo), "algorithm": algorithm_name(env),
                  "imagination": config.to_dict(), "lineage": lineage,
-                 "task_penalty": {"start": task_penalty_start, "ramp_iterations": task_penalty_ramp}}
+                 "task_penalty": {"start": task_penalty_start, "ramp_iterations": task_penalty_ramp},
+                 "recipe": recipe}
     write_json(out / "config.json", {k: v for k, v in meta_base.items() if k not in ("default_pose",)}
                | {"iterations": iterations, "save_interval": save_interval})
 

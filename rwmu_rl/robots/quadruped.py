@@ -170,8 +170,9 @@ class CompiledQuadruped:
 
     @property
     def bad_contact_adr(self) -> np.ndarray:
-        """sensordata indices of the contacts that end an episode: the base, then the four thighs."""
-        return np.r_[self.base_contact_adr, self.contact_adr[:4]]
+        """sensordata indices of the contacts that end an episode whatever the task: the base. A thigh contact is
+        the task's to judge (``VelocityTaskConfig.termination_contact_bodies``, the paper's: a penalty only)."""
+        return np.r_[self.base_contact_adr]
 
     @classmethod
     def build(cls, config: QuadrupedModel, model: mujoco.MjModel, joints: tuple[str, ...],

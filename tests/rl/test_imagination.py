@@ -318,7 +318,7 @@ def test_head_trajectories_run_each_head_on_its_own_feedback(world):
 def test_any_head_fall_rule_ends_the_env_when_a_head_it_does_not_follow_falls(world, rule):
     # The quiet model keeps every head's trajectory where it is: tilt one head that envs 0-4 do not follow.
     env = make_env(world, model=quiet_model(world, termination_logit=-20.0), head_mode="head_trajectories",
-                   fall_rule=rule, max_episode_length=5)
+                   fall_rule=rule, max_episode_length=5, exits="head_and_rules")
     other = (env.head[:5] + 1) % env.ensemble_size
     env.head_state[other, torch.arange(5), 6:9] = torch.tensor([1.0, 0.0, 0.0])  # that head lies on its side
     _, _, dones, extras = env.step(torch.zeros(16, 12))
@@ -334,7 +334,8 @@ def test_any_head_fall_rule_ends_the_env_when_a_head_it_does_not_follow_falls(wo
 
 
 def test_task_failures_hold_on_any_batch_of_states_without_touching_the_task(world):
-    env = make_env(world, model=quiet_model(world, termination_logit=-20.0))
+    env = make_env(world, model=quiet_model(world, termination_logit=-20.0),
+                   task=VelocityTaskConfig.anymal_d().with_failure_rule("thigh"))
     states = env.state[:3].expand(2, 3, -1).clone()  # (B, n, S): standing robots
     states[0, 1, 6:9] = torch.tensor([1.0, 0.0, 0.0])  # lying on its side
     contacts = torch.zeros(2, 3, env.model.config.privileged_dim)
@@ -365,12 +366,15 @@ def test_time_outs_and_terminations_are_apart(world):
     env = make_env(world, model=quiet_model(world, termination_logit=20.0), max_episode_length=1)
     _, _, dones, extras = env.step(torch.zeros(16, 12))
     assert dones.all() and not extras["time_outs"].any() and extras["log"]["termination/predicted"] == 1.0
-    # A task termination on the predicted state: the quiet model keeps a tilted base tilted.
-    env = make_env(world, model=quiet_model(world, termination_logit=-20.0), max_episode_length=1)
-    env.state[:5, 6:9] = torch.tensor([1.0, 0.0, 0.0])  # gravity along x: lying on its side
-    _, _, dones, extras = env.step(torch.zeros(16, 12))
-    assert dones.all() and torch.equal(extras["time_outs"], torch.arange(16) >= 5)
-    assert env.last_terminated[:5].all() and not env.last_terminated[5:].any()
+    # A task termination on the predicted state: the quiet model keeps a tilted base tilted. By default (the
+    # authors' exits) only the termination head ends an episode, so the tilted envs time out with the rest.
+    for exits, ended in (("head_and_rules", torch.arange(16) < 5), ("termination_head", torch.zeros(16, dtype=bool))):
+        env = make_env(world, model=quiet_model(world, termination_logit=-20.0), max_episode_length=1, exits=exits)
+        env.state[:5, 6:9] = torch.tensor([1.0, 0.0, 0.0])  # gravity along x: lying on its side
+        _, _, dones, extras = env.step(torch.zeros(16, 12))
+        assert dones.all() and torch.equal(extras["time_outs"], ~ended), exits
+        assert torch.equal(env.last_terminated, ended), exits
+        assert extras["log"]["termination/bad_orientation"] == pytest.approx(5 / 16)  # logged either way
 
 
 def test_config_errors_name_the_field(world):
@@ -429,7 +433,7 @@ def test_train_policy_cli_on_a_tiny_budget(world, tmp_path, capsys):
             "--history-pool", "16", "--catalog", str(world["catalog"].root), "--out", str(out)]
     assert train_cli.main([*args, "--algo", "mbpo-ppo"]) == 0
     printed = capsys.readouterr().out
-    assert "training MBPO-PPO in imagination (cpu preset)" in printed and "std-sum uncertainty" in printed and "B = 3" in printed and "from tiny@v1" in printed
+    assert "training MBPO-PPO in imagination (cpu preset, recipe paper)" in printed and "std-sum uncertainty" in printed and "B = 3" in printed and "from tiny@v1" in printed
     assert "done: 2 iterations" in printed and "rwmu-eval policy --policy" in printed
     meta = load_policy(out / "policy.pt").meta
     assert meta["algorithm"] == "MBPO-PPO" and meta["imagination"]["penalty_lambda"] == 0.0
@@ -575,7 +579,8 @@ def test_every_env_restarts_from_the_dataset_every_restart_every_steps(world):
 
 
 def test_predicted_gravity_is_put_back_on_the_unit_sphere_and_the_tilt_rule_sees_it(world):
-    env = make_env(world, model=quiet_model(world, termination_logit=-20.0), max_episode_length=5)
+    env = make_env(world, model=quiet_model(world, termination_logit=-20.0), max_episode_length=5,
+                   exits="head_and_rules")
     env.state[:4, 6:9] = torch.tensor([0.9, 0.0, -0.9])  # norm 1.27, tilted 45 deg: not a failure
     env.state[4:8, 6:9] = torch.tensor([1.3, 0.0, -0.4])  # norm 1.36, tilted 73 deg: g_z alone says upright
     env.step(torch.zeros(16, 12))
@@ -914,7 +919,7 @@ def test_ensemble_with_stacks_the_heads_of_models_trained_apart(world, tmp_path)
     path = tmp_path / "other.pt"
     save_checkpoint(path, {"model_config": config.to_dict(), "model": other.state_dict(), "lineage": {}})
     env = make_env(world, head_mode="head_trajectories", fall_rule="any_head", ensemble_with=(str(path),),
-                   model=quiet_model(world, termination_logit=-20.0))
+                   model=quiet_model(world, termination_logit=-20.0), exits="head_and_rules")
     assert isinstance(env.model, ModelStack) and env.ensemble_size == 6 and env.head_state.shape == (6, 16, 45)
     assert env.hidden.shape == (2, 6 * 16, 32 + 16)
     start = env.head_state.clone()
@@ -1020,3 +1025,56 @@ def test_a_domain_conditioned_model_imagines_the_configured_domain(world, tmp_pa
     with pytest.raises(ImaginationError, match=r"`domain` 'moon': .*knows the domains \(sim, real\)"):
         make_env(world, world_model=str(ckpt), domain="moon")
     assert make_env(world, domain="moon").domain is None
+
+
+# ------------------------------------------------------------------------------ the authors' imagination settings
+
+
+def test_cold_starts_step_the_last_frame_from_a_zero_gru_state(world, monkeypatch):
+    frames = world["frames"].columns
+    state = torch.from_numpy(frames["observation.state"])
+    calls = []
+    monkeypatch.setattr(WorldModel, "warmup", lambda *a, **k: calls.append(1))  # a cold start never warms up
+    env = make_env(world, model=quiet_model(world, termination_logit=20.0), warmup="cold")
+    for _ in range(2):  # the first start, then a reset after a certain predicted failure
+        assert not calls and env.hidden.eq(0).all()
+        # The start is the drawn history's last frame, so it lies where a warm start's would.
+        torch.testing.assert_close(env.state, state[env.history_start + M - 1], rtol=0, atol=0)
+        env.step(torch.zeros(16, 12))
+    with pytest.raises(ImaginationError, match="`warmup` must be 'warm' or 'cold'"):
+        make_config(world, warmup="tepid")
+
+
+def test_imagined_pushes_kick_base_x_y_velocity_at_their_interval(world):
+    # The quiet model keeps the state as it is, so the only change of base velocity is the push.
+    env = make_env(world, model=quiet_model(world, termination_logit=-20.0), push_interval=(3, 3), push_speed=0.5,
+                   max_episode_length=50)
+    assert env.push_timer.eq(3).all()
+    for t in range(1, 7):
+        before = env.state.clone()
+        env.step(torch.zeros(16, 12))
+        delta = env.state - env.scorer.project(before)
+        if t % 3:
+            torch.testing.assert_close(delta[:, :3], torch.zeros(16, 3), rtol=0, atol=1e-6)
+        else:  # steps 3 and 6: every env kicked in x and y within +-0.5 m/s, never in z
+            assert delta[:, :2].abs().max() <= 0.5 and delta[:, :2].abs().min() > 0
+            torch.testing.assert_close(delta[:, 2], torch.zeros(16), rtol=0, atol=1e-6)
+    assert env.push_timer.eq(3).all()
+    for bad in ((5, 2), (0, 4), (1.5, 3)):
+        with pytest.raises(ImaginationError, match="`push_interval` must be"):
+            make_config(world, push_interval=bad)
+
+
+def test_uniform_observation_noise_has_the_authors_widths(world):
+    from rwmu_rl.imagination.config import AUTHORS_OBS_NOISE
+
+    clean = make_env(world, num_envs=4096)
+    noisy = make_env(world, num_envs=4096, obs_noise=1.0, obs_noise_form="uniform")
+    diff = noisy.get_observations()["policy"] - clean.get_observations()["policy"]  # same seed: same starts
+    # U(-a, a): |x| <= a, std a / sqrt(3).
+    for cols, a in ((slice(0, 3), AUTHORS_OBS_NOISE["base_lin_vel"]), (slice(3, 6), AUTHORS_OBS_NOISE["base_ang_vel"]),
+                    (slice(24, 36), AUTHORS_OBS_NOISE["joint_vel"])):
+        assert diff[:, cols].abs().max() <= a + 1e-6
+        torch.testing.assert_close(diff[:, cols].std(dim=0), torch.full((cols.stop - cols.start,), a / math.sqrt(3)),
+                                   rtol=0.05, atol=0)
+    assert diff[:, 9:12].eq(0).all() and diff[:, 36:48].eq(0).all()  # command and last action exact

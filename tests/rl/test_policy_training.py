@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from cli.train import build_parser
+from cli.train import RecipeDefault, build_parser, policy_config
 from rwmu_data.catalog import Catalog
 from rwmu_rl.errors import ImaginationError
 from rwmu_rl.policy_training import PolicyTrainConfig, train_policy
@@ -16,8 +16,11 @@ from tests.factories import make_dataset
 def test_every_policy_flag_defaults_to_the_configs_value():
     args = build_parser().parse_args(["policy", "--dataset", "d@v1", "--catalog", "c"])
     config = PolicyTrainConfig(dataset="d@v1", catalog=Path("c"))
-    assert {f.name: getattr(args, f.name) for f in fields(PolicyTrainConfig)} == \
-        {f.name: getattr(config, f.name) for f in fields(PolicyTrainConfig)}
+    # A recipe may replace a marked default (RecipeDefault); the value it shows is the config's.
+    shown = {f.name: getattr(args, f.name) for f in fields(PolicyTrainConfig)}
+    shown = {k: v.value if isinstance(v, RecipeDefault) else v for k, v in shown.items()}
+    assert shown == {f.name: getattr(config, f.name) for f in fields(PolicyTrainConfig)}
+    assert policy_config(args) == config
 
 
 def test_the_default_lambda_follows_the_learner_and_bad_settings_fail_before_any_work(tmp_path):

@@ -8,11 +8,20 @@ docstring says what we chose and where it comes from.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field, fields
+from typing import Literal
 
 from rwmu_data.profile import load_profile
 from rwmu_rl.errors import TaskError
+
+FailureRule = Literal["paper", "thigh"]
+THIGH_FAILURE: tuple[str, ...] = ("LF_THIGH", "RF_THIGH", "LH_THIGH", "RH_THIGH")
+FAILURE_RULES: dict[str, tuple[str, ...]] = {"paper": (), "thigh": THIGH_FAILURE}
+"""The quadruped's failure rules, by name: the ``termination_contact_bodies`` each sets. ``paper``: base contact or
+tilt past the limit (rwm-u.tex, the authors' Isaac Lab task, mjlab); ``thigh``: a thigh contact as well (rwmu's
+rule until the twentieth session; a setting kept to re-score old results)."""
 
 
 def _check_range(name: str, value: tuple[float, float]) -> tuple[float, float]:
@@ -187,8 +196,11 @@ class VelocityTaskConfig:
     """Contact columns that are feet (air time)."""
     undesired_contact_bodies: tuple[str, ...] = ("LF_THIGH", "RF_THIGH", "LH_THIGH", "RH_THIGH")
     """Contact columns counted by the undesired-contacts term."""
-    termination_contact_bodies: tuple[str, ...] = ("LF_THIGH", "RF_THIGH", "LH_THIGH", "RH_THIGH")
-    """Contact columns whose contact ends the episode (the profile has no base contact; the env may add one)."""
+    termination_contact_bodies: tuple[str, ...] = ()
+    """Contact columns whose contact ends the episode, beside the simulator's base contact and the tilt limit.
+    (): the paper's task (rwm-u.tex reward table, Isaac Lab's ANYmal-D velocity task): only the base touching
+    ends it, a thigh touching is the ``undesired_contacts`` penalty. ``THIGH_FAILURE`` (``failure_rule``
+    'thigh'): rwmu's rule before the twentieth session, where a thigh contact ends it too."""
     contact_threshold: float = 0.5
     """A contact value above this counts as contact (0/1 in sim, a probability from the world model)."""
     max_tilt_rad: float = math.radians(70.0)
@@ -248,9 +260,33 @@ class VelocityTaskConfig:
         """Columns of ``RobotState.contacts`` whose contact terminates."""
         return [self.contact_bodies.index(b) for b in self.termination_contact_bodies]
 
+    @property
+    def failure_rule(self) -> FailureRule:
+        """``paper`` (base contact or tilt ends an episode) or ``thigh`` (a thigh contact too); ``custom`` else."""
+        for name, bodies in FAILURE_RULES.items():
+            if self.termination_contact_bodies == bodies:
+                return name
+        return "custom"
+
+    def with_failure_rule(self, rule: str) -> VelocityTaskConfig:
+        """This task with the quadruped's failure rule ``rule`` (:data:`FAILURE_RULES`).
+
+        Raises:
+            TaskError: an unknown rule, or ``thigh`` on a robot without the quadruped's thighs.
+        """
+        if rule not in FAILURE_RULES:
+            raise TaskError(f"`failure_rule` must be one of {', '.join(FAILURE_RULES)}, got {rule!r}")
+        if not set(FAILURE_RULES[rule]) <= set(self.contact_bodies):
+            raise TaskError(f"`failure_rule` {rule!r} needs contact columns {list(FAILURE_RULES[rule])}, which the "
+                            f"{self.robot} task lacks; use 'paper'")
+        if rule == "paper" and self.robot != "anymal_d":
+            return self  # the humanoid's pelvis and torso stay its failure
+        return dataclasses.replace(self, termination_contact_bodies=FAILURE_RULES[rule])
+
     @classmethod
     def anymal_d(cls, **overrides) -> VelocityTaskConfig:
-        """ANYmal D: the defaults (thigh contacts undesired and terminating, feet for air time)."""
+        """ANYmal D: the defaults (the paper's failures: base contact or tilt; thigh contacts undesired; feet for
+        air time)."""
         return cls(**overrides)
 
     @classmethod
@@ -275,4 +311,4 @@ class VelocityTaskConfig:
         return cls(**values)
 
 
-__all__ = ["CommandConfig", "RewardWeights", "SafeCommandConfig", "TaskError", "VelocityTaskConfig"]
+__all__ = ["FAILURE_RULES", "THIGH_FAILURE", "CommandConfig", "FailureRule", "RewardWeights", "SafeCommandConfig", "TaskError", "VelocityTaskConfig"]

@@ -90,8 +90,21 @@ def test_presets_match_profile_layouts(preset):
 def test_anymal_contact_groups():
     # Profile order: thigh LF, RF, LH, RH (0-3), then foot LF, RF, LH, RH (4-7).
     assert ANYMAL.undesired_contact_ids == [0, 1, 2, 3]
-    assert ANYMAL.termination_contact_ids == [0, 1, 2, 3]
+    assert ANYMAL.termination_contact_ids == []  # the paper's task: a thigh contact is a penalty, not a failure
     assert ANYMAL.foot_ids == [4, 5, 6, 7]
+    assert ANYMAL.failure_rule == "paper"
+    legacy = ANYMAL.with_failure_rule("thigh")
+    assert legacy.termination_contact_ids == [0, 1, 2, 3] and legacy.failure_rule == "thigh"
+    assert legacy.with_failure_rule("paper") == ANYMAL
+
+
+def test_failure_rule_refuses_unknown_rules_and_the_humanoid_thighs():
+    with pytest.raises(TaskError, match="`failure_rule` must be one of paper, thigh, got 'knee'"):
+        ANYMAL.with_failure_rule("knee")
+    g1 = VelocityTaskConfig.unitree_g1()
+    with pytest.raises(TaskError, match="lacks; use 'paper'"):
+        g1.with_failure_rule("thigh")
+    assert g1.with_failure_rule("paper") is g1  # its pelvis and torso stay its failure
 
 
 @pytest.mark.parametrize("make", [
@@ -310,23 +323,27 @@ def test_default_tilt_limit_is_70_degrees():
     assert terminated.tolist() == [False, True]
 
 
-def test_thigh_and_base_contact_terminate_feet_do_not():
+@pytest.mark.parametrize("rule, expected", [("paper", [False, False, True, False]),  # base contact only
+                                             ("thigh", [False, True, True, False])])  # the thigh too
+def test_base_contact_terminates_thighs_per_rule_feet_never(rule, expected):
     contacts = [[0, 0, 0, 0, 1, 1, 1, 1],   # all feet down
                 [0, 0, 0, 1, 1, 1, 1, 1],   # RH thigh
                 [0, 0, 0, 0, 0, 0, 0, 0],   # airborne, base contact flag below
                 [0, 0, 0.4, 0, 0, 0, 0, 0]]  # thigh probability under 0.5
     state = make_state(4, contacts=contacts)
     base = torch.tensor([False, False, True, False])
-    terminated, truncated, causes = compute_terminations(ANYMAL, state, torch.ones(4), base_contact=base)
-    assert terminated.tolist() == [False, True, True, False]
-    assert causes["bad_contact"].tolist() == [False, True, True, False]
+    task = ANYMAL.with_failure_rule(rule)
+    terminated, truncated, causes = compute_terminations(task, state, torch.ones(4), base_contact=base)
+    assert terminated.tolist() == expected
+    assert causes["bad_contact"].tolist() == expected
     assert not truncated.any()
 
 
 def test_time_out_truncates_and_is_kept_apart():
-    # Steps 999 / 1000 / 1000 with a thigh contact: only env 1 truncates; env 2 terminates, not truncated.
+    # Steps 999 / 1000 / 1000 with a thigh contact (the old rule): only env 1 truncates; env 2 terminates.
     state = make_state(3, contacts=[[0] * 8, [0] * 8, [1] + [0] * 7])
-    terminated, truncated, causes = compute_terminations(ANYMAL, state, torch.tensor([999, 1000, 1000]))
+    terminated, truncated, causes = compute_terminations(ANYMAL.with_failure_rule("thigh"), state,
+                                                         torch.tensor([999, 1000, 1000]))
     assert terminated.tolist() == [False, False, True]
     assert truncated.tolist() == [False, True, False]
     assert causes["time_out"].tolist() == [False, True, True]
