@@ -5,7 +5,7 @@ Each policy runs ``--episodes`` episodes of 20 s on each ``--domain`` with the s
 contact or tilt past 70 deg) and ``thigh`` (a thigh contact too, rwmu's rule before the twentieth session); the
 table gives the normalized return and the failure rate of both, and the JSON keeps every score.
 
-    python scripts/rescore_failure_rule.py --out results/anymal-velocity/rescore_failure_rule.json
+    python scripts/rescore_failure_rule.py --out results/anymal-velocity/experiments/002/rescore_failure_rule.json
 """
 
 from __future__ import annotations

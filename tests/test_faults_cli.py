@@ -91,9 +91,16 @@ def test_run_main_finishes_the_work_when_stdout_breaks(monkeypatch):
 
 
 # ------------------------------------------------------------------------------------------ Ctrl-C
+def default_sigint():
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def test_ctrl_c_while_importing_is_one_line_and_exit_130(tmp_path):
+    # A job started in the background by a non-interactive shell inherits an ignored SIGINT: restore the default,
+    # as a terminal's foreground job has it.
     p = subprocess.Popen([BIN / "rwmu-train", "world-model", "--dataset", "x@v1"], stdout=subprocess.PIPE,
-                         stderr=subprocess.PIPE, env=script_env(tmp_path), cwd=tmp_path)
+                         stderr=subprocess.PIPE, env=script_env(tmp_path), cwd=tmp_path,
+                         preexec_fn=default_sigint)  # noqa: PLW1509
     time.sleep(0.4)  # torch and the task registry take seconds to import
     p.send_signal(signal.SIGINT)
     _, err = p.communicate(timeout=60)
@@ -110,7 +117,11 @@ def test_a_swallowed_ctrl_c_is_not_success(capsys):
             pass
         return 0
 
-    assert run_main(swallows) == 130
+    before = signal.signal(signal.SIGINT, signal.default_int_handler)  # as in a foreground job (see above)
+    try:
+        assert run_main(swallows) == 130
+    finally:
+        signal.signal(signal.SIGINT, before)
     assert "interrupted" in capsys.readouterr().err
 
 

@@ -131,7 +131,7 @@ def test_epistemic_definitions_by_hand(stat, reduce, space, expected):
 def test_config_errors_name_the_field():
     with pytest.raises(ModelError, match="`ensemble_size` must be an integer >= 1, got 0"):
         WorldModelConfig(state_dim=3, action_dim=1, ensemble_size=0)
-    with pytest.raises(ModelError, match="`stat` must be one of 'var', 'std', got 'max'"):
+    with pytest.raises(ModelError, match="`stat` must be one of 'var', 'std', 'bstd', got 'max'"):
         UncertaintyConfig(stat="max")
     with pytest.raises(ModelError, match="`log_std_min` must be below `log_std_max`"):
         WorldModelConfig(state_dim=3, action_dim=1, log_std_min=1.0, log_std_max=0.0)

@@ -98,3 +98,17 @@ def test_cli_prints_both_start_modes_and_saves_json(tmp_path, capsys):
 
     saved = json.loads(out.read_text())
     assert len(saved["models"]) == 2 and saved["config"]["kick"] == 3.0
+
+
+def test_the_failure_rule_is_refused_where_a_task_has_no_failures():
+    from rwmu_rl.behaviour.evaluate import evaluate_policy
+    from rwmu_rl.collect.config import CollectConfig, CollectError
+
+    arm = Path(__file__).parents[2] / "rwmu_rl" / "behaviour" / "checkpoints" / "reach-franka" / "policy_00000.pt"
+    with pytest.raises(PolicyError, match="has no failures"):
+        evaluate_policy(arm, "sim", episodes=1, steps=1, failure_rule="thigh")
+    with pytest.raises(CollectError, match="has no failures"):
+        CollectConfig(task="reach-franka", tier="random", domain="sim", transitions=10, policies=[str(arm)],
+                      failure_rule="thigh")
+    assert CollectConfig(tier="random", domain="sim", transitions=10, policies=[str(BC)],
+                         failure_rule="thigh").log_metadata()["failure_rule"] == "thigh"

@@ -79,6 +79,9 @@ def test_state_has_the_profile_feature_dims(anymal):
     assert env.base_pos_w.shape == (3, 3) and env.base_quat_w.shape == (3, 4) and env.base_height.shape == (3,)
     assert env.foot_pos_w.shape == (3, 4, 3) and env.foot_vel_w.shape == (3, 4, 3)
     assert env.contacts_per_substep.shape == (3, 4, 8) and env.bad_contact.dtype == torch.bool
+    # The robot's own failure contact is the base alone; a thigh contact is the task's to judge (the paper's: a
+    # penalty, VelocityTaskConfig.termination_contact_bodies).
+    assert env.robot.bad_contact_adr.tolist() == [env.robot.base_contact_adr]
 
 
 def test_projected_gravity_and_body_velocity_follow_the_base_rotation():
