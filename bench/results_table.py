@@ -1,6 +1,6 @@
 """Score trained policies on their "real" robot and write results/TASK/results.json (+ weights).
 
-Usage (after the runs of the README's "Offline results" section):
+Usage (after the runs of docs/results/quadruped.md):
     python bench/results_table.py --world-model runs/wm/mix-cpu/best.pt --dataset anymal-mix@v1 \
         --row MOPO-PPO=runs/policy/mopo/policy.pt:1830 --row BC=runs/policy/bc/policy.pt:40 ...
 

@@ -7,6 +7,9 @@ import sys
 from pathlib import Path
 
 from cli.common import add_catalog_arg, finite_numbers, run_main, seed
+from cli.imagination_args import add_imagination_args
+from rwmu_data.catalog import DOMAINS
+from rwmu_rl.imagination.config import START_PLACES
 from rwmu_rl.tasks.registry import TASKS
 
 EPILOG = """examples:
@@ -98,48 +101,20 @@ def build_parser() -> argparse.ArgumentParser:
     im.add_argument("--episodes", type=int, default=256, help="imagined episodes per policy (default: %(default)s)")
     im.add_argument("--steps", type=int, help="steps per imagined episode (default: the task's episode length: 1000 = 20 s for the "
                                                     "legged robots, 600 = 12 s for the arm)")
-    im.add_argument("--history", type=int, default=32, help="M, dataset frames per start (default: %(default)s)")
-    im.add_argument("--obs-noise", type=float, default=1.0,
-                    help="observation noise in units of the real robot's sensor noise (default: %(default)s)")
-    im.add_argument("--head-mode", choices=["random_per_env", "ensemble_mean", "head_trajectories"],
-                    default="random_per_env", help="as `rwmu-train policy --head-mode`; it changes only the epistemic "
-                                                   "column (default: %(default)s)")
-    im.add_argument("--fall-rule", choices=["followed_head", "any_head"], default="followed_head",
-                    help="as `rwmu-train policy --fall-rule` (default: %(default)s)")
-    im.add_argument("--feedback", choices=["mean", "sample"], default="mean",
-                    help="as `rwmu-train policy --feedback` (default: %(default)s)")
-    im.add_argument("--ensemble-with", type=Path, nargs="+", default=(), metavar="CKPT",
-                    help="as `rwmu-train policy --ensemble-with`: more world models whose heads join "
-                         "--world-model's (default: none)")
-    im.add_argument("--imagine-domain", choices=["real", "sim"], default="real",
-                    help="as `rwmu-train policy --imagine-domain` (default: %(default)s)")
-    im.add_argument("--gravity", choices=["predicted", "integrated"], default="predicted",
-                    help="as `rwmu-train policy --gravity` (default: %(default)s)")
-    im.add_argument("--starts", choices=["anywhere", "episode-start"], default="anywhere",
+    im.add_argument("--starts", choices=[p.replace("_", "-") for p in START_PLACES], default="anywhere",
                     help="start histories anywhere in the dataset's episodes (the paper's), or only each episode's "
                          "first --history frames, a robot just after its reset, as --compare's true episodes "
                          "start (default: %(default)s)")
-    im.add_argument("--compare", choices=["sim", "real"], help="also score each policy on this MuJoCo world")
+    im.add_argument("--compare", choices=DOMAINS, help="also score each policy on this MuJoCo world")
     im.add_argument("--true-episodes", type=int, default=64, help="with --compare: episodes (default: %(default)s)")
     im.add_argument("--true-from", type=Path, metavar="GATE_JSON",
                     help="take each policy's true score from an earlier --compare report (--json) instead of running "
                          "the MuJoCo world again, e.g. to gate several world models against one truth (default: none)")
-    im.add_argument("--warmup", choices=["warm", "cold"], default="warm",
-                    help="how an imagined episode starts: warm, the GRU run over the history's first M - 1 frames; "
-                         "cold, its last frame alone from a zero GRU state (the authors') (default: %(default)s)")
-    im.add_argument("--exits", choices=["termination_head", "head_and_rules"], default="termination_head",
-                    help="what ends an imagined episode as a failure: the termination head (the authors'), or also "
-                         "the task's rules on the predicted state and contacts (default: %(default)s)")
-    im.add_argument("--obs-noise-form", choices=["gaussian", "uniform"], default="gaussian",
-                    help="gaussian: --obs-noise times the real robot's sensor stds; uniform: the authors' widths "
-                         "(default: %(default)s)")
-    im.add_argument("--push-interval", type=int, nargs=2, metavar=("LO", "HI"), default=(0, 0),
-                    help="imagined pushes of up to 0.5 m/s every U[LO, HI] steps (the authors': 48 96); 0 0: none "
-                         "(default: 0 0)")
     im.add_argument("--json", type=Path, metavar="OUT", help="write {\"policies\": [...]} here")
     im.add_argument("--seed", type=seed, default=0, help="seed of starts, heads, commands (default: %(default)s)")
     im.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (default: %(default)s)")
     add_catalog_arg(im)
+    add_imagination_args(im, training=False)
     return finite_numbers(p)
 
 
@@ -161,7 +136,8 @@ def cmd_imagination(args) -> None:
                                domain=args.imagine_domain, ensemble_with=tuple(str(p) for p in args.ensemble_with),
                                starts=args.starts.replace("-", "_"), gravity=args.gravity, warmup=args.warmup,
                                exits=args.exits, obs_noise_form=args.obs_noise_form,
-                               push_interval=tuple(args.push_interval), seed=args.seed, device=args.device)
+                               push_interval=tuple(args.push_interval), push_speed=args.push_speed,
+                               uncertainty=args.uncertainty, seed=args.seed, device=args.device)
     known = _true_scores(args.true_from, [str(p) for p in args.policy]) if args.true_from else None
     scores = evaluate_in_imagination([str(p) for p in args.policy], config, episodes=args.episodes, steps=args.steps)
     rows = [asdict(s) for s in scores]
@@ -188,7 +164,9 @@ def cmd_imagination(args) -> None:
     report = {"world_model": str(args.world_model), "dataset": str(ref), "episodes": args.episodes,
               "steps": scores[0].steps, "obs_noise": args.obs_noise, "imagine_domain": args.imagine_domain,
               "starts": args.starts, "gravity": args.gravity, "warmup": args.warmup, "exits": args.exits,
-              "obs_noise_form": args.obs_noise_form, "push_interval": list(args.push_interval), "policies": rows}
+              "obs_noise_form": args.obs_noise_form, "push_interval": list(args.push_interval),
+              "push_speed": args.push_speed, "head_mode": args.head_mode, "fall_rule": args.fall_rule,
+              "feedback": args.feedback, "uncertainty": args.uncertainty, "policies": rows}
     if truth:
         rho = spearman([r["normalized_return"] for r in rows], [r["true"]["normalized_return"] for r in rows])
         gap = max(abs(r["failure_rate"] - r["true"]["failure_rate"]) for r in rows)

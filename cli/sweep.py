@@ -2,82 +2,68 @@
 
 from __future__ import annotations
 
+import argparse
 from pathlib import Path
 
 from cli.common import add_catalog_arg, count, finite_float, seed
-from rwmu_rl.imagination.config import BEHAVIOUR_FORMS, PENALTY_FORMS
-from rwmu_rl.policy_presets import PENALTY_REFERENCE, PENALTY_UNCERTAINTY
+from cli.imagination_args import (
+    add_budget_args,
+    add_departure_args,
+    add_imagination_args,
+    add_penalty_args,
+    add_ppo_args,
+    add_recipe_arg,
+    mark_recipe_defaults,
+    recipe_config,
+)
+from rwmu_data.catalog import DOMAINS
 from rwmu_rl.policy_training import PolicyTrainConfig
+
+
+def lambdas(text: str) -> list[float]:
+    """argparse type: comma-separated penalty weights, each a finite number >= 0."""
+    values = [finite_float(v) for v in text.split(",") if v.strip()]
+    negative = [v for v in values if v < 0]
+    if negative:
+        raise argparse.ArgumentTypeError(f"every lambda must be >= 0, got {negative[0]:g}")
+    return values
 
 
 def add_sweep_parser(sub) -> None:
     """Add ``sweep`` to ``rwmu-train``'s subparsers (``add_subparsers()``'s result): ``rwmu-train policy``'s
-    imagination settings, applied to every lambda."""
+    imagination, penalty and PPO settings, applied to every lambda."""
     sw = sub.add_parser("sweep", help="the lambda sweep (rwm-u.tex Figure 4): MOPO-PPO per lambda, scored on MuJoCo",
                         description="Train one MOPO-PPO policy per --lambda value on the same world model and "
                                     "dataset, record imagined task reward and epistemic uncertainty per iteration, "
                                     "score each final policy on the true dynamics (--domain), and write sweep.json "
-                                    "and sweep.png to --out. Rerunning the same command resumes unfinished runs.")
-    sw.add_argument("--lambda", dest="lambdas", required=True, metavar="L1,L2,...",
-                    type=lambda text: [finite_float(v) for v in text.split(",") if v.strip()],
+                                    "and sweep.png to --out. Rerunning the same command resumes unfinished runs. "
+                                    "Every other option is `rwmu-train policy`'s, for every lambda.")
+    sw.add_argument("--lambda", dest="lambdas", required=True, metavar="L1,L2,...", type=lambdas,
                     help="penalty weights, e.g. 0,0.2,0.5,1,2,5")
+    add_recipe_arg(sw, note=" (its lambda, if it has one, gives way to --lambda)")
     sw.add_argument("--world-model", type=Path, required=True, metavar="CKPT", help="RWM-U checkpoint")
     sw.add_argument("--dataset", required=True, metavar="NAME@vN", help="dataset version of the start histories")
-    sw.add_argument("--preset", choices=["cpu", "paper"], default="cpu", help="PPO budget per lambda, as `policy` "
-                                                                             "(default: %(default)s)")
-    sw.add_argument("--uncertainty", metavar="STAT-REDUCE", default=PENALTY_UNCERTAINTY,
-                    help="epistemic definition of the penalty, e.g. std-sum or var-mean (default: %(default)s)")
-    sw.add_argument("--penalty-reference", metavar="none|data|CKPT", default=PENALTY_REFERENCE,
-                    help="as `rwmu-train policy --penalty-reference` (default: %(default)s)")
-    sw.add_argument("--penalty-form", choices=PENALTY_FORMS, default=PolicyTrainConfig.penalty_form,
-                    help="as `rwmu-train policy --penalty-form` (default: %(default)s)")
-    sw.add_argument("--num-envs", type=int, help="imagined envs (default: the preset's)")
-    sw.add_argument("--iterations", type=int, help="PPO iterations per lambda (default: the preset's)")
-    sw.add_argument("--steps-per-env", type=int, help="imagined steps per env per iteration (default: the preset's)")
-    sw.add_argument("--history", type=int, default=32, help="M (default: 32)")
-    sw.add_argument("--horizon", type=int, help="imagined episode length in steps (default: the task's, 1000 for "
-                                                "the legged robots, 600 for the arm); every env "
-                                                "restarts from the dataset every --steps-per-env steps regardless")
-    sw.add_argument("--head-mode", choices=["random_per_env", "ensemble_mean", "head_trajectories"],
-                    default="random_per_env", help="as `rwmu-train policy --head-mode` (default: %(default)s)")
-    sw.add_argument("--fall-rule", choices=["followed_head", "any_head"], default="followed_head",
-                    help="as `rwmu-train policy --fall-rule` (default: %(default)s)")
-    sw.add_argument("--obs-noise", type=float, default=1.0, help="observation noise in units of the real robot's "
-                                                                  "(default: %(default)s)")
-    sw.add_argument("--gravity", choices=["predicted", "integrated"], default="predicted",
-                    help="as `rwmu-train policy --gravity` (default: %(default)s)")
-    sw.add_argument("--imagine-domain", choices=["real", "sim"], default="real",
-                    help="as `rwmu-train policy --imagine-domain` (default: %(default)s)")
-    sw.add_argument("--init-policy", type=Path, metavar="CKPT",
-                    help="as `rwmu-train policy --init-policy`, for every lambda (default: random)")
-    sw.add_argument("--penalty-model", type=Path, metavar="CKPT",
-                    help="as `rwmu-train policy --penalty-model`, for every lambda (default: the dynamics model's)")
-    sw.add_argument("--ensemble-with", type=Path, nargs="+", default=(), metavar="CKPT",
-                    help="as `rwmu-train policy --ensemble-with`, for every lambda (default: none)")
-    sw.add_argument("--behaviour-policy", type=Path, metavar="CKPT",
-                    help="as `rwmu-train policy --behaviour-policy`, for every lambda (default: off)")
-    sw.add_argument("--behaviour-weight", type=float, default=1.0,
-                    help="as `rwmu-train policy --behaviour-weight` (default: %(default)s)")
-    sw.add_argument("--behaviour-form", choices=BEHAVIOUR_FORMS, default=PolicyTrainConfig.behaviour_form,
-                    help="as `rwmu-train policy --behaviour-form` (default: %(default)s)")
-    sw.add_argument("--behaviour-clone-epochs", type=int, default=PolicyTrainConfig.behaviour_clone_epochs,
-                    metavar="N", help="as `rwmu-train policy --behaviour-clone-epochs`, for every lambda "
-                                      "(default: %(default)s, off)")
-    sw.add_argument("--behaviour-clone-lr", type=float, default=PolicyTrainConfig.behaviour_clone_lr, metavar="LR",
-                    help="as `rwmu-train policy --behaviour-clone-lr` (default: %(default)s)")
-    sw.add_argument("--task-penalty-start", type=float, default=PolicyTrainConfig.task_penalty_start,
-                    help="as `rwmu-train policy --task-penalty-start`, for every lambda (default: %(default)s = none)")
-    sw.add_argument("--task-penalty-ramp", type=int, default=PolicyTrainConfig.task_penalty_ramp,
-                    help="as `rwmu-train policy --task-penalty-ramp` (default: %(default)s)")
-    sw.add_argument("--domain", choices=["sim", "real"], default="real", help="true dynamics to score on "
-                                                                              "(default: %(default)s)")
-    sw.add_argument("--episodes", type=count, default=32, help="scoring episodes per lambda (default: %(default)s)")
-    sw.add_argument("--eval-steps", type=count, help="steps per scoring episode (default: the task's: 1000 for the "
-                                                     "legged robots, 600 for the arm)")
-    sw.add_argument("--seed", type=seed, default=0)
-    sw.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (default: %(default)s)")
+    sw.add_argument("--seed", type=seed, default=PolicyTrainConfig.seed, help="seed (default: %(default)s)")
+    sw.add_argument("--device", default=PolicyTrainConfig.device, help="cpu, cuda or cuda:N (default: %(default)s)")
     sw.add_argument("--out", type=Path, default=Path("runs/sweep"), help="sweep folder (default: %(default)s)")
     add_catalog_arg(sw)
+    score = sw.add_argument_group("scoring", "each lambda's final policy on MuJoCo")
+    score.add_argument("--domain", choices=DOMAINS, default="real",
+                       help="true dynamics to score on (default: %(default)s)")
+    score.add_argument("--episodes", type=count, default=32, help="scoring episodes per lambda (default: %(default)s)")
+    score.add_argument("--eval-steps", type=count, help="steps per scoring episode (default: the task's: 1000 for the "
+                                                        "legged robots, 600 for the arm)")
+    add_budget_args(sw, sac=False)
+    add_imagination_args(sw)
+    add_penalty_args(sw, lambda_option=False)
+    add_ppo_args(sw)
+    add_departure_args(sw)
+    mark_recipe_defaults(sw)
+
+
+def sweep_config(args) -> PolicyTrainConfig:
+    """The settings every lambda shares, as ``rwmu-train policy``'s config (its lambda unused), validated."""
+    return recipe_config(args, exclude=("out",), algo="mopo-ppo")
 
 
 def cmd_sweep(args) -> int:
@@ -86,41 +72,38 @@ def cmd_sweep(args) -> int:
     from rwmu_data.catalog import Catalog
     from rwmu_rl.imagination import ImaginationConfig, imagination_ppo
     from rwmu_rl.imagination.sweep import lambda_sweep
-    from rwmu_rl.policy_presets import PRESETS
 
     logging.getLogger("rwmu_rl").setLevel(logging.INFO)
-    preset = PRESETS[("ppo", args.preset)]
-    catalog = Catalog(args.catalog)
-    ref = catalog.resolve(args.dataset)
-    if args.behaviour_clone_epochs and not args.behaviour_policy:
-        from rwmu_rl.imagination import ImaginationError
-
-        raise ImaginationError("--behaviour-clone-epochs clones --behaviour-policy: give --behaviour-policy CKPT")
+    c = sweep_config(args)  # every user error in the settings shows here, before any model loads
+    budget = c.budget
+    catalog = Catalog(c.catalog)
+    ref = catalog.resolve(c.dataset)
     from rwmu_rl.imagination.train import clone_settings
 
-    steps_per_env = preset.steps_per_env if args.steps_per_env is None else args.steps_per_env  # 0 is refused
-    ppo = imagination_ppo(num_steps_per_env=steps_per_env, **clone_settings(
-        args.behaviour_policy, args.behaviour_clone_epochs, args.behaviour_clone_lr))
-    config = ImaginationConfig(world_model=str(args.world_model), dataset=str(ref), catalog=str(catalog.root),
-                               num_envs=preset.num_envs if args.num_envs is None else args.num_envs,
-                               history=args.history,
-                               max_episode_length=args.horizon, restart_every=ppo.num_steps_per_env,
-                               obs_noise=args.obs_noise, uncertainty=args.uncertainty, seed=args.seed,
-                               domain=args.imagine_domain, gravity=args.gravity,
-                               penalty_reference=args.penalty_reference, penalty_form=args.penalty_form,
-                               head_mode=args.head_mode, fall_rule=args.fall_rule,
-                               penalty_model=str(args.penalty_model) if args.penalty_model else None,
-                               ensemble_with=tuple(str(p) for p in args.ensemble_with),
-                               behaviour_policy=str(args.behaviour_policy) if args.behaviour_policy else None,
-                               behaviour_weight=args.behaviour_weight, behaviour_form=args.behaviour_form,
-                               device=args.device)
-    iterations = args.iterations if args.iterations is not None else preset.iterations
-    print(f"lambda sweep {', '.join(f'{v:g}' for v in args.lambdas)} on {args.world_model} / {ref}: "
-          f"{config.num_envs} envs x {ppo.num_steps_per_env} steps x {iterations} iterations each, scored on "
-          f"{args.domain} ({args.episodes} episodes) -> {args.out}")
+    steps_per_env = budget.steps_per_env if c.steps_per_env is None else c.steps_per_env  # 0 is refused
+    ppo = imagination_ppo(num_steps_per_env=steps_per_env, init_std=c.init_std, obs_normalization=c.obs_normalization,
+                          **clone_settings(c.behaviour_policy, c.behaviour_clone_epochs, c.behaviour_clone_lr))
+    config = ImaginationConfig(world_model=str(c.world_model), dataset=str(ref), catalog=str(catalog.root),
+                               num_envs=budget.num_envs if c.num_envs is None else c.num_envs,
+                               history=c.history, history_pool=c.history_pool, max_episode_length=c.horizon,
+                               restart_every=steps_per_env if c.restart_every is None else c.restart_every,
+                               obs_noise=c.obs_noise, obs_noise_form=c.obs_noise_form, uncertainty=c.uncertainty,
+                               seed=c.seed, domain=c.imagine_domain, gravity=c.gravity, warmup=c.warmup,
+                               exits=c.exits, push_interval=c.push_interval, push_speed=c.push_speed,
+                               penalty_reference=c.penalty_reference, penalty_form=c.penalty_form,
+                               head_mode=c.head_mode, fall_rule=c.fall_rule, feedback=c.feedback,
+                               penalty_model=str(c.penalty_model) if c.penalty_model else None,
+                               ensemble_with=tuple(str(p) for p in c.ensemble_with),
+                               behaviour_policy=str(c.behaviour_policy) if c.behaviour_policy else None,
+                               behaviour_weight=c.behaviour_weight, behaviour_form=c.behaviour_form, device=c.device)
+    iterations = c.iterations if c.iterations is not None else budget.iterations
+    print(f"lambda sweep {', '.join(f'{v:g}' for v in args.lambdas)} on {c.world_model} / {ref} (recipe "
+          f"{c.recipe}): {config.num_envs} envs x {ppo.num_steps_per_env} steps x {iterations} iterations each, "
+          f"scored on {args.domain} ({args.episodes} episodes) -> {args.out}")
     report = lambda_sweep(args.lambdas, config, ppo, iterations, args.out, domain=args.domain,
-                          episodes=args.episodes, eval_steps=args.eval_steps, init_policy=args.init_policy,
-                          task_penalty_start=args.task_penalty_start, task_penalty_ramp=args.task_penalty_ramp)
+                          episodes=args.episodes, eval_steps=args.eval_steps, save_interval=c.save_interval,
+                          init_policy=c.init_policy, task_penalty_start=c.task_penalty_start,
+                          task_penalty_ramp=c.task_penalty_ramp)
     print(f"uncertainty {report['uncertainty']}; normalized return on {args.domain}:")
     for run in report["runs"]:
         last = run["curve"][-1] if run["curve"] else {}

@@ -4,16 +4,23 @@ from __future__ import annotations
 
 import argparse
 import sys
-from dataclasses import fields
 from pathlib import Path
 
 from cli.common import add_catalog_arg, count, finite_numbers, run_main, seed
+from cli.imagination_args import (
+    add_budget_args,
+    add_departure_args,
+    add_imagination_args,
+    add_penalty_args,
+    add_ppo_args,
+    add_recipe_arg,
+    mark_recipe_defaults,
+    recipe_config,
+)
 from cli.sweep import add_sweep_parser, cmd_sweep
 from rwmu_data.counts import fmt_count
-from rwmu_rl.imagination.config import BEHAVIOUR_FORMS, BEHAVIOUR_KERNEL_WIDTH_SQ, PENALTY_FORMS
 from rwmu_rl.policy_presets import ALGORITHMS
 from rwmu_rl.policy_training import PolicyTrainConfig
-from rwmu_rl.recipes import RECIPES, recipe_fields, recipe_help
 from rwmu_rl.tasks.registry import TASKS
 
 EPILOG = """examples:
@@ -96,156 +103,37 @@ def build_parser() -> argparse.ArgumentParser:
                                      "--rollout-length steps from dataset histories. Writes policy.pt (score it with "
                                      "`rwmu-eval policy`), curve.jsonl, config.json and tb/ to --out.",
                          formatter_class=argparse.RawDescriptionHelpFormatter)
-    pol.add_argument("--recipe", choices=list(RECIPES), default=PolicyTrainConfig.recipe,
-                     help="a named set of settings measured together; it sets the defaults of the options it names, "
-                          "and an option you give wins. " + recipe_help() + " (default: %(default)s)")
-    pol.add_argument("--algo", choices=list(ALGORITHMS), default=PolicyTrainConfig.algo, help="learner (default: %(default)s)")
+    add_recipe_arg(pol)
+    pol.add_argument("--algo", choices=list(ALGORITHMS), default=PolicyTrainConfig.algo,
+                     help="learner (default: %(default)s)")
     pol.add_argument("--world-model", type=Path, metavar="CKPT",
                      help="world-model checkpoint (best.pt of `rwmu-train world-model`); all but cql, bc and iql need it")
     pol.add_argument("--dataset", required=True, metavar="NAME@vN",
                      help="dataset version: start histories, real transitions (SAC) or the training data (cql)")
-    pol.add_argument("--preset", choices=["cpu", "paper"], default=PolicyTrainConfig.preset,
-                     help="budget: paper = 4096 envs x 100 steps x 2500 iterations; cpu = about 30 min on 2 cores "
-                          "(1024 envs x 100 x 400 for PPO; 256 branches x 100 x 200 for SAC) (default: %(default)s)")
-    pol.add_argument("--lambda", dest="penalty_lambda", type=float,
-                     help="uncertainty penalty weight lambda (default: 1.0 for mopo-ppo / mopo, 0 for mbpo-*)")
-    pol.add_argument("--uncertainty", metavar="STAT-REDUCE", default=PolicyTrainConfig.uncertainty,
-                     help="epistemic definition for the penalty: std-sum (the authors' code; at lambda 1 about as "
-                          "large as the task reward on our data), var-sum (~30x smaller: PPO exploited the model) or "
-                          "var-mean (the paper's formula, ~1000x smaller): lambda's scale follows it "
-                          "(default: %(default)s)")
-    pol.add_argument("--penalty-reference", metavar="none|data|CKPT", default=PolicyTrainConfig.penalty_reference,
-                     help="none: lambda * u * dt, the paper's; otherwise charge only uncertainty above a reference "
-                          "level, lambda * r_max * max(0, u / u_ref - 1), so that behaving like the data is never "
-                          "worth less than falling: data (the model on the logged frames) or a policy checkpoint "
-                          "imitating the data (e.g. --algo bc's policy.pt, run in this imagination) "
-                          "(default: %(default)s)")
-    pol.add_argument("--penalty-form", choices=PENALTY_FORMS, default=PolicyTrainConfig.penalty_form,
-                     help="with a --penalty-reference: excess charges only u above u_ref (the formula above); ratio "
-                          "charges lambda * r_max * u / u_ref, the paper's penalty in the task's units (lambda 1 at "
-                          "the reference's u costs what perfect tracking earns), so one lambda fits every task "
-                          "(default: %(default)s)")
-    pol.add_argument("--num-envs", type=int, help="imagined envs, or SAC branches (default: the preset's)")
-    pol.add_argument("--iterations", type=int, help="PPO iterations; SAC: iterations of --steps-per-env batched "
-                                                    "steps (default: the preset's)")
-    pol.add_argument("--steps-per-env", type=int, help="imagined steps per env per iteration (default: the preset's)")
-    pol.add_argument("--history", type=int, default=PolicyTrainConfig.history,
-                     help="M, dataset frames encoded at each reset (default: %(default)s)")
-    pol.add_argument("--history-pool", type=int, default=PolicyTrainConfig.history_pool,
-                     help="encode this many start histories once and reset from them (no GRU work per reset); "
-                          "0: encode each reset's fresh history (default: %(default)s)")
-    pol.add_argument("--horizon", type=int, help="PPO: imagined episode length in steps (default: the task's: 1000 "
-                                                 "for the legged robots, 600 for the arm)")
-    pol.add_argument("--rollout-length", type=int, default=PolicyTrainConfig.rollout_length,
-                     help="mopo / mbpo: steps of each branch before it restarts from the dataset (default: %(default)s)")
-    pol.add_argument("--real-ratio", type=float, default=PolicyTrainConfig.real_ratio,
-                     help="mopo / mbpo: share of each SAC batch from the dataset's transitions (default: %(default)s)")
-    pol.add_argument("--updates-per-step", type=int, help="mopo / mbpo: SAC updates per batched step (default: "
-                                                          "the preset's)")
-    pol.add_argument("--gradient-steps", "--steps", dest="gradient_steps", type=int,
-                     help="cql / bc / iql: gradient steps (default: the preset's; cpu: cql 20000, bc 10000, iql 30000)")
-    pol.add_argument("--cql-alpha", type=float, default=PolicyTrainConfig.cql_alpha, help="cql: conservative weight (default: %(default)s)")
-    pol.add_argument("--batch-size", type=int, default=PolicyTrainConfig.batch_size, help="cql / iql: transitions per step (default: %(default)s)")
-    pol.add_argument("--head-mode", choices=["random_per_env", "ensemble_mean", "head_trajectories"],
-                     default=PolicyTrainConfig.head_mode,
-                     help="random_per_env: one random head per env until reset, u the heads' one-step spread; "
-                          "ensemble_mean: the heads' mean; head_trajectories: every head on its own fed-back "
-                          "trajectory (as in training), u their spread, which grows as they part; 3.3x the "
-                          "step time (default: %(default)s)")
-    pol.add_argument("--fall-rule", choices=["followed_head", "any_head"], default=PolicyTrainConfig.fall_rule,
-                     help="with --head-mode head_trajectories: followed_head ends an episode as a failure when the head the env shows "
-                          "falls; any_head when any head's own trajectory falls or its termination head fires "
-                          "(pessimistic, a departure from the paper) (default: %(default)s)")
-    pol.add_argument("--feedback", choices=["mean", "sample"], default=PolicyTrainConfig.feedback,
-                     help="PPO: the next imagined state is the head's mean, or a draw from its predicted Gaussian, so "
-                          "that the policy must hold up where the model says the robot scatters (default: %(default)s)")
-    pol.add_argument("--obs-noise", type=float, default=PolicyTrainConfig.obs_noise,
-                     help="observation noise on the policy's inputs in imagination, in units of the real robot's "
-                          "sensor noise (a policy meant for the robot must bear it); 0: clean (default: %(default)s)")
-    pol.add_argument("--obs-noise-form", choices=["gaussian", "uniform"], default=PolicyTrainConfig.obs_noise_form,
-                     help="gaussian: --obs-noise times the real robot's sensor stds; uniform: U(-a, a) with the authors' "
-                          "a (lin vel 0.1, ang vel 0.2, gravity 0.05, joint pos 0.01, joint vel 1.5) times --obs-noise "
-                          "(default: %(default)s)")
-    pol.add_argument("--warmup", choices=["warm", "cold"], default=PolicyTrainConfig.warmup,
-                     help="how an imagined episode starts: warm, the GRU run over the M - 1 dataset frames before the "
-                          "start frame (rwm-u.tex); cold, the start frame alone from a zero GRU state, at every reset "
-                          "(the authors' code) (default: %(default)s)")
-    pol.add_argument("--exits", choices=["termination_head", "head_and_rules"], default=PolicyTrainConfig.exits,
-                     help="what ends an imagined episode as a failure: the world model's termination head (the "
-                          "authors'), or also the task's rules on the predicted state and contacts (tilt, terminating "
-                          "contacts; rwmu's before the twentieth session) (default: %(default)s)")
-    pol.add_argument("--push-interval", type=int, nargs=2, metavar=("LO", "HI"), default=PolicyTrainConfig.push_interval,
-                     help="imagined pushes: every U[LO, HI] steps each env's predicted base x, y velocity gets a kick "
-                          "of up to --push-speed (the authors': 48 96); 0 0: none (default: %(default)s)")
-    pol.add_argument("--push-speed", type=float, default=PolicyTrainConfig.push_speed,
-                     help="largest imagined push per axis, m/s (default: %(default)s)")
-    pol.add_argument("--init-std", type=float, default=PolicyTrainConfig.init_std,
-                     help="PPO: the actor's initial action std (Isaac Lab and the authors: 1.0) (default: %(default)s)")
-    pol.add_argument("--no-obs-normalization", dest="obs_normalization", action="store_false",
-                     help="PPO: no running observation normaliser in the actor and critic (the authors' offline "
-                          "recipe) (default: normalised)")
-    pol.add_argument("--imagine-domain", choices=["real", "sim"], default=PolicyTrainConfig.imagine_domain,
-                     help="the world a world model trained with --domain-input imagines (its domain input, the start "
-                          "histories' too: start from that domain's data); ignored by other models (default: %(default)s)")
-    pol.add_argument("--gravity", choices=["predicted", "integrated"], default=PolicyTrainConfig.gravity,
-                     help="imagined projected gravity: the model's prediction, or integrated: the last one turned by the "
-                          "step's mean predicted angular velocity (dg/dt = g x omega), so that the imagined tilt is "
-                          "what the predicted roll and pitch rates add up to (legged robots; a departure) (default: "
-                          "%(default)s)")
-    pol.add_argument("--restart-every", type=int,
-                     help="PPO: every env restarts from a fresh dataset history every this many steps, as "
-                          "rwm-u.tex Algorithm 1; 0: only failures and --horizon restart (default: --steps-per-env)")
-    pol.add_argument("--init-policy", type=Path, metavar="CKPT",
-                     help="PPO: start the actor from this policy (e.g. --algo bc's policy.pt) instead of at random; "
-                          "a departure from the paper, recorded in the policy's lineage (default: random)")
-    pol.add_argument("--task-penalty-start", type=float, default=PolicyTrainConfig.task_penalty_start,
-                     help="PPO: scale the task's negative-weight reward terms (torque, tilt, ...) by this at iteration "
-                          "0 and ramp it to 1 over --task-penalty-ramp iterations, as `rwmu-train behaviour`'s "
-                          "curriculum (0.1 over 400 there); a departure from the paper (default: %(default)s = none)")
-    pol.add_argument("--task-penalty-ramp", type=int, default=PolicyTrainConfig.task_penalty_ramp,
-                     help="PPO: iterations of that ramp (default: %(default)s)")
-    pol.add_argument("--penalty-model", type=Path, metavar="CKPT",
-                     help="price the uncertainty with this world model's heads (e.g. one trained on the real data "
-                          "alone) along the imagined trajectory, instead of the dynamics model's; a departure from "
-                          "the paper (default: the dynamics model's)")
-    pol.add_argument("--ensemble-with", type=Path, nargs="+", default=(), metavar="CKPT",
-                     help="further world models trained apart on the robot's data (other seeds, draws or losses); "
-                          "their heads join --world-model's as one deep ensemble: the env follows one of all the "
-                          "heads, u is the spread of all of them, and --fall-rule any_head watches every member; "
-                          "each step costs one step per model; a departure from the paper (default: none)")
-    pol.add_argument("--behaviour-policy", type=Path, metavar="CKPT",
-                     help="PPO / SAC in imagination: also charge each step behaviour-weight * r_max * the mean squared "
-                          "distance of the action from this policy's (e.g. --algo bc's policy.pt) on the same "
-                          "observation, keeping the policy near the data's actions; a departure from the paper "
-                          "(default: off)")
-    pol.add_argument("--behaviour-weight", type=float, default=PolicyTrainConfig.behaviour_weight,
-                     help="weight of --behaviour-policy's term: at 1 an RMS deviation of one action unit costs what "
-                          "perfect tracking earns (default: %(default)s)")
-    pol.add_argument("--behaviour-form", choices=BEHAVIOUR_FORMS, default=PolicyTrainConfig.behaviour_form,
-                     help="--behaviour-policy's term: `penalty` charges the squared distance; `kernel` pays instead "
-                          f"weight * r_max * exp(-mean squared distance / {BEHAVIOUR_KERNEL_WIDTH_SQ:g}), a bounded "
-                          "bonus that never makes "
-                          "ending an episode pay, for PPO from a random policy (default: %(default)s)")
-    pol.add_argument("--behaviour-clone-epochs", type=int, default=PolicyTrainConfig.behaviour_clone_epochs,
-                     metavar="N",
-                     help="PPO in imagination: after every update, N passes of behaviour cloning over the rollout's "
-                          "observations pull the actor's mean action toward --behaviour-policy's (MSE, its own Adam "
-                          "at --behaviour-clone-lr); a direct pull where a reward term mostly prices the exploration "
-                          "noise; combine with --behaviour-weight 0 for cloning alone; a departure from the paper "
-                          "(default: %(default)s, off)")
-    pol.add_argument("--behaviour-clone-lr", type=float, default=PolicyTrainConfig.behaviour_clone_lr, metavar="LR",
-                     help="the cloning phase's Adam learning rate: with the passes, how hard the pull is "
-                          "(default: %(default)s)")
-    pol.add_argument("--save-interval", type=int, default=PolicyTrainConfig.save_interval, help="policy checkpoint every N iterations "
-                                                                   "(default: %(default)s)")
     pol.add_argument("--seed", type=seed, default=PolicyTrainConfig.seed, help="seed (default: %(default)s)")
     pol.add_argument("--device", default=PolicyTrainConfig.device, help="cpu, cuda or cuda:N (default: %(default)s)")
     pol.add_argument("--out", type=Path, help="run folder (default: runs/policy/NAME-vN-ALGO-lambdaL)")
     pol.add_argument("--resume", action="store_true", help="PPO: continue the run in --out from its runner_last.pt")
     add_catalog_arg(pol)
-    # A recipe fills the options it names that were not given: mark their defaults, the help still shows them.
-    pol.set_defaults(**{name: RecipeDefault(getattr(PolicyTrainConfig, name)) for name in recipe_fields()
-                        if getattr(PolicyTrainConfig, name, None) is not None})
+    add_budget_args(pol)
+    add_imagination_args(pol)
+    add_penalty_args(pol)
+    add_ppo_args(pol)
+    add_departure_args(pol)
+    sac = pol.add_argument_group("SAC in imagination (mopo, mbpo)")
+    sac.add_argument("--rollout-length", type=int, default=PolicyTrainConfig.rollout_length,
+                     help="steps of each branch before it restarts from the dataset (default: %(default)s)")
+    sac.add_argument("--real-ratio", type=float, default=PolicyTrainConfig.real_ratio,
+                     help="share of each SAC batch from the dataset's transitions (default: %(default)s)")
+    sac.add_argument("--updates-per-step", type=int, help="SAC updates per batched step (default: the preset's)")
+    offline = pol.add_argument_group("dataset learners (cql, bc, iql)")
+    offline.add_argument("--gradient-steps", "--steps", dest="gradient_steps", type=int,
+                         help="gradient steps (default: the preset's; cpu: cql 20000, bc 10000, iql 30000)")
+    offline.add_argument("--cql-alpha", type=float, default=PolicyTrainConfig.cql_alpha,
+                         help="cql: conservative weight (default: %(default)s)")
+    offline.add_argument("--batch-size", type=int, default=PolicyTrainConfig.batch_size,
+                         help="cql / iql: transitions per step (default: %(default)s)")
+    mark_recipe_defaults(pol)
 
     add_sweep_parser(sub)
 
@@ -411,21 +299,9 @@ def _world_model(args, device: str, world: int, say) -> int:
     return 0
 
 
-class RecipeDefault:
-    """An option's default that a ``--recipe`` may replace: shown in ``--help`` as the value itself."""
-
-    def __init__(self, value):
-        self.value = value
-
-    def __str__(self) -> str:
-        return str(self.value)
-
-
 def policy_config(args) -> PolicyTrainConfig:
     """The ``policy`` command's config: the recipe's settings under the options given."""
-    given = {f.name: getattr(args, f.name) for f in fields(PolicyTrainConfig) if f.name != "recipe"}
-    given = {k: v for k, v in given.items() if v is not None and not isinstance(v, RecipeDefault)}
-    return PolicyTrainConfig.from_recipe(args.recipe, **given)
+    return recipe_config(args)
 
 
 def cmd_policy(args) -> int:

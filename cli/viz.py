@@ -10,6 +10,7 @@ import time
 from pathlib import Path
 
 from cli.common import add_catalog_arg, finite_numbers, interrupt_handled, port, run_main, seed
+from cli.imagination_args import LAMBDA_RULE, add_lambda_arg
 from rwmu_data.errors import RwmuError
 
 EPILOG = """examples:
@@ -70,8 +71,9 @@ def build_parser() -> argparse.ArgumentParser:
     im.add_argument("--episodes", type=int, default=4, help="imagined episodes (default: %(default)s)")
     im.add_argument("--steps", type=int, default=500, help="at most this many steps each (default: %(default)s)")
     im.add_argument("--history", type=int, default=32, help="M, start-history frames (default: %(default)s)")
-    im.add_argument("--lambda", "--penalty-lambda", dest="penalty_lambda", type=float, default=1.0,
-                    help="lambda of the uncertainty penalty, as in `rwmu-train policy` (default: %(default)s)")
+    add_lambda_arg(im, "the policy's own, from its checkpoint's imagination settings; else `rwmu-train policy`'s "
+                       f"for its default --algo: {LAMBDA_RULE}", "--penalty-lambda",
+                   scale="the world model's uncertainty definition")
     im.add_argument("--seed", type=seed, default=0, help="seed of starts and commands (default: %(default)s)")
     add_catalog_arg(im)
     _add_output(im)
@@ -124,7 +126,7 @@ def cmd_imagine(args) -> None:
     env = ImaginationEnv(ImaginationConfig(
         world_model=str(args.world_model), dataset=dataset, catalog=str(catalog) if catalog else None,
         num_envs=args.episodes, history=args.history, max_episode_length=args.steps,
-        penalty_lambda=args.penalty_lambda, seed=args.seed))
+        penalty_lambda=imagine_lambda(args.penalty_lambda, trained), seed=args.seed))
     import rwmu_viz as vl
 
     im = vl.imagine(env, policy, args.steps)
@@ -132,6 +134,18 @@ def cmd_imagine(args) -> None:
     title = f"{args.policy.name} in {args.world_model.name} from {env.dataset_ref}"
     rec.send_blueprint(vl.log_imagined(rec, im, env.profile, title))
     return _finish(rec, url, args)
+
+
+def imagine_lambda(given: float | None, trained: dict) -> float:
+    """``--lambda``: the one given, else the policy's own (``trained``, its checkpoint's imagination settings), else
+    ``rwmu-train policy``'s default for its default learner."""
+    from rwmu_rl.policy_training import PolicyTrainConfig, default_lambda
+
+    if given is not None:
+        return given
+    if trained.get("penalty_lambda") is not None:
+        return float(trained["penalty_lambda"])
+    return default_lambda(PolicyTrainConfig.algo)
 
 
 def _episode(frames, k: int, ref):

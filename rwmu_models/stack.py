@@ -4,7 +4,7 @@ The B heads of one RWM-U share its GRU, so they agree wherever the trunk is wron
 them; the ninth session measured one model's heads parting 1.16-1.20x on states where a second model, trained apart,
 parted 1.25-1.27x. A stack of K models (different data draws, seeds or losses) offers K x B heads whose spread
 includes the trunks' disagreement (Lakshminarayanan et al. 2017; MOPO's and MOReL's ensembles are of whole models).
-Three quadruped models see the from-scratch gaits fall where one did not (README, tenth session).
+Three quadruped models see the from-scratch gaits fall where one did not (docs/results/quadruped.md, tenth session).
 
 :class:`ModelStack` has the imagination interface of :class:`~rwmu_models.model.WorldModel` (``init_hidden``,
 ``warmup``, ``step``, ``step_heads``, ``epistemic``, the first member's normalization), so ``ImaginationEnv`` runs

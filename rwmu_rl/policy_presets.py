@@ -74,10 +74,13 @@ PRESETS = {
 }
 """(learner, preset) -> budget; learner is ``ppo`` for mopo-ppo / mbpo-ppo, ``sac`` for mopo / mbpo, else the algo."""
 
+PRESET_NAMES: tuple[str, ...] = tuple(dict.fromkeys(preset for _, preset in sorted(PRESETS)))
+"""``--preset`` names: ``cpu`` and ``paper``."""
+
 
 def learner(algo: str) -> str:
     """``ppo``, ``sac``, ``cql``, ``bc`` or ``iql`` for an ``--algo`` name."""
     return algo if algo in ("cql", "bc", "iql") else "ppo" if algo.endswith("-ppo") else "sac"
 
 
-__all__ = ["ALGORITHMS", "PENALTY_UNCERTAINTY", "PRESETS", "PolicyPreset", "learner"]
+__all__ = ["ALGORITHMS", "PENALTY_REFERENCE", "PENALTY_UNCERTAINTY", "PRESETS", "PRESET_NAMES", "PolicyPreset", "learner"]

@@ -22,11 +22,36 @@ from typing import TYPE_CHECKING
 
 from rwmu_data.counts import fmt_count
 from rwmu_rl.errors import ImaginationError
-from rwmu_rl.policy_presets import ALGORITHMS, PENALTY_REFERENCE, PENALTY_UNCERTAINTY, PRESETS, PolicyPreset, learner
+from rwmu_rl.policy_presets import (
+    ALGORITHMS,
+    PENALTY_REFERENCE,
+    PENALTY_UNCERTAINTY,
+    PRESET_NAMES,
+    PRESETS,
+    PolicyPreset,
+    learner,
+)
 
 if TYPE_CHECKING:  # the config stays importable without torch: the CLI reads its defaults for --help
     from rwmu_data.catalog import Catalog, DatasetRef
+    from rwmu_rl.imagination.config import (
+        BehaviourForm,
+        Exits,
+        FallRule,
+        Feedback,
+        Gravity,
+        HeadMode,
+        ObsNoiseForm,
+        PenaltyForm,
+        Starts,
+    )
     from rwmu_rl.imagination.env import ImaginationConfig, ImaginationEnv
+
+
+def default_lambda(algo: str) -> float:
+    """The penalty weight ``algo`` trains with when none is given: 1 for the penalised learners (mopo-ppo, mopo), else 0."""
+    return 1.0 if algo.startswith("mopo") else 0.0
+
 
 NAMES = {"mopo-ppo": "MOPO-PPO", "mbpo-ppo": "MBPO-PPO", "mopo": "MOPO (SAC)", "mbpo": "MBPO (SAC)"}
 """Imagination learners' names in messages and checkpoints."""
@@ -53,7 +78,7 @@ class PolicyTrainConfig:
     """Uncertainty penalty weight; None: 1 for mopo-ppo / mopo, 0 for the others."""
     uncertainty: str = PENALTY_UNCERTAINTY
     penalty_reference: str = PENALTY_REFERENCE
-    penalty_form: str = "excess"
+    penalty_form: PenaltyForm = "excess"
     """How u is priced against ``penalty_reference`` (:attr:`ImaginationConfig.penalty_form`)."""
     num_envs: int | None = None
     iterations: int | None = None
@@ -69,23 +94,23 @@ class PolicyTrainConfig:
     gradient_steps: int | None = None
     cql_alpha: float = 5.0
     batch_size: int = 256
-    head_mode: str = "random_per_env"
-    fall_rule: str = "followed_head"
-    feedback: str = "mean"
+    head_mode: HeadMode = "random_per_env"
+    fall_rule: FallRule = "followed_head"
+    feedback: Feedback = "mean"
     obs_noise: float = 1.0
     imagine_domain: str = "real"
     """PPO: the world a domain-conditioned world model imagines (``ImaginationConfig.domain``)."""
-    gravity: str = "predicted"
+    gravity: Gravity = "predicted"
     """Imagined gravity: the model's, or ``integrated`` from its angular velocity (``ImaginationConfig.gravity``)."""
-    warmup: str = "warm"
+    warmup: Starts = "warm"
     """PPO / SAC: how a reset encodes its start history, ``warm`` or ``cold`` (``ImaginationConfig.warmup``)."""
-    exits: str = "termination_head"
+    exits: Exits = "termination_head"
     """What ends an imagined episode (``ImaginationConfig.exits``): the termination head, or also the task's rules."""
     push_interval: tuple[int, int] = (0, 0)
     """Imagined pushes every U[lo, hi] steps (``ImaginationConfig.push_interval``); (0, 0): none."""
     push_speed: float = 0.5
     """Largest imagined push per axis, m/s."""
-    obs_noise_form: str = "gaussian"
+    obs_noise_form: ObsNoiseForm = "gaussian"
     """``gaussian`` (the real robot's sensor stds) or ``uniform`` (the authors' widths), times ``obs_noise``."""
     init_std: float = 0.5
     """PPO: the actor's initial action std (Isaac Lab and the authors: 1.0)."""
@@ -102,7 +127,7 @@ class PolicyTrainConfig:
     ensemble_with: tuple[str | Path, ...] = ()
     behaviour_policy: str | Path | None = None
     behaviour_weight: float = 1.0
-    behaviour_form: str = "penalty"
+    behaviour_form: BehaviourForm = "penalty"
     behaviour_clone_epochs: int = 0
     """PPO: passes of cloning ``behaviour_policy``'s mean action after every update (ClonePPO); 0: off."""
     behaviour_clone_lr: float = 1e-3
@@ -135,8 +160,8 @@ class PolicyTrainConfig:
             raise ImaginationError(f"`init_std` must be a finite number > 0, got {self.init_std!r}")
         if self.algo not in ALGORITHMS:
             raise ImaginationError(f"algo {self.algo!r} is not one of {sorted(ALGORITHMS)}")
-        if self.preset not in ("cpu", "paper"):
-            raise ImaginationError(f"preset {self.preset!r} is not cpu or paper")
+        if self.preset not in PRESET_NAMES:
+            raise ImaginationError(f"preset {self.preset!r} is not one of {', '.join(PRESET_NAMES)}")
         # A budget of 0 is refused, never read as "the preset's" (None is the preset's).
         for name, low in (("num_envs", 1), ("iterations", 0), ("steps_per_env", 1), ("updates_per_step", 1),
                           ("gradient_steps", 1), ("horizon", 1), ("restart_every", 0), ("history_pool", 0),
@@ -151,13 +176,27 @@ class PolicyTrainConfig:
             value = getattr(self, name)
             if value is not None and not math.isfinite(value):
                 raise ImaginationError(f"`{name}` must be a finite number, got {value!r}")
+        # Checks of settings that do not fit together: here, so that they fail before any model loads.
+        if not self.behaviour_clone_lr > 0:
+            raise ImaginationError(f"--behaviour-clone-lr must be a finite number > 0, got {self.behaviour_clone_lr!r}")
+        kind = learner(self.algo)
+        if kind == "sac" and (self.task_penalty_start != 1.0 or self.task_penalty_ramp):
+            raise ImaginationError(f"--task-penalty-start / --task-penalty-ramp are a PPO curriculum; --algo "
+                                   f"{self.algo} trains SAC: drop them")
+        if self.behaviour_clone_epochs and kind in ("ppo", "sac"):
+            if not self.behaviour_policy:
+                raise ImaginationError("--behaviour-clone-epochs clones --behaviour-policy after each PPO update: "
+                                       "give --behaviour-policy CKPT")
+            if kind != "ppo":
+                raise ImaginationError("--behaviour-clone-epochs clones --behaviour-policy after each PPO update: it "
+                                       f"needs a PPO --algo (mopo-ppo, mbpo-ppo), not {self.algo}")
 
     @property
     def penalised(self) -> bool:
         return self.algo.startswith("mopo")
 
     def resolved_lambda(self) -> float:
-        return self.penalty_lambda if self.penalty_lambda is not None else (1.0 if self.penalised else 0.0)
+        return self.penalty_lambda if self.penalty_lambda is not None else default_lambda(self.algo)
 
     @property
     def budget(self) -> PolicyPreset:
@@ -243,14 +282,6 @@ def _train_in_imagination(config: PolicyTrainConfig, catalog: Catalog, ref: Data
         say(f"  behaviour term (departure): {imagination.behaviour_weight:g} x r_max {env.r_max:.4g} x {measure} "
             f"from {imagination.behaviour_policy}")
     say(f"  policies -> {out} (policy.pt, curve.jsonl, config.json" + (", tb/)" if kind == "ppo" else ")"))
-    if kind == "sac" and (config.task_penalty_start != 1.0 or config.task_penalty_ramp):
-        raise ImaginationError(f"--task-penalty-start / --task-penalty-ramp are a PPO curriculum; --algo "
-                               f"{config.algo} trains SAC: drop them")
-    if config.behaviour_clone_epochs and (kind != "ppo" or not config.behaviour_policy):
-        raise ImaginationError("--behaviour-clone-epochs clones --behaviour-policy after each PPO update: give "
-                               f"--behaviour-policy CKPT and a PPO --algo (mopo-ppo, mbpo-ppo), not {config.algo}")
-    if not (config.behaviour_clone_lr > 0 and math.isfinite(config.behaviour_clone_lr)):
-        raise ImaginationError(f"--behaviour-clone-lr must be a finite number > 0, got {config.behaviour_clone_lr!r}")
     if config.behaviour_clone_epochs:
         say(f"  behaviour cloning (departure): {config.behaviour_clone_epochs} pass(es) over each rollout toward "
             f"{config.behaviour_policy}'s mean action after every PPO update (Adam, lr {config.behaviour_clone_lr:g})")
@@ -366,4 +397,4 @@ def _scored(out: Path, say) -> Path:
     return policy
 
 
-__all__ = ["NAMES", "PolicyTrainConfig", "train_policy"]
+__all__ = ["NAMES", "PolicyTrainConfig", "default_lambda", "train_policy"]

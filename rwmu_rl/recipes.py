@@ -47,7 +47,7 @@ RECIPES: dict[str, Recipe] = {r.name: r for r in (
     Recipe(name="bc-clone", summary="a departure: MOPO-PPO from a random actor with 8 passes of behaviour cloning "
                                     "toward --behaviour-policy after every update, head trajectories with any-head "
                                     "falls and rule exits, lambda 0.25 above the behaviour policy's uncertainty, 512 "
-                                    "envs x 100 steps x 100 iterations (README: 0.692 with 4.7% falls on real over "
+                                    "envs x 100 steps x 100 iterations (docs/results/quadruped.md: 0.692 with 4.7% falls on real over "
                                     "three seeds, BC 0.691)",
            settings={"num_envs": 512, "iterations": 100, "head_mode": "head_trajectories", "fall_rule": "any_head",
                      "exits": "head_and_rules", "penalty_lambda": 0.25, "penalty_reference": BEHAVIOUR,

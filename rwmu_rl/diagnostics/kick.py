@@ -7,8 +7,8 @@ frames before it) or ``cold`` (that frame alone, a zero GRU state: the authors' 
 under the kicked run's true joint targets. A fall is *called* when the model would end the imagined episode before
 the true fall is one step old: its termination head above a threshold, or (``rules``) the task's failure rules on
 its predicted state and contacts. False alarms are the same calls on the same envs' plain run. An imagination that
-calls few of these falls cannot make PPO pay for a gait that falls the way a kick makes a walk fall (README, the
-nineteenth session: every model then called at most 24%).
+calls few of these falls cannot make PPO pay for a gait that falls the way a kick makes a walk fall (docs/results/quadruped.md,
+the nineteenth session: every model then called at most 24%; under the paper's rule, experiment 001: 3-19%).
 
 Both trajectories are reported: the ensemble mean, and one random head per env (the authors' imagination). The
 curve over the termination threshold shows whether a lower threshold buys calls without false alarms.

@@ -23,6 +23,17 @@ FALL_RULES: tuple[str, ...] = get_args(FallRule)
 Exits = Literal["termination_head", "head_and_rules"]
 EXITS: tuple[str, ...] = get_args(Exits)
 Starts = Literal["warm", "cold"]
+"""How a reset encodes its start history (``ImaginationConfig.warmup``)."""
+WARMUPS: tuple[str, ...] = get_args(Starts)
+Feedback = Literal["mean", "sample"]
+FEEDBACKS: tuple[str, ...] = get_args(Feedback)
+Gravity = Literal["predicted", "integrated"]
+GRAVITIES: tuple[str, ...] = get_args(Gravity)
+ObsNoiseForm = Literal["gaussian", "uniform"]
+OBS_NOISE_FORMS: tuple[str, ...] = get_args(ObsNoiseForm)
+StartPlaces = Literal["anywhere", "episode_start"]
+"""Where start histories lie in the dataset's episodes (``ImaginationConfig.starts``)."""
+START_PLACES: tuple[str, ...] = get_args(StartPlaces)
 BehaviourForm = Literal["penalty", "kernel"]
 BEHAVIOUR_FORMS: tuple[str, ...] = get_args(BehaviourForm)
 AUTHORS_OBS_NOISE = {"base_lin_vel": 0.1, "base_ang_vel": 0.2, "gravity": 0.05, "joint_pos": 0.01, "joint_vel": 1.5}
@@ -69,19 +80,19 @@ class ImaginationConfig:
     lambda * r_max * max(0, u / u_ref - 1), nothing up to the level. ``ratio``: lambda * r_max * u / u_ref, the paper's
     penalty in the task's own units: lambda 1 at the reference's uncertainty costs what perfect tracking earns per
     step, whatever the task's state width or reward scale. At the collecting expert's u the raw lambda * u * dt is
-    1.5x r_max on the arm (5x for an untrained policy) and 0.5x on the quadruped (README, the arm's penalty units)."""
+    1.5x r_max on the arm (5x for an untrained policy) and 0.5x on the quadruped (docs/results/arm.md, the penalty in the task's units)."""
     penalty_model: str | None = None
     """A second world-model checkpoint whose heads price the uncertainty instead of the dynamics model's, e.g. one
     trained on the target domain's data alone (``rwmu-train world-model --dataset anymal-real@v1``). It follows the
     imagined trajectory teacher-forced (warmed up on the same histories, stepped on the same imagined states and
     actions), and u is its heads' one-step disagreement there: how far the step lies from *its* data. The mix's model
-    is sure of dynamics off the real data because the sim data covers them (README, 2026-12-17); a real-only model
+    is sure of dynamics off the real data because the sim data covers them (docs/results/quadruped.md, 2026-12-17); a real-only model
     is not. A departure from the paper, whose u comes from the model that imagines. None: the dynamics model's."""
     ensemble_with: tuple[str, ...] = ()
     """Further world-model checkpoints, trained apart on the same robot's data, whose heads join the dynamics
     model's (``rwmu_models.stack.ModelStack``, a deep ensemble of K models x B heads): the env follows one of all
     the heads, u is the spread of all their means (in ``world_model``'s normalized units), and ``any_head`` falls
-    cover every member's trajectories. A departure from the paper, whose heads share one GRU. Measured (README,
+    cover every member's trajectories. A departure from the paper, whose heads share one GRU. Measured (docs/results/quadruped.md,
     tenth session, three quadruped models): four from-scratch gaits are imagined to fall 83-92% of 100-step episodes,
     above the online standers' 68-76% (one model: the ninth session's exploit 15.6%, below them), at the price of
     24-25% for the walkers. Each step costs K models' steps. (): the one model alone, as the paper."""
@@ -90,7 +101,7 @@ class ImaginationConfig:
     step also costs ``behaviour_weight * r_max * mean_j (a_j - a_bc_j)^2``, a_bc the checkpoint's mean action on the
     same observation (raw action units; a behaviour-regularised reward as BRAC's value penalty, and BREMEN's BC
     start plus trust region in spirit). A departure from the paper, which has only the uncertainty penalty: kept
-    for the case the ensemble does not see where the model is wrong (README, 2026-12-17). None: off."""
+    for the case the ensemble does not see where the model is wrong (docs/results/quadruped.md, 2026-12-17). None: off."""
     behaviour_weight: float = 1.0
     """Weight of the ``behaviour_policy`` term: at 1, an RMS deviation of one action unit (``action_scale`` rad,
     0.5 on the quadruped) costs what perfect tracking earns per step (``r_max``)."""
@@ -99,24 +110,24 @@ class ImaginationConfig:
     / w^2)`` instead (DeepMimic's imitation reward; ``w^2 = BEHAVIOUR_KERNEL_WIDTH_SQ``, PPO's initial noise std
     squared, so acting as BC with that noise earns e^-1 of it). Bounded and never negative, so ending an episode
     never pays: from a random policy the penalty cost 5x the task's best reward per step and PPO learned to fall
-    (README, ninth session)."""
+    (docs/results/quadruped.md, ninth session)."""
     head_mode: HeadMode = "random_per_env"
     """``random_per_env``: each env follows one randomly drawn head's mean until reset (the authors'); the heads
     are read from that one trajectory's GRU state, and u is their one-step disagreement. ``ensemble_mean``: every
     env follows the ensemble mean. ``head_trajectories``: every head runs its own trajectory under the env's
     actions, fed back its own predictions as in training (``WorldModel.step_heads``; B times the GRU work); the
     env shows one randomly drawn head's, and u is the spread of the B trajectories, which grows as they part.
-    Measured (README, 2026-12-17): it ranks two policies that fall on "real" 1.4-1.8x above BC, where the shared
+    Measured (docs/results/quadruped.md, 2026-12-17): it ranks two policies that fall on "real" 1.4-1.8x above BC, where the shared
     state ranked one below; yet PPO from BC still found actions whose imagined u is lower than BC's and fell."""
     fall_rule: FallRule = "followed_head"
     """Which heads' predictions can end an episode as a failure under ``head_trajectories``. ``followed_head``: the
     one the env shows (task rules on its state and contacts, its termination head). ``any_head``: the env fails as
     soon as any head's own trajectory meets the task's failure rules or its termination head fires, a pessimistic
     ensemble in the spirit of MOReL's halting where the models disagree (a departure from the paper). Measured
-    (README, ninth session): it sees an old from-scratch exploit fall (38% vs 1.2% of 100-step episodes), yet PPO
+    (docs/results/quadruped.md, ninth session): it sees an old from-scratch exploit fall (38% vs 1.2% of 100-step episodes), yet PPO
     trained under it found a gait every head agrees on, which falls on real. Other head modes have one
     trajectory, so only ``followed_head`` applies there."""
-    feedback: Literal["mean", "sample"] = "mean"
+    feedback: Feedback = "mean"
     """What the next imagined state is: the followed head's mean, or a draw from its predicted Gaussian
     (``mean + std * eps``, as the model is trained with ``--feedback sample``): imagined states then scatter as the
     model says the robot's do, and a policy must hold up under that."""
@@ -134,15 +145,15 @@ class ImaginationConfig:
     """The world a domain-conditioned world model (``rwmu-train world-model --domain-input``) imagines: its domain
     one-hot at every GRU input, the start histories' included, so start from that domain's data (e.g. the real
     part, ``anymal-real@v1``) to keep history and flag consistent. Ignored by a model without a domain input."""
-    starts: Literal["anywhere", "episode_start"] = "anywhere"
+    starts: StartPlaces = "anywhere"
     """Where start histories lie: ``anywhere`` in the dataset's episodes (rwm-u.tex: dataset states), or only at
     each episode's ``episode_start`` (its first M frames: the robot M steps after its reset), the like-for-like
     start for comparing with ``rwmu-eval policy``, whose episodes begin at reset."""
-    gravity: Literal["predicted", "integrated"] = "predicted"
+    gravity: Gravity = "predicted"
     """Imagined projected gravity: the model's ``predicted`` one (on the unit sphere), or ``integrated``, the last
     one rotated by the step's mean predicted angular velocity (legged robots; a departure from the paper, a
     kinematic identity the model's outputs need not keep). Open loop under gaits the data lacks, the model's
-    gravity keeps the base level while its roll and pitch rates still turn it (README, eighteenth session)."""
+    gravity keeps the base level while its roll and pitch rates still turn it (docs/results/quadruped.md, eighteenth session)."""
     termination_threshold: float = 0.5
     """A predicted termination probability above this ends the episode as a failure."""
     exits: Exits = "termination_head"
@@ -160,7 +171,7 @@ class ImaginationConfig:
     U(-push_speed, push_speed) kick, as the authors' imagination does (48-96 steps, 0.5 m/s). (0, 0): none."""
     push_speed: float = 0.5
     """Largest push per axis, m/s."""
-    obs_noise_form: Literal["gaussian", "uniform"] = "gaussian"
+    obs_noise_form: ObsNoiseForm = "gaussian"
     """``gaussian``: ``obs_noise`` times the ``real`` robot's sensor noise stds. ``uniform``: the authors' policy
     observation noise U(-n, n), n = ``obs_noise`` times (lin vel 0.1, ang vel 0.2, gravity 0.05, joint pos 0.01,
     joint vel 1.5; command and last action clean)."""
@@ -190,10 +201,10 @@ class ImaginationConfig:
                                    f"got {self.max_episode_length!r}")
         if not (math.isfinite(self.penalty_lambda) and self.penalty_lambda >= 0):
             raise ImaginationError(f"`penalty_lambda` must be a finite number >= 0, got {self.penalty_lambda!r}")
-        if self.gravity not in ("predicted", "integrated"):
-            raise ImaginationError(f"`gravity` must be 'predicted' or 'integrated', got {self.gravity!r}")
-        if self.starts not in ("anywhere", "episode_start"):
-            raise ImaginationError(f"`starts` must be 'anywhere' or 'episode_start', got {self.starts!r}")
+        if self.gravity not in GRAVITIES:
+            raise ImaginationError(f"`gravity` must be {_either(GRAVITIES)}, got {self.gravity!r}")
+        if self.starts not in START_PLACES:
+            raise ImaginationError(f"`starts` must be {_either(START_PLACES)}, got {self.starts!r}")
         if self.starts == "episode_start" and self.penalty_reference == "data":
             raise ImaginationError("`penalty_reference` 'data' measures u along logged windows from any start; "
                                    "with `starts` 'episode_start' use a policy checkpoint or 'none'")
@@ -219,8 +230,8 @@ class ImaginationConfig:
         if self.behaviour_form not in BEHAVIOUR_FORMS:
             raise ImaginationError(f"`behaviour_form` must be one of {', '.join(BEHAVIOUR_FORMS)}, got "
                                    f"{self.behaviour_form!r}")
-        if self.feedback not in ("mean", "sample"):
-            raise ImaginationError(f"`feedback` must be 'mean' or 'sample', got {self.feedback!r}")
+        if self.feedback not in FEEDBACKS:
+            raise ImaginationError(f"`feedback` must be {_either(FEEDBACKS)}, got {self.feedback!r}")
         if self.head_mode not in HEAD_MODES:
             raise ImaginationError(f"`head_mode` must be one of {', '.join(HEAD_MODES)}, got {self.head_mode!r}")
         if self.fall_rule not in FALL_RULES:
@@ -232,10 +243,11 @@ class ImaginationConfig:
             raise ImaginationError(f"`domain` must be a domain name such as 'real' or 'sim', got {self.domain!r}")
         if self.exits not in EXITS:
             raise ImaginationError(f"`exits` must be one of {', '.join(EXITS)}, got {self.exits!r}")
-        if self.warmup not in ("warm", "cold"):
-            raise ImaginationError(f"`warmup` must be 'warm' or 'cold', got {self.warmup!r}")
-        if self.obs_noise_form not in ("gaussian", "uniform"):
-            raise ImaginationError(f"`obs_noise_form` must be 'gaussian' or 'uniform', got {self.obs_noise_form!r}")
+        if self.warmup not in WARMUPS:
+            raise ImaginationError(f"`warmup` must be {_either(WARMUPS)}, got {self.warmup!r}")
+        if self.obs_noise_form not in OBS_NOISE_FORMS:
+            raise ImaginationError(f"`obs_noise_form` must be {_either(OBS_NOISE_FORMS)}, got "
+                                   f"{self.obs_noise_form!r}")
         self.push_interval = tuple(self.push_interval)
         lo_hi = self.push_interval
         if (len(lo_hi) != 2 or not all(isinstance(v, int) and not isinstance(v, bool) for v in lo_hi)
@@ -289,6 +301,11 @@ class ImaginationConfig:
         return asdict(self)
 
 
+def _either(choices: tuple[str, ...]) -> str:
+    """``'a' or 'b'``: two choices as an error message names them."""
+    return " or ".join(repr(c) for c in choices)
+
+
 def _task_from_dict(d: dict) -> VelocityTaskConfig | ReachTaskConfig:
     from rwmu_rl.tasks.reach.config import ReachRewardWeights, TargetConfig
     from rwmu_rl.tasks.velocity.config import CommandConfig, RewardWeights, SafeCommandConfig
@@ -303,4 +320,7 @@ def _task_from_dict(d: dict) -> VelocityTaskConfig | ReachTaskConfig:
     return VelocityTaskConfig(**d)
 
 
-__all__ = ["AUTHORS_OBS_NOISE", "BEHAVIOUR_FORMS", "BEHAVIOUR_KERNEL_WIDTH_SQ", "EXITS", "FALL_RULES", "HEAD_MODES", "PENALTY_FORMS", "BehaviourForm", "Exits", "FallRule", "HeadMode", "ImaginationConfig", "PenaltyForm", "Starts"]
+__all__ = ["AUTHORS_OBS_NOISE", "BEHAVIOUR_FORMS", "BEHAVIOUR_KERNEL_WIDTH_SQ", "EXITS", "FALL_RULES", "FEEDBACKS",
+           "GRAVITIES", "HEAD_MODES", "OBS_NOISE_FORMS", "PENALTY_FORMS", "START_PLACES", "WARMUPS", "BehaviourForm",
+           "Exits", "FallRule", "Feedback", "Gravity", "HeadMode", "ImaginationConfig", "ObsNoiseForm", "PenaltyForm",
+           "StartPlaces", "Starts"]

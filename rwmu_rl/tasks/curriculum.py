@@ -1,7 +1,7 @@
 """The penalty curriculum every task shares: its negative-weight reward terms scaled by a factor that ramps to 1.
 
 legged_gym and our behaviour runs start the penalties low so that PPO learns to move before it learns to move
-cheaply (the quadruped stood at full penalties and walked from 275-350 iterations with a ramp from 0.1, README).
+cheaply (the quadruped stood at full penalties and walked from 275-350 iterations with a ramp from 0.1, docs/results/quadruped.md).
 Online (``rwmu-train behaviour``) and in imagination (``rwmu-train policy --task-penalty-start``) alike, the task's
 step applies the factor (``VelocityTask.penalty_scale``, ``ReachTask.penalty_scale``) and the trainer sets it.
 """

@@ -43,7 +43,7 @@ class TaskSpec:
     """``module:Class`` of the batched task env (rsl_rl's VecEnv), built from a ``world`` config."""
     recipe: dict = field(default_factory=dict)
     """The measured online-PPO recipe of ``rwmu-train behaviour``: ``BehaviourConfig`` fields, with ``ppo`` as
-    ``PPOConfig`` overrides (README "The robots")."""
+    ``PPOConfig`` overrides (docs/guide/robots.md)."""
 
     def resolve(self, name: str) -> Any:
         """The object a ``module:function`` field names, imported only now (the simulator stays unloaded until

@@ -6,7 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from cli.train import RecipeDefault, build_parser, policy_config
+from cli.imagination_args import RecipeDefault
+from cli.train import build_parser, policy_config
 from rwmu_data.catalog import Catalog
 from rwmu_rl.errors import ImaginationError
 from rwmu_rl.policy_training import PolicyTrainConfig, train_policy
