@@ -1,20 +1,20 @@
-"""Score trained policies on their "real" robot and write results/TASK/results.json (+ weights).
+"""Score a trained policy on its "real" robot and add it to results/TASK/results.json (the manifest of
+``rwmu_rl.results``), its weights and its world model's copied beside it.
 
 Usage (after the runs of docs/results/quadruped.md):
-    python bench/results_table.py --world-model runs/wm/mix-cpu/best.pt --dataset anymal-mix@v1 \
-        --row MOPO-PPO=runs/policy/mopo/policy.pt:1830 --row BC=runs/policy/bc/policy.pt:40 ...
+    python bench/results_table.py --id mopo-ppo-paper --policy runs/policy/mopo/policy.pt --algo mopo-ppo \
+        --title "MOPO-PPO, --recipe paper" --recipe paper --world-model runs/wm/mix-cpu/best.pt \
+        --wm-id world-model-mix --dataset anymal-mix@v1 --train-wall-s 1830 --command "rwmu-train policy ..."
 
-Each --row is ALGO=POLICY[:TRAIN_WALL_S]. Every policy is scored with ``rwmu-eval policy``'s function on
-"real", 64 episodes of the task's length, seed 1; the policy and the world model are copied (weights only) beside
-the table in --out (default results/anymal-velocity; the arm's: --out results/reach-franka).
+The policy is scored with ``rwmu-eval policy``'s function on "real", 64 episodes of the task's length, seed 1, under
+the task's failure rule (the paper's for the legged robots). An entry with the same id is replaced; the manifest and
+results/README.md are rewritten through a temporary file.
 """
 
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
-import re
 from pathlib import Path
 
 import torch
@@ -22,15 +22,7 @@ import torch
 from rwmu_data.catalog import Catalog
 from rwmu_models.checkpoint import load_checkpoint, save_checkpoint
 from rwmu_rl.behaviour.evaluate import evaluate_policy
-
-
-def _copy_relative(src: Path, dst: Path) -> None:
-    """Copy a policy checkpoint, its metadata's absolute paths made relative to the repository (the weights and
-    their sha256 unchanged)."""
-    blob = torch.load(src, weights_only=True)
-    root = str(Path.cwd().resolve()) + "/"
-    blob["meta"] = blob["meta"].replace(root, "")
-    torch.save(blob, dst)
+from rwmu_rl.results import ALGOS, SCHEMA, config_hash, load_manifest, render_readme, sha256_file
 
 
 def _relative(obj, root: str):
@@ -42,61 +34,83 @@ def _relative(obj, root: str):
     return obj.replace(root, "") if isinstance(obj, str) else obj
 
 
-def _file_stem(algo: str) -> str:
-    """The row's checkpoint name: its algo in lower-case words; a long one (a file name holds 255 bytes) is cut and
-    ends on a hash of the whole, so that two long rows never share a file."""
-    stem = re.sub(r"[^a-z0-9]+", "-", algo.lower()).strip("-")
-    if len(stem) <= 240:
-        return stem
-    return stem[:200].rstrip("-") + "-" + hashlib.sha256(algo.encode()).hexdigest()[:12]
+def _write(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    tmp.replace(path)
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--world-model", type=Path, required=True)
-    p.add_argument("--dataset", required=True)
+    p.add_argument("--id", required=True, help="the entry's short canonical name, also its file's stem")
+    p.add_argument("--policy", type=Path, required=True)
+    p.add_argument("--algo", choices=ALGOS, required=True)
+    p.add_argument("--title", required=True, help="what the row is, in words")
+    p.add_argument("--recipe", help="the --recipe it was trained with (default: none)")
+    p.add_argument("--departure", action="store_true", help="its settings are in neither rwm-u.tex nor the authors' code")
+    p.add_argument("--headline", action="store_true", help="the README's row for its algo and recipe")
+    p.add_argument("--world-model", type=Path, help="the world model it trained in (copied, weights only)")
+    p.add_argument("--wm-id", help="with --world-model: its entry's id (default: world-model)")
+    p.add_argument("--dataset", required=True, help="the dataset version it trained on")
+    p.add_argument("--command", help="the command that trained it")
+    p.add_argument("--train-wall-s", type=float)
+    p.add_argument("--docs", help="the docs page that tells its story")
+    p.add_argument("--notes")
     p.add_argument("--catalog", type=Path)
-    p.add_argument("--row", action="append", required=True, metavar="ALGO=POLICY[:WALL_S]")
     p.add_argument("--episodes", type=int, default=64)
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--threads", type=int, default=2)
-    p.add_argument("--wm-name", default="world_model.pt", help="file name of the world model's copy in results/")
     p.add_argument("--out", type=Path, default=Path("results/anymal-velocity"), help="results folder of the task")
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     catalog = Catalog(args.catalog)
     ref = catalog.resolve(args.dataset)
-    content = catalog.lineage(ref)["content_hash"]
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
-    ckpt = load_checkpoint(args.world_model)
-    wm_out = out / args.wm_name
+    manifest = (load_manifest(out) if (out / "results.json").exists()
+                else {"schema": SCHEMA, "task": out.name, "eval": {}, "entries": []})
     root = str(Path.cwd().resolve()) + "/"
-    save_checkpoint(wm_out, {k: ckpt[k] if k == "model" else _relative(ckpt[k], root)
-                             for k in ("model_config", "train_config", "model", "lineage", "metrics", "iteration")
-                             if k in ckpt})
-    path = out / "results.json"
-    rows = json.loads(path.read_text()) if path.exists() else []
-    for spec in args.row:
-        algo, rest = spec.split("=", 1)
-        policy, _, wall = rest.partition(":")
-        uses_wm = "PPO" in algo.upper() or algo.upper() in ("MOPO", "MBPO")
-        dst = out / (_file_stem(algo) + ".pt")
-        _copy_relative(Path(policy), dst)
-        score = evaluate_policy(dst, "real", args.episodes, args.seed)
-        print(f"{algo}: {score.describe()}")
-        rows = [r for r in rows if r["algo"] != algo] + [{
-            "algo": algo, "policy": str(dst), "world_model": str(wm_out) if uses_wm else None,
-            "dataset": {"ref": str(ref), "content_hash": content}, "score_mean": round(score.normalized_return_mean, 4),
-            "score_std": round(score.normalized_return_std, 4),
-            "failure_rate": round(getattr(score, "failure_rate", 0.0), 4),  # the arm's episodes only time out
-            **({"tracking_error_mps": round(score.lin_vel_error_mps, 4)} if hasattr(score, "lin_vel_error_mps") else
-               {"final_position_error_m": round(score.final_position_error_m, 4),
-                "final_orientation_error_rad": round(score.final_orientation_error_rad, 4)}),
-            "episodes": score.episodes,
-            "eval_seed": args.seed, "train_wall_s": float(wall) if wall else None}]
-        path.write_text(json.dumps(rows, indent=2) + "\n")
-    print(f"wrote {path}")
+    entries = [e for e in manifest["entries"] if e["id"] != args.id]
+    wm_id = None
+    if args.world_model:
+        wm_id = args.wm_id or "world-model"
+        ckpt = load_checkpoint(args.world_model)
+        wm_file = wm_id.replace("-", "_") + ".pt"
+        save_checkpoint(out / wm_file, {k: ckpt[k] if k == "model" else _relative(ckpt[k], root)
+                                        for k in ("model_config", "train_config", "model", "lineage", "metrics",
+                                                  "iteration") if k in ckpt})
+        entries = [e for e in entries if e["id"] != wm_id] + [{
+            "id": wm_id, "role": "world_model", "title": f"world model of {args.id}", "file": wm_file,
+            "sha256": sha256_file(out / wm_file), "algo": None, "recipe": None, "departure": False,
+            "headline": False, "world_model": None, "dataset": None, "config_hash": None, "command": None,
+            "train_wall_s": None, "scores": {}, "docs": args.docs, "notes": None}]
+    blob = torch.load(args.policy, weights_only=True)
+    blob["meta"] = blob["meta"].replace(root, "")  # the weights and their sha256 unchanged
+    dst = out / f"{args.id}.pt"
+    torch.save(blob, dst)
+    score = evaluate_policy(dst, "real", args.episodes, args.seed)
+    print(f"{args.id}: {score.describe()}")
+    legged = hasattr(score, "lin_vel_error_mps")
+    scores = {"domain": "real", "episodes": score.episodes, "eval_seed": args.seed,
+              "failure_rule": "paper" if legged else None,
+              "normalized_return_mean": round(score.normalized_return_mean, 4),
+              "normalized_return_std": round(score.normalized_return_std, 4),
+              "failure_rate": round(getattr(score, "failure_rate", 0.0), 4)}
+    if legged:
+        scores["tracking_error_mps"] = round(score.lin_vel_error_mps, 4)
+    else:
+        scores |= {"final_position_error_m": round(score.final_position_error_m, 4),
+                   "final_orientation_error_rad": round(score.final_orientation_error_rad, 4)}
+    entries.append({"id": args.id, "role": "policy", "title": args.title, "file": dst.name, "sha256": sha256_file(dst),
+                    "algo": args.algo, "recipe": args.recipe, "departure": args.departure, "headline": args.headline,
+                    "world_model": wm_id, "dataset": {"ref": str(ref), "content_hash": catalog.lineage(ref)["content_hash"]},
+                    "config_hash": config_hash(json.loads(blob["meta"])), "command": args.command,
+                    "train_wall_s": args.train_wall_s, "scores": scores, "docs": args.docs, "notes": args.notes})
+    manifest["entries"] = entries
+    _write(out / "results.json", json.dumps(manifest, indent=1) + "\n")
+    load_manifest(out)
+    _write(out.parent / "README.md", render_readme(out.parent))
+    print(f"wrote {out / 'results.json'} and {out.parent / 'README.md'}")
 
 
 if __name__ == "__main__":

@@ -115,7 +115,64 @@ def build_parser() -> argparse.ArgumentParser:
     im.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (default: %(default)s)")
     add_catalog_arg(im)
     add_imagination_args(im, training=False)
+
+    res = sub.add_parser("results", help="the shipped results: list, filter and check results/<task>/results.json",
+                         description="List the entries of the results manifests (results/<task>/results.json: one "
+                                     "entry per kept policy, world model and report, with stable keys: id, role, "
+                                     "algo, recipe, departure, headline, scores, file, sha256), filtered by key. "
+                                     "--check verifies every file's sha256 and that no file is unlisted; "
+                                     "--write-readme regenerates results/README.md.")
+    res.add_argument("--results", type=Path, default=Path("results"), help="the results folder (default: %(default)s)")
+    res.add_argument("--task", choices=list(TASKS), help="one task's manifest (default: every task's)")
+    res.add_argument("--role", help="policy, world_model, gate, sweep, world_model_eval or experiment (default: all)")
+    res.add_argument("--algo", help="a policy's algo key: expert, bc, iql, cql, mopo-ppo, mbpo-ppo, mopo or mbpo "
+                                    "(default: all)")
+    res.add_argument("--recipe", help="entries trained with this --recipe (default: all)")
+    res.add_argument("--headline", action="store_true", help="only the README's headline rows")
+    res.add_argument("--paper-only", action="store_true", help="no departures from the paper")
+    res.add_argument("--json", action="store_true", help="print the matching entries as JSON")
+    res.add_argument("--check", action="store_true", help="verify files against the manifests; exit 1 on a mismatch")
+    res.add_argument("--write-readme", action="store_true", help="regenerate results/README.md from the manifests")
     return finite_numbers(p)
+
+
+def cmd_results(args) -> int:
+    import json
+
+    from rwmu_rl.results import ResultsError, check_manifest, find, load_manifest, render_readme
+
+    folders = [args.results / args.task] if args.task else sorted(
+        f for f in args.results.iterdir() if (f / "results.json").is_file()) if args.results.is_dir() else []
+    if not folders:
+        raise ResultsError(f"{args.results}: no results/<task>/results.json here; give --results FOLDER")
+    if args.check:
+        problems = [p for f in folders for p in check_manifest(f)]
+        for line in problems:
+            print(line)
+        print(f"{len(problems)} problem(s) in {len(folders)} manifest(s)")
+        if problems:
+            return 1
+    if args.write_readme:
+        path = args.results / "README.md"
+        path.write_text(render_readme(args.results))
+        print(f"wrote {path}")
+    if args.check or args.write_readme:
+        return 0
+    rows = []
+    for f in folders:
+        m = load_manifest(f)
+        rows += [{"task": m["task"], **e} for e in find(m, role=args.role, algo=args.algo, recipe=args.recipe,
+                                                        headline=True if args.headline else None,
+                                                        departure=False if args.paper_only else None)]
+    if args.json:
+        print(json.dumps(rows, indent=1))
+        return 0
+    for e in rows:
+        s = e["scores"]
+        score = (f"{s['normalized_return_mean']:.3f}, {100 * s['failure_rate']:.1f}% falls" if s else "")
+        print(f"{e['task']:16s} {e['id']:36s} {e['role']:16s} {e['algo'] or '':8s} {score}")
+    print(f"{len(rows)} entr{'y' if len(rows) == 1 else 'ies'}")
+    return 0
 
 
 def cmd_imagination(args) -> None:
@@ -339,7 +396,7 @@ def format_table(report: dict) -> str:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     return run_main(lambda: {"policy": cmd_policy, "world-model": cmd_world_model,
-                             "imagination": cmd_imagination}[args.command](args))
+                             "imagination": cmd_imagination, "results": cmd_results}[args.command](args))
 
 
 if __name__ == "__main__":
