@@ -18,7 +18,7 @@ from pathlib import Path
 # where they are used, so that `rwmu-viz`, which takes only --lambda from here, starts without them.
 from rwmu_rl.policy_presets import PRESET_NAMES, PRESETS
 from rwmu_rl.policy_training import PolicyTrainConfig, default_lambda
-from rwmu_rl.recipes import RECIPES, recipe_fields, recipe_help
+from rwmu_rl.recipes import RECIPES, recipe_help
 
 C = PolicyTrainConfig
 DEPARTURE = "[departure]"
@@ -26,6 +26,10 @@ DEPARTURE = "[departure]"
 LAMBDA_RULE = (f"{default_lambda('mopo-ppo'):g} for mopo-ppo / mopo, {default_lambda('mbpo-ppo'):g} for mbpo-ppo / "
                "mbpo")
 """``rwmu-train policy``'s default lambda, in words."""
+
+
+PER_RUN = ("out", "resume")
+"""Where and how this invocation runs, not what it trains: never taken from a ``--config`` file."""
 
 
 class RecipeDefault:
@@ -39,32 +43,82 @@ class RecipeDefault:
 
 
 def add_recipe_arg(parser: argparse.ArgumentParser, note: str = "") -> None:
-    """``--recipe``; call :func:`mark_recipe_defaults` once every option is declared."""
+    """``--recipe``, ``--config`` and ``--set``; call :func:`mark_recipe_defaults` once every option is declared."""
     parser.add_argument("--recipe", choices=list(RECIPES), default=C.recipe,
                         help="a named set of settings measured together; it sets the defaults of the options it "
                              f"names, and an option you give wins{note}. " + recipe_help() + " (default: %(default)s)")
+    parser.add_argument("--config", type=Path, metavar="RUN_JSON",
+                        help="settings from a JSON object of `rwmu-train policy` settings, e.g. an earlier run's "
+                             "run.json (every run writes one): they replace the recipe's (and its recipe is the recipe "
+                             "unless you give --recipe), all but its out and resume; an option you give wins "
+                             "(default: none)")
+    parser.add_argument("--set", dest="set_values", action="append", default=[], metavar="KEY=VALUE",
+                        help="one setting by its run.json key, VALUE as JSON (a bare word is a string), e.g. --set "
+                             "exits=head_and_rules --set push_interval=[48,96]; repeatable; wins over --config "
+                             "(default: none)")
 
 
 def mark_recipe_defaults(parser: argparse.ArgumentParser) -> None:
-    """Mark the defaults that a recipe fills when the option is not given; ``--help`` still shows them."""
+    """Mark every setting's default, so that a recipe or ``--config`` may fill an option not given; ``--help``
+    still shows the values."""
     # An option this parser declares has the config's (non-None) default; get_default is None for one it lacks.
-    parser.set_defaults(**{name: RecipeDefault(getattr(C, name)) for name in recipe_fields()
-                           if getattr(C, name, None) is not None and parser.get_default(name) is not None})
+    parser.set_defaults(**{f.name: RecipeDefault(getattr(C, f.name)) for f in fields(C)
+                           if f.name not in PER_RUN and getattr(C, f.name, None) is not None
+                           and parser.get_default(f.name) is not None})
+
+
+def _set_values(items: list[str]) -> dict:
+    import json
+
+    from rwmu_rl.errors import ImaginationError
+
+    out = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        if not sep or not key.strip():
+            raise ImaginationError(f"--set {item!r}: write KEY=VALUE, e.g. --set exits=head_and_rules")
+        try:
+            out[key.strip()] = json.loads(text)
+        except ValueError:
+            out[key.strip()] = text
+    return PolicyTrainConfig.field_values(out, "--set")
+
+
+def _config_file(path: Path | None) -> dict:
+    import json
+
+    from rwmu_rl.errors import ImaginationError
+
+    if path is None:
+        return {}
+    try:
+        data = json.loads(Path(path).read_text())
+    except (OSError, ValueError) as e:
+        raise ImaginationError(f"--config {path}: cannot read it as JSON ({e})") from None
+    if not isinstance(data, dict):
+        raise ImaginationError(f"--config {path}: must hold a JSON object of settings, e.g. a run's run.json")
+    return PolicyTrainConfig.field_values(data, f"--config {path}")
 
 
 def recipe_config(args: argparse.Namespace, *, exclude: tuple[str, ...] = (), **fixed) -> PolicyTrainConfig:
-    """The config of ``args.recipe`` under the options given in ``args`` (and ``fixed``), validated.
+    """The config of the recipe under ``--config``'s settings, ``--set``'s and the options given in ``args`` (and
+    ``fixed``), in that order of precedence from low to high, validated.
 
-    Fields ``args`` lacks or holds as None or an unreplaced :class:`RecipeDefault` are the recipe's, else the
-    config's defaults; ``exclude`` names attributes of ``args`` that mean something else in the command.
+    Fields ``args`` lacks or holds as None or an unreplaced :class:`RecipeDefault` are not given; ``exclude`` names
+    attributes of ``args`` that mean something else in the command. A file's ``out`` and ``resume`` (:data:`PER_RUN`)
+    are ignored; its recipe is the recipe unless ``--recipe`` is given.
 
     Raises:
-        ImaginationError: a setting out of range, or settings that do not fit together, before any model loads.
+        ImaginationError: an unknown key, a setting out of range, or settings that do not fit together, before any
+            model loads.
     """
     given = {f.name: getattr(args, f.name, None) for f in fields(PolicyTrainConfig)
              if f.name != "recipe" and f.name not in exclude}
     given = {k: v for k, v in given.items() if v is not None and not isinstance(v, RecipeDefault)}
-    return PolicyTrainConfig.from_recipe(args.recipe, **given | fixed)
+    layered = _config_file(getattr(args, "config", None)) | _set_values(getattr(args, "set_values", []))
+    recipe = args.recipe if not isinstance(args.recipe, RecipeDefault) else layered.get("recipe", C.recipe)
+    layered = {k: v for k, v in layered.items() if k not in ("recipe", *PER_RUN, *exclude)}
+    return PolicyTrainConfig.from_recipe(recipe, **layered | given | fixed)
 
 
 def add_lambda_arg(parser, default: str, *aliases: str, scale: str = "--uncertainty") -> None:

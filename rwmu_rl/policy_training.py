@@ -16,7 +16,7 @@ import math
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -150,12 +150,42 @@ class PolicyTrainConfig:
 
         return cls(**recipe_settings(recipe, given), recipe=recipe)
 
+    def to_dict(self) -> dict:
+        """The settings as JSON values (paths as strings), as ``run.json`` holds them."""
+        return {f.name: _plain(getattr(self, f.name)) for f in fields(self)}
+
+    @classmethod
+    def field_values(cls, data: dict, where: str) -> dict:
+        """``data`` (a ``run.json`` or ``--set`` values) as fields of this config: lists become the tuples the
+        config holds. ``where`` names the source in errors.
+
+        Raises:
+            ImaginationError: a key that is no field.
+        """
+        names = {f.name: f for f in fields(cls)}
+        unknown = [k for k in data if k not in names]
+        if unknown:
+            import difflib
+
+            near = difflib.get_close_matches(unknown[0], names, n=1)
+            raise ImaginationError(f"{where}: {unknown[0]!r} is no setting of `rwmu-train policy`"
+                                   + (f" (did you mean {near[0]!r}?)" if near else "")
+                                   + "; the settings are the keys of a run's run.json")
+        def typed(name: str, value):
+            path = "Path" in str(names[name].type)  # as the CLI gives them: Path, not str
+            if isinstance(value, list) and isinstance(getattr(cls, name, None), tuple):
+                return tuple(Path(v) if path and isinstance(v, str) else v for v in value)
+            return Path(value) if path and isinstance(value, str) else value
+
+        return {k: typed(k, v) for k, v in data.items()}
+
     def __post_init__(self) -> None:
         from rwmu_rl.recipes import RECIPES
 
         if self.recipe not in RECIPES:
             raise ImaginationError(f"`recipe` must be one of {', '.join(RECIPES)}, got {self.recipe!r}")
         self.push_interval = tuple(self.push_interval)
+        self.ensemble_with = tuple(self.ensemble_with or ())
         if not (math.isfinite(self.init_std) and self.init_std > 0):
             raise ImaginationError(f"`init_std` must be a finite number > 0, got {self.init_std!r}")
         if self.algo not in ALGORITHMS:
@@ -176,6 +206,15 @@ class PolicyTrainConfig:
             value = getattr(self, name)
             if value is not None and not math.isfinite(value):
                 raise ImaginationError(f"`{name}` must be a finite number, got {value!r}")
+        from rwmu_rl.imagination import config as imagination
+
+        for name, choices in (("head_mode", imagination.HEAD_MODES), ("fall_rule", imagination.FALL_RULES),
+                              ("feedback", imagination.FEEDBACKS), ("warmup", imagination.WARMUPS),
+                              ("exits", imagination.EXITS), ("obs_noise_form", imagination.OBS_NOISE_FORMS),
+                              ("gravity", imagination.GRAVITIES), ("penalty_form", imagination.PENALTY_FORMS),
+                              ("behaviour_form", imagination.BEHAVIOUR_FORMS)):
+            if getattr(self, name) not in choices:
+                raise ImaginationError(f"`{name}` must be one of {', '.join(choices)}, got {getattr(self, name)!r}")
         # Checks of settings that do not fit together: here, so that they fail before any model loads.
         if not self.behaviour_clone_lr > 0:
             raise ImaginationError(f"--behaviour-clone-lr must be a finite number > 0, got {self.behaviour_clone_lr!r}")
@@ -281,7 +320,8 @@ def _train_in_imagination(config: PolicyTrainConfig, catalog: Catalog, ref: Data
                    f"exp(-mean squared action distance / {BEHAVIOUR_KERNEL_WIDTH_SQ:g}), a bonus,")
         say(f"  behaviour term (departure): {imagination.behaviour_weight:g} x r_max {env.r_max:.4g} x {measure} "
             f"from {imagination.behaviour_policy}")
-    say(f"  policies -> {out} (policy.pt, curve.jsonl, config.json" + (", tb/)" if kind == "ppo" else ")"))
+    say(f"  policies -> {out} (policy.pt, curve.jsonl, config.json, run.json" + (", tb/)" if kind == "ppo" else ")"))
+    _write_run(out, config)
     if config.behaviour_clone_epochs:
         say(f"  behaviour cloning (departure): {config.behaviour_clone_epochs} pass(es) over each rollout toward "
             f"{config.behaviour_policy}'s mean action after every PPO update (Adam, lr {config.behaviour_clone_lr:g})")
@@ -362,6 +402,7 @@ def _train_on_dataset(config: PolicyTrainConfig, catalog: Catalog, ref: DatasetR
     steps = config.budget.gradient_steps if config.gradient_steps is None else config.gradient_steps
     out = Path(config.out or Path("runs") / "policy" / f"{ref.name}-v{ref.version}-{config.algo}")
     n = transitions["obs"].shape[0]
+    _write_run(out, config)
     say(f"training {config.algo.upper()} on {ref}: {fmt_count(n)} transitions, "
         f"{int(transitions['terminated'].sum())} terminal; {steps} gradient steps on {config.device}")
     t0 = time.perf_counter()
@@ -389,6 +430,22 @@ def _train_on_dataset(config: PolicyTrainConfig, catalog: Catalog, ref: DatasetR
     say(f"done in {time.perf_counter() - t0:.0f} s: " + ", ".join(f"{k} {v:.4g}" for k, v in last.items()
                                                                   if k != "step"))
     return _scored(out, say)
+
+
+def _plain(value):
+    if isinstance(value, Path):
+        return str(value)
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    return value
+
+
+def _write_run(out: Path, config: PolicyTrainConfig) -> None:
+    """``out/run.json``: every setting of this run, so that ``rwmu-train policy --config out/run.json`` repeats it."""
+    from rwmu_data.files import write_json
+
+    out.mkdir(parents=True, exist_ok=True)
+    write_json(out / "run.json", config.to_dict())
 
 
 def _scored(out: Path, say) -> Path:

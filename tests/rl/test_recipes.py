@@ -52,3 +52,35 @@ def test_help_shows_every_recipe_and_the_recipe_options_defaults(capsys):
     for name in RECIPES:
         assert f"{name}:" in text
     assert "--warmup {warm,cold}" in text and "(default: warm)" in text and "(default: termination_head)" in text
+
+
+def test_a_runs_run_json_repeats_it_and_set_and_options_win(tmp_path):
+    """--config takes a run.json (every field, as train_policy writes it); --set wins over it, options over both."""
+    import json
+
+    from rwmu_rl.policy_training import _write_run
+
+    first = parse("--recipe", "authors", "--num-envs", "64", "--ensemble-with", "a.pt", "b.pt")
+    _write_run(tmp_path, first)
+    run = tmp_path / "run.json"
+    assert json.loads(run.read_text())["push_interval"] == [48, 96]
+    assert parse("--config", str(run)) == first  # the recipe too comes back from the file
+    c = parse("--config", str(run), "--set", "exits=head_and_rules", "--set", "push_interval=[0,0]",
+              "--set", "num_envs=128", "--num-envs", "32")
+    assert (c.exits, c.push_interval, c.num_envs, c.recipe, c.warmup) == ("head_and_rules", (0, 0), 32, "authors", "cold")
+    assert parse("--config", str(run), "--recipe", "paper").recipe == "paper"
+
+
+def test_bad_config_and_set_values_are_one_error_naming_the_key(tmp_path):
+    with pytest.raises(ImaginationError, match=r"--set: 'exit' is no setting .*did you mean 'exits'"):
+        parse("--set", "exit=head_and_rules")
+    with pytest.raises(ImaginationError, match="write KEY=VALUE"):
+        parse("--set", "exits")
+    with pytest.raises(ImaginationError, match="`exits` must be one of"):
+        parse("--set", "exits=everything")
+    bad = tmp_path / "bad.json"
+    bad.write_text("[1, 2]")
+    with pytest.raises(ImaginationError, match="must hold a JSON object"):
+        parse("--config", str(bad))
+    with pytest.raises(ImaginationError, match="cannot read it as JSON"):
+        parse("--config", str(tmp_path / "missing.json"))
