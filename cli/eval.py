@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from cli.common import add_catalog_arg, finite_numbers, run_main, seed
-from cli.imagination_args import add_imagination_args
+from cli.imagination_args import RecipeDefault, add_imagination_args
 from rwmu_data.catalog import DOMAINS
 from rwmu_rl.imagination.config import START_PLACES
 from rwmu_rl.tasks.registry import TASKS
@@ -115,6 +115,11 @@ def build_parser() -> argparse.ArgumentParser:
     im.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (default: %(default)s)")
     add_catalog_arg(im)
     add_imagination_args(im, training=False)
+    im.add_argument("--settings-from", type=Path, metavar="POLICY",
+                    help="take the imagination options not given (starts, heads, exits, noise, pushes, domain, "
+                         "gravity, ensemble, uncertainty) from this policy checkpoint's training settings, to score "
+                         "policies in the imagination POLICY trained in (default: the defaults shown)")
+    im.set_defaults(**{dest: RecipeDefault(im.get_default(dest)) for dest in IMAGINED})
 
     res = sub.add_parser("results", help="the shipped results: list, filter and check results/<task>/results.json",
                          description="List the entries of the results manifests (results/<task>/results.json: one "
@@ -175,6 +180,49 @@ def cmd_results(args) -> int:
     return 0
 
 
+IMAGINED = {"history": "history", "warmup": "warmup", "head_mode": "head_mode", "fall_rule": "fall_rule",
+            "feedback": "feedback", "exits": "exits", "obs_noise": "obs_noise", "obs_noise_form": "obs_noise_form",
+            "push_interval": "push_interval", "push_speed": "push_speed", "imagine_domain": "domain",
+            "gravity": "gravity", "ensemble_with": "ensemble_with", "uncertainty": "uncertainty"}
+"""``rwmu-eval imagination``'s options that a policy's stored imagination settings can fill: option dest ->
+``ImaginationConfig`` field."""
+
+
+def resolve_imagination_options(args) -> dict:
+    """Fill the imagination options not given from ``--settings-from``'s checkpoint (else their defaults), in place;
+    returns the settings taken from it.
+
+    Raises:
+        PolicyError: the checkpoint cannot be read or was not trained in imagination.
+    """
+    import json
+
+    import torch
+
+    from rwmu_rl.errors import PolicyError
+
+    stored = {}
+    if args.settings_from is not None:
+        try:
+            meta = json.loads(torch.load(args.settings_from, map_location="cpu", weights_only=True)["meta"])
+        except (OSError, RuntimeError, KeyError, TypeError, ValueError) as e:
+            raise PolicyError(f"--settings-from {args.settings_from}: not a policy checkpoint ({e})") from None
+        stored = meta.get("imagination") or {}
+        if not stored:
+            raise PolicyError(f"--settings-from {args.settings_from}: this {meta.get('algorithm', 'policy')} was "
+                              "not trained in imagination (no stored settings); give the options instead")
+    taken = {}
+    for dest, field in IMAGINED.items():
+        value = getattr(args, dest)
+        if isinstance(value, RecipeDefault):
+            if field in stored:
+                value = taken[dest] = stored[field]
+            else:
+                value = value.value
+            setattr(args, dest, tuple(value) if isinstance(value, list) else value)
+    return taken
+
+
 def cmd_imagination(args) -> None:
     from dataclasses import asdict
 
@@ -185,6 +233,9 @@ def cmd_imagination(args) -> None:
     from rwmu_rl.imagination import ImaginationConfig
     from rwmu_rl.imagination.evaluate import evaluate_in_imagination
 
+    taken = resolve_imagination_options(args)
+    if taken:
+        print(f"from {args.settings_from}: " + ", ".join(f"{k} {v}" for k, v in taken.items()))
     catalog = Catalog(args.catalog)
     ref = catalog.resolve(args.dataset)
     config = ImaginationConfig(world_model=str(args.world_model), dataset=str(ref), catalog=str(catalog.root),
@@ -223,7 +274,8 @@ def cmd_imagination(args) -> None:
               "starts": args.starts, "gravity": args.gravity, "warmup": args.warmup, "exits": args.exits,
               "obs_noise_form": args.obs_noise_form, "push_interval": list(args.push_interval),
               "push_speed": args.push_speed, "head_mode": args.head_mode, "fall_rule": args.fall_rule,
-              "feedback": args.feedback, "uncertainty": args.uncertainty, "policies": rows}
+              "feedback": args.feedback, "uncertainty": args.uncertainty,
+              "settings_from": None if args.settings_from is None else str(args.settings_from), "policies": rows}
     if truth:
         rho = spearman([r["normalized_return"] for r in rows], [r["true"]["normalized_return"] for r in rows])
         gap = max(abs(r["failure_rate"] - r["true"]["failure_rate"]) for r in rows)

@@ -172,3 +172,31 @@ def test_behaviour_training_envs_and_recipes_come_from_the_registry():
         hidden_dims=(64, 64), init_std=1.0, num_learning_epochs=8, entropy_coef=0.001)
     arm = training_env(BehaviourConfig.for_task("reach-franka", num_envs=64))
     assert len(set(arm.episode_length_buf.tolist())) > 16
+
+
+def test_eval_imagination_takes_a_policys_stored_imagination_settings(tmp_path):
+    """--settings-from fills the options not given from the checkpoint's imagination settings; given ones win."""
+    import json
+
+    import torch
+
+    from cli.eval import build_parser, resolve_imagination_options
+    from rwmu_rl.errors import PolicyError
+
+    stored = {"warmup": "cold", "exits": "head_and_rules", "push_interval": [48, 96], "obs_noise_form": "uniform",
+              "domain": "sim", "ensemble_with": ["b.pt"], "uncertainty": "std-sum", "history": 8}
+    ckpt = tmp_path / "p.pt"
+    torch.save({"meta": json.dumps({"algorithm": "MOPO-PPO", "imagination": stored}), "actor": {}}, ckpt)
+    parse = build_parser().parse_args
+    base = ["imagination", "--world-model", "w.pt", "--dataset", "d@v1", "--policy", "x.pt"]
+    args = parse([*base, "--settings-from", str(ckpt), "--warmup", "warm"])
+    taken = resolve_imagination_options(args)
+    assert (args.warmup, args.exits, args.push_interval, args.imagine_domain, args.ensemble_with, args.history) == (
+        "warm", "head_and_rules", (48, 96), "sim", ("b.pt",), 8)
+    assert "warmup" not in taken and taken["uncertainty"] == "std-sum"
+    plain = parse(base)
+    assert resolve_imagination_options(plain) == {}
+    assert (plain.warmup, plain.exits, plain.push_interval, plain.history) == ("warm", "termination_head", (0, 0), 32)
+    torch.save({"meta": json.dumps({"algorithm": "BC"}), "actor": {}}, ckpt)
+    with pytest.raises(PolicyError, match="was not trained in imagination"):
+        resolve_imagination_options(parse([*base, "--settings-from", str(ckpt)]))
