@@ -121,6 +121,38 @@ def build_parser() -> argparse.ArgumentParser:
                          "policies in the imagination POLICY trained in (default: the defaults shown)")
     im.set_defaults(**{dest: RecipeDefault(im.get_default(dest)) for dest in IMAGINED})
 
+    dg = sub.add_parser("diagnose", help="is a world model fit to train a policy in? three checks, one verdict each",
+                        description="Three diagnostics of a world model, each ending in a PASS / FAIL line that says "
+                                    "what to do: the kick test (of the falls a kick to POLICY's actions causes on "
+                                    "MuJoCo, the share the termination head calls open loop, bar 50% with at most "
+                                    "10% false alarms), open-loop falls (rolled out to the dataset's logged falls "
+                                    "under the logged actions, how far the model tilts, bar half the true tilt and "
+                                    "p(fail) 0.5 at the fall) and latent distance (how far a random policy drives "
+                                    "the GRU state from the data's, bar 2x the data's own). Minutes on 2 cores; run "
+                                    "it before any PPO budget.")
+    dg.add_argument("--world-model", required=True, type=Path, nargs="+", metavar="CKPT", help="world models to check")
+    dg.add_argument("--dataset", required=True, metavar="NAME@vN",
+                    help="a dataset with logged falls (open-loop check) and the imagined starts (latent check)")
+    dg.add_argument("--policy", required=True, type=Path, metavar="WALKER",
+                    help="a walking policy checkpoint (e.g. BC's or the collecting expert's)")
+    dg.add_argument("--checks", nargs="+", choices=DIAGNOSTICS, default=list(DIAGNOSTICS),
+                    help="which checks (default: all)")
+    dg.add_argument("--kick-domain", choices=DOMAINS, default="real",
+                    help="the MuJoCo world of the kick's true runs (default: %(default)s)")
+    dg.add_argument("--kick-std", type=float, default=1.5, help="std of the kick's joint offsets (default: %(default)s)")
+    dg.add_argument("--kick-length", type=int, default=10, help="kicked steps (default: %(default)s)")
+    dg.add_argument("--kick-episodes", type=int, default=128, help="kicked robots (default: %(default)s)")
+    dg.add_argument("--failure-rule", choices=["paper", "thigh"], default="paper",
+                    help="what a true fall is in the kick test (default: %(default)s)")
+    dg.add_argument("--history", type=int, default=32, help="M, history frames (default: %(default)s)")
+    dg.add_argument("--horizon", type=int, default=40,
+                    help="open-loop steps to each logged fall (default: %(default)s)")
+    dg.add_argument("--episodes", type=int, default=256,
+                    help="logged falls (open loop) and imagined episodes per policy (latent) (default: %(default)s)")
+    dg.add_argument("--latent-steps", type=int, default=99, help="imagined steps of the latent check (default: %(default)s)")
+    dg.add_argument("--json", type=Path, metavar="OUT", help="write the reports and verdicts here (default: none)")
+    add_catalog_arg(dg)
+
     res = sub.add_parser("results", help="the shipped results: list, filter and check results/<task>/results.json",
                          description="List the entries of the results manifests (results/<task>/results.json: one "
                                      "entry per kept policy, world model and report, with stable keys: id, role, "
@@ -178,6 +210,71 @@ def cmd_results(args) -> int:
         print(f"{e['task']:16s} {e['id']:36s} {e['role']:16s} {e['algo'] or '':8s} {score}")
     print(f"{len(rows)} entr{'y' if len(rows) == 1 else 'ies'}")
     return 0
+
+
+DIAGNOSTICS = ("kick", "open-loop", "latent")
+
+
+def cmd_diagnose(args) -> int:
+    """Each check's report and verdict per model; exit 1 when a model fails one (so scripts can gate on it)."""
+
+    from rwmu_data.catalog import Catalog
+    from rwmu_models.checkpoint import load_world_model
+    from rwmu_rl.diagnostics import verdicts
+
+    catalog = Catalog(args.catalog)
+    ref = catalog.resolve(args.dataset)
+    models = [(path, load_world_model(path)[0]) for path in args.world_model]  # every file checked first
+    runs = None
+    if "kick" in args.checks:
+        from rwmu_rl.diagnostics.kick import KickConfig, kick_report, true_runs
+
+        kick = KickConfig(policy=str(args.policy), domain=args.kick_domain, kick=args.kick_std,
+                          length=args.kick_length, episodes=args.kick_episodes, history=args.history,
+                          failure_rule=args.failure_rule)
+        runs = true_runs(kick)
+    results, failed = [], False
+    for path, model in models:
+        entry, found = {"world_model": str(path)}, []
+        if runs is not None:
+            entry["kick"] = kick_report(model, runs, kick)
+            found.append(verdicts.kick_verdict(entry["kick"]))
+        if "open-loop" in args.checks:
+            from rwmu_rl.diagnostics.open_loop import open_loop_report
+
+            entry["open_loop"] = open_loop_report(model, catalog.frames(ref), dt=1.0 / catalog.info(ref)["fps"],
+                                                  history=args.history, horizon=args.horizon, episodes=args.episodes)
+            found.append(verdicts.open_loop_verdict(entry["open_loop"]))
+        if "latent" in args.checks:
+            entry["latent"] = _latent(args, path, model, ref, catalog)
+            found.append(verdicts.latent_verdict(entry["latent"], "walker", "random:1.0"))
+        entry["verdicts"] = [{"check": v.check, "passed": v.passed, "line": v.line} for v in found]
+        failed |= not all(v.passed for v in found)
+        results.append(entry)
+        print(f"{path}")
+        for v in found:
+            print(f"  {v}")
+    if args.json:
+        from rwmu_data.files import write_json
+
+        write_json(args.json, {"dataset": str(ref), "policy": str(args.policy), "models": results})
+        print(f"saved {args.json}")
+    return 1 if failed else 0
+
+
+def _latent(args, path, model, ref, catalog) -> dict:
+    from rwmu_rl.behaviour.policy import load_policy
+    from rwmu_rl.diagnostics.latent import latent_report
+    from rwmu_rl.imagination import ImaginationConfig, ImaginationEnv
+
+    cfg = ImaginationConfig(world_model=str(path), dataset=str(ref), catalog=str(catalog.root),
+                            num_envs=args.episodes, history=args.history, head_mode="ensemble_mean", obs_noise=1.0,
+                            max_episode_length=args.latent_steps + 1, restart_every=0, penalty_lambda=0.0, seed=0)
+    base = ImaginationEnv(cfg, model=model)
+    policies = {"walker": load_policy(args.policy), "random:1.0": load_policy("random:1.0")}
+    return latent_report(lambda: ImaginationEnv(cfg, model=base.model, histories=base.histories,
+                                                profile=base.profile),
+                         policies, steps=args.latent_steps)
 
 
 IMAGINED = {"history": "history", "warmup": "warmup", "head_mode": "head_mode", "fall_rule": "fall_rule",
@@ -448,7 +545,8 @@ def format_table(report: dict) -> str:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     return run_main(lambda: {"policy": cmd_policy, "world-model": cmd_world_model,
-                             "imagination": cmd_imagination, "results": cmd_results}[args.command](args))
+                             "imagination": cmd_imagination, "diagnose": cmd_diagnose,
+                             "results": cmd_results}[args.command](args))
 
 
 if __name__ == "__main__":

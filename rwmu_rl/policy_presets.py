@@ -24,7 +24,7 @@ ALGORITHMS = {
 
 PENALTY_UNCERTAINTY = "std-sum"
 """The epistemic definition MOPO-PPO's penalty uses by default: the std of the head means, summed over the
-normalized state dimensions (the authors' code). Measured on RWM-U of the 800k:200k mix (`bench/penalty_scale.py`,
+normalized state dimensions (the authors' code). Measured on RWM-U of the 800k:200k mix (`experiments/sessions-01-20/penalty_scale.py`,
 256 envs x 100 imagined steps from dataset starts), the penalty at lambda = 1 per step, against the task reward per
 step of the random tier (0.003) / iteration 150 (0.010) / the expert (0.021):
 

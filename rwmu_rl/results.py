@@ -58,7 +58,7 @@ def load_manifest(folder: Path) -> dict:
     except (OSError, ValueError) as e:
         raise ResultsError(f"{path}: cannot read the results manifest ({e})") from None
     if not isinstance(manifest, dict) or manifest.get("schema") != SCHEMA:
-        raise ResultsError(f"{path}: `schema` must be {SCHEMA!r}; rewrite it with bench/results_table.py")
+        raise ResultsError(f"{path}: `schema` must be {SCHEMA!r}; rewrite it with scripts/results_table.py")
     ids = set()
     for e in manifest.get("entries", []):
         where = f"{path}: entry {e.get('id')!r}"

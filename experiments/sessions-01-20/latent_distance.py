@@ -11,7 +11,7 @@ gives the data's own level.
 Imagined falls move the latent (fallen states are rare in the data); a gait the model believes in does not:
 on the seventeenth session's models, the from-scratch exploits' latents lie as near the data as BC's.
 
-    python bench/latent_distance.py --world-model W.pt --dataset NAME@vN --policy BC.pt P.pt random:1.0
+    python experiments/sessions-01-20/latent_distance.py --world-model W.pt --dataset NAME@vN --policy BC.pt P.pt random:1.0
 """
 
 from __future__ import annotations

@@ -6,7 +6,7 @@ also ranked over the policies whose true fall rate is at most ``--walker-falls``
 issue's gate set (the shipped behaviour checkpoints and the random policy). Printed per report: Spearman and the
 largest fall-rate gap over each subset, with the number of policies in it.
 
-    python bench/gate_subsets.py runs/gate_base.json runs/gate_domain_real.json
+    python experiments/sessions-01-20/gate_subsets.py runs/gate_base.json runs/gate_domain_real.json
 """
 
 from __future__ import annotations

@@ -12,7 +12,7 @@ episode, the world model is then scored against what really happened:
 A policy that exploits the model shows a larger error than the data's own behaviour (BC); a useful uncertainty
 rises with it.
 
-    python bench/true_trajectories.py --world-model W.pt --policy BC.pt P.pt --domain real
+    python experiments/sessions-01-20/true_trajectories.py --world-model W.pt --policy BC.pt P.pt --domain real
 """
 
 from __future__ import annotations

@@ -16,7 +16,7 @@ contacts, by its termination head, and by any head on its own trajectory (``--fa
 the false alarms on the same envs' plain run over the same steps. An imagination that calls few of these falls
 cannot make PPO pay for a gait that falls this way.
 
-    python bench/action_gain.py --policy BC.pt --world-model A.pt B.pt --kick 0.5 --length 5
+    python experiments/sessions-01-20/action_gain.py --policy BC.pt --world-model A.pt B.pt --kick 0.5 --length 5
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 ``rwmu_rl.results``), its weights and its world model's copied beside it.
 
 Usage (after the runs of docs/results/quadruped.md):
-    python bench/results_table.py --id mopo-ppo-paper --policy runs/policy/mopo/policy.pt --algo mopo-ppo \
+    python scripts/results_table.py --id mopo-ppo-paper --policy runs/policy/mopo/policy.pt --algo mopo-ppo \
         --title "MOPO-PPO, --recipe paper" --recipe paper --world-model runs/wm/mix-cpu/best.pt \
         --wm-id world-model-mix --dataset anymal-mix@v1 --train-wall-s 1830 --command "rwmu-train policy ..."
 

@@ -4,7 +4,7 @@ Rolls each policy for --steps imagined steps (every env from a dataset start, as
 prints, per definition, the mean per-step penalty at lambda = 1 (lambda * u * dt, as in training) beside the
 mean per-step task reward: the scale on which lambda = 1 is, or is not, a sensible weight.
 
-    python bench/penalty_scale.py --world-model runs/wm/best.pt --dataset anymal-mix@v1 --policy P1 P2 ...
+    python experiments/sessions-01-20/penalty_scale.py --world-model runs/wm/best.pt --dataset anymal-mix@v1 --policy P1 P2 ...
 """
 
 from __future__ import annotations

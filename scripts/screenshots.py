@@ -5,7 +5,7 @@ opens each recording, and saves the whole window plus every view (``rerun.experi
 rerun marks experimental) as PNG under ``--out``::
 
     rwmu-viz dataset demo-real@v1 --episode 0 --save demo.rrd
-    python bench/screenshots.py demo.rrd --out shots/
+    python scripts/screenshots.py demo.rrd --out shots/
 """
 
 from __future__ import annotations

@@ -9,7 +9,7 @@ per policy: the task reward per step, u / u_data, and the per-step reward at lam
 per-step reward of perfect tracking). A penalty that leaves a walking expert at <= 0 per step makes falling
 the best PPO can do (a fall ends the episode at value 0).
 
-    python bench/penalty_reference.py --world-model runs/wm/best.pt --dataset anymal-mix@v1 --policy P1 P2 ...
+    python experiments/sessions-01-20/penalty_reference.py --world-model runs/wm/best.pt --dataset anymal-mix@v1 --policy P1 P2 ...
 """
 
 from __future__ import annotations

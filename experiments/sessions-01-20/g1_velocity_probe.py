@@ -6,7 +6,7 @@ every command fixed to (``--vx``, 0, 0) for ``--steps`` steps and reports the ba
 planar speed), distance walked, falls, base height and how often each foot is off the floor (stepping).
 Then it times ``VelocityEnv.step`` with ``--bench-envs`` robots (zero actions and the policy's):
 
-    OMP_NUM_THREADS=1 PYTHONPATH=. python bench/g1_velocity_probe.py --policy runs/behaviour/g1_velocity/policy_00300.pt
+    OMP_NUM_THREADS=1 PYTHONPATH=. python experiments/sessions-01-20/g1_velocity_probe.py --policy runs/behaviour/g1_velocity/policy_00300.pt
 
 Prints one JSON object (and writes it to ``--out`` if given).
 """

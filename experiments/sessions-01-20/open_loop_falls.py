@@ -12,7 +12,7 @@ frame), so integrating the true w from the last history frame reproduces the tru
 model's own predicted w shows whether its w carries the fall's steady rotation. Printed with the mean over the
 horizon of w_xy (roll and pitch rate), true against predicted: a model whose w only oscillates loses the drift.
 
-    python bench/open_loop_falls.py --dataset anymal-mix-rand@v1 --world-model A.pt B.pt
+    python experiments/sessions-01-20/open_loop_falls.py --dataset anymal-mix-rand@v1 --world-model A.pt B.pt
 """
 
 from __future__ import annotations

@@ -4,7 +4,7 @@ integrated from the true start (a check of the kinematics) / the model's gravity
 actions / the model's own open-loop angular velocity integrated (``rotate_gravity``, what ``--gravity integrated``
 imagines). A model whose rates turn the base while its gravity stays level cannot see a slow fall.
 
-    python bench/omega_tilt.py --world-model A.pt B.pt --policy BC.pt GAIT.pt
+    python experiments/sessions-01-20/omega_tilt.py --world-model A.pt B.pt --policy BC.pt GAIT.pt
 """
 
 from __future__ import annotations
