@@ -1,5 +1,6 @@
 """Policy learning in imagination: the world model as a batched VecEnv, and MOPO-PPO on it."""
 
+from rwmu_rl.imagination.build import ImaginationParts, build_imagination
 from rwmu_rl.imagination.env import (
     ImaginationConfig,
     ImaginationEnv,
@@ -14,9 +15,11 @@ __all__ = [
     "ImaginationConfig",
     "ImaginationEnv",
     "ImaginationError",
+    "ImaginationParts",
     "ImaginationStats",
     "StartHistories",
     "algorithm_name",
+    "build_imagination",
     "imagination_ppo",
     "train_in_imagination",
 ]

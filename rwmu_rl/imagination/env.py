@@ -14,31 +14,37 @@ subtracts the uncertainty penalty ``lambda * u`` (times dt when the task scales 
 Failures (predicted termination probability above the threshold, or a task termination of the
 predicted state) terminate; the horizon truncates and is reported in ``extras["time_outs"]`` so that
 PPO bootstraps it. The policy acts in joint-offset space as on the robot: ``targets = q_0 + 0.5 a``.
+
+The loop below is the paper's; which heads an env follows is a predictor (:mod:`.predict`), and every other choice
+(the penalty's form, the behaviour term, the exits, the time-outs, observation noise, pushes) is a term chosen once
+from the config (:mod:`.terms`). Loading and checking the models, the dataset and the policies is
+:func:`~rwmu_rl.imagination.build.build_imagination`'s.
 """
 
 from __future__ import annotations
 
 import logging
-from dataclasses import replace
+import operator
+from functools import reduce
 from pathlib import Path
 
 import torch
 from tensordict import TensorDict
 
-from rwmu_data.dataset import Frames, read_frames
-from rwmu_data.profile import Profile, load_profile
-from rwmu_models.errors import ModelError
-from rwmu_models.model import ACTION_KEY, PRIVILEGED_KEY, STATE_KEY, WorldModel
-from rwmu_models.stack import ModelStack
+from rwmu_data.dataset import Frames
+from rwmu_data.profile import Profile
+from rwmu_models.model import WorldModel
 from rwmu_rl.errors import ImaginationError
-from rwmu_rl.imagination.config import AUTHORS_OBS_NOISE, HEAD_MODES, HeadMode, ImaginationConfig
-from rwmu_rl.imagination.loading import load_fitting_policy, load_penalty_model, stack_models
-from rwmu_rl.imagination.penalty import behaviour_term, data_uncertainty, relative_penalty
+from rwmu_rl.imagination.build import build_imagination, history_rows
+from rwmu_rl.imagination.config import HEAD_MODES, HeadMode, ImaginationConfig
+from rwmu_rl.imagination.loading import load_fitting_policy
+from rwmu_rl.imagination.penalty import data_uncertainty
+from rwmu_rl.imagination.predict import make_predictor
 from rwmu_rl.imagination.starts import StartHistories
 from rwmu_rl.imagination.stats import ImaginationStats
-from rwmu_rl.imagination.tasks import ImaginedVelocity, imagined_task
+from rwmu_rl.imagination.tasks import ImaginedVelocity
+from rwmu_rl.imagination.terms import GaussianObsNoise, StepContext, UniformObsNoise, make_terms, relative_to_reference
 from rwmu_rl.tasks.state import RobotState
-from rwmu_rl.tasks.velocity.config import VelocityTaskConfig
 
 log = logging.getLogger(__name__)
 
@@ -57,7 +63,7 @@ class ImaginationEnv:
 
     def __init__(self, config: ImaginationConfig, *, model: WorldModel | None = None,
                  histories: StartHistories | Frames | None = None, profile: Profile | None = None):
-        """Load the world model and the dataset's start histories, and reset every env.
+        """Build the imagination's parts (:func:`build_imagination`), choose its terms, and reset every env.
 
         Args:
             config: the imagination settings.
@@ -70,128 +76,82 @@ class ImaginationEnv:
         """
         self.cfg = c = config
         self.device = torch.device(c.device)
-        if model is None:
-            from rwmu_models.checkpoint import load_world_model
-
-            model, ckpt = load_world_model(c.world_model, map_location=self.device)
-            self.model_lineage = ckpt.get("lineage") or {}
-        else:
-            self.model_lineage = {}
-        if c.ensemble_with and not isinstance(model, ModelStack):
-            model = stack_models(model, c.ensemble_with, self.device)
-        self.dataset_ref = c.dataset
-        self.model = model.to(self.device).eval()  # stepped under no_grad: the model is frozen here
-        if c.uncertainty is not None:
-            from rwmu_models.config import UncertaintyConfig
-
-            self.model.config = replace(self.model.config, uncertainty=UncertaintyConfig.parse(c.uncertainty))
-        self.penalty_model = load_penalty_model(c.penalty_model, self.model, c.uncertainty, self.device) \
-            if c.penalty_model is not None else None
-        self.uncertainty = self.model.config.uncertainty.name
-        self.domain = self._domain_of(self.model)
+        parts = build_imagination(c, model=model, histories=histories, profile=profile)
+        self.model, self.penalty_model, self.histories = parts.model, parts.penalty_model, parts.histories
+        self.domain, self.penalty_domain = parts.domain, parts.penalty_domain
         """Index of ``config.domain`` in a domain-conditioned model's domains; None for a model without them."""
-        self.penalty_domain = self._domain_of(self.penalty_model) if self.penalty_model is not None else None
-        if histories is None or isinstance(histories, Frames):
-            frames = histories
-            if frames is None:
-                from rwmu_data.catalog import Catalog
-
-                catalog = Catalog(c.catalog)
-                self.dataset_ref = str(catalog.resolve(c.dataset))
-                root = catalog.checked_path(c.dataset)
-                profile = profile or catalog.profile(c.dataset)
-                frames = read_frames(Path(root), keys=[STATE_KEY, ACTION_KEY, PRIVILEGED_KEY])
-            histories = StartHistories.from_frames(frames, c.history, self.device,
-                                                   episode_start=c.starts == "episode_start")
-        self.histories = histories
-        if c.task is None or c.action_scale is None:
-            self._fill_task(profile.name if profile is not None else "anymal_d")
-        self.task = task = c.task
-        velocity = isinstance(task, VelocityTaskConfig)
-        self.profile = profile or load_profile(task.robot if velocity else "franka_reach")
+        self.task, self.profile, self.scorer, self._gen = parts.task, parts.profile, parts.scorer, parts.generator
+        self.behaviour, self._pool_start, self._pool_hidden = parts.behaviour, parts.pool_start, parts.pool_hidden
+        self.dataset_ref, self.model_lineage = parts.dataset_ref, parts.model_lineage
+        self.uncertainty = self.model.config.uncertainty.name
         self.num_envs = n = c.num_envs
-        self._gen = torch.Generator(device=self.device).manual_seed(c.seed)
-        self.scorer = imagined_task(task, self.profile, n, self._gen, self.device, c.gravity == "integrated")
-        """The task's side of imagination: observation, commands, reward and failure rules (:mod:`.tasks`)."""
-        self._check_layout()
-        self.num_actions = self.scorer.num_actions
-        self.num_obs = self.scorer.num_obs
-        self.obs_noise_std = None
-        self.obs_noise_uniform = None
-        """Half-widths (num_obs,) of the ``uniform`` observation noise, the authors' kind; None: not that form."""
-        if c.obs_noise > 0 and c.obs_noise_form == "uniform":
-            if not velocity:
-                raise ImaginationError("`obs_noise_form` 'uniform' is the legged robots' (the authors' ANYmal noise); "
-                                       "use 'gaussian' for the arm")
-            from rwmu_rl.tasks.velocity.observations import observation_noise_std
-
-            self.obs_noise_uniform = c.obs_noise * observation_noise_std(
-                self.num_actions, **AUTHORS_OBS_NOISE).to(self.device)
-        elif c.obs_noise > 0:
-            if velocity:
-                from rwmu_rl.envs.domains import real_domain
-
-                real = real_domain(task.robot)
-            else:
-                from rwmu_rl.envs.arm_domains import arm_real_domain
-
-                real = arm_real_domain()
-            self.obs_noise_std = c.obs_noise * self.scorer.noise_std(real).to(self.device)
+        self.num_actions, self.num_obs = self.scorer.num_actions, self.scorer.num_obs
         self.max_episode_length = c.horizon_steps
         self.ensemble_size = self.model.config.ensemble_size
-        self.episode_length_buf = torch.zeros(n, dtype=torch.long, device=self.device)
+        self.default_pose = self.scorer.default_pose
+        self.r_max = self.scorer.r_max
+        """Per-step reward of perfect tracking: the unit of the relative and behaviour penalties."""
+        self.terms = make_terms(c, self.scorer, behaviour=self.behaviour, penalty_model=self.penalty_model is not None,
+                                device=self.device)
+        self.predictor = make_predictor(c.head_mode, c.feedback)
+        self.trajectories = c.head_mode == "head_trajectories"
+        self._allocate(n)
+        self.stats = ImaginationStats(self.device)
         self.steps_since_restart = 0
         """Steps since every env last restarted together (``restart_every``)."""
-        self.default_pose = self.scorer.default_pose
-        mc = self.model.config
-        self.state = torch.zeros(n, mc.state_dim, device=self.device)
-        self.trajectories = c.head_mode == "head_trajectories"
-        e = self.ensemble_size if self.trajectories else 1
-        self.hidden = self.model.init_hidden(e * n)
+        self.u_data = None
+        """The reference level of the epistemic uncertainty (``penalty_reference``), None for the raw penalty."""
+        if c.penalty_reference != "none":
+            self.u_data = self._reference_level()
+            relative_to_reference(self.terms)
+        self._reset(torch.ones(n, dtype=torch.bool, device=self.device))
+        self._obs = self._observe()
+
+    def _allocate(self, n: int) -> None:
+        """The per-env tensors, zero until the first reset fills them."""
+        state_dim, dev = self.model.config.state_dim, self.device
+        self.episode_length_buf = torch.zeros(n, dtype=torch.long, device=dev)
+        self.state = torch.zeros(n, state_dim, device=dev)
+        self.hidden = self.predictor.init_hidden(self)
         """GRU states (gru_layers, num_envs, gru_hidden); head-major (gru_layers, B * num_envs, gru_hidden) for
         ``head_trajectories``."""
         self.penalty_hidden = self.penalty_model.init_hidden(n) if self.penalty_model is not None else None
         """The ``penalty_model``'s GRU states along the imagined trajectory (gru_layers, num_envs, its gru_hidden)."""
-        self.head_state = torch.zeros(e, n, mc.state_dim, device=self.device)
+        self.head_state = torch.zeros(self.ensemble_size if self.trajectories else 1, n, state_dim, device=dev)
         """Each head's current raw state (B, num_envs, state_dim) for ``head_trajectories``."""
-        self.head = torch.zeros(n, dtype=torch.long, device=self.device)
-        self.history_start = torch.zeros(n, dtype=torch.long, device=self.device)
-        self.action = torch.zeros(n, self.num_actions, device=self.device)
-        self.prev_action = torch.zeros(n, self.num_actions, device=self.device)
-        self.episode_return = torch.zeros(n, device=self.device)
-        self.push_timer = torch.zeros(n, dtype=torch.long, device=self.device)
+        self.head = torch.zeros(n, dtype=torch.long, device=dev)
+        self.history_start = torch.zeros(n, dtype=torch.long, device=dev)
+        self.action = torch.zeros(n, self.num_actions, device=dev)
+        self.prev_action = torch.zeros(n, self.num_actions, device=dev)
+        self.episode_return = torch.zeros(n, device=dev)
+        self.push_timer = torch.zeros(n, dtype=torch.long, device=dev)
         """Steps until each env's next imagined push (``push_interval``)."""
-        if c.push_interval != (0, 0) and not velocity:
-            raise ImaginationError("`push_interval`: imagined pushes kick a legged robot's base; the arm has none")
-        self.stats = ImaginationStats(self.device)
-        self._pool_start, self._pool_hidden = self._encode_pool(c.history_pool)
-        self.r_max = self.scorer.r_max
-        """Per-step reward of perfect tracking: the unit of the relative and behaviour penalties."""
-        self.behaviour = None if c.behaviour_policy is None else load_fitting_policy(
-            Path(c.behaviour_policy), "behaviour_policy", self.num_obs, self.num_actions, self.device)
-        self.u_data = None
-        """The reference level of the epistemic uncertainty (``penalty_reference``), None for the raw penalty."""
-        if c.penalty_reference != "none":
-            if self.ensemble_size < 2 and self.penalty_model is None:
-                raise ImaginationError(f"{c.world_model} is an RWM (B = 1): it has no epistemic uncertainty to "
-                                       "penalise; train RWM-U (--ensemble 5) or set lambda 0")
-            steps = c.restart_every or min(100, c.horizon_steps)
-            if c.penalty_reference == "data":
-                try:
-                    self.u_data = data_uncertainty(self.model, self.histories, history=c.history, steps=steps,
-                                                   samples=1024, generator=self._gen, domain=self.domain)["mean"]
-                except ValueError as err:
-                    raise ImaginationError(f"`penalty_reference` 'data': {err} (`restart_every`)") from None
-            else:
-                self._reset(torch.ones(n, dtype=torch.bool, device=self.device))
-                self._obs = self._observe()
-                self.u_data = self._policy_uncertainty(Path(c.penalty_reference), steps)
-            if not self.u_data > 1e-5:  # below it: float rounding of identical heads
-                raise ImaginationError(f"the world model's heads agree exactly on the data (epistemic uncertainty "
-                                       f"{self.u_data:.2g}): "
-                                       "`penalty_reference` has nothing to measure against; use 'none'")
-        self._reset(torch.ones(n, dtype=torch.bool, device=self.device))
-        self._obs = self._observe()
+
+    def _reference_level(self) -> float:
+        """u_ref of ``penalty_reference``: the data's own level, or a policy's in this very imagination.
+
+        Raises:
+            ImaginationError: the model has no epistemic uncertainty, or its heads agree exactly on the data.
+        """
+        c = self.cfg
+        if self.ensemble_size < 2 and self.penalty_model is None:
+            raise ImaginationError(f"{c.world_model} is an RWM (B = 1): it has no epistemic uncertainty to "
+                                   "penalise; train RWM-U (--ensemble 5) or set lambda 0")
+        steps = c.restart_every or min(100, c.horizon_steps)
+        if c.penalty_reference == "data":
+            try:
+                u_data = data_uncertainty(self.model, self.histories, history=c.history, steps=steps, samples=1024,
+                                          generator=self._gen, domain=self.domain)["mean"]
+            except ValueError as err:
+                raise ImaginationError(f"`penalty_reference` 'data': {err} (`restart_every`)") from None
+        else:
+            self._reset(torch.ones(self.num_envs, dtype=torch.bool, device=self.device))
+            self._obs = self._observe()
+            u_data = self._policy_uncertainty(Path(c.penalty_reference), steps)
+        if not u_data > 1e-5:  # below it: float rounding of identical heads
+            raise ImaginationError(f"the world model's heads agree exactly on the data (epistemic uncertainty "
+                                   f"{u_data:.2g}): `penalty_reference` has nothing to measure against; use 'none'")
+        return u_data
 
     @torch.no_grad()
     def _policy_uncertainty(self, path: Path, steps: int) -> float:
@@ -206,37 +166,15 @@ class ImaginationEnv:
         self.steps_since_restart = 0
         return total / steps
 
-    def _domain_of(self, model) -> int | None:
-        if not model.config.domains:
-            return None
-        try:
-            return model.domain_index(self.cfg.domain)
-        except ModelError as err:
-            raise ImaginationError(f"`domain` {self.cfg.domain!r}: {err}") from None
+    @property
+    def obs_noise_std(self) -> torch.Tensor | None:
+        """Stds (num_obs,) of the ``gaussian`` observation noise; None: not that form."""
+        return next((t.std for t in self.terms.obs_noise if isinstance(t, GaussianObsNoise)), None)
 
-    def _fill_task(self, robot: str) -> None:
-        """The registry's task and action scale for ``robot``, where the config leaves them to the dataset."""
-        from rwmu_rl.tasks.registry import TASKS, task_of_profile
-
-        info = TASKS[task_of_profile(robot)]
-        if self.cfg.task is None:
-            self.cfg.task = info.resolve("task_config")()
-        if self.cfg.action_scale is None:
-            self.cfg.action_scale = info.action_scale
-
-    # ------------------------------------------------------------------------------------------- layout
-    def _check_layout(self) -> None:
-        mc, h = self.model.config, self.histories
-        self.scorer.check(mc, mc.state_dim)
-        widths = {"state": (mc.state_dim, h.state.shape[1]), "action": (mc.action_dim, h.action.shape[1]),
-                  "privileged": (mc.privileged_dim, 0 if h.privileged is None else h.privileged.shape[1])}
-        for name, (model_dim, data_dim) in widths.items():
-            if model_dim != data_dim:
-                raise ImaginationError(f"the world model's {name} width is {model_dim} but the dataset's is "
-                                       f"{data_dim}; use a world model trained on this robot's data")
-        if mc.action_dim != self.scorer.num_actions:
-            raise ImaginationError(f"the world model acts on {mc.action_dim} joints, the task on "
-                                   f"{self.scorer.num_actions}")
+    @property
+    def obs_noise_uniform(self) -> torch.Tensor | None:
+        """Half-widths (num_obs,) of the ``uniform`` observation noise, the authors' kind; None: not that form."""
+        return next((t.half_width for t in self.terms.obs_noise if isinstance(t, UniformObsNoise)), None)
 
     @property
     def command(self) -> torch.Tensor:
@@ -261,10 +199,8 @@ class ImaginationEnv:
 
     def _observe(self) -> TensorDict:
         obs = self.scorer.observe(self.state, self.action)
-        if self.obs_noise_std is not None:
-            obs = obs + self.obs_noise_std * torch.randn(obs.shape, generator=self._gen, device=self.device)
-        if self.obs_noise_uniform is not None:
-            obs = obs + self.obs_noise_uniform * (2 * torch.rand(obs.shape, generator=self._gen, device=self.device) - 1)
+        for noise in self.terms.obs_noise:
+            obs = noise(self, obs)
         return TensorDict({"policy": obs}, batch_size=[self.num_envs], device=self.device)
 
     @torch.no_grad()
@@ -279,63 +215,32 @@ class ImaginationEnv:
             (num_envs,) bool (horizon reached, not failed) and ``log`` (scalar tensors: each weighted reward
             term, the penalty, the mean epistemic uncertainty, each termination cause).
         """
+        t = self.terms
         self.prev_action = self.action
         self.action = actions.detach().to(self.device).clamp(-10.0, 10.0)
-        deviation = None
-        if self.behaviour is not None:  # the data-like action on the observation the policy acted on
-            deviation = (self.action - self.behaviour(self._obs["policy"])).square().mean(dim=1)
-        if self.trajectories:
-            pred, next_state, contacts = self._step_heads()
-        else:
-            head = self.head if self.cfg.head_mode == "random_per_env" else None
-            pred, self.hidden = self.model.step(self.state, self.joint_targets(self.action), self.hidden, head,
-                                                self.domain)
-            next_state, contacts = pred["state"], pred["privileged"]
-            if self.cfg.feedback == "sample":
-                next_state = next_state + pred["aleatoric_std"] * torch.randn(
-                    next_state.shape, generator=self._gen, device=self.device)
-        if self.penalty_model is not None:  # its heads' disagreement on this very (state, action)
-            priced, self.penalty_hidden = self.penalty_model.step(self.state, self.joint_targets(self.action),
-                                                                  self.penalty_hidden, domain=self.penalty_domain)
-            pred = pred | {"epistemic": priced["epistemic"], "dynamics_epistemic": pred["epistemic"]}
-        if contacts.shape[-1] == 0:
-            contacts = None
-        finite = torch.isfinite(next_state).all(dim=1)
-        if contacts is not None:
-            finite &= torch.isfinite(contacts).all(dim=1)
+        targets = self.joint_targets(self.action)
+        pred, next_state, contacts = self.predictor(self, targets)  # s' ~ p(s' | h, s, a)
+        for price in t.pricing:
+            pred = price(self, pred, targets)
+        next_state, contacts, finite = self._guard(next_state, contacts)
         epistemic = torch.nan_to_num(pred["epistemic"], nan=0.0, posinf=0.0)
-        next_state = torch.where(finite[:, None], next_state, self.state)  # a diverged env ends below
-        if contacts is not None:
-            contacts = torch.where(finite[:, None], contacts, 0.0)
-        next_state = self.scorer.project(next_state, self.state)
         self.episode_length_buf += 1
         task_reward, terms, failed, why = self.scorer.score(self.state, next_state, contacts, self.action,
                                                             self.prev_action, self.episode_length_buf)
-        if self.u_data is None:
-            penalty = self.cfg.penalty_scale * epistemic
-        else:
-            penalty = self.cfg.penalty_lambda * relative_penalty(epistemic, self.u_data, self.r_max, self.cfg.penalty_form)
-        if deviation is not None:
-            behaviour = behaviour_term(deviation, self.cfg.behaviour_weight, self.r_max, self.cfg.behaviour_form)
-            terms = terms | {"behaviour": behaviour}
-            task_reward = task_reward + behaviour
-        reward = torch.where(finite, task_reward - penalty, 0.0)
-        predicted = pred["termination"] > self.cfg.termination_threshold
-        rules = self.cfg.exits == "head_and_rules"
-        if self.cfg.fall_rule == "any_head":  # a fall of any head's own trajectory ends the env (pessimistic)
-            heads_fell = pred["head_termination"] > self.cfg.termination_threshold
-            if rules:
-                heads_fell = heads_fell | self.scorer.failures(
-                    self.head_state, pred["head_privileged"] if pred["head_privileged"].shape[-1] else None)
-            predicted = predicted | heads_fell.any(dim=0)
-        terminated = predicted | ~finite
-        if rules:
-            terminated = terminated | failed
-        truncated = (self.episode_length_buf >= self.max_episode_length) & ~terminated
+        ctx = StepContext(obs=self._obs["policy"], pred=pred, next_state=next_state, contacts=contacts, finite=finite,
+                          epistemic=epistemic, failed=failed)
+        penalty = reduce(operator.add, (term(self, ctx) for term in t.penalty))  # lambda * u
+        for term in t.reward:
+            value = term(self, ctx)
+            terms, task_reward = terms | {term.name: value}, task_reward + value
+        reward = torch.where(finite, task_reward - penalty, 0.0)  # r~ = sum_i w_i f_i(s') - lambda * u
+        exits: dict[str | None, torch.Tensor] = {}
+        for term in t.exits:  # terms sharing a log key (the termination head, any head's fall) log as one
+            fired = term(self, ctx)
+            exits[term.key] = exits[term.key] | fired if term.key in exits else fired
+        terminated = reduce(operator.or_, exits.values())
         self.steps_since_restart += 1
-        if self.cfg.restart_every and self.steps_since_restart >= self.cfg.restart_every:
-            truncated = ~terminated  # Algorithm 1: fresh dataset starts for every env
-            self.steps_since_restart = 0
+        truncated = reduce(operator.or_, (term(self) for term in t.time_outs)) & ~terminated
         dones = terminated | truncated
         self.episode_return += reward
         self.stats.add(reward, penalty, epistemic, dones, self.episode_return, self.episode_length_buf)
@@ -343,14 +248,13 @@ class ImaginationEnv:
                   "log": {f"reward/{k}": v.mean() for k, v in terms.items()}
                   | {"reward/uncertainty_penalty": -penalty.mean(), "uncertainty/epistemic": epistemic.mean()}
                   | {f"termination/{k}": v.float().mean() for k, v in why.items()}
-                  | {"termination/predicted": predicted.float().mean(),
-                     "termination/nonfinite": (~finite).float().mean(),
-                     "termination/time_out": truncated.float().mean()}}
+                  | {f"termination/{k}": v.float().mean() for k, v in exits.items() if k is not None}
+                  | {"termination/time_out": truncated.float().mean()}}
         if "dynamics_epistemic" in pred:
             extras["log"]["uncertainty/dynamics_epistemic"] = pred["dynamics_epistemic"].mean()
         self.state = next_state
-        if self.cfg.push_interval != (0, 0):
-            self._push(~dones)
+        for event in t.events:
+            event(self, ~dones)
         self.last_prediction, self.last_reward, self.last_penalty = pred, reward, penalty
         self.last_terminated, self.last_truncated, self.last_terms = terminated, truncated, terms
         if dones.any():
@@ -360,69 +264,32 @@ class ImaginationEnv:
         self._obs = self._observe()
         return self._obs, reward, dones, extras
 
-    def _step_heads(self) -> tuple[dict[str, torch.Tensor], torch.Tensor, torch.Tensor]:
-        """``head_trajectories``: step every head's trajectory; the prediction of the head each env follows."""
-        pred, self.hidden = self.model.step_heads(self.head_state, self.joint_targets(self.action), self.hidden,
-                                                  self.domain)
-        heads = pred["head_states"]
-        if self.cfg.feedback == "sample":
-            heads = heads + pred["aleatoric_std"] * torch.randn(heads.shape, generator=self._gen, device=self.device)
-        ok = torch.isfinite(heads).all(dim=-1, keepdim=True)
-        self.head_state = torch.where(ok, self.scorer.project(heads, self.head_state), self.head_state)
-        rows = torch.arange(self.num_envs, device=self.device)
-        pick = {k: pred[k][self.head, rows] for k in ("head_states", "aleatoric_std", "privileged", "termination")}
-        pred = {"state": pick.pop("head_states"), "head_states": pred["head_states"], "epistemic": pred["epistemic"],
-                "head_privileged": pred["privileged"], "head_termination": pred["termination"], **pick}
-        return pred, heads[self.head, rows], pred["privileged"]
-
-    def _push(self, running: torch.Tensor) -> None:
-        """Kick the base x, y velocity of the running envs whose push timer ran out (the authors' imagined pushes,
-        after the step is scored, so the next observation and step see it, as Isaac Lab's interval events)."""
-        self.push_timer -= 1
-        due = running & (self.push_timer <= 0)
-        if not due.any():
-            return
-        ids = due.nonzero().squeeze(-1)
-        kick = self.cfg.push_speed * (2 * torch.rand(len(ids), 2, generator=self._gen, device=self.device) - 1)
-        cols = self.scorer.lin_vel_cols[:2]
-        self.state[ids[:, None], torch.tensor(cols, device=self.device)] += kick
-        if self.trajectories:
-            for i, col in enumerate(cols):
-                self.head_state[:, ids, col] += kick[:, i]
-        self._draw_push_timer(ids)
-
-    def _draw_push_timer(self, ids: torch.Tensor) -> None:
-        lo, hi = self.cfg.push_interval
-        if hi:
-            self.push_timer[ids] = torch.randint(lo, hi + 1, (len(ids),), generator=self._gen, device=self.device)
+    def _guard(self, next_state: torch.Tensor, contacts: torch.Tensor
+               ) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor]:
+        """Hold diverged envs at their state (they end as ``nonfinite``) and project the rest onto the task's
+        manifold. Returns (next states, contacts or None for a robot without them, finite (num_envs,) bool)."""
+        contacts = contacts if contacts.shape[-1] else None
+        finite = torch.isfinite(next_state).all(dim=1)
+        if contacts is not None:
+            finite &= torch.isfinite(contacts).all(dim=1)
+            contacts = torch.where(finite[:, None], contacts, 0.0)
+        next_state = torch.where(finite[:, None], next_state, self.state)
+        return self.scorer.project(next_state, self.state), contacts, finite
 
     # ------------------------------------------------------------------------------------------- resets
     def _history_rows(self, start: torch.Tensor) -> torch.Tensor:
         """Dataset rows of the histories starting at ``start`` (k,). Shape: (k, M)."""
-        return start[:, None] + torch.arange(self.cfg.history, device=self.device)
-
-    @torch.no_grad()
-    def _encode_pool(self, size: int, chunk: int = 4096) -> tuple[torch.Tensor | None, torch.Tensor | None]:
-        """Draw ``size`` start histories and their GRU states (gru_layers, size, gru_hidden); (None, None) for 0."""
-        if size == 0:
-            return None, None
-        h = self.histories
-        start = h.starts[torch.randint(len(h.starts), (size,), generator=self._gen, device=self.device)]
-        hidden = []
-        for lo in range(0, size, chunk):
-            rows = self._history_rows(start[lo:lo + chunk])[:, :-1]
-            hidden.append(self.model.warmup(h.state[rows], h.action[rows], domain=self.domain))
-        return start, torch.cat(hidden, dim=1)
+        return history_rows(start, self.cfg.history)
 
     @torch.no_grad()
     def _reset(self, mask: torch.Tensor) -> None:
         """Start the envs in ``mask`` (num_envs,) bool from fresh dataset histories, each re-encoded in full."""
         ids = mask.nonzero().squeeze(-1)
-        h = self.histories
+        h, gen = self.histories, self._gen
         if self._pool_start is None:
-            start = h.starts[torch.randint(len(h.starts), (len(ids),), generator=self._gen, device=self.device)]
+            start = h.starts[torch.randint(len(h.starts), (len(ids),), generator=gen, device=self.device)]
         else:
-            pick = torch.randint(len(self._pool_start), (len(ids),), generator=self._gen, device=self.device)
+            pick = torch.randint(len(self._pool_start), (len(ids),), generator=gen, device=self.device)
             start = self._pool_start[pick]
         rows = self._history_rows(start)  # (k, M)
         states, targets = h.state[rows], h.action[rows]  # (k, M, S), (k, M, A)
@@ -435,27 +302,21 @@ class ImaginationEnv:
             warm = self.model.warmup(states[:, :-1], targets[:, :-1], domain=self.domain)
         else:
             warm = self._pool_hidden[:, pick]
-        if self.trajectories:  # every head's trajectory starts from the same encoded history
-            layers, _, width = self.hidden.shape
-            self.hidden.view(layers, self.ensemble_size, self.num_envs, width)[:, :, ids] = warm[:, None]
-            self.head_state[:, ids] = states[:, -1]
-        else:
-            self.hidden[:, ids] = warm
-        if self.penalty_model is not None:
-            self.penalty_hidden[:, ids] = self.penalty_model.init_hidden(len(ids)) if cold else \
-                self.penalty_model.warmup(states[:, :-1], targets[:, :-1], domain=self.penalty_domain)
+        self.predictor.reset(self, ids, warm, states[:, -1])
+        for price in self.terms.pricing:
+            price.reset(self, ids, states, targets, cold)
         self.state[ids] = states[:, -1]
         self.history_start[ids] = start
         # The action that led into frame M-1, in policy units: what the observation's last action shows.
         last = (targets[:, -2] - self.default_pose) / self.cfg.action_scale
         self.action[ids] = last.clamp(-10.0, 10.0)
         self.prev_action[ids] = self.action[ids]
-        if self.cfg.head_mode != "ensemble_mean":
-            self.head[ids] = torch.randint(self.ensemble_size, (len(ids),), generator=self._gen, device=self.device)
+        self.predictor.draw_heads(self, ids)
         self.scorer.reset(mask, ids, None if h.privileged is None else h.privileged[rows])
         self.episode_length_buf[ids] = 0
         self.episode_return[ids] = 0.0
-        self._draw_push_timer(ids)
+        for event in self.terms.events:
+            event.reset(self, ids)
 
 
 __all__ = ["HEAD_MODES", "HeadMode", "ImaginationConfig", "ImaginationEnv", "ImaginationError", "ImaginationStats",

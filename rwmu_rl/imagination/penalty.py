@@ -6,7 +6,7 @@ for a policy that does not yet walk a fall, which ends the episode at value 0, b
 penalty ``lambda * r_max * max(0, u / u_ref - 1)`` charges nothing up to a reference level and, at lambda = 1,
 charges a state twice as uncertain what perfect tracking earns (``r_max``). The level comes from the logged frames
 (:func:`data_uncertainty`, teacher-forced) or from a reference policy such as BC's run in the same imagination
-(``ImaginationEnv``). Measured (bench/penalty_reference.py): the logged frames are *more* uncertain to the model
+(``ImaginationEnv``). Measured (experiments/sessions-01-20/penalty_reference.py): the logged frames are *more* uncertain to the model
 (1.13; open loop under the logged actions 1.21) than any closed-loop policy (expert 0.75, BC 0.76), because logged
 states carry sensor noise and the mixed tier's falls, so ``data`` charges almost nothing; a BC reference does not.
 """
