@@ -16,7 +16,8 @@ import torch
 from tensordict import TensorDict
 
 from rwmu_rl.algorithms.sac import SACError, check_finite_losses
-from rwmu_rl.behaviour.policy import PPOConfig, build_actor, save_policy
+from rwmu_rl.behaviour.policy import PPOConfig, build_actor
+from rwmu_rl.policy_io import save_policy
 
 
 @dataclass(kw_only=True)

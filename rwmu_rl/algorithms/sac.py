@@ -22,6 +22,7 @@ from torch import nn
 
 from rwmu_rl.algorithms.replay import EpisodeStats, ReplayBuffer, step_targets
 from rwmu_rl.errors import SACError
+from rwmu_rl.policy_io import read_policy_file, save_policy
 
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
 """Bounds of the actor's log std (cleanrl's)."""
@@ -332,26 +333,30 @@ class SACPolicy(nn.Module):
 
 
 def save_sac_policy(path: str | Path, sac: SAC, meta: dict | None = None) -> None:
-    """Write the actor (tensors) and JSON metadata (obs/action dims, SAC config, ``meta``) atomically."""
-    path = Path(path)
+    """Write the actor (tensors) and JSON metadata (obs/action dims, SAC config, ``meta``) atomically, in the policy
+    checkpoint format (:mod:`rwmu_rl.policy_io`)."""
     obs_dim = sac.storage.obs.shape[1]
     full = {"algorithm": "sac", "obs_dim": obs_dim, "num_actions": sac.action_dim, "sac": asdict(sac.cfg),
             **(meta or {})}
-    from rwmu_data.files import atomic_write
-    from rwmu_models.checkpoint import tensors_sha256
-
-    weights = {k: v.detach().cpu() for k, v in sac.actor.state_dict().items()}
-    blob = {"actor": weights, "meta": json.dumps(full), "sha256": tensors_sha256(weights)}
-    atomic_write(path, lambda tmp: torch.save(blob, tmp))
+    save_policy(Path(path), sac.actor, full)
 
 
-def load_sac_policy(path: str | Path, device: str = "cpu") -> SACPolicy:
-    """Load a checkpoint written by :func:`save_sac_policy` (``torch.load(weights_only=True)``)."""
-    from rwmu_rl.behaviour.ppo import read_policy_file
-
-    blob, meta = read_policy_file(path, device)
-    if meta.get("algorithm") != "sac":
-        raise SACError(f"{path}: not a SAC policy checkpoint (algorithm {meta.get('algorithm')!r})")
+def load_sac_checkpoint(path: str | Path, blob: dict, meta: dict, device: str = "cpu") -> SACPolicy:
+    """The :data:`~rwmu_rl.policy_io.PolicyLoader` of ``"sac"`` checkpoints: the actor ``meta["sac"]``
+    sizes, with the file's weights."""
     actor = SquashedGaussianActor(meta["obs_dim"], meta["num_actions"], SACConfig(**meta["sac"]))
     actor.load_state_dict(blob["actor"])
     return SACPolicy(actor.to(device).eval(), meta)
+
+
+def load_sac_policy(path: str | Path, device: str = "cpu") -> SACPolicy:
+    """Load a checkpoint written by :func:`save_sac_policy` (``torch.load(weights_only=True)``).
+
+    Raises:
+        PolicyError: the file is not an intact policy checkpoint.
+        SACError: it holds another algorithm's policy.
+    """
+    blob, meta = read_policy_file(path, device)
+    if meta.get("algorithm") != "sac":
+        raise SACError(f"{path}: not a SAC policy checkpoint (algorithm {meta.get('algorithm')!r})")
+    return load_sac_checkpoint(path, blob, meta, device)

@@ -1,13 +1,12 @@
-"""The policy checkpoint format every learner writes and ``rwmu-eval policy`` reads, and PPO's network settings.
+"""PPO's network settings and actor, and the loaders of PPO-style and random policies.
 
-A checkpoint holds plain tensors and primitives (``torch.load(weights_only=True)``), not rsl_rl's pickled dicts: the
-actor's weights (observation normalizer included) and a JSON ``meta`` naming the task, the observation and action
-sizes, the action scale, the default pose and the settings that rebuild the network.
+The checkpoint file itself (save, read, check, the loader of each algorithm) is :mod:`rwmu_rl.policy_io`;
+its names are re-exported here. PPO's actor is what the PPO-family checkpoints hold (rwmu-train behaviour, MOPO-PPO,
+MBPO-PPO, and the BC and IQL baselines, which fit the same network).
 """
 
 from __future__ import annotations
 
-import json
 import logging
 from dataclasses import dataclass
 from pathlib import Path
@@ -16,6 +15,7 @@ import torch
 from tensordict import TensorDict
 
 from rwmu_rl.errors import PolicyError
+from rwmu_rl.policy_io import RANDOM_POLICY, load_policy, parse_random_spec, read_policy_file, save_policy
 
 log = logging.getLogger(__name__)
 
@@ -90,10 +90,6 @@ class Policy(torch.nn.Module):
         return self.actor(td)
 
 
-RANDOM_POLICY = "random:"
-"""Prefix of a random-policy spec, ``random:STD[:TASK]``, accepted wherever a policy checkpoint is."""
-
-
 class RandomPolicy(torch.nn.Module):
     """Gaussian actions of std ``std`` about zero, whatever the observation: the floor of a policy ranking (the gate's
     random policy). Seeded, so that two scorings of it draw the same actions."""
@@ -110,14 +106,8 @@ class RandomPolicy(torch.nn.Module):
     @classmethod
     def parse(cls, spec: str) -> RandomPolicy:
         """``random:STD[:TASK]``, e.g. ``random:1.0`` (the quadruped) or ``random:0.5:g1-velocity``."""
-        parts = spec[len(RANDOM_POLICY):].split(":")
-        try:
-            std = float(parts[0])
-        except ValueError:
-            std = -1.0
-        if len(parts) > 2 or not std > 0:
-            raise PolicyError(f"random policy {spec!r}: write random:STD[:TASK] with STD > 0, e.g. random:1.0")
-        return cls(std, *parts[1:])
+        std, task = parse_random_spec(spec)
+        return cls(std) if task is None else cls(std, task)
 
     @torch.no_grad()
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
@@ -137,59 +127,13 @@ def build_actor(obs_dim: int, num_actions: int, ppo: PPOConfig) -> torch.nn.Modu
                     distribution_cfg={"class_name": "rsl_rl.modules:GaussianDistribution", "init_std": ppo.init_std})
 
 
-def save_policy(path: Path, actor: torch.nn.Module, meta: dict) -> None:
-    """Write a policy checkpoint (tensors + JSON-able metadata + the tensors' sha256) atomically."""
-    from rwmu_data.files import atomic_write
-    from rwmu_models.checkpoint import tensors_sha256
-
-    weights = {k: v.detach().cpu() for k, v in actor.state_dict().items()}
-    blob = {"actor": weights, "meta": json.dumps(meta), "sha256": tensors_sha256(weights)}
-    atomic_write(path, lambda tmp: torch.save(blob, tmp))
-
-
-def read_policy_file(path: str | Path, device: str = "cpu") -> tuple[dict, dict]:
-    """The (blob, meta) of a policy checkpoint, checked: readable as data, of the policy kind, intact.
+def load_ppo_actor(path: str | Path, blob: dict, meta: dict, device: str = "cpu") -> Policy:
+    """The :data:`~rwmu_rl.policy_io.PolicyLoader` of PPO-style checkpoints: PPO's actor, as ``meta["ppo"]``
+    sizes it, with the file's weights.
 
     Raises:
-        PolicyError: missing, truncated, not a policy (e.g. a world-model checkpoint), or damaged weights.
+        PolicyError: the metadata and weights do not build the actor.
     """
-    from rwmu_models.checkpoint import check_sha256
-
-    path = Path(path)
-    if not path.is_file():
-        raise PolicyError(f"{path}: no such policy checkpoint")
-    try:
-        blob = torch.load(path, map_location=device, weights_only=True)
-    except Exception as e:  # noqa: BLE001 - torch raises many types for damaged or foreign files
-        raise PolicyError(f"{path} is not a readable policy checkpoint ({type(e).__name__}: {str(e)[:160]}); "
-                          "it may be truncated or not a torch file: point to a policy.pt written by rwmu-train") \
-            from None
-    if isinstance(blob, dict) and blob.get("format", "").startswith("rwmu-world-model"):
-        raise PolicyError(f"{path} is a world-model checkpoint, not a policy: pass it as --world-model, and a "
-                          "policy.pt (rwmu-train policy / behaviour) as --policy")
-    if not isinstance(blob, dict) or not isinstance(blob.get("meta"), str) or not isinstance(blob.get("actor"), dict):
-        raise PolicyError(f"{path} is not an rwmu policy checkpoint (it needs 'actor' weights and 'meta'); point "
-                          "to a policy.pt written by rwmu-train")
-    try:
-        meta = json.loads(blob["meta"])
-        for key in ("obs_dim", "num_actions"):
-            int(meta[key])
-    except (ValueError, KeyError, TypeError) as e:
-        raise PolicyError(f"{path}: its metadata is damaged ({type(e).__name__}: {e}); restore the file") from None
-    check_sha256(path, blob["actor"], blob.get("sha256"), PolicyError)
-    return blob, meta
-
-
-def load_policy(path: str | Path, device: str = "cpu") -> Policy | RandomPolicy:
-    """Load a policy checkpoint written by :func:`save_policy` (weights only, no code), or make the random policy of
-    a ``random:STD[:TASK]`` spec (:class:`RandomPolicy`)."""
-    if str(path).startswith(RANDOM_POLICY):
-        return RandomPolicy.parse(str(path))
-    blob, meta = read_policy_file(path, device)
-    if meta.get("algorithm") == "sac":  # an off-policy actor (MOPO/MBPO-SAC): same call, other network
-        from rwmu_rl.algorithms.sac import load_sac_policy
-
-        return load_sac_policy(path, device)
     try:
         actor = build_actor(meta["obs_dim"], meta["num_actions"], PPOConfig(**_tuples(meta["ppo"])))
         actor.load_state_dict(blob["actor"])
@@ -200,9 +144,15 @@ def load_policy(path: str | Path, device: str = "cpu") -> Policy | RandomPolicy:
     return Policy(actor.to(device), meta)
 
 
+def load_random_policy(path: str | Path, blob: dict | None, meta: dict, device: str = "cpu") -> RandomPolicy:
+    """The :data:`~rwmu_rl.policy_io.PolicyLoader` of random policies: :class:`RandomPolicy` of
+    ``meta["std"]`` (and ``meta["task"]``, the quadruped's if absent)."""
+    return RandomPolicy(meta["std"], meta.get("task", "anymal-velocity"), meta.get("seed", 0))
+
+
 def _tuples(d: dict) -> dict:
     return {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
 
 
-__all__ = ["RANDOM_POLICY", "PPOConfig", "Policy", "RandomPolicy", "build_actor", "load_policy", "read_policy_file",
-           "save_policy"]
+__all__ = ["RANDOM_POLICY", "PPOConfig", "Policy", "RandomPolicy", "build_actor", "load_policy", "load_ppo_actor",
+           "load_random_policy", "read_policy_file", "save_policy"]

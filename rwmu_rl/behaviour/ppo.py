@@ -1,7 +1,8 @@
 """Online PPO for the data-collecting behaviour policy, with rsl_rl (the PPO the paper's authors build on).
 
 The same rsl_rl runner trains in imagination later: it only needs a ``VecEnv``. The policy checkpoint format lives
-in :mod:`rwmu_rl.behaviour.policy` and the loop in :mod:`rwmu_rl.behaviour.runner`; both are re-exported here.
+in :mod:`rwmu_rl.policy_io`, PPO's actor in :mod:`rwmu_rl.behaviour.policy` and the loop in
+:mod:`rwmu_rl.behaviour.runner`; their names are re-exported here.
 
 One loop (:func:`run_ppo`) runs every PPO training, here and in imagination (:mod:`rwmu_rl.imagination.train`); a
 task only says how its env is built (the task registry). A run's folder::

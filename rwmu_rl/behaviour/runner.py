@@ -17,8 +17,9 @@ from typing import Any
 import torch
 
 from rwmu_data.files import atomic_write, remove_stale_temporaries
-from rwmu_rl.behaviour.policy import PPOConfig, save_policy
+from rwmu_rl.behaviour.policy import PPOConfig
 from rwmu_rl.errors import PolicyError
+from rwmu_rl.policy_io import save_policy
 
 log = logging.getLogger(__name__)
 

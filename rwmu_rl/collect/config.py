@@ -16,7 +16,7 @@ import torch
 
 from rwmu_data.dataset import MIN_EPISODE_FRAMES
 from rwmu_data.robot_log import RobotLogWriter
-from rwmu_rl.behaviour.ppo import Policy
+from rwmu_rl.behaviour.policy import Policy
 from rwmu_rl.collect.habits import LogHabits
 from rwmu_rl.envs.domains import RANDOMIZE_MODES, Randomize
 from rwmu_rl.errors import CollectError

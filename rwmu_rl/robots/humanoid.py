@@ -25,7 +25,6 @@ import numpy as np
 
 from rwmu_data.profile import load_profile
 from rwmu_rl.robots.quadruped import RobotError
-from rwmu_rl.tasks.velocity.config import VelocityTaskConfig
 
 HUMANOID_ASSET_PATH = Path(__file__).parent / "assets" / "humanoid.xml"
 HUMANOID_FOOT_BODIES = ("left_ankle_roll_link", "right_ankle_roll_link")
@@ -38,11 +37,22 @@ HUMANOID_BAD_CONTACT_BODIES = ("pelvis", "torso_link")
 # exactly one group. kv ~ kp / 40, near unitree_rl_gym's G1 leg ratios (hip 100 / 2, knee 150 / 4).
 HUMANOID_KP = {"hip": 300.0, "knee": 400.0, "ankle": 300.0, "waist": 200.0, "shoulder|elbow": 40.0, "wrist": 20.0}
 HUMANOID_KV = {"hip": 8.0, "knee": 10.0, "ankle": 8.0, "waist": 5.0, "shoulder|elbow": 1.0, "wrist": 0.5}
+HUMANOID_HOME_POSE = {
+    "left_hip_pitch_joint": -0.312, "right_hip_pitch_joint": -0.312,
+    "left_knee_joint": 0.669, "right_knee_joint": 0.669,
+    "left_ankle_pitch_joint": -0.363, "right_ankle_pitch_joint": -0.363,
+    "left_elbow_joint": 0.6, "right_elbow_joint": 0.6,
+    "left_shoulder_pitch_joint": 0.2, "right_shoulder_pitch_joint": 0.2,
+    "left_shoulder_roll_joint": 0.2, "right_shoulder_roll_joint": -0.2,
+}
+"""Unitree G1 29-DoF knees-bent home pose in rad, by joint name (mjlab / unitree_rl_lab HOME_KEYFRAME); every other
+joint 0. The standing pose of :class:`HumanoidModel` and the velocity task's q_0."""
 _SENSOR_PREFIX = "rwmu_contact_"
 
 
-def _g1_home_pose() -> tuple[float, ...]:
-    return VelocityTaskConfig.unitree_g1().default_joint_pos
+def humanoid_home_joint_pos(profile: str = "unitree_g1") -> tuple[float, ...]:
+    """:data:`HUMANOID_HOME_POSE` in ``profile``'s joint order (rad). Shape: (num_joints,)."""
+    return tuple(float(HUMANOID_HOME_POSE.get(j, 0.0)) for j in load_profile(profile).joints)
 
 
 @dataclass(kw_only=True)
@@ -55,9 +65,9 @@ class HumanoidModel:
     """The robot profile whose joint and contact order the environment follows."""
     base_body: str = "pelvis"
     """The body of the model's free joint (the base whose velocities and gravity are observed)."""
-    default_joint_pos: tuple[float, ...] = field(default_factory=_g1_home_pose)
-    """Standing joint angles (rad), profile joint order; also the reset targets. Default: the task's G1 home
-    pose (``VelocityTaskConfig.unitree_g1().default_joint_pos``, knees bent)."""
+    default_joint_pos: tuple[float, ...] = field(default_factory=humanoid_home_joint_pos)
+    """Standing joint angles (rad), profile joint order; also the reset targets. Default: the G1 home pose
+    (:data:`HUMANOID_HOME_POSE`, knees bent), which the velocity task also takes as its q_0."""
     base_height_m: float = 0.757
     """Height of the pelvis origin at reset (m): the shipped model's soles start 2 mm above the floor."""
     kp: dict[str, float] = field(default_factory=lambda: dict(HUMANOID_KP))
@@ -248,4 +258,5 @@ def _require(path: Path, kind: str, names, present: set[str], what: str) -> None
 
 
 __all__ = ["HUMANOID_ASSET_PATH", "HUMANOID_BAD_CONTACT_BODIES", "HUMANOID_FOOT_BODIES", "HUMANOID_FOOT_GEOMS",
-           "HUMANOID_KP", "HUMANOID_KV", "CompiledHumanoid", "HumanoidModel"]
+           "HUMANOID_HOME_POSE", "HUMANOID_KP", "HUMANOID_KV", "CompiledHumanoid", "HumanoidModel",
+           "humanoid_home_joint_pos"]

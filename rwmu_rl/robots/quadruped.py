@@ -33,7 +33,8 @@ THIGH_NAMES = tuple(f"{leg}_THIGH" for leg in LEGS)
 FOOT_NAMES = tuple(f"{leg}_FOOT" for leg in LEGS)
 CONTACT_NAMES = THIGH_NAMES + FOOT_NAMES
 """Contact order of the anymal_d profile's ``observation.privileged``: thighs, then feet."""
-# legged_gym ANYmal C default joint angles (HAA, HFE, KFE per leg; front knees back, hind knees forward).
+# legged_gym ANYmal C default joint angles, also Isaac Lab's ANYMAL_D_CFG initial joint pose (HAA, HFE, KFE per leg,
+# the profile's leg order LF, RF, LH, RH; front knees back, hind knees forward). The velocity task's q_0.
 DEFAULT_JOINT_POS = (0.0, 0.4, -0.8, 0.0, 0.4, -0.8, 0.0, -0.4, 0.8, 0.0, -0.4, 0.8)
 _SENSOR_PREFIX = "rwmu_contact_"
 

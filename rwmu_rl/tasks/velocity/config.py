@@ -15,6 +15,8 @@ from typing import Literal
 
 from rwmu_data.profile import load_profile
 from rwmu_rl.errors import TaskError
+from rwmu_rl.robots.humanoid import humanoid_home_joint_pos
+from rwmu_rl.robots.quadruped import DEFAULT_JOINT_POS
 
 FailureRule = Literal["paper", "thigh"]
 THIGH_FAILURE: tuple[str, ...] = ("LF_THIGH", "RF_THIGH", "LH_THIGH", "RH_THIGH")
@@ -139,17 +141,6 @@ class SafeCommandConfig:
 
 
 _ANYMAL_D_CONTACTS = ("LF_THIGH", "RF_THIGH", "LH_THIGH", "RH_THIGH", "LF_FOOT", "RF_FOOT", "LH_FOOT", "RH_FOOT")
-# Isaac Lab's ANYMAL_D_CFG initial joint pose, in the profile's joint order (LF, RF, LH, RH x HAA, HFE, KFE).
-_ANYMAL_D_DEFAULT_JOINT_POS = (0.0, 0.4, -0.8, 0.0, 0.4, -0.8, 0.0, -0.4, 0.8, 0.0, -0.4, 0.8)
-# Unitree G1 29-DoF knees-bent home pose (mjlab / unitree_rl_lab HOME_KEYFRAME); every other joint 0.
-_G1_HOME_POSE = {
-    "left_hip_pitch_joint": -0.312, "right_hip_pitch_joint": -0.312,
-    "left_knee_joint": 0.669, "right_knee_joint": 0.669,
-    "left_ankle_pitch_joint": -0.363, "right_ankle_pitch_joint": -0.363,
-    "left_elbow_joint": 0.6, "right_elbow_joint": 0.6,
-    "left_shoulder_pitch_joint": 0.2, "right_shoulder_pitch_joint": 0.2,
-    "left_shoulder_roll_joint": 0.2, "right_shoulder_roll_joint": -0.2,
-}
 
 
 @dataclass(kw_only=True)
@@ -188,8 +179,9 @@ class VelocityTaskConfig:
     """Kernel width of foot clearance: exp(-sum_f (h_f - target)^2 tanh(k |v_f|) / std)."""
     foot_clearance_tanh_mult: float = 2.0
     """k in tanh(k |v_f|): how fast a moving foot counts as swinging."""
-    default_joint_pos: tuple[float, ...] = _ANYMAL_D_DEFAULT_JOINT_POS
-    """q_0 in rad, in the profile's joint order: joint deviation and relative joint observations."""
+    default_joint_pos: tuple[float, ...] = DEFAULT_JOINT_POS
+    """q_0 in rad, in the profile's joint order: joint deviation and relative joint observations. Default: the
+    quadruped's standing pose (:data:`rwmu_rl.robots.quadruped.DEFAULT_JOINT_POS`)."""
     contact_bodies: tuple[str, ...] = _ANYMAL_D_CONTACTS
     """Names of the columns of ``RobotState.contacts``, in profile order."""
     foot_bodies: tuple[str, ...] = ("LF_FOOT", "RF_FOOT", "LH_FOOT", "RH_FOOT")
@@ -301,7 +293,7 @@ class VelocityTaskConfig:
         values = {
             "robot": "unitree_g1",
             "weights": RewardWeights.unitree_g1(),
-            "default_joint_pos": tuple(_G1_HOME_POSE.get(j, 0.0) for j in profile.joints),
+            "default_joint_pos": humanoid_home_joint_pos("unitree_g1"),  # the robot's home pose
             "contact_bodies": bodies,
             "foot_bodies": (),
             "undesired_contact_bodies": bodies,
