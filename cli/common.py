@@ -298,3 +298,8 @@ def rwmu_viz() -> int:
 def rwmu_export() -> int:
     """``rwmu-export``."""
     return _console("cli.export")
+
+
+def rwmu_repro() -> int:
+    """``rwmu-repro``."""
+    return _console("cli.repro")

@@ -11,6 +11,8 @@ group of ``observation.state`` (the profile's segments, keyed ``stream.field``, 
   means and the predicted sigma^2; with ``stat="std"`` |error|, Std_b and sigma; in its ``space``, reduced
   over the group's dims by its ``reduce``. One unit for all three: epistemic estimates the error it is shown with;
 - ``correlation``: Pearson and Spearman of epistemic vs error over all (start, step) pairs;
+- ``per_rollout_spearman``: for each start, the Spearman of epistemic vs error over its steps (group ``all``;
+  None where either is constant): does the uncertainty rise where that rollout's error rises (Figure 3);
 
 plus contact accuracy (binary privileged dims, p > 0.5), termination accuracy (p > 0.5 vs ``next.done``), and
 all of it again with Gaussian noise of std sigma (normalized units) added to the history states.
@@ -249,7 +251,8 @@ def evaluate_world_model(model: WorldModel, frames: Frames, profile: Profile, co
     Returns:
         Plain data: ``groups`` (name -> dim names), ``episodes``, ``num_starts``, ``steps`` (1..H),
         ``results`` (one per noise level: ``noise_std``, per-group (H,) lists ``rel_l1``, ``error``,
-        ``epistemic``, ``aleatoric``, per-group ``correlation``, ``contact_accuracy`` and
+        ``epistemic``, ``aleatoric``, per-group ``correlation``, ``per_rollout_spearman`` (one per start, group
+        ``all``), ``contact_accuracy`` and
         ``termination_accuracy`` or None), ``example`` (one noise-free start, for :func:`write_figure`).
 
     Raises:
@@ -297,6 +300,7 @@ def evaluate_world_model(model: WorldModel, frames: Frames, profile: Profile, co
             for key in ("error", "epistemic", "aleatoric"):
                 res[key][name] = r[key][..., g].mean(axis=0)
             res["correlation"][name] = _corr(r["epistemic"][..., g], r["error"][..., g])
+        res["per_rollout_spearman"] = [spearman(u, e) for u, e in zip(r["epistemic"][..., -1], r["error"][..., -1])]
         res["contact_accuracy"] = None if "contact_hits" not in r else {
             "overall": r["contact_hits"].sum() / r["contact_count"].sum(), "by_step": r["contact_hits"] / r["contact_count"]}
         res["termination_accuracy"] = None if "term_hits" not in r else {

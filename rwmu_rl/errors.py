@@ -39,5 +39,9 @@ class SACError(RwmuError):
     """A SAC config is invalid or a SAC policy checkpoint does not fit."""
 
 
-__all__ = ["CollectError", "DomainError", "EnvError", "ImaginationError", "PolicyError", "RobotError", "SACError",
-           "TaskError"]
+class ReproError(RwmuError):
+    """A paper experiment (``rwmu-repro``) is configured wrongly, or one of its steps failed."""
+
+
+__all__ = ["CollectError", "DomainError", "EnvError", "ImaginationError", "PolicyError", "ReproError", "RobotError",
+           "SACError", "TaskError"]

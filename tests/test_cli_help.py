@@ -6,7 +6,7 @@ import argparse
 
 import pytest
 
-from cli import data, eval, train, viz
+from cli import data, eval, repro, train, viz
 
 
 def _commands(parser: argparse.ArgumentParser, path: str):
@@ -17,7 +17,8 @@ def _commands(parser: argparse.ArgumentParser, path: str):
                 yield from _commands(sub, f"{path} {name}")
 
 
-ALL = [c for m, name in ((data, "rwmu-data"), (train, "rwmu-train"), (eval, "rwmu-eval"), (viz, "rwmu-viz"))
+ALL = [c for m, name in ((data, "rwmu-data"), (train, "rwmu-train"), (eval, "rwmu-eval"), (viz, "rwmu-viz"),
+                         (repro, "rwmu-repro"))
        for c in _commands(m.build_parser(), name)]
 
 
