@@ -85,7 +85,7 @@ def test_run_main_finishes_the_work_when_stdout_breaks(monkeypatch):
     assert run_main(fails) == 2  # a failure stays a failure, printed or not
 
     def pipe_of_the_work():  # a BrokenPipeError that is not stdout's is the work failing
-        raise BrokenPipeError(errno.EPIPE, "Broken pipe", "/tmp/fifo")
+        raise BrokenPipeError(errno.EPIPE, "Broken pipe", "fifo")
 
     assert run_main(pipe_of_the_work) == 1
 
