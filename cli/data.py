@@ -8,7 +8,16 @@ import sys
 import time
 from pathlib import Path
 
-from cli.common import add_catalog_arg, assignment, finite_numbers, positive_seconds, run_main, seed, writing_under
+from cli.common import (
+    add_catalog_arg,
+    assignment,
+    count,
+    finite_numbers,
+    positive_seconds,
+    run_main,
+    seed,
+    writing_under,
+)
 from rwmu_data.counts import fmt_count
 from rwmu_data.dataset import MIN_EPISODE_FRAMES
 from rwmu_rl.envs.domains import RANDOMIZE_MODES
@@ -67,6 +76,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "default: drop them")
     m.add_argument("--drop-nonfinite", action="store_true",
                    help="drop frames holding NaN or inf, and say so in the lineage; default: refuse the file")
+    m.add_argument("--workers", type=count, default=1,
+                   help="decode this many files at once in worker processes; the version is the same as a serial "
+                        "ingest's, byte for byte (default: %(default)s)")
     add_catalog_arg(m)
 
     lr = ing_sub.add_parser("lerobot", help="bring an existing LeRobot v3 dataset into the catalog",
@@ -245,7 +257,7 @@ def cmd_ingest(args) -> None:
     profile = load_profile(args.profile, dict(args.topic))
     config = IngestConfig(timeline=args.timeline, gap_s=args.gap_s, min_frames=args.min_frames,
                           keep_damaged=args.keep_damaged, drop_nonfinite=args.drop_nonfinite)
-    _ingest(args.files, profile, args.domain, args.name, args.catalog, args.tier, config)
+    _ingest(args.files, profile, args.domain, args.name, args.catalog, args.tier, config, workers=args.workers)
 
 
 def _ingest_lerobot(args) -> None:
@@ -270,7 +282,7 @@ def _ingest_lerobot(args) -> None:
     print(f"  next: rwmu-data info {ref}")
 
 
-def _ingest(files, profile, domain, name, catalog_root, tier, config) -> None:
+def _ingest(files, profile, domain, name, catalog_root, tier, config, workers: int = 1) -> None:
     """Ingest MCAP logs (for `ingest mcap`, `demo` and `collect --ingest`), a line per file as it is read."""
     from cli.data_report import format_file_report
     from rwmu_data.catalog import Catalog
@@ -279,7 +291,7 @@ def _ingest(files, profile, domain, name, catalog_root, tier, config) -> None:
     catalog = Catalog(catalog_root)
     t = time.perf_counter()
     ref, reports = ingest_logs(files, profile, domain=domain, name=name, catalog=catalog, config=config, tier=tier,
-                               on_file=lambda rep: print(format_file_report(rep)))
+                               on_file=lambda rep: print(format_file_report(rep)), workers=workers)
     dt = time.perf_counter() - t
     frames = sum(r.frames for r in reports)
     msgs = sum(sum(r.messages.values()) for r in reports)

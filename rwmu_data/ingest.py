@@ -377,8 +377,8 @@ def _percentiles(age_ns: np.ndarray) -> dict[str, float]:
 
 def ingest_logs(files: list[str | Path], profile: Profile, *, domain: str, name: str, catalog,
                 config: IngestConfig | None = None, tier: str | None = None,
-                on_file=None) -> tuple[object, list[FileReport]]:
-    """Ingest log files into a new catalog version ``name@vN``; one file in memory at a time.
+                on_file=None, workers: int = 1) -> tuple[object, list[FileReport]]:
+    """Ingest log files into a new catalog version ``name@vN``; one file in memory at a time (per worker).
 
     Args:
         domain: "sim" or "real", recorded per episode.
@@ -386,6 +386,8 @@ def ingest_logs(files: list[str | Path], profile: Profile, *, domain: str, name:
             records in its ``rwmu.collect`` (``rwmu-data collect``) or ``rwmu.history`` (``rwmu-train behaviour
             --log-history``) metadata, if any.
         on_file: called with each FileReport as soon as its file is read (for progress output).
+        workers: decode this many files at once in worker processes. Episodes are still written in the order the
+            files are given, so the version's content hash is the serial ingest's.
 
     Returns:
         (the new DatasetRef, one FileReport per file).
@@ -398,6 +400,8 @@ def ingest_logs(files: list[str | Path], profile: Profile, *, domain: str, name:
         raise IngestError(f"`domain` must be 'sim' or 'real', got {domain!r}")
     if not files:
         raise IngestError("no log files given")
+    if workers < 1:
+        raise IngestError(f"`workers` (--workers) must be >= 1, got {workers}")
     paths = [Path(f) for f in files]
     for p in paths:  # fail before writing anything
         if not p.is_file():
@@ -412,8 +416,7 @@ def ingest_logs(files: list[str | Path], profile: Profile, *, domain: str, name:
 
     def episodes():
         hashes: dict[str, str] = {}
-        for p in paths:
-            eps, rep = read_log(p, profile, config)
+        for p, (eps, rep) in zip(paths, _read_logs(paths, profile, config, workers)):
             if rep.sha256 in hashes:
                 raise IngestError(f"{p} has the same content as {hashes[rep.sha256]} (sha256 {rep.sha256[:12]}): "
                                   "a copy of one log would become duplicate episodes; drop one of them")
@@ -434,6 +437,38 @@ def ingest_logs(files: list[str | Path], profile: Profile, *, domain: str, name:
                "seed": None}
     ref = catalog.create(name, profile, _with_sources(episodes(), lineage, reports), lineage)
     return ref, reports
+
+
+def _read_logs(paths: list[Path], profile: Profile, config: IngestConfig, workers: int):
+    """``read_log`` of each path, in order; with workers > 1, decoded ahead in a process pool.
+
+    At most ``2 * workers`` files are in flight, so memory stays bounded by a few files' frames however many
+    files a fleet has. Spawned (not forked) workers: the parent may hold torch's threads.
+    """
+    if workers == 1 or len(paths) == 1:
+        for p in paths:
+            yield read_log(p, profile, config)
+        return
+    import multiprocessing
+    from collections import deque
+    from concurrent.futures import ProcessPoolExecutor
+
+    pool = ProcessPoolExecutor(min(workers, len(paths)), mp_context=multiprocessing.get_context("spawn"))
+    try:
+        pending: deque = deque()
+        todo = iter(paths)
+        for p in todo:
+            pending.append(pool.submit(read_log, p, profile, config))
+            if len(pending) >= 2 * workers:
+                break
+        while pending:
+            result = pending.popleft().result()  # a worker's IngestError is raised here, in file order
+            nxt = next(todo, None)
+            if nxt is not None:
+                pending.append(pool.submit(read_log, nxt, profile, config))
+            yield result
+    finally:  # an error, or the consumer stopping: drop the files not started
+        pool.shutdown(wait=True, cancel_futures=True)
 
 
 def _with_sources(episodes, lineage: dict, reports: list[FileReport]):
