@@ -79,6 +79,10 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--workers", type=count, default=1,
                    help="decode this many files at once in worker processes; the version is the same as a serial "
                         "ingest's, byte for byte (default: %(default)s)")
+    m.add_argument("--ray", metavar="ADDRESS",
+                   help="decode each file as a task on a Ray cluster (pip install 'rwmu[ray]'): local (start one "
+                        "here with --workers CPUs), auto (join the running one) or ray://HOST:PORT; every node needs "
+                        "rwmu and the files at the same paths; the merge and the commit stay here (default: off)")
     add_catalog_arg(m)
 
     lr = ing_sub.add_parser("lerobot", help="bring an existing LeRobot v3 dataset into the catalog",
@@ -257,7 +261,8 @@ def cmd_ingest(args) -> None:
     profile = load_profile(args.profile, dict(args.topic))
     config = IngestConfig(timeline=args.timeline, gap_s=args.gap_s, min_frames=args.min_frames,
                           keep_damaged=args.keep_damaged, drop_nonfinite=args.drop_nonfinite)
-    _ingest(args.files, profile, args.domain, args.name, args.catalog, args.tier, config, workers=args.workers)
+    _ingest(args.files, profile, args.domain, args.name, args.catalog, args.tier, config, workers=args.workers,
+            ray_address=args.ray)
 
 
 def _ingest_lerobot(args) -> None:
@@ -282,7 +287,8 @@ def _ingest_lerobot(args) -> None:
     print(f"  next: rwmu-data info {ref}")
 
 
-def _ingest(files, profile, domain, name, catalog_root, tier, config, workers: int = 1) -> None:
+def _ingest(files, profile, domain, name, catalog_root, tier, config, workers: int = 1,
+            ray_address: str | None = None) -> None:
     """Ingest MCAP logs (for `ingest mcap`, `demo` and `collect --ingest`), a line per file as it is read."""
     from cli.data_report import format_file_report
     from rwmu_data.catalog import Catalog
@@ -291,7 +297,8 @@ def _ingest(files, profile, domain, name, catalog_root, tier, config, workers: i
     catalog = Catalog(catalog_root)
     t = time.perf_counter()
     ref, reports = ingest_logs(files, profile, domain=domain, name=name, catalog=catalog, config=config, tier=tier,
-                               on_file=lambda rep: print(format_file_report(rep)), workers=workers)
+                               on_file=lambda rep: print(format_file_report(rep)), workers=workers,
+                               ray_address=ray_address)
     dt = time.perf_counter() - t
     frames = sum(r.frames for r in reports)
     msgs = sum(sum(r.messages.values()) for r in reports)

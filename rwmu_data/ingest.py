@@ -377,7 +377,7 @@ def _percentiles(age_ns: np.ndarray) -> dict[str, float]:
 
 def ingest_logs(files: list[str | Path], profile: Profile, *, domain: str, name: str, catalog,
                 config: IngestConfig | None = None, tier: str | None = None,
-                on_file=None, workers: int = 1) -> tuple[object, list[FileReport]]:
+                on_file=None, workers: int = 1, ray_address: str | None = None) -> tuple[object, list[FileReport]]:
     """Ingest log files into a new catalog version ``name@vN``; one file in memory at a time (per worker).
 
     Args:
@@ -388,6 +388,9 @@ def ingest_logs(files: list[str | Path], profile: Profile, *, domain: str, name:
         on_file: called with each FileReport as soon as its file is read (for progress output).
         workers: decode this many files at once in worker processes. Episodes are still written in the order the
             files are given, so the version's content hash is the serial ingest's.
+        ray_address: decode each file as a task on a Ray cluster instead (``rwmu[ray]``; see
+            ``rwmu_data.ingest_ray``): "local" starts one here with ``workers`` CPUs, "auto" joins the running one,
+            "ray://HOST:PORT" a remote one. The merge and the one catalog commit stay here, in file order.
 
     Returns:
         (the new DatasetRef, one FileReport per file).
@@ -416,7 +419,12 @@ def ingest_logs(files: list[str | Path], profile: Profile, *, domain: str, name:
 
     def episodes():
         hashes: dict[str, str] = {}
-        for p, (eps, rep) in zip(paths, _read_logs(paths, profile, config, workers)):
+        if ray_address is not None:
+            from rwmu_data.ingest_ray import read_logs_on_ray
+            decoded = read_logs_on_ray(paths, profile, config, address=ray_address, workers=workers)
+        else:
+            decoded = _read_logs(paths, profile, config, workers)
+        for p, (eps, rep) in zip(paths, decoded):
             if rep.sha256 in hashes:
                 raise IngestError(f"{p} has the same content as {hashes[rep.sha256]} (sha256 {rep.sha256[:12]}): "
                                   "a copy of one log would become duplicate episodes; drop one of them")

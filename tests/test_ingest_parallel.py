@@ -1,5 +1,6 @@
 """``ingest --workers N``: files decoded in worker processes make the serial ingest's version, byte for byte."""
 
+import numpy as np
 import pytest
 
 from cli import data
@@ -55,3 +56,63 @@ def test_cli_workers_option(env, capsys, logs):
                    "--workers", "0"])
     assert bad.value.code == 2
     assert "--workers: must be a whole number >= 1" in capsys.readouterr().err
+
+
+@pytest.fixture(scope="module")
+def ray_cluster():
+    """One local Ray cluster of 2 CPUs for the module's Ray tests (starting one takes seconds)."""
+    ray = pytest.importorskip("ray")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, configure_logging=False)
+    yield ray
+    ray.shutdown()
+
+
+def test_ray_tasks_make_the_serial_version(tmp_path, anymal, logs, ray_cluster):
+    catalog = Catalog(tmp_path / "catalog")
+    serial, _ = ingest_logs(logs, anymal, domain="real", name="serial", catalog=catalog)
+    on_ray, _ = ingest_logs(logs, anymal, domain="real", name="ray", catalog=catalog, ray_address="auto")
+    a, b = catalog.lineage(serial), catalog.lineage(on_ray)
+    assert a["content_hash"] == b["content_hash"] and a["sources"] == b["sources"]
+
+
+def _killing_read(marker_dir: str, always: bool):
+    """A read_log that kills its own worker process on log2 (once, or every time), as a lost node would."""
+    def read(path, profile, config):
+        import os
+        from pathlib import Path
+
+        from rwmu_data.ingest import read_log
+        marker = Path(marker_dir) / "killed"
+        if Path(path).name == "log2.mcap" and (always or not marker.exists()):
+            marker.touch()
+            os._exit(9)
+        return read_log(path, profile, config)
+    return read
+
+
+def test_a_killed_ray_worker_is_retried_and_the_version_is_unchanged(tmp_path, anymal, logs, ray_cluster):
+    from rwmu_data.ingest import read_log
+    from rwmu_data.ingest_ray import read_logs_on_ray
+
+    got = list(read_logs_on_ray(logs, anymal, None, address="auto", read=_killing_read(str(tmp_path), False)))
+    assert (tmp_path / "killed").exists()  # the worker did die once
+    want = [read_log(p, anymal, None) for p in logs]
+    assert [rep.sha256 for _, rep in got] == [rep.sha256 for _, rep in want]
+    for (eps, _), (ref_eps, _) in zip(got, want):
+        assert len(eps) == len(ref_eps)
+        for ep, ref in zip(eps, ref_eps):
+            assert ep.data.keys() == ref.data.keys()
+            assert all(np.array_equal(ep.data[k], ref.data[k]) for k in ep.data)
+
+
+def test_a_worker_killed_past_its_retries_leaves_no_version(tmp_path, anymal, logs, ray_cluster, monkeypatch):
+    from rwmu_data import ingest_ray
+
+    real = ingest_ray.read_logs_on_ray
+    monkeypatch.setattr(ingest_ray, "read_logs_on_ray",
+                        lambda *a, **k: real(*a, **{**k, "retries": 1, "read": _killing_read(str(tmp_path), True)}))
+    catalog = Catalog(tmp_path / "catalog")
+    with pytest.raises(IngestError, match=r"log2\.mcap: the Ray task decoding it failed .* nothing was written"):
+        ingest_logs(logs, anymal, domain="real", name="lost", catalog=catalog, ray_address="auto")
+    assert not (tmp_path / "catalog" / "lost").exists()
+    assert catalog.versions("lost") == []
