@@ -121,6 +121,34 @@ def build_parser() -> argparse.ArgumentParser:
                          "policies in the imagination POLICY trained in (default: the defaults shown)")
     im.set_defaults(**{dest: RecipeDefault(im.get_default(dest)) for dest in IMAGINED})
 
+    sel = sub.add_parser("select", help="pick a policy from logs alone: rank candidates (lambdas, checkpoints) offline",
+                         description="Offline policy selection: score each candidate policy by its imagined "
+                                     "normalized return (as `imagination` does: the same starts and commands for "
+                                     "every one), rank them and pick the best, without the robot. A world model "
+                                     "trained on held-out real episodes (ones the candidates did not train on) "
+                                     "estimates more fairly. With --true-from, also how good the pick was: its true "
+                                     "score against the best candidate's (the regret) and the rank correlation.")
+    sel.add_argument("--world-model", required=True, type=Path, metavar="CKPT", help="world model to estimate with")
+    sel.add_argument("--dataset", required=True, metavar="NAME@vN", help="logged episodes of the start histories")
+    sel.add_argument("--policy", required=True, type=Path, nargs="+", metavar="P", help="candidate policy checkpoints")
+    sel.add_argument("--episodes", type=int, default=256, help="imagined episodes per candidate (default: %(default)s)")
+    sel.add_argument("--steps", type=int, help="steps per imagined episode (default: the task's episode length)")
+    sel.add_argument("--starts", choices=[p.replace("_", "-") for p in START_PLACES], default="anywhere",
+                     help="start histories anywhere in the dataset's episodes, or at each episode's start "
+                          "(default: %(default)s)")
+    sel.add_argument("--true-from", type=Path, metavar="JSON",
+                     help="true scores to measure the selection against: a gate report (`imagination --compare "
+                          "--json`) or a results manifest (results/TASK/results.json) (default: none)")
+    sel.add_argument("--json", type=Path, metavar="OUT", help="write the ranking and the pick here (default: none)")
+    sel.add_argument("--seed", type=seed, default=0, help="seed of starts, heads, commands (default: %(default)s)")
+    sel.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (default: %(default)s)")
+    add_catalog_arg(sel)
+    add_imagination_args(sel, training=False)
+    sel.add_argument("--settings-from", type=Path, metavar="POLICY",
+                     help="take the imagination options not given from this policy checkpoint's training settings "
+                          "(default: the defaults shown)")
+    sel.set_defaults(**{dest: RecipeDefault(sel.get_default(dest)) for dest in IMAGINED})
+
     dg = sub.add_parser("diagnose", help="is a world model fit to train a policy in? three checks, one verdict each",
                         description="Three diagnostics of a world model, each ending in a PASS / FAIL line that says "
                                     "what to do: the kick test (of the falls a kick to POLICY's actions causes on "
@@ -320,29 +348,69 @@ def resolve_imagination_options(args) -> dict:
     return taken
 
 
+def _imagination_config(args):
+    """(dataset ref, ImaginationConfig) of ``imagination``'s and ``select``'s options."""
+    from rwmu_data.catalog import Catalog
+    from rwmu_rl.imagination import ImaginationConfig
+
+    catalog = Catalog(args.catalog)
+    ref = catalog.resolve(args.dataset)
+    return ref, ImaginationConfig(world_model=str(args.world_model), dataset=str(ref), catalog=str(catalog.root),
+                                  num_envs=args.episodes, history=args.history, obs_noise=args.obs_noise,
+                                  head_mode=args.head_mode, fall_rule=args.fall_rule, feedback=args.feedback,
+                                  domain=args.imagine_domain, ensemble_with=tuple(str(p) for p in args.ensemble_with),
+                                  starts=args.starts.replace("-", "_"), gravity=args.gravity, warmup=args.warmup,
+                                  exits=args.exits, obs_noise_form=args.obs_noise_form,
+                                  push_interval=tuple(args.push_interval), push_speed=args.push_speed,
+                                  uncertainty=args.uncertainty, seed=args.seed, device=args.device)
+
+
+def cmd_select(args) -> None:
+    from rwmu_data.files import write_json
+    from rwmu_rl.imagination.evaluate import evaluate_in_imagination
+    from rwmu_rl.selection import select, true_scores
+
+    candidates = [str(p) for p in args.policy]
+    truth = true_scores(args.true_from, candidates) if args.true_from else None  # a bad file fails before the work
+    taken = resolve_imagination_options(args)
+    if taken:
+        print(f"from {args.settings_from}: " + ", ".join(f"{k} {v}" for k, v in taken.items()))
+    ref, config = _imagination_config(args)
+    scores = evaluate_in_imagination(candidates, config, episodes=args.episodes, steps=args.steps)
+    report = select({s.policy: s.normalized_return for s in scores}, truth)
+    epistemic = {s.policy: s.epistemic for s in scores}
+    print(f"{len(candidates)} candidates scored in imagination on {args.world_model} from {ref} "
+          f"({args.episodes} episodes of {scores[0].steps} steps each)")
+    print(f"{'rank':>4}  {'policy':<52}{'estimate':>10}{'epistemic':>11}" + (f"{'true':>9}{'rank':>6}" if truth else ""))
+    for r in report["ranking"]:
+        print(f"{r['rank']:>4}  {str(r['policy'])[-51:]:<52}{r['estimate']:>10.3f}{epistemic[r['policy']]:>11.3g}"
+              + (f"{r['true']:>9.3f}{r['true_rank']:>6}" if truth else ""))
+    print(f"picked {report['picked']}")
+    if truth:
+        rho = report["spearman"]
+        print(f"  true {report['picked_true']:.3f} against the best candidate's {report['best_true']:.3f} "
+              f"({report['best']}): regret {report['regret']:.3f}, true rank {report['picked_true_rank']} of "
+              f"{len(candidates)}; Spearman (estimate vs true) {'n/a' if rho is None else f'{rho:.3f}'}")
+    if args.json:
+        write_json(args.json, {"method": "imagination", "world_model": str(args.world_model), "dataset": str(ref),
+                               "episodes": args.episodes, "steps": scores[0].steps, "seed": args.seed,
+                               "true_from": None if args.true_from is None else str(args.true_from),
+                               **report, "epistemic": epistemic})
+        print(f"saved {args.json}")
+
+
 def cmd_imagination(args) -> None:
     from dataclasses import asdict
 
-    from rwmu_data.catalog import Catalog
     from rwmu_data.files import write_json
     from rwmu_models.evaluate import spearman
     from rwmu_rl.behaviour.evaluate import evaluate_policy
-    from rwmu_rl.imagination import ImaginationConfig
     from rwmu_rl.imagination.evaluate import evaluate_in_imagination
 
     taken = resolve_imagination_options(args)
     if taken:
         print(f"from {args.settings_from}: " + ", ".join(f"{k} {v}" for k, v in taken.items()))
-    catalog = Catalog(args.catalog)
-    ref = catalog.resolve(args.dataset)
-    config = ImaginationConfig(world_model=str(args.world_model), dataset=str(ref), catalog=str(catalog.root),
-                               num_envs=args.episodes, history=args.history, obs_noise=args.obs_noise,
-                               head_mode=args.head_mode, fall_rule=args.fall_rule, feedback=args.feedback,
-                               domain=args.imagine_domain, ensemble_with=tuple(str(p) for p in args.ensemble_with),
-                               starts=args.starts.replace("-", "_"), gravity=args.gravity, warmup=args.warmup,
-                               exits=args.exits, obs_noise_form=args.obs_noise_form,
-                               push_interval=tuple(args.push_interval), push_speed=args.push_speed,
-                               uncertainty=args.uncertainty, seed=args.seed, device=args.device)
+    ref, config = _imagination_config(args)
     known = _true_scores(args.true_from, [str(p) for p in args.policy]) if args.true_from else None
     scores = evaluate_in_imagination([str(p) for p in args.policy], config, episodes=args.episodes, steps=args.steps)
     rows = [asdict(s) for s in scores]
@@ -545,7 +613,7 @@ def format_table(report: dict) -> str:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     return run_main(lambda: {"policy": cmd_policy, "world-model": cmd_world_model,
-                             "imagination": cmd_imagination, "diagnose": cmd_diagnose,
+                             "imagination": cmd_imagination, "select": cmd_select, "diagnose": cmd_diagnose,
                              "results": cmd_results}[args.command](args))
 
 

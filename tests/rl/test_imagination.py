@@ -683,6 +683,37 @@ def test_eval_imagination_cli_writes_the_policies_json(world, tmp_path, capsys):
     assert rc == 2 and "no true score for random:0.5" in capsys.readouterr().err
 
 
+def test_eval_select_ranks_candidates_and_measures_the_pick(world, tmp_path, capsys):
+    from cli import eval as eval_cli
+    from rwmu_rl.behaviour.tiers import tier_policies
+
+    pols = [tier_policies("random")[0], tier_policies("medium")[0], tier_policies("expert")[0]]
+    truth = {"policies": [{"policy": p, "true": {"domain": "real", "normalized_return": r, "failure_rate": 0.0,
+                                                 "episodes": 64}} for p, r in zip(pols, (0.1, 0.4, 0.8), strict=True)]}
+    (tmp_path / "truth.json").write_text(json.dumps(truth))
+    out = tmp_path / "select.json"
+    common = ["--world-model", str(world["ckpt"]), "--dataset", world["ref"], "--catalog", str(world["catalog"].root),
+              "--episodes", "4", "--steps", "10", "--history", str(M)]
+    rc = eval_cli.main(["select", *common, "--policy", *pols, "--true-from", str(tmp_path / "truth.json"),
+                        "--json", str(out)])
+    assert rc in (0, None)
+    report = json.loads(out.read_text())
+    assert sorted(r["policy"] for r in report["ranking"]) == sorted(pols)
+    assert report["picked"] == report["ranking"][0]["policy"]
+    estimates = [r["estimate"] for r in report["ranking"]]
+    assert estimates == sorted(estimates, reverse=True)
+    assert report["best_true"] == 0.8 and report["regret"] == pytest.approx(0.8 - report["picked_true"])
+    assert f"picked {report['picked']}" in capsys.readouterr().out
+    # The same estimates as the gate's imagined return: one definition of the estimate.
+    gate = tmp_path / "gate.json"
+    eval_cli.main(["imagination", *common, "--policy", *pols, "--json", str(gate)])
+    imagined = {p["policy"]: p["normalized_return"] for p in json.loads(gate.read_text())["policies"]}
+    assert {r["policy"]: r["estimate"] for r in report["ranking"]} == pytest.approx(imagined)
+    # A truth file without a candidate fails before any imagination runs.
+    rc = eval_cli.main(["select", *common, "--policy", *pols, "random:0.5", "--true-from", str(tmp_path / "truth.json")])
+    assert rc == 2 and "no true score for random:0.5" in capsys.readouterr().err
+
+
 def test_policy_training_in_imagination_never_builds_a_simulator(world, tmp_path, monkeypatch):
     import mujoco
 

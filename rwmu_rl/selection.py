@@ -1,0 +1,74 @@
+"""Offline policy selection: rank candidate policies from logs alone, and measure the pick where truth is known.
+
+A lab cannot try each lambda or checkpoint on the robot. ``rwmu-eval select`` scores every candidate by the same
+estimate from logged data (today: its imagined normalized return in a world model, from the dataset's start
+histories; ``rwmu_rl.imagination.evaluate``), ranks them and picks the best. Where true scores exist (a gate
+report or a results manifest), it reports what a user cares about: the rank correlation with the truth, the true
+score of the pick against the best candidate's, and the regret between them. A world model trained on episodes the
+candidates never trained on estimates more fairly than the one they trained in (which they may exploit).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from rwmu_data.errors import ConfigError
+from rwmu_models.evaluate import spearman
+
+
+def true_scores(path: str | Path, candidates: list[str]) -> dict[str, float]:
+    """Each candidate's true normalized return, from a gate report (``rwmu-eval imagination --compare --json``)
+    or a results manifest (``results/<task>/results.json``: an entry's ``file`` beside it, its ``scores``).
+
+    Raises:
+        ConfigError: the file is neither, or lacks a candidate.
+    """
+    path = Path(path)
+    try:
+        doc = json.loads(path.read_text())
+        if "entries" in doc:  # a results manifest: files are relative to its folder
+            known = {str((path.parent / e["file"]).resolve()): e["scores"]["normalized_return_mean"]
+                     for e in doc["entries"] if (e.get("scores") or {}).get("normalized_return_mean") is not None}
+        else:
+            known = {str(Path(r["policy"]).resolve()): r["true"]["normalized_return"]
+                     for r in doc["policies"] if "true" in r}
+    except (OSError, ValueError, KeyError, TypeError) as err:
+        raise ConfigError(f"--true-from {path}: not a gate report (--compare --json) or a results manifest "
+                          f"({type(err).__name__}: {err})") from None
+    out, missing = {}, []
+    for c in candidates:
+        key = str(Path(c).resolve())
+        if key in known:
+            out[c] = float(known[key])
+        else:
+            missing.append(c)
+    if missing:
+        raise ConfigError(f"--true-from {path}: no true score for {missing[0]}"
+                          + (f" and {len(missing) - 1} more" if len(missing) > 1 else "")
+                          + "; drop --true-from, or give a report that scored them")
+    return out
+
+
+def select(estimates: dict[str, float], truth: dict[str, float] | None = None) -> dict:
+    """Rank candidates by their estimate (highest first) and pick the first; with ``truth``, how good that was.
+
+    Returns:
+        {"ranking": [{"policy", "estimate", "rank", "true"?, "true_rank"?}], "picked": policy, and with truth
+        "spearman", "picked_true", "best", "best_true", "regret" (best_true - picked_true, >= 0), "picked_true_rank"}.
+    """
+    if not estimates:
+        raise ConfigError("no candidate policies to select from")
+    order = sorted(estimates, key=lambda p: -estimates[p])
+    ranking = [{"policy": p, "estimate": estimates[p], "rank": i + 1} for i, p in enumerate(order)]
+    report = {"ranking": ranking, "picked": order[0]}
+    if truth is not None:
+        by_truth = sorted(truth, key=lambda p: -truth[p])
+        for row in ranking:
+            row["true"] = truth[row["policy"]]
+            row["true_rank"] = by_truth.index(row["policy"]) + 1
+        best = by_truth[0]
+        report.update(spearman=spearman([estimates[p] for p in order], [truth[p] for p in order]),
+                      picked_true=truth[order[0]], best=best, best_true=truth[best],
+                      regret=truth[best] - truth[order[0]], picked_true_rank=ranking[0]["true_rank"])
+    return report
