@@ -1,4 +1,5 @@
-"""``rwmu-train sweep``: the lambda sweep (rwm-u.tex Figure 4), one MOPO-PPO run per lambda, scored on MuJoCo."""
+"""``rwmu-train sweep``: MOPO-PPO over a grid of settings (the lambda sweep of rwm-u.tex Figure 4, or any
+``run.json`` key), one run per point, scored on MuJoCo (``rwmu_rl.sweep``)."""
 
 from __future__ import annotations
 
@@ -29,17 +30,51 @@ def lambdas(text: str) -> list[float]:
     return values
 
 
+def sweep_values(text: str) -> tuple[str, list]:
+    """argparse type: ``KEY=V1,V2,...``; each value JSON (a bare word is a string), commas inside [] kept, as in
+    ``push_interval=[48,96],[24,48]``."""
+    import json
+
+    key, sep, rest = text.partition("=")
+    if not sep or not key.strip() or not rest.strip():
+        raise argparse.ArgumentTypeError(f"write KEY=V1,V2,..., e.g. obs_noise=0.5,1; got {text!r}")
+    parts, depth, cur = [], 0, ""
+    for ch in rest:
+        depth += {"[": 1, "]": -1}.get(ch, 0)
+        if ch == "," and depth == 0:
+            parts.append(cur)
+            cur = ""
+        else:
+            cur += ch
+    parts.append(cur)
+    values = []
+    for part in (p.strip() for p in parts):
+        if not part:
+            raise argparse.ArgumentTypeError(f"{text!r}: an empty value")
+        try:
+            values.append(json.loads(part))
+        except ValueError:
+            values.append(part)
+    return key.strip(), values
+
+
 def add_sweep_parser(sub) -> None:
     """Add ``sweep`` to ``rwmu-train``'s subparsers (``add_subparsers()``'s result): ``rwmu-train policy``'s
     imagination, penalty and PPO settings, applied to every lambda."""
-    sw = sub.add_parser("sweep", help="the lambda sweep (rwm-u.tex Figure 4): MOPO-PPO per lambda, scored on MuJoCo",
-                        description="Train one MOPO-PPO policy per --lambda value on the same world model and "
+    sw = sub.add_parser("sweep", help="MOPO-PPO over a grid of settings, e.g. the lambda sweep (rwm-u.tex Figure 4), "
+                                      "scored on MuJoCo",
+                        description="Train one MOPO-PPO policy per point of a grid (--lambda, and any run.json "
+                                    "setting with --sweep; several are crossed) on the same world model and "
                                     "dataset, record imagined task reward and epistemic uncertainty per iteration, "
                                     "score each final policy on the true dynamics (--domain), and write sweep.json "
                                     "and sweep.png to --out. Rerunning the same command resumes unfinished runs. "
-                                    "Every other option is `rwmu-train policy`'s, for every lambda.")
-    sw.add_argument("--lambda", dest="lambdas", required=True, metavar="L1,L2,...", type=lambdas,
-                    help="penalty weights, e.g. 0,0.2,0.5,1,2,5")
+                                    "Every other option is `rwmu-train policy`'s, for every point.")
+    sw.add_argument("--lambda", dest="lambdas", metavar="L1,L2,...", type=lambdas,
+                    help="penalty weights, e.g. 0,0.2,0.5,1,2,5 (the same as --sweep penalty_lambda=...)")
+    sw.add_argument("--sweep", dest="grid", action="append", default=[], type=sweep_values, metavar="KEY=V1,V2",
+                    help="one setting by its run.json key and its values, e.g. --sweep obs_noise=0.5,1 --sweep "
+                         "push_interval=[48,96],[24,48]; repeatable, crossed with --lambda and each other (default: "
+                         "none)")
     add_recipe_arg(sw, note=" (its lambda, if it has one, gives way to --lambda)")
     sw.add_argument("--world-model", type=Path, required=True, metavar="CKPT", help="RWM-U checkpoint")
     sw.add_argument("--dataset", required=True, metavar="NAME@vN", help="dataset version of the start histories")
@@ -61,56 +96,48 @@ def add_sweep_parser(sub) -> None:
     mark_recipe_defaults(sw)
 
 
-def sweep_config(args) -> PolicyTrainConfig:
-    """The settings every lambda shares, as ``rwmu-train policy``'s config (its lambda unused), validated."""
-    return recipe_config(args, exclude=("out",), algo="mopo-ppo")
+def sweep_grid(args) -> dict[str, list]:
+    """--lambda and --sweep as one grid: setting -> values (typed as a run.json's), --lambda first."""
+    from rwmu_rl.errors import ImaginationError
+
+    grid = {"penalty_lambda": args.lambdas} if args.lambdas is not None else {}
+    for key, values in args.grid:
+        if key in grid:
+            raise ImaginationError(f"--sweep {key}: given twice (or with --lambda); give its values once")
+        grid[key] = [PolicyTrainConfig.field_values({key: v}, f"--sweep {key}")[key] for v in values]
+    if not grid:
+        raise ImaginationError("give the values to sweep: --lambda L1,L2,... and/or --sweep KEY=V1,V2,...")
+    return grid
+
+
+def point_config(args, point: dict) -> PolicyTrainConfig:
+    """A point's run settings: ``rwmu-train policy``'s config of the options, the point's values on top, validated."""
+    return recipe_config(args, exclude=("out",), algo="mopo-ppo", **point)
 
 
 def cmd_sweep(args) -> int:
     import logging
 
-    from rwmu_data.catalog import Catalog
-    from rwmu_rl.imagination import ImaginationConfig, imagination_ppo
-    from rwmu_rl.imagination.sweep import lambda_sweep
+    from rwmu_rl.sweep import grid_points, sweep
 
     logging.getLogger("rwmu_rl").setLevel(logging.INFO)
-    c = sweep_config(args)  # every user error in the settings shows here, before any model loads
-    budget = c.budget
-    catalog = Catalog(c.catalog)
-    ref = catalog.resolve(c.dataset)
-    from rwmu_rl.imagination.train import clone_settings
-
-    steps_per_env = budget.steps_per_env if c.steps_per_env is None else c.steps_per_env  # 0 is refused
-    ppo = imagination_ppo(num_steps_per_env=steps_per_env, init_std=c.init_std, obs_normalization=c.obs_normalization,
-                          **clone_settings(c.behaviour_policy, c.behaviour_clone_epochs, c.behaviour_clone_lr))
-    config = ImaginationConfig(world_model=str(c.world_model), dataset=str(ref), catalog=str(catalog.root),
-                               num_envs=budget.num_envs if c.num_envs is None else c.num_envs,
-                               history=c.history, history_pool=c.history_pool, max_episode_length=c.horizon,
-                               restart_every=steps_per_env if c.restart_every is None else c.restart_every,
-                               obs_noise=c.obs_noise, obs_noise_form=c.obs_noise_form, uncertainty=c.uncertainty,
-                               seed=c.seed, domain=c.imagine_domain, gravity=c.gravity, warmup=c.warmup,
-                               exits=c.exits, push_interval=c.push_interval, push_speed=c.push_speed,
-                               penalty_reference=c.penalty_reference, penalty_form=c.penalty_form,
-                               head_mode=c.head_mode, fall_rule=c.fall_rule, feedback=c.feedback,
-                               penalty_model=str(c.penalty_model) if c.penalty_model else None,
-                               ensemble_with=tuple(str(p) for p in c.ensemble_with),
-                               behaviour_policy=str(c.behaviour_policy) if c.behaviour_policy else None,
-                               behaviour_weight=c.behaviour_weight, behaviour_form=c.behaviour_form, device=c.device)
-    iterations = c.iterations if c.iterations is not None else budget.iterations
-    print(f"lambda sweep {', '.join(f'{v:g}' for v in args.lambdas)} on {c.world_model} / {ref} (recipe "
-          f"{c.recipe}): {config.num_envs} envs x {ppo.num_steps_per_env} steps x {iterations} iterations each, "
-          f"scored on {args.domain} ({args.episodes} episodes) -> {args.out}")
-    report = lambda_sweep(args.lambdas, config, ppo, iterations, args.out, domain=args.domain,
-                          episodes=args.episodes, eval_steps=args.eval_steps, save_interval=c.save_interval,
-                          init_policy=c.init_policy, task_penalty_start=c.task_penalty_start,
-                          task_penalty_ramp=c.task_penalty_ramp)
+    grid = sweep_grid(args)
+    first = point_config(args, grid_points(grid)[0])  # every user error in the settings shows here, before any model
+    budget = first.budget
+    iterations = first.iterations if first.iterations is not None else budget.iterations
+    shape = " x ".join(f"{k} {', '.join(map(str, v))}" for k, v in grid.items())
+    print(f"sweep over {shape} on {first.world_model} / {first.dataset} (recipe {first.recipe}): "
+          f"{first.num_envs or budget.num_envs} envs x {first.steps_per_env or budget.steps_per_env} steps x "
+          f"{iterations} iterations each, scored on {args.domain} ({args.episodes} episodes) -> {args.out}")
+    report = sweep(grid, lambda point: point_config(args, point), args.out, domain=args.domain,
+                   episodes=args.episodes, eval_steps=args.eval_steps)
     print(f"uncertainty {report['uncertainty']}; normalized return on {args.domain}:")
     for run in report["runs"]:
         last = run["curve"][-1] if run["curve"] else {}
         sc = run["score"]
         how = (f"failures {100 * sc['failure_rate']:.0f}%" if "failure_rate" in sc else  # the arm cannot fall
                f"final position error {1000 * sc['final_position_error_m']:.1f} mm")
-        print(f"  lambda {run['lambda']:<5g} {sc['normalized_return_mean']:.3f} +- {sc['normalized_return_std']:.3f} "
+        print(f"  {run['name']:<12} {sc['normalized_return_mean']:.3f} +- {sc['normalized_return_std']:.3f} "
               f"({how}); last iteration: task reward "
               f"{last.get('task_reward', float('nan')):.4g}, epistemic {last.get('epistemic', float('nan')):.4g}")
     print(f"wrote {args.out / 'sweep.json'} and {args.out / 'sweep.png'}")

@@ -34,6 +34,7 @@ EPILOG = """examples:
   rwmu-train policy --algo mopo --world-model runs/wm/best.pt --dataset anymal-real@v1   SAC, 5-step branches
   rwmu-train policy --algo cql --dataset anymal-real@v1                           model-free offline baseline
   rwmu-train sweep --lambda 0,0.2,0.5,1,2,5 --world-model runs/wm/best.pt --dataset anymal-real@v1
+  rwmu-train sweep --lambda 0,1 --sweep obs_noise=0.5,1 --world-model runs/wm/best.pt --dataset anymal-real@v1
   rwmu-train behaviour --out runs/behaviour/anymal_sim_dr        the data-collecting policy (online PPO)
   rwmu-train behaviour --task reach-franka                        the arm's (runs/behaviour/franka_reach)
   rwmu-train tiers --run runs/behaviour/anymal_sim_dr              pick and ship the random/medium/expert/mixed tiers

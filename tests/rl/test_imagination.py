@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -525,21 +526,57 @@ def test_uncertainty_definition_is_a_setting(world):
 
 
 def test_lambda_sweep_writes_report_and_figure_and_resumes(world, tmp_path):
-    from rwmu_rl.imagination.sweep import lambda_sweep
+    from rwmu_rl.policy_training import PolicyTrainConfig
+    from rwmu_rl.sweep import sweep
 
-    config = make_config(world, num_envs=8, max_episode_length=6)
-    ppo = imagination_ppo(num_steps_per_env=4)
-    report = lambda_sweep([0.0, 2.0], config, ppo, 2, tmp_path, domain="sim", episodes=2, eval_steps=5)
-    assert [r["lambda"] for r in report["runs"]] == [0.0, 2.0] and report["uncertainty"] == "var-mean"
+    base = PolicyTrainConfig(dataset=world["ref"], world_model=world["ckpt"], catalog=world["catalog"].root,
+                             num_envs=8, horizon=6, steps_per_env=4, iterations=2, history=M)
+    grid = {"penalty_lambda": [0.0, 2.0]}
+    report = sweep(grid, lambda point: replace(base, **point), tmp_path, domain="sim", episodes=2, eval_steps=5)
+    assert [r["lambda"] for r in report["runs"]] == [0.0, 2.0] and report["uncertainty"] == "std-sum"  # the policy default
+    assert [r["name"] for r in report["runs"]] == ["lambda0", "lambda2"] and report["grid"] == grid
     for run in report["runs"]:
         assert [c["iteration"] for c in run["curve"]] == [1, 2]
         assert math.isfinite(run["score"]["normalized_return_mean"]) and run["score"]["episodes"] == 2
+        assert json.loads((Path(run["run"]) / "run.json").read_text())["penalty_lambda"] == run["lambda"]
     assert all(c["penalty"] == 0 for c in report["runs"][0]["curve"])
     assert all(c["penalty"] > 0 for c in report["runs"][1]["curve"])
     assert json.loads((tmp_path / "sweep.json").read_text())["runs"][1]["lambda"] == 2.0
     assert (tmp_path / "sweep.png").stat().st_size > 10_000
-    again = lambda_sweep([0.0, 2.0], config, ppo, 3, tmp_path, domain="sim", episodes=2, eval_steps=5)
+    more = replace(base, iterations=3)
+    again = sweep(grid, lambda point: replace(more, **point), tmp_path, domain="sim", episodes=2, eval_steps=5)
     assert [c["iteration"] for c in again["runs"][0]["curve"]] == [1, 2, 3]  # resumed, not restarted
+
+
+def test_a_sweep_crosses_any_settings_and_refuses_bad_grids(world, tmp_path, capsys):
+    from rwmu_rl.sweep import grid_points, point_name
+
+    out = tmp_path / "grid"
+    assert train_cli.main(["sweep", "--lambda", "0,1", "--sweep", "obs_noise=0.5,1", "--world-model",
+                           str(world["ckpt"]), "--dataset", "tiny", "--num-envs", "4", "--iterations", "1",
+                           "--steps-per-env", "3", "--history", str(M), "--horizon", "5", "--domain", "sim",
+                           "--episodes", "2", "--eval-steps", "4", "--catalog", str(world["catalog"].root),
+                           "--out", str(out)]) == 0
+    report = json.loads((out / "sweep.json").read_text())
+    assert [r["name"] for r in report["runs"]] == ["lambda0-obs_noise0.5", "lambda0-obs_noise1",
+                                                    "lambda1-obs_noise0.5", "lambda1-obs_noise1"]
+    for run in report["runs"]:
+        settings = json.loads((Path(run["run"]) / "run.json").read_text())
+        assert {k: settings[k] for k in ("penalty_lambda", "obs_noise")} == run["setting"]
+    assert report["grid"] == {"penalty_lambda": [0.0, 1.0], "obs_noise": [0.5, 1]}
+    assert point_name({"push_interval": (48, 96)}) == "push_interval48_96"
+    assert grid_points({"a": [1, 2], "b": ["x"]}) == [{"a": 1, "b": "x"}, {"a": 2, "b": "x"}]
+    capsys.readouterr()
+    common = ["--world-model", str(world["ckpt"]), "--dataset", "tiny", "--catalog", str(world["catalog"].root),
+              "--out", str(tmp_path / "bad")]
+    for argv, message in ((["--sweep", "obs_noise=1,1"], "distinct values"),
+                          (["--sweep", "algo=bc,iql"], "does not vary"),
+                          (["--sweep", "obs_nois=1,2"], "did you mean 'obs_noise'"),
+                          (["--lambda", "0,1", "--sweep", "penalty_lambda=2,3"], "given twice"),
+                          ([], "give the values to sweep")):
+        assert train_cli.main(["sweep", *argv, *common]) == 2, argv
+        assert message in capsys.readouterr().err, argv
+    assert not (tmp_path / "bad").exists()  # nothing trained, nothing written
 
 
 def test_sweep_cli(world, tmp_path, capsys):
@@ -555,7 +592,7 @@ def test_sweep_cli(world, tmp_path, capsys):
                            "--behaviour-form", "kernel", "--behaviour-clone-epochs", "1", "--task-penalty-start", "0.2",
                            "--task-penalty-ramp", "4", "--out", str(out)]) == 0
     printed = capsys.readouterr().out
-    assert "uncertainty std-sum" in printed and "lambda 0 " in printed and "lambda 1 " in printed
+    assert "uncertainty std-sum" in printed and "lambda0 " in printed and "lambda1 " in printed
     report = json.loads((out / "sweep.json").read_text())
     assert report["uncertainty"] == "std-sum" and report["init_policy"] == expert
     assert (report["behaviour_policy"], report["behaviour_weight"], report["behaviour_form"]) == (expert, 0.5, "kernel")
