@@ -110,6 +110,45 @@ def find(manifest: dict, *, role: str | None = None, algo: str | None = None, re
     return [e for e in manifest["entries"] if all(v is None or e[k] == v for k, v in want.items())]
 
 
+def add_file(folder: Path, file: str, *, id: str, role: str, title: str, docs: str | None = None,
+             command: str | None = None, notes: str | None = None) -> dict:
+    """Add (or refresh, same id) the entry of a report, figure or model file kept in ``folder``, and write the
+    manifest. Policies go through ``scripts/results_table.py``, which scores them.
+
+    Raises:
+        ResultsError: no such file, a policy role, or an id that names another file.
+    """
+    folder = Path(folder)
+    if role not in ROLES or role == "policy":
+        raise ResultsError(f"`role` must be one of {', '.join(r for r in ROLES if r != 'policy')}, got {role!r} "
+                           "(policies: scripts/results_table.py)")
+    if not (folder / file).is_file():
+        raise ResultsError(f"{folder / file}: no such file to list")
+    manifest = load_manifest(folder)
+    entry = dict.fromkeys(ENTRY_KEYS) | {"id": id, "role": role, "title": title, "file": file,
+                                         "sha256": sha256_file(folder / file), "departure": False,
+                                         "headline": False, "scores": {}, "docs": docs, "command": command,
+                                         "notes": notes}
+    entries = manifest["entries"]
+    old = next((i for i, e in enumerate(entries) if e["id"] == id), None)
+    if old is not None and entries[old]["file"] != file:
+        raise ResultsError(f"id {id!r} already names {entries[old]['file']}; choose another id")
+    if old is None:
+        entries.append(entry)
+    else:
+        entries[old] = entry
+    write_manifest(folder, manifest)
+    return entry
+
+
+def write_manifest(folder: Path, manifest: dict) -> None:
+    """``folder/results.json`` in its one layout (indent 1, key order kept), written atomically."""
+    from rwmu_data.files import atomic_write
+
+    text = json.dumps(manifest, indent=1) + "\n"
+    atomic_write(Path(folder) / "results.json", lambda tmp: tmp.write_text(text))
+
+
 def _score_cell(s: dict) -> str:
     if not s:
         return ""
@@ -147,5 +186,20 @@ def render_readme(results: Path) -> str:
     return "\n".join(lines)
 
 
-__all__ = ["ALGOS", "ENTRY_KEYS", "FAILURE_RULES", "ROLES", "SCHEMA", "SCORE_KEYS", "ResultsError", "check_manifest",
-           "config_hash", "find", "load_manifest", "render_readme", "sha256_file"]
+__all__ = [
+    "ALGOS",
+    "ENTRY_KEYS",
+    "FAILURE_RULES",
+    "ROLES",
+    "SCHEMA",
+    "SCORE_KEYS",
+    "ResultsError",
+    "add_file",
+    "check_manifest",
+    "config_hash",
+    "find",
+    "load_manifest",
+    "render_readme",
+    "sha256_file",
+    "write_manifest",
+]

@@ -22,7 +22,7 @@ import torch
 from rwmu_data.catalog import Catalog
 from rwmu_models.checkpoint import load_checkpoint, save_checkpoint
 from rwmu_rl.behaviour.evaluate import evaluate_policy
-from rwmu_rl.results import ALGOS, SCHEMA, config_hash, load_manifest, render_readme, sha256_file
+from rwmu_rl.results import ALGOS, SCHEMA, config_hash, load_manifest, render_readme, sha256_file, write_manifest
 
 
 def _relative(obj, root: str):
@@ -107,7 +107,7 @@ def main() -> None:
                     "config_hash": config_hash(json.loads(blob["meta"])), "command": args.command,
                     "train_wall_s": args.train_wall_s, "scores": scores, "docs": args.docs, "notes": args.notes})
     manifest["entries"] = entries
-    _write(out / "results.json", json.dumps(manifest, indent=1) + "\n")
+    write_manifest(out, manifest)
     load_manifest(out)
     _write(out.parent / "README.md", render_readme(out.parent))
     print(f"wrote {out / 'results.json'} and {out.parent / 'README.md'}")

@@ -79,3 +79,25 @@ def test_cli_finds_the_mopo_ppo_row_by_keys(capsys):
     rows = json.loads(capsys.readouterr().out)
     assert [r["id"] for r in rows] == ["mopo-ppo-paper-defaults-50"]
     assert rows[0]["scores"]["normalized_return_mean"] < 0.1
+
+
+def test_add_file_lists_a_report_and_keeps_the_layout(tmp_path):
+    from rwmu_rl.results import add_file
+
+    folder = tmp_path / "reach-franka"
+    shutil.copytree(Path("results/reach-franka"), folder)
+    before = (folder / "results.json").read_text()
+    (folder / "experiments").mkdir()
+    (folder / "experiments" / "x.json").write_text('{"a": 1}')
+    assert check_manifest(folder) == [f"{folder / 'experiments' / 'x.json'} is in no entry of {folder / 'results.json'}"]
+    entry = add_file(folder, "experiments/x.json", id="exp-x", role="experiment", title="x", docs="docs/x.md")
+    assert check_manifest(folder) == [] and entry["sha256"] == load_manifest(folder)["entries"][-1]["sha256"]
+    after = (folder / "results.json").read_text()
+    assert after.startswith(before[:-len("\n ]\n}\n")])  # the old entries byte for byte, the new one appended
+    (folder / "experiments" / "x.json").write_text('{"a": 2}')
+    add_file(folder, "experiments/x.json", id="exp-x", role="experiment", title="x")  # refreshed, not doubled
+    assert check_manifest(folder) == [] and [e["id"] for e in load_manifest(folder)["entries"]].count("exp-x") == 1
+    with pytest.raises(ResultsError, match="already names"):
+        add_file(folder, "bc.pt", id="exp-x", role="experiment", title="x")
+    with pytest.raises(ResultsError, match="scripts/results_table.py"):
+        add_file(folder, "bc.pt", id="bc2", role="policy", title="x")
