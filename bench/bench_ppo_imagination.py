@@ -5,6 +5,8 @@ random weights and zeroed output layers (``bench_imagination.quiet_model``: a tr
 timers on each stage:
 
 - ``world model``: ``WorldModel.step`` inside the env step;
+- ``warm-up``: ``WorldModel.warmup``, the GRU over each restarted env's M - 1 history frames (the paper's starts;
+  the authors' cold starts skip it);
 - ``terms + resets``: the rest of the env step (rewards, penalty, exits, restarts, observations);
 - ``policy act``: rsl_rl's ``PPO.act`` (actor and critic forward, sampling) and ``process_env_step``;
 - ``returns``: GAE; ``PPO update``: ``PPO.update`` (5 epochs x 4 minibatches by default).
@@ -15,6 +17,11 @@ so each stage's share of the peak is a ratio measured on one machine at one time
 500 iterations (98M imagined steps) is the measured iteration time x 500.
 
     PYTHONPATH=. python bench/bench_ppo_imagination.py [--envs 8192] [--steps 24] [--iterations 3] [--threads 2]
+        [--recipe paper|authors]
+
+``--recipe paper``: every env restarted each iteration from a 32-frame warmed-up start; ``authors``: their cold
+one-frame starts, episodes to 256 steps, pushes and uniform observation noise (``rwmu-train policy --recipe
+authors``).
 
 Prints a table and writes bench/out/bench_ppo_imagination.json.
 """
@@ -80,16 +87,21 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=24, help="imagined steps per env per iteration")
     ap.add_argument("--iterations", type=int, default=3, help="timed iterations (after one untimed)")
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--recipe", choices=["paper", "authors"], default="authors",
+                    help="the imagination's starts and episodes (default: %(default)s, the 98M-step budget's)")
     ap.add_argument("--bf16-peak", action="store_true",
                     help="also time the bf16 matmul peak (minutes on CPUs without native bf16)")
-    ap.add_argument("--out", default="bench/out/bench_ppo_imagination.json")
+    ap.add_argument("--out", help="JSON report (default: bench/out/bench_ppo_imagination-RECIPE.json)")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     h, cols = histories()
     model = quiet_model(cols)
-    env = ImaginationEnv(ImaginationConfig(world_model="", dataset="bench", num_envs=args.envs, history=M,
-                                           max_episode_length=HORIZON, restart_every=args.steps),
+    paper = {"max_episode_length": HORIZON, "restart_every": args.steps}
+    authors = {"max_episode_length": 256, "restart_every": 0, "warmup": "cold", "push_interval": (48, 96),
+               "push_speed": 0.5, "obs_noise_form": "uniform", "uncertainty": "bstd-sum"}
+    recipe = paper if args.recipe == "paper" else authors
+    env = ImaginationEnv(ImaginationConfig(world_model="", dataset="bench", num_envs=args.envs, history=M, **recipe),
                          model=model, histories=h, profile=load_profile("anymal_d"))
     ppo = imagination_ppo(num_steps_per_env=args.steps)
 
@@ -102,6 +114,7 @@ def main() -> None:
 
     env.step = timed("env step", env.step)
     model.step = timed("world model", model.step)
+    model.warmup = timed("warm-up", model.warmup)
     for name in ("act", "process_env_step", "compute_returns", "update"):
         setattr(PPO, name, timed(name, getattr(PPO, name)))
     peak32 = matmul_peak(torch.float32)
@@ -122,7 +135,8 @@ def main() -> None:
     samples = args.envs * args.steps
     stages = {
         "world model": (per_iter["world model"], model_flops * samples),
-        "terms + resets": (per_iter["env step"] - per_iter["world model"], None),
+        "warm-up": (per_iter.get("warm-up", 0.0), None),
+        "terms + resets": (per_iter["env step"] - per_iter["world model"] - per_iter.get("warm-up", 0.0), None),
         "policy act": (per_iter["act"] + per_iter["process_env_step"], 2 * actor_flops * samples),
         "returns (GAE)": (per_iter["compute_returns"], None),
         "PPO update": (per_iter["update"], 3 * 2 * actor_flops * samples * ppo.num_learning_epochs),
@@ -130,7 +144,8 @@ def main() -> None:
     accounted = sum(t for t, _ in stages.values())
     stages["runner, logging, saving"] = (wall - accounted, None)
     rows = {}
-    print(f"{args.envs} envs x {args.steps} steps = {samples:,} imagined steps per iteration, {args.threads} threads; "
+    print(f"{args.recipe} recipe: {args.envs} envs x {args.steps} steps = {samples:,} imagined steps per iteration, "
+          f"{args.threads} threads; "
           f"matmul peak {peak32 / 1e9:.0f} GFLOP/s fp32" + (f", {peak16 / 1e9:.0f} bf16" if peak16 else ""))
     print(f"{'stage':<26}{'s / iteration':>14}{'share':>8}{'steps/s':>12}{'GFLOP/s':>10}{'of fp32 peak':>14}")
     for name, (sec, fl) in stages.items():
@@ -144,13 +159,15 @@ def main() -> None:
     print(f"500 iterations at this shape ({500 * samples / 1e6:.0f}M imagined steps; the authors' budget at 8192 x 24): "
           f"{500 * wall / 60:.0f} min projected (target: 90 min); world model {model_flops / 1e6:.2f} MFLOP per imagined step, actor "
           f"{actor_flops / 1e6:.3f} MFLOP per sample")
-    result = {"machine": platform.processor() or platform.machine(), "threads": args.threads, "envs": args.envs,
+    result = {"machine": platform.processor() or platform.machine(), "threads": args.threads, "recipe": args.recipe,
+              "envs": args.envs,
               "steps": args.steps, "iterations": args.iterations, "matmul_peak_flops": {"fp32": peak32, "bf16": peak16},
               "world_model_flops_per_step": model_flops, "actor_flops_per_sample": actor_flops,
               "iteration_s": wall, "projected_500_iterations_s": 500 * wall, "stages": rows}
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(json.dumps(result, indent=2))
-    print(f"wrote {args.out}")
+    out = Path(args.out or f"bench/out/bench_ppo_imagination-{args.recipe}.json")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(result, indent=2))
+    print(f"wrote {out}")
 
 
 if __name__ == "__main__":
