@@ -183,7 +183,9 @@ class StepRunner:
             "wall_s": round(wall_s, 3), "log": str(log_path), "outputs": list(step.outputs), "dataset": dataset,
             "status": status, "finished_at": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
         write_json(self.commands_file, {
-            "format": FORMAT, "experiment": self.experiment, "cwd": os.getcwd(), "settings": self.settings,
+            # where the commands ran, relative to this file's folder (no machine path in a shipped result)
+            "format": FORMAT, "experiment": self.experiment,
+            "cwd": os.path.relpath(os.getcwd(), self.commands_file.resolve().parent), "settings": self.settings,
             "steps": sorted(self._records.values(), key=lambda r: (r["index"], r["name"]))})
 
 
