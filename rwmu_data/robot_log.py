@@ -10,10 +10,14 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Self
 
-from mcap.writer import CompressionType
-from mcap_ros2.writer import Writer
+from mcap.well_known import MessageEncoding, SchemaEncoding
+from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
 
+from rwmu_data.cdr import encode
 from rwmu_data.ros_msgs import full_name, msgdef
+
+LIBRARY = f"{LIBRARY_IDENTIFIER} rwmu-robot-log"
+"""The MCAP header's library field of the logs rwmu writes: the mcap writer's, then ours (the CDR encoder)."""
 
 
 def stamp(t_ns: int) -> dict:
@@ -29,13 +33,8 @@ def _quat(q_xyzw: Sequence[float]) -> dict:
     return {"x": float(q_xyzw[0]), "y": float(q_xyzw[1]), "z": float(q_xyzw[2]), "w": float(q_xyzw[3])}
 
 
-def _floats(v) -> list[float]:
-    # The mcap-ros2 serializer rejects numpy arrays; it wants plain lists.
-    return [float(x) for x in v]
-
-
 class RobotLogWriter:
-    """Writes ROS 2 messages into one MCAP file.
+    """Writes ROS 2 messages into one MCAP file (the ``ros2`` profile: ``ros2msg`` schemas, CDR messages).
 
     Every method takes ``stamp_ns`` (the publisher's header stamp) and ``log_ns`` (when the
     recorder received the message); messages without a header only use ``log_ns``.
@@ -50,13 +49,18 @@ class RobotLogWriter:
         self._file = open(self.path, "wb")  # noqa: SIM115 - held for the writer's life, closed in close()
         comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}[compression]
         self._writer = Writer(self._file, chunk_size=chunk_size, compression=comp)
-        self._schemas: dict[str, object] = {}
+        self._writer.start(profile="ros2", library=LIBRARY)
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[str, int] = {}
         self.count = 0
 
-    def _schema(self, short: str):
-        if short not in self._schemas:
-            self._schemas[short] = self._writer.register_msgdef(full_name(short), msgdef(short))
-        return self._schemas[short]
+    def _channel(self, topic: str, short: str) -> int:
+        if topic not in self._channels:
+            if short not in self._schemas:
+                self._schemas[short] = self._writer.register_schema(full_name(short), SchemaEncoding.ROS2,
+                                                                    msgdef(short).encode())
+            self._channels[topic] = self._writer.register_channel(topic, MessageEncoding.CDR, self._schemas[short])
+        return self._channels[topic]
 
     def metadata(self, name: str, data: dict[str, object]) -> None:
         """A named key-value record (MCAP Metadata) saying how the log was made; ingest keeps it in the file's
@@ -64,15 +68,16 @@ class RobotLogWriter:
         self._writer.add_metadata(name, {str(k): str(v) for k, v in data.items()})
 
     def write(self, topic: str, datatype: str, msg: dict, log_ns: int) -> None:
-        """Write any known message type given as a dict."""
-        self._writer.write_message(topic, self._schema(datatype), msg, log_time=int(log_ns), publish_time=int(log_ns))
+        """Write any message type of :mod:`rwmu_data.ros_msgs` given as a dict (one type per topic)."""
+        channel = self._channel(topic, datatype.replace("/msg/", "/"))
+        self._writer.add_message(channel, log_time=int(log_ns), data=encode(datatype, msg), publish_time=int(log_ns))
         self.count += 1
 
     def joint_state(self, topic: str, stamp_ns: int, log_ns: int, names: Sequence[str], position, velocity,
                     effort, frame_id: str = "") -> None:
         self.write(topic, "sensor_msgs/JointState", {
             "header": {"stamp": stamp(stamp_ns), "frame_id": frame_id}, "name": list(names),
-            "position": _floats(position), "velocity": _floats(velocity), "effort": _floats(effort)}, log_ns)
+            "position": position, "velocity": velocity, "effort": effort}, log_ns)
 
     def imu(self, topic: str, stamp_ns: int, log_ns: int, orientation_xyzw, angular_velocity_b,
             linear_acceleration_b, frame_id: str = "base") -> None:
@@ -94,7 +99,7 @@ class RobotLogWriter:
 
     def contacts(self, topic: str, stamp_ns: int, log_ns: int, names: Sequence[str], in_contact,
                  normal_force=None) -> None:
-        force = _floats(normal_force) if normal_force is not None else [0.0] * len(names)
+        force = normal_force if normal_force is not None else [0.0] * len(names)
         self.write(topic, "rwmu_msgs/ContactState", {
             "header": {"stamp": stamp(stamp_ns), "frame_id": ""}, "name": list(names),
             "in_contact": [bool(c) for c in in_contact], "normal_force": force}, log_ns)
@@ -111,7 +116,7 @@ class RobotLogWriter:
 
     def array(self, topic: str, log_ns: int, data) -> None:
         self.write(topic, "std_msgs/Float64MultiArray",
-                   {"layout": {"dim": [], "data_offset": 0}, "data": _floats(data)}, log_ns)
+                   {"layout": {"dim": [], "data_offset": 0}, "data": data}, log_ns)
 
     def marker(self, log_ns: int, text: str, topic: str = "/episode") -> None:
         """An episode marker: ``start``, ``end`` (time-out) or ``failure`` (ends with a termination)."""

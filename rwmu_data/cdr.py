@@ -1,0 +1,112 @@
+"""CDR encoding (XCDR1, little endian, as ROS 2 records it) of the message types in :mod:`rwmu_data.ros_msgs`.
+
+Each type's field list is compiled once from the same ``ros2msg`` text the MCAP schema records carry, so the
+bytes follow the schema a reader decodes with. Numeric sequences are packed as one numpy block, not per element:
+logging a robot's topics at 400 Hz must not cost several times the physics (issue 34). Byte for byte the output is
+mcap-ros2-support's encoder's (``tests/test_cdr.py``).
+"""
+
+from __future__ import annotations
+
+import struct
+from functools import cache
+
+import numpy as np
+
+from rwmu_data import ros_msgs
+
+ENCAPSULATION = b"\x00\x01\x00\x00"
+"""CDR, little endian, no options: the 4-byte header every ROS 2 message starts with."""
+
+_PRIMITIVES = {"bool": "?", "byte": "B", "char": "B", "int8": "b", "uint8": "B", "int16": "h", "uint16": "H",
+               "int32": "i", "uint32": "I", "int64": "q", "uint64": "Q", "float32": "f", "float64": "d"}
+_SIZES = {typ: struct.calcsize(code) for typ, code in _PRIMITIVES.items()}
+_NUMPY = {"float64": "<f8", "float32": "<f4", "int32": "<i4", "uint32": "<u4", "int64": "<i8", "uint64": "<u8",
+          "int16": "<i2", "uint16": "<u2", "int8": "i1", "uint8": "u1", "byte": "u1", "char": "u1", "bool": "?"}
+
+
+@cache
+def _fields(datatype: str) -> tuple[tuple[str, str, int | None], ...]:
+    """(type, field name, array length: None for a scalar, -1 for a sequence, N for a fixed array) per field."""
+    package = datatype.split("/")[0]
+    out = []
+    for line in ros_msgs._DEFS[datatype].splitlines():
+        typ, name = line.split()[:2]  # a third token is a default value
+        length: int | None = None
+        if typ.endswith("]"):
+            typ, _, n = typ[:-1].partition("[")
+            length = int(n) if n else -1
+        if typ not in _PRIMITIVES and typ != "string" and "/" not in typ:
+            typ = f"{package}/{typ}"
+        out.append((typ, name, length))
+    return tuple(out)
+
+
+class _Buffer:
+    __slots__ = ("data",)
+
+    def __init__(self):
+        self.data = bytearray(ENCAPSULATION)
+
+    def align(self, size: int) -> None:
+        pad = -(len(self.data) - 4) % size  # the encapsulation header does not count
+        if pad:
+            self.data += b"\0" * pad
+
+    def scalar(self, typ: str, value) -> None:
+        size = _SIZES[typ]
+        if size > 1:
+            self.align(size)
+        self.data += struct.pack("<" + _PRIMITIVES[typ], value)
+
+    def string(self, value: str) -> None:
+        raw = value.encode("utf-8")
+        self.scalar("uint32", len(raw) + 1)
+        self.data += raw + b"\0"
+
+    def block(self, typ: str, values) -> None:
+        """Elements of a primitive type, back to back after the first one's alignment (as CDR aligns each)."""
+        array = np.asarray(values, dtype=_NUMPY[typ]).reshape(-1)
+        if array.size:
+            self.align(array.itemsize)
+            self.data += array.tobytes()
+
+
+def _encode(buf: _Buffer, datatype: str, msg: dict) -> None:
+    for typ, name, length in _fields(datatype):
+        value = msg[name]
+        if length is None:
+            if typ == "string":
+                buf.string(value)
+            elif typ in _PRIMITIVES:
+                buf.scalar(typ, value)
+            else:
+                _encode(buf, typ, value)
+            continue
+        if length == -1:
+            buf.scalar("uint32", len(value))
+        elif len(value) != length:
+            raise ValueError(f"{datatype}.{name}: {length} values expected, got {len(value)}")
+        if typ == "string":
+            for s in value:
+                buf.string(s)
+        elif typ in _PRIMITIVES:
+            buf.block(typ, value)
+        else:
+            for item in value:
+                _encode(buf, typ, item)
+
+
+def encode(datatype: str, msg: dict) -> bytes:
+    """The CDR bytes of ``msg`` (a dict of fields, nested messages as dicts; numeric arrays as lists or numpy) as a
+    ``datatype`` (``pkg/Type`` or ``pkg/msg/Type``) of :mod:`rwmu_data.ros_msgs`.
+
+    Raises:
+        KeyError: an unknown type or a missing field; ValueError: a fixed array of the wrong length.
+    """
+    buf = _Buffer()
+    _encode(buf, datatype.replace("/msg/", "/"), msg)
+    return bytes(buf.data)
+
+
+__all__ = ["ENCAPSULATION", "encode"]

@@ -1,0 +1,106 @@
+"""Our CDR encoder against mcap-ros2-support's, byte for byte, for every message type rwmu writes."""
+
+import io
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+from mcap_ros2.writer import Writer as Ros2Writer
+
+from rwmu_data import ros_msgs
+from rwmu_data.cdr import encode
+from rwmu_data.robot_log import RobotLogWriter
+
+
+def _reference(datatype: str, msg: dict) -> bytes:
+    """mcap-ros2-support's bytes for ``msg``: written through its public writer, read back raw."""
+    out = io.BytesIO()
+    w = Ros2Writer(out)
+    schema = w.register_msgdef(ros_msgs.full_name(datatype), ros_msgs.msgdef(datatype))
+    w.write_message("/t", schema, msg, log_time=1)
+    w.finish()
+    out.seek(0)
+    (_, _, message), = make_reader(out).iter_messages()
+    return message.data
+
+
+def _header(rng) -> dict:
+    return {"stamp": {"sec": int(rng.integers(0, 2**31)), "nanosec": int(rng.integers(0, 10**9))},
+            "frame_id": "base" * int(rng.integers(0, 3))}
+
+
+def _vec(rng) -> dict:
+    return dict(zip("xyz", rng.normal(size=3).tolist(), strict=True))
+
+
+def _quat(rng) -> dict:
+    return dict(zip("xyzw", rng.normal(size=4).tolist(), strict=True))
+
+
+def _messages(rng, n: int) -> dict[str, dict]:
+    """One message of every type, with sequences of n elements (0: empty)."""
+    names = [f"joint_{i}" * (i % 3 + 1) for i in range(n)]
+    floats = rng.normal(size=n).tolist()
+    pose = {"position": _vec(rng), "orientation": _quat(rng)}
+    twist = {"linear": _vec(rng), "angular": _vec(rng)}
+    return {
+        "sensor_msgs/JointState": {"header": _header(rng), "name": names, "position": floats,
+                                   "velocity": rng.normal(size=n).tolist(), "effort": floats[::-1]},
+        "sensor_msgs/Imu": {"header": _header(rng), "orientation": _quat(rng),
+                            "orientation_covariance": rng.normal(size=9).tolist(), "angular_velocity": _vec(rng),
+                            "angular_velocity_covariance": [0.0] * 9, "linear_acceleration": _vec(rng),
+                            "linear_acceleration_covariance": rng.normal(size=9).tolist()},
+        "nav_msgs/Odometry": {"header": _header(rng), "child_frame_id": "b" * n,
+                              "pose": {"pose": pose, "covariance": rng.normal(size=36).tolist()},
+                              "twist": {"twist": twist, "covariance": [0.0] * 36}},
+        "rwmu_msgs/ContactState": {"header": _header(rng), "name": names,
+                                   "in_contact": (rng.random(n) < 0.5).tolist(), "normal_force": floats},
+        "geometry_msgs/TwistStamped": {"header": _header(rng), "twist": twist},
+        "geometry_msgs/PoseStamped": {"header": _header(rng), "pose": pose},
+        "std_msgs/Float64MultiArray": {"layout": {"dim": [{"label": "a" * i, "size": i, "stride": 2 * i}
+                                                          for i in range(n % 3)], "data_offset": n},
+                                       "data": floats},
+        "std_msgs/String": {"data": "failure" * n + "é"},
+    }
+
+
+@pytest.mark.parametrize("n", [0, 1, 3, 12])
+def test_every_type_is_mcap_ros2s_bytes(n):
+    rng = np.random.default_rng(n)
+    for datatype, msg in _messages(rng, n).items():
+        assert encode(datatype, msg) == _reference(datatype, msg), (datatype, n)
+
+
+def test_numpy_arrays_encode_as_their_lists():
+    rng = np.random.default_rng(0)
+    msg = _messages(rng, 12)["sensor_msgs/JointState"]
+    as_numpy = msg | {k: np.asarray(msg[k], dtype=np.float32 if k == "velocity" else np.float64)
+                      for k in ("position", "velocity", "effort")}
+    want = _reference("sensor_msgs/JointState", msg | {"velocity": np.float32(msg["velocity"]).astype(float).tolist()})
+    assert encode("sensor_msgs/msg/JointState", as_numpy) == want
+
+
+def test_a_robot_log_decodes_with_the_reference_decoder(tmp_path):
+    path = tmp_path / "log.mcap"
+    with RobotLogWriter(path) as w:
+        w.joint_state("/joint_states", 5, 7, ["a", "b"], np.array([1.0, 2.0]), np.zeros(2), [3.0, 4.0])
+        w.imu("/imu", 5, 8, (0, 0, 0, 1), (0.1, 0.2, 0.3), (0, 0, 9.81))
+        w.marker(9, "failure")
+    with open(path, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        assert reader.get_header().profile == "ros2"
+        decoded = [(c.topic, s.name, m.log_time, msg) for s, c, m, msg in reader.iter_decoded_messages()]
+    assert [(t, n, lt) for t, n, lt, _ in decoded] == [("/joint_states", "sensor_msgs/msg/JointState", 7),
+                                                       ("/imu", "sensor_msgs/msg/Imu", 8),
+                                                       ("/episode", "std_msgs/msg/String", 9)]
+    js = decoded[0][3]
+    assert list(js.name) == ["a", "b"] and list(js.position) == [1.0, 2.0] and list(js.effort) == [3.0, 4.0]
+    assert js.header.stamp.nanosec == 5 and decoded[1][3].linear_acceleration.z == 9.81
+    assert decoded[2][3].data == "failure"
+
+
+def test_a_fixed_array_of_the_wrong_length_is_refused():
+    msg = _messages(np.random.default_rng(0), 1)["sensor_msgs/Imu"] | {"orientation_covariance": [0.0] * 8}
+    with pytest.raises(ValueError, match="orientation_covariance: 9 values expected, got 8"):
+        encode("sensor_msgs/Imu", msg)
