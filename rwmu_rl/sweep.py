@@ -78,7 +78,13 @@ def sweep(grid: dict[str, list], config_of: Callable[[dict], PolicyTrainConfig],
     from rwmu_rl.behaviour.ppo import load_policy
 
     out = Path(out)
-    configs = [(point, config_of(point)) for point in grid_points(grid)]
+    points = grid_points(grid)
+    names = [point_name(p) for p in points]
+    if len(set(names)) != len(names):
+        twice = next(n for n in names if names.count(n) > 1)
+        raise ImaginationError(f"two points of the sweep share the run folder {twice} (values such as 1 and 1.0); "
+                               "give each value once")
+    configs = [(point, config_of(point)) for point in points]
     runs = []
     for point, config in configs:
         folder = out / point_name(point)

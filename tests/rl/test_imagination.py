@@ -570,6 +570,7 @@ def test_a_sweep_crosses_any_settings_and_refuses_bad_grids(world, tmp_path, cap
     common = ["--world-model", str(world["ckpt"]), "--dataset", "tiny", "--catalog", str(world["catalog"].root),
               "--out", str(tmp_path / "bad")]
     for argv, message in ((["--sweep", "obs_noise=1,1"], "distinct values"),
+                          (["--sweep", "obs_noise=1,1.0"], "share the run folder"),
                           (["--sweep", "algo=bc,iql"], "does not vary"),
                           (["--sweep", "obs_nois=1,2"], "did you mean 'obs_noise'"),
                           (["--lambda", "0,1", "--sweep", "penalty_lambda=2,3"], "given twice"),
