@@ -447,33 +447,42 @@ def ingest_logs(files: list[str | Path], profile: Profile, *, domain: str, name:
     return ref, reports
 
 
-def _read_logs(paths: list[Path], profile: Profile, config: IngestConfig, workers: int):
+def _read_logs(paths: list[Path], profile: Profile, config: IngestConfig, workers: int, read=None):
     """``read_log`` of each path, in order; with workers > 1, decoded ahead in a process pool.
 
     At most ``2 * workers`` files are in flight, so memory stays bounded by a few files' frames however many
-    files a fleet has. Spawned (not forked) workers: the parent may hold torch's threads.
+    files a fleet has. Spawned (not forked) workers: the parent may hold torch's threads. ``read``: the per-file
+    function (tests pass one that kills its worker).
     """
+    read = read or read_log
     if workers == 1 or len(paths) == 1:
         for p in paths:
-            yield read_log(p, profile, config)
+            yield read(p, profile, config)
         return
     import multiprocessing
     from collections import deque
     from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures.process import BrokenProcessPool
 
     pool = ProcessPoolExecutor(min(workers, len(paths)), mp_context=multiprocessing.get_context("spawn"))
     try:
-        pending: deque = deque()
+        pending: deque = deque()  # (path, future), in file order
         todo = iter(paths)
         for p in todo:
-            pending.append(pool.submit(read_log, p, profile, config))
+            pending.append((p, pool.submit(read, p, profile, config)))
             if len(pending) >= 2 * workers:
                 break
         while pending:
-            result = pending.popleft().result()  # a worker's IngestError is raised here, in file order
+            p, future = pending.popleft()
+            try:
+                result = future.result()  # a worker's IngestError is raised here, in file order
+            except BrokenProcessPool:  # every file in flight fails with it: name them all
+                raise IngestError(f"a worker process died (killed, or out of memory) while {len(pending) + 1} "
+                                  f"file(s) were being decoded, from {p}; nothing was written; rerun, with fewer "
+                                  "--workers if memory is short") from None
             nxt = next(todo, None)
             if nxt is not None:
-                pending.append(pool.submit(read_log, nxt, profile, config))
+                pending.append((nxt, pool.submit(read, nxt, profile, config)))
             yield result
     finally:  # an error, or the consumer stopping: drop the files not started
         pool.shutdown(wait=True, cancel_futures=True)

@@ -116,3 +116,22 @@ def test_a_worker_killed_past_its_retries_leaves_no_version(tmp_path, anymal, lo
         ingest_logs(logs, anymal, domain="real", name="lost", catalog=catalog, ray_address="auto")
     assert not (tmp_path / "catalog" / "lost").exists()
     assert catalog.versions("lost") == []
+
+
+def _dies_on_log2(path, profile, config):
+    """A read_log whose worker process dies on log2, as one killed by the OOM killer would (spawned workers
+    import it from this module)."""
+    import os
+    from pathlib import Path
+
+    from rwmu_data.ingest import read_log
+    if Path(path).name == "log2.mcap":
+        os._exit(9)
+    return read_log(path, profile, config)
+
+
+def test_a_killed_local_worker_is_one_ingest_error(tmp_path, anymal, logs):
+    from rwmu_data import ingest
+
+    with pytest.raises(IngestError, match=r"a worker process died .* nothing was written"):
+        list(ingest._read_logs(list(logs), anymal, ingest.IngestConfig(), 2, read=_dies_on_log2))
