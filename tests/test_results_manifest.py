@@ -87,15 +87,15 @@ def test_add_file_lists_a_report_and_keeps_the_layout(tmp_path):
     folder = tmp_path / "reach-franka"
     shutil.copytree(Path("results/reach-franka"), folder)
     before = (folder / "results.json").read_text()
-    (folder / "experiments").mkdir()
-    (folder / "experiments" / "x.json").write_text('{"a": 1}')
-    assert check_manifest(folder) == [f"{folder / 'experiments' / 'x.json'} is in no entry of {folder / 'results.json'}"]
-    entry = add_file(folder, "experiments/x.json", id="exp-x", role="experiment", title="x", docs="docs/x.md")
+    (folder / "probe").mkdir()
+    (folder / "probe" / "x.json").write_text('{"a": 1}')
+    assert check_manifest(folder) == [f"{folder / 'probe' / 'x.json'} is in no entry of {folder / 'results.json'}"]
+    entry = add_file(folder, "probe/x.json", id="exp-x", role="experiment", title="x", docs="docs/x.md")
     assert check_manifest(folder) == [] and entry["sha256"] == load_manifest(folder)["entries"][-1]["sha256"]
     after = (folder / "results.json").read_text()
     assert after.startswith(before[:-len("\n ]\n}\n")])  # the old entries byte for byte, the new one appended
-    (folder / "experiments" / "x.json").write_text('{"a": 2}')
-    add_file(folder, "experiments/x.json", id="exp-x", role="experiment", title="x")  # refreshed, not doubled
+    (folder / "probe" / "x.json").write_text('{"a": 2}')
+    add_file(folder, "probe/x.json", id="exp-x", role="experiment", title="x")  # refreshed, not doubled
     assert check_manifest(folder) == [] and [e["id"] for e in load_manifest(folder)["entries"]].count("exp-x") == 1
     with pytest.raises(ResultsError, match="already names"):
         add_file(folder, "bc.pt", id="exp-x", role="experiment", title="x")
