@@ -37,10 +37,15 @@ def read_logs_on_ray(paths: list[Path], profile: Profile, config, *, address: st
         from rwmu_data.ingest import read_log as read
     started = not ray.is_initialized()
     if started:
-        if address == "local":
-            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False, configure_logging=False)
-        else:
-            ray.init(address=address, log_to_driver=False, configure_logging=False)
+        try:
+            if address == "local":
+                ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False, configure_logging=False)
+            else:
+                ray.init(address=address, log_to_driver=False, configure_logging=False)
+        except (ConnectionError, RuntimeError, ValueError) as e:
+            raise IngestError(f"--ray {address}: cannot start or reach the Ray cluster ({type(e).__name__}: "
+                              f"{str(e).splitlines()[0] if str(e) else 'no message'}); give local, auto with a "
+                              "running cluster (ray start --head), or ray://HOST:PORT") from None
     try:
         task = ray.remote(num_cpus=1, max_retries=retries)(read)
         window = 2 * max(1, int(ray.cluster_resources().get("CPU", workers)))

@@ -58,6 +58,16 @@ def test_cli_workers_option(env, capsys, logs):
     assert "--workers: must be a whole number >= 1" in capsys.readouterr().err
 
 
+def test_no_ray_cluster_to_join_is_one_line(tmp_path, anymal, logs, monkeypatch):
+    ray = pytest.importorskip("ray")
+    if ray.is_initialized():
+        pytest.skip("a Ray cluster is already connected in this process")
+    monkeypatch.delenv("RAY_ADDRESS", raising=False)
+    with pytest.raises(IngestError, match="--ray auto: cannot start or reach the Ray cluster"):
+        ingest_logs(logs, anymal, domain="real", name="x", catalog=Catalog(tmp_path / "catalog"), ray_address="auto")
+    assert not (tmp_path / "catalog" / "x").exists()
+
+
 @pytest.fixture(scope="module")
 def ray_cluster():
     """One local Ray cluster of 2 CPUs for the module's Ray tests (starting one takes seconds)."""
