@@ -124,10 +124,12 @@ def build_parser() -> argparse.ArgumentParser:
     sel = sub.add_parser("select", help="pick a policy from logs alone: rank candidates (lambdas, checkpoints) offline",
                          description="Offline policy selection: score each candidate policy by its imagined "
                                      "normalized return (as `imagination` does: the same starts and commands for "
-                                     "every one), rank them and pick the best, without the robot. A world model "
-                                     "trained on held-out real episodes (ones the candidates did not train on) "
-                                     "estimates more fairly. With --true-from, also how good the pick was: its true "
-                                     "score against the best candidate's (the regret) and the rank correlation.")
+                                     "every one), rank them and pick the best, without the robot. Measured on the "
+                                     "arm (docs/experiments/005): reliable within one learner (a run's checkpoints, "
+                                     "a sweep's lambdas: regret 0.007 and 0); across learners imagination underrates "
+                                     "policies trained on the true robot (regret 0.053). With --true-from, also how "
+                                     "good the pick was: its true score against the best candidate's (the regret) "
+                                     "and the rank correlation.")
     sel.add_argument("--world-model", required=True, type=Path, metavar="CKPT", help="world model to estimate with")
     sel.add_argument("--dataset", required=True, metavar="NAME@vN", help="logged episodes of the start histories")
     sel.add_argument("--policy", required=True, type=Path, nargs="+", metavar="P", help="candidate policy checkpoints")

@@ -4,8 +4,9 @@ A lab cannot try each lambda or checkpoint on the robot. ``rwmu-eval select`` sc
 estimate from logged data (today: its imagined normalized return in a world model, from the dataset's start
 histories; ``rwmu_rl.imagination.evaluate``), ranks them and picks the best. Where true scores exist (a gate
 report or a results manifest), it reports what a user cares about: the rank correlation with the truth, the true
-score of the pick against the best candidate's, and the regret between them. A world model trained on episodes the
-candidates never trained on estimates more fairly than the one they trained in (which they may exploit).
+score of the pick against the best candidate's, and the regret between them. On the arm (docs/experiments/005)
+the ranking holds within one learner (a run's checkpoints, a sweep's lambdas) and not across learners: imagination
+underrates policies trained on the true robot, with the model they were scored in or one no candidate trained in.
 """
 
 from __future__ import annotations
