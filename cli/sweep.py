@@ -121,8 +121,13 @@ def cmd_sweep(args) -> int:
     from rwmu_rl.sweep import grid_points, sweep
 
     logging.getLogger("rwmu_rl").setLevel(logging.INFO)
+    from rwmu_data.catalog import Catalog
+
     grid = sweep_grid(args)
     first = point_config(args, grid_points(grid)[0])  # every user error in the settings shows here, before any model
+    # one dataset version for every point, even if a newer one appears while the sweep runs
+    args.dataset = str(Catalog(first.catalog).resolve(first.dataset))
+    first = point_config(args, grid_points(grid)[0])
     budget = first.budget
     iterations = first.iterations if first.iterations is not None else budget.iterations
     shape = " x ".join(f"{k} {', '.join(map(str, v))}" for k, v in grid.items())

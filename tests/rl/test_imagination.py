@@ -564,6 +564,7 @@ def test_a_sweep_crosses_any_settings_and_refuses_bad_grids(world, tmp_path, cap
         settings = json.loads((Path(run["run"]) / "run.json").read_text())
         assert {k: settings[k] for k in ("penalty_lambda", "obs_noise")} == run["setting"]
     assert report["grid"] == {"penalty_lambda": [0.0, 1.0], "obs_noise": [0.5, 1]}
+    assert report["dataset"] == "tiny@v1"  # given as "tiny": one resolved version for every point
     assert point_name({"push_interval": (48, 96)}) == "push_interval48_96"
     assert grid_points({"a": [1, 2], "b": ["x"]}) == [{"a": 1, "b": "x"}, {"a": 2, "b": "x"}]
     capsys.readouterr()
