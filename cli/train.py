@@ -92,6 +92,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "one-hot input, so that imagination can run as real (--imagine-domain); with --init from a "
                         "model without it, its weights on the domain start at zero. A departure from the paper "
                         "(default: off)")
+    w.add_argument("--aux-trunk", action="store_true",
+                   help="give the contact and termination head a GRU trunk of its own, trained teacher-forced on the "
+                        "logged frames, as the authors' code does (experiment 007); off: it reads the state trunk's "
+                        "features along each forecast (default: off)")
     w.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_catalog_arg(w)
 
@@ -287,7 +291,7 @@ def _world_model(args, device: str, world: int, say) -> int:
                                  else ""))
     say(f"  checkpoints -> {out} (best.pt, last.pt, run.json, tb/)")
     result = train_world_model(
-        catalog.checked_path(ref), {"ensemble_size": args.ensemble,
+        catalog.checked_path(ref), {"ensemble_size": args.ensemble, "aux_trunk": args.aux_trunk,
                                     "domains": ("sim", "real") if args.domain_input else ()},
         config, out_dir=out, resume=args.resume,
         lineage={"dataset": str(ref), "content_hash": lin["content_hash"], "profile": lin["profile"]["name"]},

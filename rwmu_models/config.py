@@ -97,6 +97,10 @@ class WorldModelConfig:
     """Floor on the normalization std of each dimension, raw units: a constant column does not divide by 0."""
     uncertainty: UncertaintyConfig = field(default_factory=UncertaintyConfig)
     """Definition of the epistemic uncertainty returned by ``WorldModel.step``."""
+    aux_trunk: bool = False
+    """Give the contact and termination head a GRU trunk of its own, trained teacher-forced on the logged frames, as
+    the authors' code does (their second trunk). False: the head reads the state trunk's features along each head's
+    fed-back forecast. With it, the GRU state carries both trunks side by side (width ``2 * gru_hidden``)."""
     domains: tuple[str, ...] = ()
     """Domains the GRU is told a history comes from, as a one-hot input beside state and action (``("sim",
     "real")``: each episode's ``domain`` in the dataset), so that one model holds both worlds and imagination can

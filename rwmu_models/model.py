@@ -94,6 +94,8 @@ class WorldModel(nn.Module):
         for i, o in itertools.pairwise(widths):
             aux += [nn.Linear(i, o), nn.ReLU()]
         self.aux = nn.Sequential(*aux, nn.Linear(widths[-1], p + 1))  # privileged logits/values, termination logit
+        # The authors' second trunk (config.aux_trunk): the aux head's own GRU over the same inputs.
+        self.aux_gru = nn.GRU(s + a + len(c.domains), c.gru_hidden, c.gru_layers, batch_first=True) if c.aux_trunk else None
         for name, dim in (("state", s), ("action", a), ("privileged", p)):
             self.register_buffer(f"{name}_mean", torch.zeros(dim))
             self.register_buffer(f"{name}_std", torch.ones(dim))
@@ -173,11 +175,29 @@ class WorldModel(nn.Module):
             onehot = onehot.view(*shape, k)
         return torch.cat([x, onehot.expand(*lead, k)], dim=-1)
 
+    @property
+    def hidden_width(self) -> int:
+        """Width of the carried GRU state: ``gru_hidden``, twice that with ``config.aux_trunk`` (both trunks)."""
+        return self.config.gru_hidden * (2 if self.aux_gru is not None else 1)
+
+    def _trunks(self, x: torch.Tensor, hidden: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Both trunks over inputs (rows, T, in) -> (state features, aux features, new hidden).
+
+        Without ``config.aux_trunk`` the aux head reads the state trunk's features. With it, ``hidden`` holds the
+        state trunk's state and then the aux trunk's along its last axis.
+        """
+        if self.aux_gru is None:
+            out, hidden = self.gru(x, hidden)
+            return out, out, hidden
+        h, h_aux = (None, None) if hidden is None else hidden.chunk(2, dim=-1)
+        out, h = self.gru(x, None if h is None else h.contiguous())
+        aux, h_aux = self.aux_gru(x, None if h_aux is None else h_aux.contiguous())
+        return out, aux, torch.cat([h, h_aux], dim=-1)
+
     # ----------------------------------------------------------------------------------- imagination API
     def init_hidden(self, batch: int) -> torch.Tensor:
-        """Zero GRU state. Shape: (gru_layers, batch, gru_hidden)."""
-        c = self.config
-        return torch.zeros(c.gru_layers, batch, c.gru_hidden, device=self.state_mean.device)
+        """Zero GRU state. Shape: (gru_layers, batch, hidden_width)."""
+        return torch.zeros(self.config.gru_layers, batch, self.hidden_width, device=self.state_mean.device)
 
     def warmup(self, states: torch.Tensor, actions: torch.Tensor, hidden: torch.Tensor | None = None,
                domain: torch.Tensor | int | None = None) -> torch.Tensor:
@@ -200,8 +220,7 @@ class WorldModel(nn.Module):
         if states.shape[1] == 0:
             return self.init_hidden(states.shape[0]) if hidden is None else hidden
         x = self._inputs(self.normalize_state(states), self.normalize_action(actions), domain)
-        _, hidden = self.gru(x, hidden)
-        return hidden
+        return self._trunks(x, hidden)[2]
 
     def step(self, state: torch.Tensor, action: torch.Tensor, hidden: torch.Tensor,
              head: torch.Tensor | None = None,
@@ -227,8 +246,8 @@ class WorldModel(nn.Module):
             - ``termination``: probability that the next state is a failure (``next.done`` of the next frame). (batch,)
         """
         state_n = self.normalize_state(state)
-        out, hidden = self.gru(self._inputs(state_n, self.normalize_action(action), domain)[:, None], hidden)
-        return self._predict(out[:, 0], state_n, head), hidden
+        out, aux, hidden = self._trunks(self._inputs(state_n, self.normalize_action(action), domain)[:, None], hidden)
+        return self._predict(out[:, 0], aux[:, 0], state_n, head), hidden
 
     def step_heads(self, states: torch.Tensor, action: torch.Tensor, hidden: torch.Tensor,
                    domain: torch.Tensor | int | None = None) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
@@ -254,18 +273,18 @@ class WorldModel(nn.Module):
         e, b, _ = states.shape
         state_n = self.normalize_state(states)
         x = self._inputs(state_n, self.normalize_action(action).expand(e, b, -1), domain, batch_axis=1)
-        out, hidden = self.gru(x.reshape(e * b, 1, -1), hidden)
+        out, aux, hidden = self._trunks(x.reshape(e * b, 1, -1), hidden)
         features = out[:, 0].reshape(e, b, -1)
         delta, log_std = self._heads(features)
         means_n = state_n.float() + delta
-        p_logit, t_logit = self._aux(features)
+        p_logit, t_logit = self._aux(aux[:, 0].reshape(e, b, -1))
         privileged = torch.where(self.privileged_binary, torch.sigmoid(p_logit),
                                  p_logit * self.privileged_std + self.privileged_mean)
         return {"head_states": self.denormalize_state(means_n), "aleatoric_std": log_std.exp() * self.state_std,
                 "epistemic": self.epistemic(means_n), "privileged": privileged,
                 "termination": torch.sigmoid(t_logit)}, hidden
 
-    def _predict(self, features: torch.Tensor, state_n: torch.Tensor,
+    def _predict(self, features: torch.Tensor, aux_features: torch.Tensor, state_n: torch.Tensor,
                  head: torch.Tensor | None) -> dict[str, torch.Tensor]:
         delta, log_std = self._heads(features)
         means_n = state_n.float() + delta  # (B, n, S)
@@ -275,7 +294,7 @@ class WorldModel(nn.Module):
         else:
             rows = torch.arange(means_n.shape[1], device=means_n.device)
             mean_n, sel_std_n = means_n[head, rows], std_n[head, rows]
-        p_logit, t_logit = self._aux(features)
+        p_logit, t_logit = self._aux(aux_features)
         privileged = torch.where(self.privileged_binary, torch.sigmoid(p_logit),
                                  p_logit * self.privileged_std + self.privileged_mean)
         return {
@@ -307,8 +326,8 @@ class WorldModel(nn.Module):
         """
         b, t, _ = states.shape
         state_n = self.normalize_state(states)
-        out, _ = self.gru(self._inputs(state_n, self.normalize_action(actions), domain))
-        pred = self._predict(out.reshape(b * t, -1), state_n.reshape(b * t, -1), None)
+        out, aux, _ = self._trunks(self._inputs(state_n, self.normalize_action(actions), domain), None)
+        pred = self._predict(out.reshape(b * t, -1), aux.reshape(b * t, -1), state_n.reshape(b * t, -1), None)
         return {k: v.reshape(v.shape[0], b, t, *v.shape[2:]) if k == "head_states" else v.reshape(b, t, *v.shape[1:])
                 for k, v in pred.items()}
 
@@ -347,7 +366,8 @@ class WorldModel(nn.Module):
         B * batch GRU rows (head-major), so every head's hidden state comes only from its own inputs.
         The features that predict frame M+k also give its contact logits and its termination logit (is frame
         M+k a failure; a failure may sit at a window's last frame, whose held action is never an input).
-        GRU steps per window: M + N - 1.
+        With ``config.aux_trunk`` those logits come instead from the aux trunk run teacher-forced over the true
+        frames 0..M+N-2 (the same for every head). GRU steps per window: M + N - 1.
 
         Args:
             states: raw states of the window, shape (batch, M + N, state_dim).
@@ -373,13 +393,16 @@ class WorldModel(nn.Module):
         action_n = self.normalize_action(actions)
         out, hidden = self.gru(self._inputs(state_n[:, :m], action_n[:, :m], domain))
         features = out[:, -1]  # (b, H), shared by every head
+        if self.aux_gru is not None:  # teacher-forced on the logged frames: frame t's output labels frame t + 1
+            aux, _ = self.aux_gru(self._inputs(state_n[:, :-1], action_n[:, :-1], domain))
+            p_logits, t_logits = self._aux(aux[:, m - 1:])  # (b, N, P), (b, N)
         hidden = hidden.repeat(1, e, 1)  # (L, e * b, H), row = head * b + i
         last = state_n[:, m - 1].expand(e, b, -1)
         means, log_stds, feds, privs, terms = [], [], [], [], []
         for k in range(n):
             delta, log_std = self._heads(features)
             mean = last + delta
-            p_logit, t_logit = self._aux(features)
+            p_logit, t_logit = (p_logits[:, k], t_logits[:, k]) if self.aux_gru is not None else self._aux(features)
             privs.append(p_logit.expand(e, b, -1))
             terms.append(t_logit.expand(e, b))
             if feedback == "sample":

@@ -34,6 +34,8 @@ def naive_forecast(model: WorldModel, states: torch.Tensor, actions: torch.Tenso
 
     Same arguments and outputs as :meth:`WorldModel.forecast` (without ``fed``).
     """
+    if model.aux_gru is not None:
+        raise ValueError("naive_forecast covers the shared-trunk model only, not config.aux_trunk")
     m, n = history, states.shape[1] - history
     state_n, action_n = model.normalize_state(states), model.normalize_action(actions)
     per_head = {"mean": [], "log_std": [], "privileged": [], "termination": []}

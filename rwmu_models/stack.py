@@ -9,7 +9,7 @@ Three quadruped models see the from-scratch gaits fall where one did not (docs/r
 :class:`ModelStack` has the imagination interface of :class:`~rwmu_models.model.WorldModel` (``init_hidden``,
 ``warmup``, ``step``, ``step_heads``, ``epistemic``, the first member's normalization), so ``ImaginationEnv`` runs
 it unchanged. Head ``k * B + b`` is member k's head b. The GRU states of the members lie side by side along the
-last axis, (gru_layers, batch, sum of gru_hidden); in ``step_heads`` each trajectory row carries all members'
+last axis, (gru_layers, batch, sum of hidden_width); in ``step_heads`` each trajectory row carries all members'
 slices and uses its own member's. Every member steps every env, so a step costs K models' steps. Epistemic
 uncertainty is measured on the head means normalized with the first member's statistics (one common unit).
 """
@@ -44,7 +44,7 @@ class ModelStack(nn.Module):
         self.members = nn.ModuleList(members)
         self.config = replace(first, ensemble_size=sum(m.config.ensemble_size for m in members))
         """The first member's config with ``ensemble_size`` = all heads; its ``uncertainty`` defines ``epistemic``."""
-        self._widths = [m.config.gru_hidden for m in members]
+        self._widths = [m.hidden_width for m in members]
         self._sizes = [m.config.ensemble_size for m in members]
 
     # ------------------------------------------------------------------ the first member's normalization
@@ -71,7 +71,7 @@ class ModelStack(nn.Module):
         return list(hidden.split(self._widths, dim=-1))
 
     def init_hidden(self, batch: int) -> torch.Tensor:
-        """Zero GRU states of all members side by side. Shape: (gru_layers, batch, sum of gru_hidden)."""
+        """Zero GRU states of all members side by side. Shape: (gru_layers, batch, sum of hidden_width)."""
         return torch.cat([m.init_hidden(batch) for m in self.members], dim=-1)
 
     def domain_index(self, name: str) -> int:
@@ -112,7 +112,7 @@ class ModelStack(nn.Module):
                    domain: torch.Tensor | int | None = None) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
         """:meth:`WorldModel.step_heads` with member k stepping trajectories k*B .. k*B + B - 1 on its own GRU slice.
 
-        Args: states (K*B, batch, S) raw; action (batch, A) raw; hidden (gru_layers, K*B*batch, sum of gru_hidden).
+        Args: states (K*B, batch, S) raw; action (batch, A) raw; hidden (gru_layers, K*B*batch, sum of hidden_width).
         """
         e, n, _ = states.shape
         layers, width = hidden.shape[0], hidden.shape[-1]

@@ -144,3 +144,40 @@ def test_config_round_trips_through_dict():
     cfg = WorldModelConfig(state_dim=45, action_dim=12, privileged_dim=8,
                            uncertainty=UncertaintyConfig(stat="std", reduce="sum"))
     assert WorldModelConfig.from_dict(cfg.to_dict()) == cfg
+
+
+def test_aux_trunk_is_teacher_forced_in_training_and_carried_in_imagination():
+    """With its own trunk the termination head reads the true frames in training, whatever the heads feed back, and
+    imagination (warmup + step, step_heads) carries both trunks' states and reproduces those logits on true frames."""
+    model = tiny_model(aux_trunk=True)
+    plain = tiny_model()
+    assert sum(p.numel() for p in model.parameters()) > sum(p.numel() for p in plain.parameters())
+    states, actions = windows()
+    with torch.no_grad():
+        out = model.forecast(states, actions, history=6)
+        tf = model.teacher_forced(states, actions)
+        # frames 6..9 labelled from the true frames 0..8: the teacher-forced one-step predictions 6..9
+        torch.testing.assert_close(torch.sigmoid(out["termination"]), tf["termination"][None, :, 5:9].expand(4, -1, -1),
+                                   rtol=1e-5, atol=1e-6)
+        model.head_out.bias.add_(3.0)  # every head now feeds back something else; the labels' logits must not move
+        moved = model.forecast(states, actions, history=6)
+        assert not torch.allclose(moved["mean"], out["mean"])
+        torch.testing.assert_close(moved["termination"], out["termination"])
+        torch.testing.assert_close(moved["privileged"], out["privileged"])
+        model.head_out.bias.sub_(3.0)
+        hidden = model.warmup(states[:, :5], actions[:, :5])
+        assert hidden.shape == (2, 6, 32) and model.init_hidden(6).shape == (2, 6, 32) and model.hidden_width == 32
+        pred, hidden = model.step(states[:, 5], actions[:, 5], hidden)
+        torch.testing.assert_close(model.normalize_state(pred["head_states"]), out["mean"][:, :, 0], rtol=1e-5, atol=1e-5)
+        torch.testing.assert_close(pred["termination"], tf["termination"][:, 5], rtol=1e-5, atol=1e-6)
+        pred, _ = model.step(states[:, 6], actions[:, 6], hidden)  # a true frame in: the second label as trained
+        torch.testing.assert_close(pred["termination"], tf["termination"][:, 6], rtol=1e-5, atol=1e-6)
+        heads, h2 = model.step_heads(states[:, 6].expand(4, -1, -1), actions[:, 6], hidden.repeat(1, 4, 1))
+        assert h2.shape == (2, 24, 32)
+        torch.testing.assert_close(heads["termination"], tf["termination"][None, :, 6].expand(4, -1), rtol=1e-5, atol=1e-6)
+    with pytest.raises(ValueError, match="aux_trunk"):
+        naive_forecast(model, states, actions, history=6)
+    assert WorldModelConfig.from_dict(model.config.to_dict()).aux_trunk
+    old = plain.config.to_dict()
+    del old["aux_trunk"]  # a checkpoint written before the setting existed loads as the shared trunk
+    assert not WorldModelConfig.from_dict(old).aux_trunk

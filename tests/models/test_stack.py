@@ -9,9 +9,9 @@ from rwmu_models.model import WorldModel
 from rwmu_models.stack import ModelStack
 
 
-def member(seed: int, *, ensemble_size: int, gru_hidden: int, state_dim: int = 5) -> WorldModel:
+def member(seed: int, *, ensemble_size: int, gru_hidden: int, state_dim: int = 5, aux_trunk: bool = False) -> WorldModel:
     torch.manual_seed(seed)
-    model = WorldModel(WorldModelConfig(state_dim=state_dim, action_dim=2, privileged_dim=3,
+    model = WorldModel(WorldModelConfig(state_dim=state_dim, action_dim=2, privileged_dim=3, aux_trunk=aux_trunk,
                                         ensemble_size=ensemble_size, gru_hidden=gru_hidden, head_hidden=(8,)))
     g = torch.Generator().manual_seed(seed + 100)
     model.set_normalization({"state_mean": torch.randn(state_dim, generator=g),
@@ -85,6 +85,20 @@ def test_a_model_stacked_with_itself_keeps_its_mean_and_uncertainty(pair):
     both, _ = stack.step(states[:, -1], actions[:, -1], torch.cat([hidden, hidden], dim=-1))
     torch.testing.assert_close(both["state"], solo["state"])
     torch.testing.assert_close(both["epistemic"], solo["epistemic"])
+
+
+@torch.no_grad()
+def test_a_member_with_its_own_aux_trunk_carries_both_trunks_in_its_slice(pair):
+    a, _ = pair
+    c = member(2, ensemble_size=2, gru_hidden=12, aux_trunk=True)
+    stack = ModelStack([a, c])
+    assert stack.init_hidden(4).shape == (2, 4, 16 + 24)
+    states, actions = history()
+    hidden = stack.warmup(states[:, :-1], actions[:, :-1])
+    pred, new = stack.step(states[:, -1], actions[:, -1], hidden, torch.tensor([3, 4, 3, 4]))
+    pc, hc = c.step(states[:, -1], actions[:, -1], hidden[..., 16:])
+    torch.testing.assert_close(pred["termination"], pc["termination"])
+    torch.testing.assert_close(new[..., 16:], hc)
 
 
 def test_members_must_share_the_robot_layout(pair):
