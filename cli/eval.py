@@ -94,32 +94,14 @@ def build_parser() -> argparse.ArgumentParser:
                                     "state, or the termination head) and mean epistemic uncertainty. With --compare, "
                                     "also the true score on MuJoCo, side by side, and their Spearman rank correlation: "
                                     "imagination is fit to train in when it ranks policies as the true robot does.")
-    im.add_argument("--world-model", required=True, type=Path, metavar="CKPT", help="world-model checkpoint")
-    im.add_argument("--dataset", required=True, metavar="NAME@vN", help="dataset version of the start histories")
-    im.add_argument("--policy", required=True, type=Path, nargs="+", metavar="P",
-                    help="policy checkpoints, or random:STD for Gaussian actions of that std (the gate's random policy)")
-    im.add_argument("--episodes", type=int, default=256, help="imagined episodes per policy (default: %(default)s)")
-    im.add_argument("--steps", type=int, help="steps per imagined episode (default: the task's episode length: 1000 = 20 s for the "
-                                                    "legged robots, 600 = 12 s for the arm)")
-    im.add_argument("--starts", choices=[p.replace("_", "-") for p in START_PLACES], default="anywhere",
-                    help="start histories anywhere in the dataset's episodes (the paper's), or only each episode's "
-                         "first --history frames, a robot just after its reset, as --compare's true episodes "
-                         "start (default: %(default)s)")
+    _add_scoring_args(im, candidates="policy checkpoints, or random:STD for Gaussian actions of that std (the "
+                                     "gate's random policy)")
     im.add_argument("--compare", choices=DOMAINS, help="also score each policy on this MuJoCo world")
     im.add_argument("--true-episodes", type=int, default=64, help="with --compare: episodes (default: %(default)s)")
     im.add_argument("--true-from", type=Path, metavar="GATE_JSON",
                     help="take each policy's true score from an earlier --compare report (--json) instead of running "
                          "the MuJoCo world again, e.g. to gate several world models against one truth (default: none)")
     im.add_argument("--json", type=Path, metavar="OUT", help="write {\"policies\": [...]} here")
-    im.add_argument("--seed", type=seed, default=0, help="seed of starts, heads, commands (default: %(default)s)")
-    im.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (default: %(default)s)")
-    add_catalog_arg(im)
-    add_imagination_args(im, training=False)
-    im.add_argument("--settings-from", type=Path, metavar="POLICY",
-                    help="take the imagination options not given (starts, heads, exits, noise, pushes, domain, "
-                         "gravity, ensemble, uncertainty) from this policy checkpoint's training settings, to score "
-                         "policies in the imagination POLICY trained in (default: the defaults shown)")
-    im.set_defaults(**{dest: RecipeDefault(im.get_default(dest)) for dest in IMAGINED})
 
     sel = sub.add_parser("select", help="pick a policy from logs alone: rank candidates (lambdas, checkpoints) offline",
                          description="Offline policy selection: score each candidate policy by its imagined "
@@ -130,26 +112,11 @@ def build_parser() -> argparse.ArgumentParser:
                                      "policies trained on the true robot (regret 0.053). With --true-from, also how "
                                      "good the pick was: its true score against the best candidate's (the regret) "
                                      "and the rank correlation.")
-    sel.add_argument("--world-model", required=True, type=Path, metavar="CKPT", help="world model to estimate with")
-    sel.add_argument("--dataset", required=True, metavar="NAME@vN", help="logged episodes of the start histories")
-    sel.add_argument("--policy", required=True, type=Path, nargs="+", metavar="P", help="candidate policy checkpoints")
-    sel.add_argument("--episodes", type=int, default=256, help="imagined episodes per candidate (default: %(default)s)")
-    sel.add_argument("--steps", type=int, help="steps per imagined episode (default: the task's episode length)")
-    sel.add_argument("--starts", choices=[p.replace("_", "-") for p in START_PLACES], default="anywhere",
-                     help="start histories anywhere in the dataset's episodes, or at each episode's start "
-                          "(default: %(default)s)")
+    _add_scoring_args(sel, candidates="candidate policy checkpoints")
     sel.add_argument("--true-from", type=Path, metavar="JSON",
                      help="true scores to measure the selection against: a gate report (`imagination --compare "
                           "--json`) or a results manifest (results/TASK/results.json) (default: none)")
     sel.add_argument("--json", type=Path, metavar="OUT", help="write the ranking and the pick here (default: none)")
-    sel.add_argument("--seed", type=seed, default=0, help="seed of starts, heads, commands (default: %(default)s)")
-    sel.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (default: %(default)s)")
-    add_catalog_arg(sel)
-    add_imagination_args(sel, training=False)
-    sel.add_argument("--settings-from", type=Path, metavar="POLICY",
-                     help="take the imagination options not given from this policy checkpoint's training settings "
-                          "(default: the defaults shown)")
-    sel.set_defaults(**{dest: RecipeDefault(sel.get_default(dest)) for dest in IMAGINED})
 
     dg = sub.add_parser("diagnose", help="is a world model fit to train a policy in? three checks, one verdict each",
                         description="Three diagnostics of a world model, each ending in a PASS / FAIL line that says "
@@ -313,6 +280,30 @@ IMAGINED = {"history": "history", "warmup": "warmup", "head_mode": "head_mode", 
             "gravity": "gravity", "ensemble_with": "ensemble_with", "uncertainty": "uncertainty"}
 """``rwmu-eval imagination``'s options that a policy's stored imagination settings can fill: option dest ->
 ``ImaginationConfig`` field."""
+
+
+def _add_scoring_args(parser: argparse.ArgumentParser, *, candidates: str) -> None:
+    """The options ``imagination`` and ``select`` share: what to score, from which starts, in which imagination."""
+    parser.add_argument("--world-model", required=True, type=Path, metavar="CKPT", help="world-model checkpoint")
+    parser.add_argument("--dataset", required=True, metavar="NAME@vN",
+                        help="dataset version of the start histories (logged episodes)")
+    parser.add_argument("--policy", required=True, type=Path, nargs="+", metavar="P", help=candidates)
+    parser.add_argument("--episodes", type=int, default=256, help="imagined episodes per policy (default: %(default)s)")
+    parser.add_argument("--steps", type=int, help="steps per imagined episode (default: the task's episode length: "
+                                                  "1000 = 20 s for the legged robots, 600 = 12 s for the arm)")
+    parser.add_argument("--starts", choices=[p.replace("_", "-") for p in START_PLACES], default="anywhere",
+                        help="start histories anywhere in the dataset's episodes (the paper's), or only each "
+                             "episode's first --history frames, a robot just after its reset, as true episodes "
+                             "start (default: %(default)s)")
+    parser.add_argument("--seed", type=seed, default=0, help="seed of starts, heads, commands (default: %(default)s)")
+    parser.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (default: %(default)s)")
+    add_catalog_arg(parser)
+    add_imagination_args(parser, training=False)
+    parser.add_argument("--settings-from", type=Path, metavar="POLICY",
+                        help="take the imagination options not given (starts, heads, exits, noise, pushes, domain, "
+                             "gravity, ensemble, uncertainty) from this policy checkpoint's training settings, to "
+                             "score policies in the imagination POLICY trained in (default: the defaults shown)")
+    parser.set_defaults(**{dest: RecipeDefault(parser.get_default(dest)) for dest in IMAGINED})
 
 
 def resolve_imagination_options(args) -> dict:
