@@ -53,9 +53,47 @@ def add_recipe_arg(parser: argparse.ArgumentParser, note: str = "") -> None:
                              "unless you give --recipe), all but its out and resume; an option you give wins "
                              "(default: none)")
     parser.add_argument("--set", dest="set_values", action="append", default=[], metavar="KEY=VALUE",
-                        help="one setting by its run.json key, VALUE as JSON (a bare word is a string), e.g. --set "
-                             "exits=head_and_rules --set push_interval=[48,96]; repeatable; wins over --config "
-                             "(default: none)")
+                        help="one setting by its run.json key or its dotted name, VALUE as JSON (a bare word is a "
+                             "string), e.g. --set imagination.exits.rule=head_and_rules --set push_interval=[48,96]; "
+                             "repeatable; wins over --config (default: none)")
+    parser.add_argument("--settings", action=_ListSettings,
+                        help="list every setting: its dotted name, run.json key, option and default, then exit")
+
+
+NONE_MEANS = {"dataset": "required", "catalog": "$RWMU_CATALOG, else ~/.cache/rwmu/catalog",
+              "num_envs": "the preset's", "iterations": "the preset's", "steps_per_env": "the preset's",
+              "updates_per_step": "the preset's", "gradient_steps": "the preset's", "penalty_lambda": LAMBDA_RULE,
+              "horizon": "the task's episode length", "restart_every": "steps_per_env"}
+"""What a setting left at None means, in words."""
+
+
+def settings_table() -> str:
+    """Every setting of ``rwmu-train policy``: dotted name, run.json key, option and default, one line each."""
+    from rwmu_rl.policy_training import SETTING_KEYS
+
+    grouped = set(SETTING_KEYS.values())
+    rows = [(name, name) for name in (f.name for f in fields(C)) if name not in grouped and name not in PER_RUN]
+    rows += list(SETTING_KEYS.items())
+    width = max(len(k) for k, _ in rows)
+    lines = [f"{'name':<{width}}  {'run.json key':<22}  {'option':<26}  default"]
+    for key, name in rows:
+        option = {"penalty_lambda": "--lambda", "obs_normalization": "--no-obs-normalization"}.get(
+            name, "--" + name.replace("_", "-"))
+        default = getattr(C, name, None)
+        shown = default if default is not None else NONE_MEANS.get(name, "none")
+        lines.append(f"{key:<{width}}  {name:<22}  {option:<26}  {shown}")
+    return "\n".join(lines)
+
+
+class _ListSettings(argparse.Action):
+    """``--settings``: print :func:`settings_table` and exit, as ``--help`` does (no other option is needed)."""
+
+    def __init__(self, option_strings, dest, **kwargs):
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, **kwargs)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        print(settings_table())
+        parser.exit()
 
 
 def mark_recipe_defaults(parser: argparse.ArgumentParser) -> None:

@@ -72,9 +72,9 @@ def add_sweep_parser(sub) -> None:
     sw.add_argument("--lambda", dest="lambdas", metavar="L1,L2,...", type=lambdas,
                     help="penalty weights, e.g. 0,0.2,0.5,1,2,5 (the same as --sweep penalty_lambda=...)")
     sw.add_argument("--sweep", dest="grid", action="append", default=[], type=sweep_values, metavar="KEY=V1,V2",
-                    help="one setting by its run.json key and its values, e.g. --sweep obs_noise=0.5,1 --sweep "
-                         "push_interval=[48,96],[24,48]; repeatable, crossed with --lambda and each other (default: "
-                         "none)")
+                    help="one setting by its run.json key or dotted name (--settings lists them) and its values, "
+                         "e.g. --sweep imagination.noise.obs=0.5,1 --sweep push_interval=[48,96],[24,48]; repeatable, "
+                         "crossed with --lambda and each other (default: none)")
     add_recipe_arg(sw, note=" (its lambda, if it has one, gives way to --lambda)")
     sw.add_argument("--world-model", type=Path, required=True, metavar="CKPT", help="RWM-U checkpoint")
     sw.add_argument("--dataset", required=True, metavar="NAME@vN", help="dataset version of the start histories")
@@ -102,9 +102,10 @@ def sweep_grid(args) -> dict[str, list]:
 
     grid = {"penalty_lambda": args.lambdas} if args.lambdas is not None else {}
     for key, values in args.grid:
-        if key in grid:
+        name = PolicyTrainConfig.field_name(key, f"--sweep {key}")  # a run.json key or its dotted name
+        if name in grid:
             raise ImaginationError(f"--sweep {key}: given twice (or with --lambda); give its values once")
-        grid[key] = [PolicyTrainConfig.field_values({key: v}, f"--sweep {key}")[key] for v in values]
+        grid[name] = [PolicyTrainConfig.field_values({name: v}, f"--sweep {key}")[name] for v in values]
     if not grid:
         raise ImaginationError("give the values to sweep: --lambda L1,L2,... and/or --sweep KEY=V1,V2,...")
     return grid

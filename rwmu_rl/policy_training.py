@@ -57,6 +57,46 @@ NAMES = {"mopo-ppo": "MOPO-PPO", "mbpo-ppo": "MBPO-PPO", "mopo": "MOPO (SAC)", "
 """Imagination learners' names in messages and checkpoints."""
 
 
+SETTING_GROUPS: dict = {
+    "budget": {"preset": "preset", "num_envs": "num_envs", "iterations": "iterations",
+               "steps_per_env": "steps_per_env"},
+    "imagination": {
+        "starts": {"history": "history", "pool": "history_pool", "warmup": "warmup", "restart_every": "restart_every"},
+        "heads": {"mode": "head_mode", "fall_rule": "fall_rule", "feedback": "feedback",
+                  "ensemble_with": "ensemble_with"},
+        "exits": {"rule": "exits", "horizon": "horizon"},
+        "noise": {"obs": "obs_noise", "form": "obs_noise_form"},
+        "pushes": {"interval": "push_interval", "speed": "push_speed"},
+        "domain": "imagine_domain", "gravity": "gravity"},
+    "penalty": {"lambda": "penalty_lambda", "uncertainty": "uncertainty", "reference": "penalty_reference",
+                "form": "penalty_form", "model": "penalty_model"},
+    "ppo": {"init_std": "init_std", "obs_normalization": "obs_normalization", "save_interval": "save_interval",
+            "init_policy": "init_policy", "task_penalty_start": "task_penalty_start",
+            "task_penalty_ramp": "task_penalty_ramp"},
+    "behaviour": {"policy": "behaviour_policy", "weight": "behaviour_weight", "form": "behaviour_form",
+                  "clone_epochs": "behaviour_clone_epochs", "clone_lr": "behaviour_clone_lr"},
+    "sac": {"rollout_length": "rollout_length", "real_ratio": "real_ratio", "updates_per_step": "updates_per_step"},
+    "offline": {"gradient_steps": "gradient_steps", "cql_alpha": "cql_alpha", "batch_size": "batch_size"},
+}
+"""The settings as a tree, as ``--set``, ``--sweep`` and a ``--config`` file may name them (``imagination.exits.rule``):
+group -> name -> :class:`PolicyTrainConfig` field. The fields outside it (dataset, recipe, algo, world_model, catalog,
+seed, device, out, resume) are named by themselves. The config itself stays one flat dataclass, whose field names
+``run.json`` keeps, so every earlier run's file still loads."""
+
+
+def _dotted(tree: dict, prefix: str = "") -> dict[str, str]:
+    out = {}
+    for name, node in tree.items():
+        key = prefix + name
+        out.update(_dotted(node, key + ".") if isinstance(node, dict) else {key: node})
+    return out
+
+
+SETTING_KEYS: dict[str, str] = _dotted(SETTING_GROUPS)
+"""Dotted setting name -> :class:`PolicyTrainConfig` field (``"penalty.lambda": "penalty_lambda"``)."""
+_GROUPS = {".".join(key.split(".")[:i]) for key in SETTING_KEYS for i in range(1, key.count(".") + 1)}
+
+
 @dataclass(kw_only=True)
 class PolicyTrainConfig:
     """Everything ``rwmu-train policy`` takes; None where the preset or the learner decides."""
@@ -154,30 +194,77 @@ class PolicyTrainConfig:
         """The settings as JSON values (paths as strings), as ``run.json`` holds them."""
         return {f.name: _plain(getattr(self, f.name)) for f in fields(self)}
 
+    def to_tree(self) -> dict:
+        """The settings as :data:`SETTING_GROUPS`' tree (JSON values), the ungrouped fields at the top: a
+        ``--config`` file in this form loads as the flat ``run.json`` does."""
+        grouped = set(SETTING_KEYS.values())
+        tree: dict = {f.name: _plain(getattr(self, f.name)) for f in fields(self) if f.name not in grouped}
+        for key, name in SETTING_KEYS.items():
+            *path, leaf = key.split(".")
+            node = tree
+            for part in path:
+                node = node.setdefault(part, {})
+            node[leaf] = _plain(getattr(self, name))
+        return tree
+
     @classmethod
-    def field_values(cls, data: dict, where: str) -> dict:
-        """``data`` (a ``run.json`` or ``--set`` values) as fields of this config: lists become the tuples the
-        config holds. ``where`` names the source in errors.
+    def field_name(cls, key: str, where: str) -> str:
+        """The field a setting's name stands for: its run.json key (``exits``) or dotted name
+        (``imagination.exits.rule``).
 
         Raises:
-            ImaginationError: a key that is no field.
+            ImaginationError: a name that is neither, with the nearest one.
+        """
+        names = {f.name for f in fields(cls)}
+        if key in names:
+            return key
+        if key in SETTING_KEYS:
+            return SETTING_KEYS[key]
+        import difflib
+
+        near = difflib.get_close_matches(key, [*names, *SETTING_KEYS], n=1)
+        if key in _GROUPS:
+            what = "a group, not a setting: name one of " + ", ".join(k for k in SETTING_KEYS if k.startswith(key + "."))
+        else:
+            what = "no setting of `rwmu-train policy`" + (f" (did you mean {near[0]!r}?)" if near else "")
+        raise ImaginationError(f"{where}: {key!r} is {what}; the settings are a run.json's keys or their dotted "
+                               "names (`rwmu-train policy --settings` lists both)")
+
+    @classmethod
+    def field_values(cls, data: dict, where: str) -> dict:
+        """``data`` (a ``run.json``, a :meth:`to_tree` file, or ``--set`` values) as fields of this config: dotted
+        names and nested groups become fields, lists the tuples the config holds. ``where`` names the source in
+        errors.
+
+        Raises:
+            ImaginationError: a key that is no setting, or one setting given twice.
         """
         names = {f.name: f for f in fields(cls)}
-        unknown = [k for k in data if k not in names]
-        if unknown:
-            import difflib
 
-            near = difflib.get_close_matches(unknown[0], names, n=1)
-            raise ImaginationError(f"{where}: {unknown[0]!r} is no setting of `rwmu-train policy`"
-                                   + (f" (did you mean {near[0]!r}?)" if near else "")
-                                   + "; the settings are the keys of a run's run.json")
+        def flat(node: dict, prefix: str = "") -> list[tuple[str, object]]:
+            items = []
+            for key, value in node.items():
+                dotted = prefix + str(key)
+                if isinstance(value, dict) and dotted in _GROUPS:
+                    items += flat(value, dotted + ".")
+                else:
+                    items.append((dotted, value))
+            return items
+
+        out: dict = {}
+        for key, value in flat(data):
+            name = cls.field_name(key, where)
+            if name in out:
+                raise ImaginationError(f"{where}: {key!r} sets `{name}`, which is given twice; give it once")
+            out[name] = value
+
         def typed(name: str, value):
             path = "Path" in str(names[name].type)  # as the CLI gives them: Path, not str
             if isinstance(value, list) and isinstance(getattr(cls, name, None), tuple):
                 return tuple(Path(v) if path and isinstance(v, str) else v for v in value)
             return Path(value) if path and isinstance(value, str) else value
 
-        return {k: typed(k, v) for k, v in data.items()}
+        return {k: typed(k, v) for k, v in out.items()}
 
     def __post_init__(self) -> None:
         from rwmu_rl.recipes import RECIPES

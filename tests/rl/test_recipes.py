@@ -84,3 +84,56 @@ def test_bad_config_and_set_values_are_one_error_naming_the_key(tmp_path):
         parse("--config", str(bad))
     with pytest.raises(ImaginationError, match="cannot read it as JSON"):
         parse("--config", str(tmp_path / "missing.json"))
+
+
+def test_dotted_names_and_nested_files_set_the_same_fields_as_run_json_keys(tmp_path):
+    import json
+
+    from rwmu_rl.policy_training import SETTING_KEYS
+
+    assert parse("--set", "imagination.exits.rule=head_and_rules", "--set", "penalty.lambda=0.5") == parse(
+        "--set", "exits=head_and_rules", "--set", "penalty_lambda=0.5")
+    first = parse("--recipe", "authors", "--num-envs", "64", "--ensemble-with", "a.pt")
+    tree = first.to_tree()
+    assert tree["imagination"]["exits"]["rule"] == "termination_head" and tree["budget"]["num_envs"] == 64
+    assert tree["imagination"]["pushes"]["interval"] == [48, 96] and tree["algo"] == "mopo-ppo"
+    nested = tmp_path / "nested.json"
+    nested.write_text(json.dumps(tree))
+    assert parse("--config", str(nested)) == first
+    # every field but the per-run ones has one name in the tree or at its top, and no two names share a field
+    assert len(set(SETTING_KEYS.values())) == len(SETTING_KEYS)
+    flat_keys = set(first.to_dict())
+    assert set(SETTING_KEYS.values()) | {k for k in tree if not isinstance(tree[k], dict)} == flat_keys
+
+
+def test_dotted_name_errors_say_what_to_name(tmp_path):
+    with pytest.raises(ImaginationError, match=r"'imagination.exit.rule' is no setting .*did you mean 'imagination.exits.rule'"):
+        parse("--set", "imagination.exit.rule=head_and_rules")
+    with pytest.raises(ImaginationError, match=r"'imagination.exits' is a group.*imagination.exits.rule, imagination.exits.horizon"):
+        parse("--set", "imagination.exits=head_and_rules")
+    with pytest.raises(ImaginationError, match="sets `exits`, which is given twice"):
+        parse("--set", "exits=head_and_rules", "--set", "imagination.exits.rule=termination_head")
+
+
+def test_settings_lists_every_setting_and_exits(capsys):
+    from dataclasses import fields
+
+    with pytest.raises(SystemExit) as exit_info:
+        build_parser().parse_args(["policy", "--settings"])  # no --dataset needed, as for --help
+    assert exit_info.value.code == 0
+    text = capsys.readouterr().out
+    assert "imagination.exits.rule" in text and "--no-obs-normalization" in text and "1 for mopo-ppo" in text
+    lines = text.splitlines()[1:]
+    assert {line.split()[1] for line in lines} == {f.name for f in fields(PolicyTrainConfig)} - {"out", "resume"}
+
+
+def test_a_sweep_takes_dotted_names_as_the_fields_they_stand_for():
+    from cli.sweep import sweep_grid
+
+    args = build_parser().parse_args(["sweep", "--world-model", "w.pt", "--dataset", "d@v1", "--lambda", "0,1",
+                                      "--sweep", "imagination.noise.obs=0.5,1", "--sweep", "push_interval=[48,96]"])
+    assert sweep_grid(args) == {"penalty_lambda": [0.0, 1.0], "obs_noise": [0.5, 1], "push_interval": [(48, 96)]}
+    args = build_parser().parse_args(["sweep", "--world-model", "w.pt", "--dataset", "d@v1", "--lambda", "0,1",
+                                      "--sweep", "penalty.lambda=2,3"])
+    with pytest.raises(ImaginationError, match="given twice"):
+        sweep_grid(args)
