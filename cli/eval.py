@@ -112,7 +112,14 @@ def build_parser() -> argparse.ArgumentParser:
                                      "policies trained on the true robot (regret 0.053). With --true-from, also how "
                                      "good the pick was: its true score against the best candidate's (the regret) "
                                      "and the rank correlation.")
-    _add_scoring_args(sel, candidates="candidate policy checkpoints")
+    _add_scoring_args(sel, candidates="candidate policy checkpoints",
+                      world_model="needed by --estimator imagination")
+    sel.add_argument("--estimator", choices=["imagination", "fqe"], default="imagination",
+                     help="imagination: each candidate's imagined normalized return in --world-model; fqe: fitted-Q "
+                          "evaluation on --dataset's logged transitions, the discounted return from the episodes' "
+                          "starts, no world model (default: %(default)s)")
+    sel.add_argument("--fqe-steps", type=int, default=5000, help="fqe: gradient steps per candidate (default: %(default)s)")
+    sel.add_argument("--gamma", type=float, default=0.99, help="fqe: discount (default: %(default)s)")
     sel.add_argument("--true-from", type=Path, metavar="JSON",
                      help="true scores to measure the selection against: a gate report (`imagination --compare "
                           "--json`) or a results manifest (results/TASK/results.json) (default: none)")
@@ -282,9 +289,11 @@ IMAGINED = {"history": "history", "warmup": "warmup", "head_mode": "head_mode", 
 ``ImaginationConfig`` field."""
 
 
-def _add_scoring_args(parser: argparse.ArgumentParser, *, candidates: str) -> None:
-    """The options ``imagination`` and ``select`` share: what to score, from which starts, in which imagination."""
-    parser.add_argument("--world-model", required=True, type=Path, metavar="CKPT", help="world-model checkpoint")
+def _add_scoring_args(parser: argparse.ArgumentParser, *, candidates: str, world_model: str = "") -> None:
+    """The options ``imagination`` and ``select`` share: what to score, from which starts, in which imagination;
+    ``world_model`` says when --world-model may be left out ("": never)."""
+    parser.add_argument("--world-model", required=not world_model, type=Path, metavar="CKPT",
+                        help="world-model checkpoint" + (f" ({world_model})" if world_model else ""))
     parser.add_argument("--dataset", required=True, metavar="NAME@vN",
                         help="dataset version of the start histories (logged episodes)")
     parser.add_argument("--policy", required=True, type=Path, nargs="+", metavar="P", help=candidates)
@@ -359,12 +368,18 @@ def _imagination_config(args):
 
 
 def cmd_select(args) -> None:
+    from rwmu_data.errors import ConfigError
     from rwmu_data.files import write_json
     from rwmu_rl.imagination.evaluate import evaluate_in_imagination
     from rwmu_rl.selection import select, true_scores
 
     candidates = [str(p) for p in args.policy]
     truth = true_scores(args.true_from, candidates) if args.true_from else None  # a bad file fails before the work
+    if args.estimator == "fqe":
+        return _select_fqe(args, candidates, truth)
+    if args.world_model is None:
+        raise ConfigError("--estimator imagination scores candidates in a world model: give --world-model CKPT, "
+                          "or use --estimator fqe")
     taken = resolve_imagination_options(args)
     if taken:
         print(f"from {args.settings_from}: " + ", ".join(f"{k} {v}" for k, v in taken.items()))
@@ -374,21 +389,47 @@ def cmd_select(args) -> None:
     epistemic = {s.policy: s.epistemic for s in scores}
     print(f"{len(candidates)} candidates scored in imagination on {args.world_model} from {ref} "
           f"({args.episodes} episodes of {scores[0].steps} steps each)")
-    print(f"{'rank':>4}  {'policy':<52}{'estimate':>10}{'epistemic':>11}" + (f"{'true':>9}{'rank':>6}" if truth else ""))
+    _print_selection(report, truth, epistemic, "epistemic")
+    if args.json:
+        write_json(args.json, {"method": "imagination", "world_model": str(args.world_model), "dataset": str(ref),
+                               "episodes": args.episodes, "steps": scores[0].steps, "seed": args.seed,
+                               "true_from": None if args.true_from is None else str(args.true_from),
+                               **report, "epistemic": epistemic})
+        print(f"saved {args.json}")
+
+
+def _print_selection(report: dict, truth, extra: dict[str, float], extra_name: str) -> None:
+    print(f"{'rank':>4}  {'policy':<52}{'estimate':>10}{extra_name:>11}" + (f"{'true':>9}{'rank':>6}" if truth else ""))
     for r in report["ranking"]:
-        print(f"{r['rank']:>4}  {str(r['policy'])[-51:]:<52}{r['estimate']:>10.3f}{epistemic[r['policy']]:>11.3g}"
+        print(f"{r['rank']:>4}  {str(r['policy'])[-51:]:<52}{r['estimate']:>10.3f}{extra[r['policy']]:>11.3g}"
               + (f"{r['true']:>9.3f}{r['true_rank']:>6}" if truth else ""))
     print(f"picked {report['picked']}")
     if truth:
         rho = report["spearman"]
         print(f"  true {report['picked_true']:.3f} against the best candidate's {report['best_true']:.3f} "
               f"({report['best']}): regret {report['regret']:.3f}, true rank {report['picked_true_rank']} of "
-              f"{len(candidates)}; Spearman (estimate vs true) {'n/a' if rho is None else f'{rho:.3f}'}")
+              f"{len(report['ranking'])}; Spearman (estimate vs true) {'n/a' if rho is None else f'{rho:.3f}'}")
+
+
+def _select_fqe(args, candidates: list[str], truth) -> None:
+    import time
+
+    from rwmu_data.catalog import Catalog
+    from rwmu_data.files import write_json
+    from rwmu_rl.fqe import FQEConfig
+    from rwmu_rl.selection import fqe_estimates, select
+
+    t0 = time.perf_counter()
+    out = fqe_estimates(candidates, args.dataset, Catalog(args.catalog),
+                        FQEConfig(steps=args.fqe_steps, gamma=args.gamma, seed=args.seed))
+    seconds = time.perf_counter() - t0
+    report = select(out.pop("estimates"), truth)
+    print(f"{len(candidates)} candidates scored by fitted-Q evaluation on {out['dataset']} ({out['transitions']} "
+          f"transitions, {out['starts']} episode starts, gamma {out['gamma']}, {out['steps']} steps) in {seconds:.0f} s")
+    _print_selection(report, truth, out["td_loss"], "TD loss")
     if args.json:
-        write_json(args.json, {"method": "imagination", "world_model": str(args.world_model), "dataset": str(ref),
-                               "episodes": args.episodes, "steps": scores[0].steps, "seed": args.seed,
-                               "true_from": None if args.true_from is None else str(args.true_from),
-                               **report, "epistemic": epistemic})
+        write_json(args.json, {"method": "fqe", **out, "seed": args.seed, "seconds": round(seconds, 1),
+                               "true_from": None if args.true_from is None else str(args.true_from), **report})
         print(f"saved {args.json}")
 
 

@@ -2,7 +2,8 @@
 
 A lab cannot try each lambda or checkpoint on the robot. ``rwmu-eval select`` scores every candidate by the same
 estimate from logged data (today: its imagined normalized return in a world model, from the dataset's start
-histories; ``rwmu_rl.imagination.evaluate``), ranks them and picks the best. Where true scores exist (a gate
+histories, ``rwmu_rl.imagination.evaluate``; or fitted-Q evaluation on the logged transitions, :func:`fqe_estimates`),
+ranks them and picks the best. Where true scores exist (a gate
 report or a results manifest), it reports what a user cares about: the rank correlation with the truth, the true
 score of the pick against the best candidate's, and the regret between them. On the arm (docs/experiments/005)
 the ranking holds within one learner (a run's checkpoints, a sweep's lambdas) and not across learners: imagination
@@ -73,3 +74,41 @@ def select(estimates: dict[str, float], truth: dict[str, float] | None = None) -
                       picked_true=truth[order[0]], best=best, best_true=truth[best],
                       regret=truth[best] - truth[order[0]], picked_true_rank=ranking[0]["true_rank"])
     return report
+
+
+def fqe_estimates(candidates: list[str], dataset: str, catalog, config=None) -> dict:
+    """Each candidate's fitted-Q estimate (:mod:`rwmu_rl.fqe`) on ``dataset``'s transitions, scored by its task's
+    rewards: the discounted return from the logged episodes' starts. No world model.
+
+    Returns:
+        {"estimates": {policy: estimate}, "data_value": {policy: mean Q(s, pi(s)) over the logged states},
+        "td_loss": {policy: ...}, "dataset": NAME@vN, "task", "steps", "gamma", "transitions", "starts"}.
+
+    Raises:
+        ConfigError: a candidate made for another task than the dataset's robot.
+    """
+    from rwmu_rl.fqe import episode_starts, fqe_values
+    from rwmu_rl.offline import dataset_transitions
+    from rwmu_rl.policy_io import load_policy
+    from rwmu_rl.tasks.registry import TASKS, task_of_profile
+
+    ref = catalog.resolve(dataset)
+    profile = catalog.profile(ref)
+    task_name = task_of_profile(profile.name)
+    policies = [load_policy(c) for c in candidates]
+    for c, p in zip(candidates, policies):
+        theirs = p.meta.get("task", task_name)
+        if theirs != task_name:
+            raise ConfigError(f"{c}: a policy for {theirs}, but {ref} holds {profile.name} episodes ({task_name}); "
+                              "give candidates of the dataset's task")
+    frames = catalog.frames(ref)
+    info = TASKS[task_name]
+    transitions = dataset_transitions(frames, profile, info.resolve("task_config")(), action_scale=info.action_scale)
+    bounds = frames.episode_bounds()
+    out = fqe_values(policies, transitions, episode_starts(bounds[:, 1] - bounds[:, 0]), config)
+    return {"estimates": dict(zip(candidates, out.pop("estimate"))),
+            "data_value": dict(zip(candidates, out.pop("data_value"))),
+            "td_loss": dict(zip(candidates, out.pop("td_loss"))), "dataset": str(ref), "task": task_name, **out}
+
+
+__all__ = ["fqe_estimates", "select", "true_scores"]

@@ -753,6 +753,23 @@ def test_eval_select_ranks_candidates_and_measures_the_pick(world, tmp_path, cap
     assert rc == 2 and "no true score for random:0.5" in capsys.readouterr().err
 
 
+def test_eval_select_by_fitted_q_needs_no_world_model(world, tmp_path, capsys):
+    from cli import eval as eval_cli
+    from rwmu_rl.behaviour.tiers import tier_policies
+
+    pols = [tier_policies("random")[0], tier_policies("expert")[0]]
+    out = tmp_path / "fqe.json"
+    common = ["--dataset", world["ref"], "--catalog", str(world["catalog"].root), "--policy", *pols]
+    rc = eval_cli.main(["select", *common, "--estimator", "fqe", "--fqe-steps", "20", "--json", str(out)])
+    assert rc in (0, None)
+    report = json.loads(out.read_text())
+    assert report["method"] == "fqe" and report["starts"] == 4 and report["transitions"] == 4 * (EPISODE_FRAMES - 1)
+    assert sorted(r["policy"] for r in report["ranking"]) == sorted(pols) and set(report["td_loss"]) == set(pols)
+    assert "scored by fitted-Q evaluation" in capsys.readouterr().out
+    rc = eval_cli.main(["select", *common])  # imagination, the default, needs the model
+    assert rc == 2 and "give --world-model CKPT, or use --estimator fqe" in capsys.readouterr().err
+
+
 def test_policy_training_in_imagination_never_builds_a_simulator(world, tmp_path, monkeypatch):
     import mujoco
 
