@@ -38,6 +38,7 @@ EPILOG = """examples:
   rwmu-train behaviour --out runs/behaviour/anymal_sim_dr        the data-collecting policy (online PPO)
   rwmu-train behaviour --task reach-franka                        the arm's (runs/behaviour/franka_reach)
   rwmu-train tiers --run runs/behaviour/anymal_sim_dr              pick and ship the random/medium/expert/mixed tiers
+  rwmu-train walker-tiers                                         the G1's tiers from its walking controller
   torchrun --standalone --nproc_per_node 4 -m cli.train world-model --dataset anymal-mix@v2 --device cuda
                                                                   data-parallel on 4 GPUs (rwmu_models.distributed)
 """
@@ -192,7 +193,31 @@ def build_parser() -> argparse.ArgumentParser:
     tiers.add_argument("--episodes", type=count, default=32, help="scoring episodes per checkpoint (default: %(default)s)")
     tiers.add_argument("--eval-steps", "--steps", dest="eval_steps", type=count, default=500,
                        help="steps per scoring episode, as `sweep --eval-steps` (default: %(default)s)")
+    walker = sub.add_parser("walker-tiers", help="write the G1's random/medium/expert/mixed tiers from its walking "
+                                                 "controller",
+                            description="Save the humanoid walking controller (expert) and its degradations (medium: "
+                                        "slower and noisier; random: noisy standing) as policy checkpoints, score "
+                                        "each on sim and real and write tiers.json (rwmu_rl.behaviour.walker_tiers).")
+    walker.add_argument("--out", type=Path, default=Path("rwmu_rl/behaviour/checkpoints/g1-velocity"),
+                        help="folder for the tiers' checkpoints and tiers.json (default: %(default)s)")
+    walker.add_argument("--episodes", type=count, default=32, help="scoring episodes per tier and domain "
+                                                                    "(default: %(default)s)")
+    walker.add_argument("--eval-steps", dest="eval_steps", type=count, default=1000,
+                        help="steps per scoring episode (default: %(default)s, the task's 20 s)")
     return finite_numbers(p)
+
+
+def cmd_walker_tiers(args) -> int:
+    from rwmu_rl.behaviour.walker_tiers import make_walker_tiers
+
+    command = f"rwmu-train walker-tiers --out {args.out} --episodes {args.episodes} --eval-steps {args.eval_steps}"
+    index = make_walker_tiers(args.out, episodes=args.episodes, steps=args.eval_steps, command=command)
+    for domain in ("sim", "real"):
+        for name, score in index["tracking"][domain].items():
+            print(f"  {domain:4s} {name:18s} return {score['normalized_return_mean']:.3f}, falls "
+                  f"{100 * score['failure_rate']:.1f}%, tracking error {score['lin_vel_error_mps']:.3f} m/s")
+    print(f"wrote {args.out / 'tiers.json'}")
+    return 0
 
 
 def cmd_behaviour(args) -> int:
@@ -322,11 +347,12 @@ def main(argv: list[str] | None = None) -> int:
     if args.command is None:  # bare `rwmu-train`: say what exists
         parser.print_usage(sys.stderr)
         print("rwmu-train: choose a command: world-model (RWM / RWM-U), policy (MOPO-PPO, MBPO-PPO, MOPO, MBPO, "
-              "CQL), sweep (lambda sweep), behaviour (online PPO in MuJoCo) or tiers (pick behaviour tiers).",
+              "CQL), sweep (lambda sweep), behaviour (online PPO in MuJoCo), tiers (pick behaviour tiers) or "
+              "walker-tiers (the G1 walking controller's tiers).",
               file=sys.stderr)
         return 2
     return run_main(lambda: {"world-model": cmd_world_model, "policy": cmd_policy, "behaviour": cmd_behaviour,
-                                   "tiers": cmd_tiers, "sweep": cmd_sweep}[args.command](args))
+                                   "tiers": cmd_tiers, "walker-tiers": cmd_walker_tiers, "sweep": cmd_sweep}[args.command](args))
 
 
 if __name__ == "__main__":

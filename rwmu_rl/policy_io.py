@@ -42,6 +42,7 @@ POLICY_LOADERS: dict[str, str | PolicyLoader] = {
     "IQL": _PPO_ACTOR,
     "sac": "rwmu_rl.algorithms.sac:load_sac_checkpoint",  # MOPO/MBPO-SAC and CQL
     "random": "rwmu_rl.behaviour.policy:load_random_policy",
+    "walker": "rwmu_rl.behaviour.walker:load_walker",  # the humanoid's walking controller (g1-velocity)
 }
 """Loader of each ``meta["algorithm"]``: a :data:`PolicyLoader` or the ``module:function`` that is one. An unlisted
 algorithm whose meta carries PPO's network settings (``"ppo"``) loads as PPO's actor."""
