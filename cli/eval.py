@@ -117,7 +117,9 @@ def build_parser() -> argparse.ArgumentParser:
     sel.add_argument("--estimator", choices=["imagination", "fqe"], default="imagination",
                      help="imagination: each candidate's imagined normalized return in --world-model; fqe: fitted-Q "
                           "evaluation on --dataset's logged transitions, the discounted return from the episodes' "
-                          "starts, no world model (default: %(default)s)")
+                          "starts, no world model. Measured on the arm (docs/experiments/008): fqe picks a run's best "
+                          "checkpoint (regret 0) but ranks learners whose actions leave the data backwards (Spearman "
+                          "-0.55), and 5000 steps do not converge it (default: %(default)s)")
     sel.add_argument("--fqe-steps", type=int, default=5000, help="fqe: gradient steps per candidate (default: %(default)s)")
     sel.add_argument("--gamma", type=float, default=0.99, help="fqe: discount (default: %(default)s)")
     sel.add_argument("--true-from", type=Path, metavar="JSON",
