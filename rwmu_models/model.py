@@ -4,8 +4,9 @@ Li, Krause, Hutter, "Uncertainty-Aware Robotic World Model Makes Offline Model-B
 Reinforcement Learning Work on Real Robots" (``paper/rwm-u.tex``): a GRU base (2 x 256) over
 [state, action]; B MLP heads (128, ReLU) each predicting a Gaussian over the next state (mean as
 a residual on the last state, bounded log-std) in normalized units; an auxiliary head predicting
-privileged information (contacts) and termination. Inference uses the ensemble mean (or one head
-per env), epistemic uncertainty is the spread of the head means (``UncertaintyConfig``).
+privileged information (contacts) and termination, on the state trunk's features or, with
+``config.aux_trunk`` (the authors' code), on a GRU trunk of its own trained teacher-forced. Inference uses the
+ensemble mean (or one head per env), epistemic uncertainty is the spread of the head means (``UncertaintyConfig``).
 
 Unlike the authors' code, one trunk pass serves every head (the history is the same input for
 all heads), and in the autoregressive forecast each head runs on its own fed-back trajectory as
