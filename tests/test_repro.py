@@ -96,7 +96,11 @@ def test_a_dataset_the_catalog_holds_is_reused_never_written_again(tmp_path):
     assert runner.argv(Step(name="s", argv=("rwmu-data", "info", "x")))[:3] == ("rwmu-data", "--catalog", str(catalog))
 
 
-def test_the_humanoid_row_says_no_expert_yet_and_runs_nothing(tmp_path):
+def test_a_task_without_shipped_tiers_says_no_expert_yet_and_runs_nothing(tmp_path, monkeypatch):
+    # Every task ships tiers since the humanoid's walker (experiment 006); the row must still appear for one without.
+    from rwmu_rl.repro import table1
+
+    monkeypatch.setattr(table1, "has_expert", lambda task: False)
     report = run_table1(Table1Config(task="g1-velocity", out=tmp_path / "t1", learners=("bc",)))
     assert report["status"] == NO_EXPERT and report["table"] == {"expert": {"bc": NO_EXPERT}}
     assert json.loads((tmp_path / "t1" / "table1.json").read_text())["table"]["expert"]["bc"] == NO_EXPERT
