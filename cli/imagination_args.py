@@ -2,25 +2,26 @@
 ``rwmu-eval imagination``.
 
 Each ``add_*_args`` function adds one section of ``--help`` (an argparse argument group). Its options take their
-defaults from :class:`~rwmu_rl.policy_training.PolicyTrainConfig`, their choices from the library's constants, and
-the config's field names as their ``dest``, so that :func:`recipe_config` builds the config from the parsed
-arguments. A research departure (in neither rwm-u.tex nor the authors' code) is tagged :data:`DEPARTURE` in its
+defaults from :data:`~rwmu_rl.policy_config.DEFAULTS`, their choices from the library's constants, and the settings'
+keys (:class:`~rwmu_rl.policy_config.PolicyTrainConfig`) as their ``dest``, so that :func:`recipe_config` builds the
+nested config from the parsed arguments. A research departure (in neither rwm-u.tex nor the authors' code) is tagged :data:`DEPARTURE` in its
 help: a whole option at the start of its help, a departing value right after the value.
 """
 
 from __future__ import annotations
 
 import argparse
-from dataclasses import fields
 from pathlib import Path
+from types import SimpleNamespace
+
+from rwmu_rl.policy_config import DEFAULTS, DOTTED, PolicyTrainConfig, default_lambda
 
 # The choices' constants (rwmu_rl.imagination.config, which imports torch; rwmu_data.catalog, pyarrow) are imported
 # where they are used, so that `rwmu-viz`, which takes only --lambda from here, starts without them.
 from rwmu_rl.policy_presets import PRESET_NAMES, PRESETS
-from rwmu_rl.policy_training import PolicyTrainConfig, default_lambda
 from rwmu_rl.recipes import RECIPES, recipe_help
 
-C = PolicyTrainConfig
+C = SimpleNamespace(**DEFAULTS)
 DEPARTURE = "[departure]"
 """The tag of a research departure in ``--help``."""
 LAMBDA_RULE = (f"{default_lambda('mopo-ppo'):g} for mopo-ppo / mopo, {default_lambda('mbpo-ppo'):g} for mbpo-ppo / "
@@ -69,17 +70,13 @@ NONE_MEANS = {"dataset": "required", "catalog": "$RWMU_CATALOG, else ~/.cache/rw
 
 def settings_table() -> str:
     """Every setting of ``rwmu-train policy``: dotted name, run.json key, option and default, one line each."""
-    from rwmu_rl.policy_training import SETTING_KEYS
-
-    grouped = set(SETTING_KEYS.values())
-    rows = [(name, name) for name in (f.name for f in fields(C)) if name not in grouped and name not in PER_RUN]
-    rows += list(SETTING_KEYS.items())
+    rows = [(name, key) for name, key in DOTTED.items() if key not in PER_RUN]
     width = max(len(k) for k, _ in rows)
     lines = [f"{'name':<{width}}  {'run.json key':<22}  {'option':<26}  default"]
     for key, name in rows:
         option = {"penalty_lambda": "--lambda", "obs_normalization": "--no-obs-normalization"}.get(
             name, "--" + name.replace("_", "-"))
-        default = getattr(C, name, None)
+        default = DEFAULTS[name]
         shown = default if default is not None else NONE_MEANS.get(name, "none")
         lines.append(f"{key:<{width}}  {name:<22}  {option:<26}  {shown}")
     return "\n".join(lines)
@@ -100,9 +97,8 @@ def mark_recipe_defaults(parser: argparse.ArgumentParser) -> None:
     """Mark every setting's default, so that a recipe or ``--config`` may fill an option not given; ``--help``
     still shows the values."""
     # An option this parser declares has the config's (non-None) default; get_default is None for one it lacks.
-    parser.set_defaults(**{f.name: RecipeDefault(getattr(C, f.name)) for f in fields(C)
-                           if f.name not in PER_RUN and getattr(C, f.name, None) is not None
-                           and parser.get_default(f.name) is not None})
+    parser.set_defaults(**{key: RecipeDefault(value) for key, value in DEFAULTS.items()
+                           if key not in PER_RUN and value is not None and parser.get_default(key) is not None})
 
 
 def _set_values(items: list[str]) -> dict:
@@ -150,8 +146,7 @@ def recipe_config(args: argparse.Namespace, *, exclude: tuple[str, ...] = (), **
         ImaginationError: an unknown key, a setting out of range, or settings that do not fit together, before any
             model loads.
     """
-    given = {f.name: getattr(args, f.name, None) for f in fields(PolicyTrainConfig)
-             if f.name != "recipe" and f.name not in exclude}
+    given = {key: getattr(args, key, None) for key in DEFAULTS if key != "recipe" and key not in exclude}
     given = {k: v for k, v in given.items() if v is not None and not isinstance(v, RecipeDefault)}
     layered = _config_file(getattr(args, "config", None)) | _set_values(getattr(args, "set_values", []))
     recipe = args.recipe if not isinstance(args.recipe, RecipeDefault) else layered.get("recipe", C.recipe)

@@ -18,7 +18,7 @@ from cli.imagination_args import (
     recipe_config,
 )
 from rwmu_data.catalog import DOMAINS
-from rwmu_rl.policy_training import PolicyTrainConfig
+from rwmu_rl.policy_config import DEFAULTS, PolicyTrainConfig
 
 
 def lambdas(text: str) -> list[float]:
@@ -78,8 +78,8 @@ def add_sweep_parser(sub) -> None:
     add_recipe_arg(sw, note=" (its lambda, if it has one, gives way to --lambda)")
     sw.add_argument("--world-model", type=Path, required=True, metavar="CKPT", help="RWM-U checkpoint")
     sw.add_argument("--dataset", required=True, metavar="NAME@vN", help="dataset version of the start histories")
-    sw.add_argument("--seed", type=seed, default=PolicyTrainConfig.seed, help="seed (default: %(default)s)")
-    sw.add_argument("--device", default=PolicyTrainConfig.device, help="cpu, cuda or cuda:N (default: %(default)s)")
+    sw.add_argument("--seed", type=seed, default=DEFAULTS["seed"], help="seed (default: %(default)s)")
+    sw.add_argument("--device", default=DEFAULTS["device"], help="cpu, cuda or cuda:N (default: %(default)s)")
     sw.add_argument("--out", type=Path, default=Path("runs/sweep"), help="sweep folder (default: %(default)s)")
     add_catalog_arg(sw)
     score = sw.add_argument_group("scoring", "each lambda's final policy on MuJoCo")
@@ -129,12 +129,11 @@ def cmd_sweep(args) -> int:
     # one dataset version for every point, even if a newer one appears while the sweep runs
     args.dataset = str(Catalog(first.catalog).resolve(first.dataset))
     first = point_config(args, grid_points(grid)[0])
-    budget = first.budget
-    iterations = first.iterations if first.iterations is not None else budget.iterations
+    num_envs, steps_per_env, iterations = first.resolved_budget()
     shape = " x ".join(f"{k} {', '.join(map(str, v))}" for k, v in grid.items())
     print(f"sweep over {shape} on {first.world_model} / {first.dataset} (recipe {first.recipe}): "
-          f"{first.num_envs or budget.num_envs} envs x {first.steps_per_env or budget.steps_per_env} steps x "
-          f"{iterations} iterations each, scored on {args.domain} ({args.episodes} episodes) -> {args.out}")
+          f"{num_envs} envs x {steps_per_env} steps x {iterations} iterations each, scored on {args.domain} "
+          f"({args.episodes} episodes) -> {args.out}")
     report = sweep(grid, lambda point: point_config(args, point), args.out, domain=args.domain,
                    episodes=args.episodes, eval_steps=args.eval_steps)
     print(f"uncertainty {report['uncertainty']}; normalized return on {args.domain}:")

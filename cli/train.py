@@ -19,8 +19,8 @@ from cli.imagination_args import (
 )
 from cli.sweep import add_sweep_parser, cmd_sweep
 from rwmu_data.counts import fmt_count
+from rwmu_rl.policy_config import DEFAULTS, PolicyTrainConfig
 from rwmu_rl.policy_presets import ALGORITHMS
-from rwmu_rl.policy_training import PolicyTrainConfig
 from rwmu_rl.tasks.registry import TASKS
 
 EPILOG = """examples:
@@ -110,14 +110,14 @@ def build_parser() -> argparse.ArgumentParser:
                                      "`rwmu-eval policy`), curve.jsonl, config.json and tb/ to --out.",
                          formatter_class=argparse.RawDescriptionHelpFormatter)
     add_recipe_arg(pol)
-    pol.add_argument("--algo", choices=list(ALGORITHMS), default=PolicyTrainConfig.algo,
+    pol.add_argument("--algo", choices=list(ALGORITHMS), default=DEFAULTS["algo"],
                      help="learner (default: %(default)s)")
     pol.add_argument("--world-model", type=Path, metavar="CKPT",
                      help="world-model checkpoint (best.pt of `rwmu-train world-model`); all but cql, bc and iql need it")
     pol.add_argument("--dataset", required=True, metavar="NAME@vN",
                      help="dataset version: start histories, real transitions (SAC) or the training data (cql)")
-    pol.add_argument("--seed", type=seed, default=PolicyTrainConfig.seed, help="seed (default: %(default)s)")
-    pol.add_argument("--device", default=PolicyTrainConfig.device, help="cpu, cuda or cuda:N (default: %(default)s)")
+    pol.add_argument("--seed", type=seed, default=DEFAULTS["seed"], help="seed (default: %(default)s)")
+    pol.add_argument("--device", default=DEFAULTS["device"], help="cpu, cuda or cuda:N (default: %(default)s)")
     pol.add_argument("--out", type=Path, help="run folder (default: runs/policy/NAME-vN-ALGO-lambdaL)")
     pol.add_argument("--resume", action="store_true", help="PPO: continue the run in --out from its runner_last.pt")
     add_catalog_arg(pol)
@@ -127,17 +127,17 @@ def build_parser() -> argparse.ArgumentParser:
     add_ppo_args(pol)
     add_departure_args(pol)
     sac = pol.add_argument_group("SAC in imagination (mopo, mbpo)")
-    sac.add_argument("--rollout-length", type=int, default=PolicyTrainConfig.rollout_length,
+    sac.add_argument("--rollout-length", type=int, default=DEFAULTS["rollout_length"],
                      help="steps of each branch before it restarts from the dataset (default: %(default)s)")
-    sac.add_argument("--real-ratio", type=float, default=PolicyTrainConfig.real_ratio,
+    sac.add_argument("--real-ratio", type=float, default=DEFAULTS["real_ratio"],
                      help="share of each SAC batch from the dataset's transitions (default: %(default)s)")
     sac.add_argument("--updates-per-step", type=int, help="SAC updates per batched step (default: the preset's)")
     offline = pol.add_argument_group("dataset learners (cql, bc, iql)")
     offline.add_argument("--gradient-steps", "--steps", dest="gradient_steps", type=int,
                          help="gradient steps (default: the preset's; cpu: cql 20000, bc 10000, iql 30000)")
-    offline.add_argument("--cql-alpha", type=float, default=PolicyTrainConfig.cql_alpha,
+    offline.add_argument("--cql-alpha", type=float, default=DEFAULTS["cql_alpha"],
                          help="cql: conservative weight (default: %(default)s)")
-    offline.add_argument("--batch-size", type=int, default=PolicyTrainConfig.batch_size,
+    offline.add_argument("--batch-size", type=int, default=DEFAULTS["batch_size"],
                          help="cql / iql: transitions per step (default: %(default)s)")
     mark_recipe_defaults(pol)
 

@@ -1,7 +1,7 @@
 """Named recipes of ``rwmu-train policy --recipe R``: whole sets of settings that were measured together.
 
-A recipe fills :class:`~rwmu_rl.policy_training.PolicyTrainConfig` fields; an option given on the command line (or a
-field given to :meth:`PolicyTrainConfig.from_recipe`) wins over it. A recipe that departs from the paper says so,
+A recipe fills :class:`~rwmu_rl.policy_config.PolicyTrainConfig` settings, by dotted name; an option given on the
+command line (or a setting given to :meth:`PolicyTrainConfig.from_recipe`) wins over it. A recipe that departs from the paper says so,
 and its policies get their own row in the results (``results/<task>/results.json``'s ``recipe``), never the
 MOPO-PPO row of the paper's recipe.
 """
@@ -25,11 +25,11 @@ class Recipe:
     summary: str
     """One line for ``--help``."""
     settings: dict[str, Any] = field(default_factory=dict)
-    """PolicyTrainConfig field -> value."""
+    """Setting (dotted name, or key) -> value."""
     departure: bool = False
     """True where the recipe departs from the paper and the authors' code."""
     needs: tuple[str, ...] = ()
-    """Fields the user must give (e.g. the behaviour policy to clone)."""
+    """Settings (keys) the user must give (e.g. the behaviour policy to clone)."""
 
 
 RECIPES: dict[str, Recipe] = {r.name: r for r in (
@@ -39,26 +39,30 @@ RECIPES: dict[str, Recipe] = {r.name: r for r in (
                                    "episodes to 256 steps, imagined pushes of 0.5 m/s every 48-96 steps, their "
                                    "uniform observation noise, Bessel std-sum u, init std 1.0, no observation "
                                    "normalisation, 8192 envs x 24 steps x 500 iterations (98M steps)",
-           settings={"num_envs": 8192, "steps_per_env": 24, "iterations": 500, "horizon": 256, "restart_every": 0,
-                     "warmup": "cold", "exits": "termination_head", "push_interval": (48, 96), "push_speed": 0.5,
-                     "obs_noise": 1.0, "obs_noise_form": "uniform", "uncertainty": "bstd-sum",
-                     "penalty_reference": "none", "head_mode": "random_per_env", "feedback": "mean",
-                     "init_std": 1.0, "obs_normalization": False}),
+           settings={"budget.num_envs": 8192, "budget.steps_per_env": 24, "budget.iterations": 500,
+                     "imagination.exits.horizon": 256, "imagination.exits.rule": "termination_head",
+                     "imagination.starts.restart_every": 0, "imagination.starts.warmup": "cold",
+                     "imagination.pushes.interval": (48, 96), "imagination.pushes.speed": 0.5,
+                     "imagination.noise.obs": 1.0, "imagination.noise.form": "uniform",
+                     "imagination.heads.mode": "random_per_env", "imagination.heads.feedback": "mean",
+                     "penalty.uncertainty": "bstd-sum", "penalty.reference": "none",
+                     "ppo.init_std": 1.0, "ppo.obs_normalization": False}),
     Recipe(name="bc-clone", summary="a departure: MOPO-PPO from a random actor with 8 passes of behaviour cloning "
                                     "toward --behaviour-policy after every update, head trajectories with any-head "
                                     "falls and rule exits, lambda 0.25 above the behaviour policy's uncertainty, 512 "
                                     "envs x 100 steps x 100 iterations (docs/results/quadruped.md: 0.692 with 4.7% falls on real over "
                                     "three seeds, BC 0.691)",
-           settings={"num_envs": 512, "iterations": 100, "head_mode": "head_trajectories", "fall_rule": "any_head",
-                     "exits": "head_and_rules", "penalty_lambda": 0.25, "penalty_reference": BEHAVIOUR,
-                     "behaviour_weight": 0.0, "behaviour_clone_epochs": 8},
+           settings={"budget.num_envs": 512, "budget.iterations": 100,
+                     "imagination.heads.mode": "head_trajectories", "imagination.heads.fall_rule": "any_head",
+                     "imagination.exits.rule": "head_and_rules", "penalty.lambda": 0.25,
+                     "penalty.reference": BEHAVIOUR, "behaviour.weight": 0.0, "behaviour.clone_epochs": 8},
            departure=True, needs=("behaviour_policy",)),
 )}
 """Recipes by name."""
 
 
 def recipe_settings(name: str, given: dict[str, Any]) -> dict[str, Any]:
-    """The fields recipe ``name`` sets, under the ``given`` ones, with its placeholders filled in.
+    """The settings (by key) recipe ``name`` sets, under the ``given`` ones (by key), with its placeholders filled in.
 
     Raises:
         ImaginationError: an unknown recipe, or one whose needed fields are not given.
@@ -70,13 +74,10 @@ def recipe_settings(name: str, given: dict[str, Any]) -> dict[str, Any]:
     if missing:
         flags = ", ".join("--" + f.replace("_", "-") for f in missing)
         raise ImaginationError(f"--recipe {name} needs {flags} (e.g. --algo bc's policy.pt)")
-    out = {**recipe.settings, **given}
+    from rwmu_rl.policy_config import PolicyTrainConfig
+
+    out = {**PolicyTrainConfig.field_values(recipe.settings, f"recipe {name}"), **given}
     return {k: str(given["behaviour_policy"]) if v == BEHAVIOUR else v for k, v in out.items()}
-
-
-def recipe_fields() -> set[str]:
-    """Every field some recipe sets."""
-    return {k for r in RECIPES.values() for k in r.settings}
 
 
 def recipe_help() -> str:
@@ -84,4 +85,4 @@ def recipe_help() -> str:
     return "; ".join(f"{r.name}: {r.summary}" for r in RECIPES.values()).replace("%", "%%")  # argparse formats it
 
 
-__all__ = ["RECIPES", "Recipe", "recipe_fields", "recipe_help", "recipe_settings"]
+__all__ = ["RECIPES", "Recipe", "recipe_help", "recipe_settings"]

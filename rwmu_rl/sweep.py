@@ -102,20 +102,19 @@ def sweep(grid: dict[str, list], config_of: Callable[[dict], PolicyTrainConfig],
                                 "penalty": r["penalty"], "epistemic": r["epistemic"]} for r in curve]})
         log.info("%s: %s", folder.name, score.describe())
     base = configs[0][1]
-    budget = base.budget
+    num_envs, steps_per_env, iterations = base.resolved_budget()
+    pen, ppo, beh = base.penalty, base.ppo, base.behaviour
     report = {"grid": {k: list(v) for k, v in grid.items()},
-              "uncertainty": runs[0]["uncertainty"], "penalty_reference": base.penalty_reference,
-              "penalty_form": base.penalty_form, "recipe": base.recipe, "algo": base.algo,
-              "iterations": base.iterations if base.iterations is not None else budget.iterations,
-              "num_envs": base.num_envs if base.num_envs is not None else budget.num_envs,
-              "steps_per_env": base.steps_per_env if base.steps_per_env is not None else budget.steps_per_env,
+              "uncertainty": runs[0]["uncertainty"], "penalty_reference": pen.reference,
+              "penalty_form": pen.form, "recipe": base.recipe, "algo": base.algo,
+              "iterations": iterations, "num_envs": num_envs, "steps_per_env": steps_per_env,
               "world_model": str(base.world_model), "dataset": base.dataset,
-              "init_policy": str(base.init_policy) if base.init_policy is not None else None,
-              "task_penalty": {"start": base.task_penalty_start, "ramp_iterations": base.task_penalty_ramp},
-              "penalty_model": None if base.penalty_model is None else str(base.penalty_model),
-              "ensemble_with": [str(p) for p in base.ensemble_with],
-              "behaviour_policy": None if base.behaviour_policy is None else str(base.behaviour_policy),
-              "behaviour_weight": base.behaviour_weight, "behaviour_form": base.behaviour_form,
+              "init_policy": str(ppo.init_policy) if ppo.init_policy is not None else None,
+              "task_penalty": {"start": ppo.task_penalty_start, "ramp_iterations": ppo.task_penalty_ramp},
+              "penalty_model": None if pen.model is None else str(pen.model),
+              "ensemble_with": [str(p) for p in base.imagination.heads.ensemble_with],
+              "behaviour_policy": None if beh.policy is None else str(beh.policy),
+              "behaviour_weight": beh.weight, "behaviour_form": beh.form,
               "eval": {"domain": domain, "episodes": episodes, "steps": eval_steps}, "runs": runs}
     write_json(out / "sweep.json", report)
     sweep_figure(report, out / "sweep.png")

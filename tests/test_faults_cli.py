@@ -311,8 +311,8 @@ def test_a_budget_of_0_is_refused_not_read_as_the_presets(env, capsys):
 
     for name in ("num_envs", "steps_per_env", "gradient_steps", "updates_per_step"):
         with pytest.raises(ImaginationError, match=f"`{name}`.*>= 1, got 0"):
-            PolicyTrainConfig(dataset="x@v1", **{name: 0})
-    assert PolicyTrainConfig(dataset="x@v1", iterations=0).iterations == 0  # 0 iterations means 0
+            PolicyTrainConfig.from_settings(dataset="x@v1", **{name: 0})
+    assert PolicyTrainConfig.from_settings(dataset="x@v1", iterations=0).budget.iterations == 0  # 0 iterations means 0
     with pytest.raises(PolicyError, match="num_steps_per_env"):
         PPOConfig(num_steps_per_env=0)
     one_line_error(capsys, train.main(["policy", "--algo", "bc", "--dataset", "x@v1", "--gradient-steps", "0"]),

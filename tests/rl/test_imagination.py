@@ -452,7 +452,7 @@ def test_train_policy_cli_on_a_tiny_budget(world, tmp_path, capsys):
     err = capsys.readouterr().err
     assert "no checkpoint at" in err and "Traceback" not in err
     assert train_cli.main([*args, "--history", "1"]) == 2
-    assert "`history` must be" in capsys.readouterr().err
+    assert "`history` (imagination.starts.history, --history) must be a whole number >= 2" in capsys.readouterr().err
     assert train_cli.main([*args, "--algo", "mbpo-ppo", "--lambda", "1"]) == 2
     assert "has no uncertainty penalty" in capsys.readouterr().err
     assert train_cli.main([a for a in args if a not in ("--world-model", str(world["ckpt"]))]) == 2
@@ -529,22 +529,23 @@ def test_lambda_sweep_writes_report_and_figure_and_resumes(world, tmp_path):
     from rwmu_rl.policy_training import PolicyTrainConfig
     from rwmu_rl.sweep import sweep
 
-    base = PolicyTrainConfig(dataset=world["ref"], world_model=world["ckpt"], catalog=world["catalog"].root,
-                             num_envs=8, horizon=6, steps_per_env=4, iterations=2, history=M)
+    base = PolicyTrainConfig.from_settings(dataset=world["ref"], world_model=world["ckpt"],
+                                           catalog=world["catalog"].root, num_envs=8, horizon=6, steps_per_env=4,
+                                           iterations=2, history=M)
     grid = {"penalty_lambda": [0.0, 2.0]}
-    report = sweep(grid, lambda point: replace(base, **point), tmp_path, domain="sim", episodes=2, eval_steps=5)
+    report = sweep(grid, lambda point: base.with_settings(**point), tmp_path, domain="sim", episodes=2, eval_steps=5)
     assert [r["lambda"] for r in report["runs"]] == [0.0, 2.0] and report["uncertainty"] == "std-sum"  # the policy default
     assert [r["name"] for r in report["runs"]] == ["lambda0", "lambda2"] and report["grid"] == grid
     for run in report["runs"]:
         assert [c["iteration"] for c in run["curve"]] == [1, 2]
         assert math.isfinite(run["score"]["normalized_return_mean"]) and run["score"]["episodes"] == 2
-        assert json.loads((Path(run["run"]) / "run.json").read_text())["penalty_lambda"] == run["lambda"]
+        assert json.loads((Path(run["run"]) / "run.json").read_text())["penalty"]["lambda"] == run["lambda"]
     assert all(c["penalty"] == 0 for c in report["runs"][0]["curve"])
     assert all(c["penalty"] > 0 for c in report["runs"][1]["curve"])
     assert json.loads((tmp_path / "sweep.json").read_text())["runs"][1]["lambda"] == 2.0
     assert (tmp_path / "sweep.png").stat().st_size > 10_000
-    more = replace(base, iterations=3)
-    again = sweep(grid, lambda point: replace(more, **point), tmp_path, domain="sim", episodes=2, eval_steps=5)
+    more = base.with_settings(iterations=3)
+    again = sweep(grid, lambda point: more.with_settings(**point), tmp_path, domain="sim", episodes=2, eval_steps=5)
     assert [c["iteration"] for c in again["runs"][0]["curve"]] == [1, 2, 3]  # resumed, not restarted
 
 
@@ -562,7 +563,8 @@ def test_a_sweep_crosses_any_settings_and_refuses_bad_grids(world, tmp_path, cap
                                                     "lambda1-obs_noise0.5", "lambda1-obs_noise1"]
     for run in report["runs"]:
         settings = json.loads((Path(run["run"]) / "run.json").read_text())
-        assert {k: settings[k] for k in ("penalty_lambda", "obs_noise")} == run["setting"]
+        assert {"penalty_lambda": settings["penalty"]["lambda"],
+                "obs_noise": settings["imagination"]["noise"]["obs"]} == run["setting"]
     assert report["grid"] == {"penalty_lambda": [0.0, 1.0], "obs_noise": [0.5, 1]}
     assert report["dataset"] == "tiny@v1"  # given as "tiny": one resolved version for every point
     assert point_name({"push_interval": (48, 96)}) == "push_interval48_96"
@@ -1079,7 +1081,7 @@ def test_behaviour_cloning_needs_a_behaviour_policy_and_ppo(world, tmp_path, cap
     assert (ppo["behaviour_clone_epochs"], ppo["behaviour_clone_lr"]) == (2, 1e-3)
     assert train_cli.main([*args, "--algo", "mbpo-ppo", "--behaviour-policy", expert, "--behaviour-clone-lr", "0",
                            "--out", str(tmp_path / "d")]) == 2
-    assert "--behaviour-clone-lr must be" in capsys.readouterr().err
+    assert "--behaviour-clone-lr) must be a finite number > 0" in capsys.readouterr().err
 
 
 def test_a_domain_conditioned_model_imagines_the_configured_domain(world, tmp_path):

@@ -19,13 +19,15 @@ def test_no_recipe_is_the_paper_recipe_with_todays_defaults():
 
 def test_the_authors_recipe_sets_their_offline_settings_and_options_win():
     c = parse("--recipe", "authors")
-    assert (c.num_envs, c.steps_per_env, c.iterations, c.horizon, c.restart_every) == (8192, 24, 500, 256, 0)
-    assert (c.warmup, c.exits, c.push_interval, c.obs_noise_form, c.uncertainty) == (
+    b, im = c.budget, c.imagination
+    assert (b.num_envs, b.steps_per_env, b.iterations, im.exits.horizon, im.starts.restart_every) == (8192, 24, 500,
+                                                                                                     256, 0)
+    assert (im.starts.warmup, im.exits.rule, im.pushes.interval, im.noise.form, c.penalty.uncertainty) == (
         "cold", "termination_head", (48, 96), "uniform", "bstd-sum")
-    assert (c.init_std, c.obs_normalization, c.recipe) == (1.0, False, "authors")
+    assert (c.ppo.init_std, c.ppo.obs_normalization, c.recipe) == (1.0, False, "authors")
     # Given options win, also where they equal the paper's default (0.5 is init_std's default).
     c = parse("--recipe", "authors", "--num-envs", "64", "--init-std", "0.5", "--push-interval", "0", "0")
-    assert (c.num_envs, c.init_std, c.push_interval, c.steps_per_env) == (64, 0.5, (0, 0), 24)
+    assert (c.get("num_envs"), c.get("init_std"), c.get("push_interval"), c.get("steps_per_env")) == (64, 0.5, (0, 0), 24)
 
 
 def test_the_cloning_recipe_is_a_departure_that_needs_its_behaviour_policy(tmp_path):
@@ -34,15 +36,19 @@ def test_the_cloning_recipe_is_a_departure_that_needs_its_behaviour_policy(tmp_p
         PolicyTrainConfig.from_recipe("bc-clone", dataset="d@v1")
     bc = tmp_path / "bc.pt"
     c = parse("--recipe", "bc-clone", "--behaviour-policy", str(bc))
-    assert (c.behaviour_clone_epochs, c.behaviour_weight, c.penalty_lambda) == (8, 0.0, 0.25)
-    assert c.penalty_reference == str(bc) and c.behaviour_policy == bc
+    assert (c.behaviour.clone_epochs, c.behaviour.weight, c.penalty.lambda_) == (8, 0.0, 0.25)
+    assert c.penalty.reference == str(bc) and c.behaviour.policy == bc
 
 
 def test_unknown_recipes_and_bad_values_are_refused_before_any_model_loads():
     with pytest.raises(ImaginationError, match="`recipe` must be one of paper, authors, bc-clone"):
         PolicyTrainConfig.from_recipe("fast", dataset="d@v1")
-    with pytest.raises(ImaginationError, match="`init_std` must be a finite number > 0"):
-        PolicyTrainConfig(dataset="d@v1", init_std=0.0)
+    with pytest.raises(ImaginationError, match=r"`init_std` \(ppo.init_std, --init-std\) must be a finite number > 0"):
+        PolicyTrainConfig.from_settings(dataset="d@v1", init_std=0.0)
+    from rwmu_rl.policy_config import PPOSettings
+
+    with pytest.raises(ImaginationError, match="must be a finite number > 0"):  # a group checks itself when built
+        PPOSettings(init_std=float("nan"))
 
 
 def test_help_shows_every_recipe_and_the_recipe_options_defaults(capsys):
@@ -55,7 +61,8 @@ def test_help_shows_every_recipe_and_the_recipe_options_defaults(capsys):
 
 
 def test_a_runs_run_json_repeats_it_and_set_and_options_win(tmp_path):
-    """--config takes a run.json (every field, as train_policy writes it); --set wins over it, options over both."""
+    """--config takes a run.json (every setting, as train_policy writes it: the tree); --set wins over it, options
+    over both; a flat run.json of the runs before the tree loads the same."""
     import json
 
     from rwmu_rl.policy_training import _write_run
@@ -63,11 +70,15 @@ def test_a_runs_run_json_repeats_it_and_set_and_options_win(tmp_path):
     first = parse("--recipe", "authors", "--num-envs", "64", "--ensemble-with", "a.pt", "b.pt")
     _write_run(tmp_path, first)
     run = tmp_path / "run.json"
-    assert json.loads(run.read_text())["push_interval"] == [48, 96]
+    assert json.loads(run.read_text())["imagination"]["pushes"]["interval"] == [48, 96]
     assert parse("--config", str(run)) == first  # the recipe too comes back from the file
+    flat = tmp_path / "flat.json"
+    flat.write_text(json.dumps(first.settings(), default=str))
+    assert parse("--config", str(flat)) == first
     c = parse("--config", str(run), "--set", "exits=head_and_rules", "--set", "push_interval=[0,0]",
               "--set", "num_envs=128", "--num-envs", "32")
-    assert (c.exits, c.push_interval, c.num_envs, c.recipe, c.warmup) == ("head_and_rules", (0, 0), 32, "authors", "cold")
+    assert [c.get(k) for k in ("exits", "push_interval", "num_envs", "recipe", "imagination.starts.warmup")] == [
+        "head_and_rules", (0, 0), 32, "authors", "cold"]
     assert parse("--config", str(run), "--recipe", "paper").recipe == "paper"
 
 
@@ -76,7 +87,7 @@ def test_bad_config_and_set_values_are_one_error_naming_the_key(tmp_path):
         parse("--set", "exit=head_and_rules")
     with pytest.raises(ImaginationError, match="write KEY=VALUE"):
         parse("--set", "exits")
-    with pytest.raises(ImaginationError, match="`exits` must be one of"):
+    with pytest.raises(ImaginationError, match=r"`exits` \(imagination.exits.rule, --exits\) must be one of"):
         parse("--set", "exits=everything")
     bad = tmp_path / "bad.json"
     bad.write_text("[1, 2]")
@@ -89,12 +100,12 @@ def test_bad_config_and_set_values_are_one_error_naming_the_key(tmp_path):
 def test_dotted_names_and_nested_files_set_the_same_fields_as_run_json_keys(tmp_path):
     import json
 
-    from rwmu_rl.policy_training import SETTING_KEYS
+    from rwmu_rl.policy_config import SETTING_KEYS
 
     assert parse("--set", "imagination.exits.rule=head_and_rules", "--set", "penalty.lambda=0.5") == parse(
         "--set", "exits=head_and_rules", "--set", "penalty_lambda=0.5")
     first = parse("--recipe", "authors", "--num-envs", "64", "--ensemble-with", "a.pt")
-    tree = first.to_tree()
+    tree = first.to_dict()
     assert tree["imagination"]["exits"]["rule"] == "termination_head" and tree["budget"]["num_envs"] == 64
     assert tree["imagination"]["pushes"]["interval"] == [48, 96] and tree["algo"] == "mopo-ppo"
     nested = tmp_path / "nested.json"
@@ -102,8 +113,7 @@ def test_dotted_names_and_nested_files_set_the_same_fields_as_run_json_keys(tmp_
     assert parse("--config", str(nested)) == first
     # every field but the per-run ones has one name in the tree or at its top, and no two names share a field
     assert len(set(SETTING_KEYS.values())) == len(SETTING_KEYS)
-    flat_keys = set(first.to_dict())
-    assert set(SETTING_KEYS.values()) | {k for k in tree if not isinstance(tree[k], dict)} == flat_keys
+    assert set(SETTING_KEYS.values()) | {k for k in tree if not isinstance(tree[k], dict)} == set(first.settings())
 
 
 def test_dotted_name_errors_say_what_to_name(tmp_path):
@@ -116,15 +126,13 @@ def test_dotted_name_errors_say_what_to_name(tmp_path):
 
 
 def test_settings_lists_every_setting_and_exits(capsys):
-    from dataclasses import fields
-
     with pytest.raises(SystemExit) as exit_info:
         build_parser().parse_args(["policy", "--settings"])  # no --dataset needed, as for --help
     assert exit_info.value.code == 0
     text = capsys.readouterr().out
     assert "imagination.exits.rule" in text and "--no-obs-normalization" in text and "1 for mopo-ppo" in text
     lines = text.splitlines()[1:]
-    assert {line.split()[1] for line in lines} == {f.name for f in fields(PolicyTrainConfig)} - {"out", "resume"}
+    assert {line.split()[1] for line in lines} == set(PolicyTrainConfig(dataset="d").settings()) - {"out", "resume"}
 
 
 def test_a_sweep_takes_dotted_names_as_the_fields_they_stand_for():
@@ -137,3 +145,20 @@ def test_a_sweep_takes_dotted_names_as_the_fields_they_stand_for():
                                       "--sweep", "penalty.lambda=2,3"])
     with pytest.raises(ImaginationError, match="given twice"):
         sweep_grid(args)
+
+
+def test_the_nested_config_gives_the_imagination_the_authors_recipe_names():
+    """What the env receives, written out by hand: the nested config maps every group onto ImaginationConfig as the
+    flat config did (checked against the flat config's code on five recipes and option sets when it was replaced)."""
+    from rwmu_rl.imagination.config import ImaginationConfig
+    from rwmu_rl.policy_training import imagination_config
+
+    c = parse("--recipe", "authors", "--world-model", "w.pt", "--seed", "3")
+    assert imagination_config(c, "d@v1", "cat") == ImaginationConfig(
+        world_model="w.pt", dataset="d@v1", catalog="cat", num_envs=8192, history=32, max_episode_length=256,
+        restart_every=0, penalty_lambda=1.0, uncertainty="bstd-sum", obs_noise=1.0, obs_noise_form="uniform",
+        domain="real", gravity="predicted", warmup="cold", exits="termination_head", push_interval=(48, 96),
+        push_speed=0.5, penalty_reference="none", head_mode="random_per_env", feedback="mean", seed=3)
+    sac = parse("--algo", "mbpo", "--world-model", "w.pt", "--rollout-length", "7", "--penalty-reference", "data")
+    im = imagination_config(sac, "d@v1", "cat")
+    assert (im.max_episode_length, im.restart_every, im.penalty_lambda, im.penalty_reference) == (7, 0, 0.0, "none")
