@@ -7,9 +7,10 @@ import sys
 from pathlib import Path
 
 from cli.common import add_catalog_arg, finite_numbers, run_main, seed
-from cli.imagination_args import RecipeDefault, add_imagination_args
+from cli.imagination_args import RecipeDefault, add_imagination_args, add_lambda_arg
 from rwmu_data.catalog import DOMAINS
 from rwmu_rl.imagination.config import START_PLACES
+from rwmu_rl.recipes import RECIPES
 from rwmu_rl.tasks.registry import TASKS
 
 EPILOG = """examples:
@@ -91,7 +92,9 @@ def build_parser() -> argparse.ArgumentParser:
                         description="For each policy, one imagined episode per env with its mean action, every policy "
                                     "from the same dataset start histories and commands: imagined normalized return "
                                     "(the normaliser of `rwmu-eval policy`), failure rate (task rules on the predicted "
-                                    "state, or the termination head) and mean epistemic uncertainty. With --compare, "
+                                    "state, or the termination head), mean epistemic uncertainty, and the break-even "
+                                    "lambda: the penalty weight above which the policy's imagined steps cost more "
+                                    "than they earn, so that PPO at that lambda learns to end episodes. With --compare, "
                                     "also the true score on MuJoCo, side by side, and their Spearman rank correlation: "
                                     "imagination is fit to train in when it ranks policies as the true robot does.")
     _add_scoring_args(im, candidates="policy checkpoints, or random:STD for Gaussian actions of that std (the "
@@ -127,15 +130,17 @@ def build_parser() -> argparse.ArgumentParser:
                           "--json`) or a results manifest (results/TASK/results.json) (default: none)")
     sel.add_argument("--json", type=Path, metavar="OUT", help="write the ranking and the pick here (default: none)")
 
-    dg = sub.add_parser("diagnose", help="is a world model fit to train a policy in? three checks, one verdict each",
-                        description="Three diagnostics of a world model, each ending in a PASS / FAIL line that says "
+    dg = sub.add_parser("diagnose", help="is a world model fit to train a policy in? four checks, one verdict each",
+                        description="Four diagnostics of a world model, each ending in a PASS / FAIL line that says "
                                     "what to do: the kick test (of the falls a kick to POLICY's actions causes on "
                                     "MuJoCo, the share the termination head calls open loop, bar 50% with at most "
                                     "10% false alarms), open-loop falls (rolled out to the dataset's logged falls "
                                     "under the logged actions, how far the model tilts, bar half the true tilt and "
                                     "p(fail) 0.5 at the fall) and latent distance (how far a random policy drives "
-                                    "the GRU state from the data's, bar 2x the data's own). Minutes on 2 cores; run "
-                                    "it before any PPO budget.")
+                                    "the GRU state from the data's, bar 2x the data's own) and the penalty (in the "
+                                    "imagination of --recipe, does WALKER's imagined step earn more task reward than "
+                                    "lambda * u costs? If not, ending an episode pays and PPO learns to fall). "
+                                    "Minutes on 2 cores; run it before any PPO budget.")
     dg.add_argument("--world-model", required=True, type=Path, nargs="+", metavar="CKPT", help="world models to check")
     dg.add_argument("--dataset", required=True, metavar="NAME@vN",
                     help="a dataset with logged falls (open-loop check) and the imagined starts (latent check)")
@@ -156,6 +161,12 @@ def build_parser() -> argparse.ArgumentParser:
     dg.add_argument("--episodes", type=int, default=256,
                     help="logged falls (open loop) and imagined episodes per policy (latent) (default: %(default)s)")
     dg.add_argument("--latent-steps", type=int, default=99, help="imagined steps of the latent check (default: %(default)s)")
+    dg.add_argument("--recipe", choices=[r.name for r in RECIPES.values() if not r.needs], default="paper",
+                    help="penalty check: the imagination (starts, noise, pushes, u's definition) and lambda of this "
+                         "`rwmu-train policy` recipe, at the raw penalty lambda * u (default: %(default)s)")
+    add_lambda_arg(dg, "the recipe's (1 for mopo-ppo)")
+    dg.add_argument("--penalty-steps", type=int, default=256,
+                    help="penalty check: imagined steps per episode, --episodes episodes (default: %(default)s)")
     dg.add_argument("--json", type=Path, metavar="OUT", help="write the reports and verdicts here (default: none)")
     add_catalog_arg(dg)
 
@@ -218,7 +229,7 @@ def cmd_results(args) -> int:
     return 0
 
 
-DIAGNOSTICS = ("kick", "open-loop", "latent")
+DIAGNOSTICS = ("kick", "open-loop", "latent", "penalty")
 
 
 def cmd_diagnose(args) -> int:
@@ -254,6 +265,9 @@ def cmd_diagnose(args) -> int:
         if "latent" in args.checks:
             entry["latent"] = _latent(args, path, model, ref, catalog)
             found.append(verdicts.latent_verdict(entry["latent"], "walker", "random:1.0"))
+        if "penalty" in args.checks:
+            entry["penalty"] = _penalty(args, path, model, ref, catalog)
+            found.append(verdicts.penalty_verdict(entry["penalty"]))
         entry["verdicts"] = [{"check": v.check, "passed": v.passed, "line": v.line} for v in found]
         failed |= not all(v.passed for v in found)
         results.append(entry)
@@ -281,6 +295,28 @@ def _latent(args, path, model, ref, catalog) -> dict:
     return latent_report(lambda: ImaginationEnv(cfg, model=base.model, histories=base.histories,
                                                 profile=base.profile),
                          policies, steps=args.latent_steps)
+
+
+def _penalty(args, path, model, ref, catalog) -> dict:
+    """WALKER's task reward and raw penalty per imagined step in --recipe's imagination."""
+    from dataclasses import asdict, replace
+
+    from rwmu_rl.imagination import ImaginationEnv
+    from rwmu_rl.imagination.evaluate import evaluate_in_imagination
+    from rwmu_rl.policy_config import PolicyTrainConfig
+    from rwmu_rl.policy_training import imagination_config
+
+    lam = {} if args.penalty_lambda is None else {"penalty_lambda": args.penalty_lambda}
+    config = PolicyTrainConfig.from_recipe(args.recipe, dataset=str(ref), world_model=str(path), **lam)
+    cfg = replace(imagination_config(config, str(ref), str(catalog.root)), num_envs=args.episodes,
+                  penalty_reference="none", penalty_model=None)
+    env = ImaginationEnv(replace(cfg, penalty_lambda=0.0, restart_every=0, max_episode_length=args.penalty_steps),
+                         model=model)
+    score = evaluate_in_imagination([str(args.policy)], cfg, episodes=args.episodes, steps=args.penalty_steps,
+                                    env=env)[0]
+    return {"recipe": args.recipe, "lambda": config.resolved_lambda(), "uncertainty": env.uncertainty,
+            "break_even_lambda": score.break_even_lambda if score.break_even_lambda != float("inf") else None,
+            **asdict(score)}
 
 
 IMAGINED = {"history": "history", "warmup": "warmup", "head_mode": "head_mode", "fall_rule": "fall_rule",
@@ -436,7 +472,6 @@ def _select_fqe(args, candidates: list[str], truth) -> None:
 
 
 def cmd_imagination(args) -> None:
-    from dataclasses import asdict
 
     from rwmu_data.files import write_json
     from rwmu_models.evaluate import spearman
@@ -449,7 +484,9 @@ def cmd_imagination(args) -> None:
     ref, config = _imagination_config(args)
     known = _true_scores(args.true_from, [str(p) for p in args.policy]) if args.true_from else None
     scores = evaluate_in_imagination([str(p) for p in args.policy], config, episodes=args.episodes, steps=args.steps)
-    rows = [asdict(s) for s in scores]
+    from rwmu_rl.imagination.evaluate import to_dict
+
+    rows = to_dict(scores)["policies"]
     truth = next(iter(known.values()))["domain"] if known else args.compare  # the world the true column comes from
     if known is not None:
         for row in rows:
@@ -462,11 +499,12 @@ def cmd_imagination(args) -> None:
                            "episodes": true.episodes}
     print(f"imagination on {args.world_model} from {ref}, {args.episodes} episodes of "
           f"{scores[0].steps} steps per policy, obs noise x{args.obs_noise:g}")
-    head = f"{'policy':<48}{'imagined':>10}{'falls':>8}{'epistemic':>11}"
+    head = f"{'policy':<48}{'imagined':>10}{'falls':>8}{'epistemic':>11}{'break-even lambda':>19}"
     print(head + (f"{'true ' + truth:>11}{'falls':>8}" if truth else ""))
     for r in rows:
+        even = "n/a" if r["break_even_lambda"] is None else f"{r['break_even_lambda']:.3g}"
         line = (f"{str(r['policy'])[-47:]:<48}{r['normalized_return']:>10.3f}{100 * r['failure_rate']:>7.1f}%"
-                f"{r['epistemic']:>11.3g}")
+                f"{r['epistemic']:>11.3g}{even:>19}")
         if truth:
             line += f"{r['true']['normalized_return']:>11.3f}{100 * r['true']['failure_rate']:>7.1f}%"
         print(line)

@@ -5,6 +5,8 @@ The bars are the ones the experiments gated on (docs/experiments/001): an imagin
 a gait that falls on the robot calls at least half of the falls that a policy's own actions cause, with at most
 10% false alarms on the same robots walking unkicked; it tilts on the way to the data's falls at least half as far
 as the robot did, with the termination head firing there; and it marks states off the data by moving its latent.
+And a walking step must earn more task reward than its uncertainty penalty costs: otherwise every imagined step is
+worth less than none, and PPO learns to end episodes (experiment 009).
 """
 
 from __future__ import annotations
@@ -75,5 +77,20 @@ def latent_verdict(report: dict, walker: str, off_data: str) -> Verdict:
                    "data to the heads, so their spread cannot price them")
 
 
+def penalty_verdict(report: dict) -> Verdict:
+    """Does the walker's imagined step net more than nothing at the recipe's lambda?"""
+    lam, reward, cost = report["lambda"], report["reward_per_step"], report["penalty_per_step"]
+    net, even = reward - lam * cost, report["break_even_lambda"]
+    said = (f"in the {report['recipe']} recipe's imagination the walker's step earns {reward:.3g} of task reward and "
+            f"pays {lam:g} x {cost:.3g} of penalty (u {report['epistemic']:.3g}, {report['uncertainty']}): "
+            f"{net:+.3g} per step, break-even lambda {'n/a' if even is None else f'{even:.3g}'}")
+    if net > 0:
+        return Verdict("penalty", True, said)
+    return Verdict("penalty", False, said + ": every imagined step of a walk costs more than it earns, so ending an "
+                   "episode pays and PPO learns to fall in imagination; train below the break-even lambda, price u "
+                   "against the data's (--penalty-reference data --penalty-form ratio, a departure), or use a model "
+                   "whose heads agree more tightly")
+
+
 __all__ = ["KICK_CALLS", "KICK_FALSE_ALARMS", "LATENT_RATIO", "OPEN_LOOP_TERMINATION", "OPEN_LOOP_TILT", "Verdict",
-           "kick_verdict", "latent_verdict", "open_loop_verdict"]
+           "kick_verdict", "latent_verdict", "open_loop_verdict", "penalty_verdict"]

@@ -31,6 +31,19 @@ class ImaginedScore:
     episodes: int
     steps: int
     """Steps per episode, the task's episode length unless given (quadruped 1000 = 20 s, arm 600 = 12 s)."""
+    reward_per_step: float = float("nan")
+    """Mean task reward per imagined step (no penalty), in the reward's own units (times dt where the task scales by
+    it)."""
+    penalty_per_step: float = float("nan")
+    """Mean raw penalty per imagined step at lambda 1: u times dt (where the task scales by dt)."""
+
+    @property
+    def break_even_lambda(self) -> float:
+        """The lambda at which this policy's imagined step nets nothing: above it every step costs more than it
+        earns, so ending an episode (a fall) pays and PPO learns to fall. 0 where the task reward itself is <= 0."""
+        if not self.penalty_per_step > 0:
+            return float("inf")
+        return max(self.reward_per_step, 0.0) / self.penalty_per_step
 
 
 @torch.no_grad()
@@ -82,17 +95,23 @@ def evaluate_in_imagination(policies: list[str | Path], config: ImaginationConfi
             if not alive.any():
                 break
         norm = (ret / best).cpu().numpy()
+        n = alive_steps.sum().clamp(min=1)
+        u = float((epistemic.sum() / n).item())
         scores.append(ImaginedScore(policy=str(path), normalized_return=float(norm.mean()),
                                     normalized_return_std=float(norm.std()),
                                     failure_rate=float(failed.float().mean()),
-                                    epistemic=float((epistemic.sum() / alive_steps.sum().clamp(min=1)).item()),
-                                    mean_length_s=float(alive_steps.mean() * task.dt_s), episodes=episodes,
-                                    steps=length))
+                                    epistemic=u, mean_length_s=float(alive_steps.mean() * task.dt_s),
+                                    episodes=episodes, steps=length, reward_per_step=float((ret.sum() / n).item()),
+                                    penalty_per_step=u * cfg.penalty_unit))
     return scores
 
 
 def to_dict(scores: list[ImaginedScore]) -> dict:
-    return {"policies": [asdict(s) for s in scores]}
+    def row(s: ImaginedScore) -> dict:
+        even = s.break_even_lambda
+        return asdict(s) | {"break_even_lambda": even if even != float("inf") else None}
+
+    return {"policies": [row(s) for s in scores]}
 
 
 __all__ = ["ImaginedScore", "evaluate_in_imagination", "to_dict"]

@@ -97,6 +97,11 @@ def test_the_verdicts_bars():
     assert verdicts.latent_verdict(latent, "w", "r").passed
     latent["policies"]["r"]["distance"][99] = 1.5
     assert not verdicts.latent_verdict(latent, "w", "r").passed
+    penalty = {"recipe": "authors", "lambda": 1.0, "reward_per_step": 0.0129, "penalty_per_step": 0.0369,
+               "epistemic": 1.85, "uncertainty": "bstd-sum", "break_even_lambda": 0.3496}
+    fails = verdicts.penalty_verdict(penalty)
+    assert not fails.passed and "-0.024 per step" in fails.line and "learns to fall" in fails.line
+    assert verdicts.penalty_verdict(penalty | {"lambda": 0.25}).passed  # 0.0129 - 0.25 * 0.0369 = +0.0037
 
 
 def test_cli_prints_one_verdict_per_check_and_exits_1_on_a_failure(world, tmp_path, capsys):
@@ -112,3 +117,12 @@ def test_cli_prints_one_verdict_per_check_and_exits_1_on_a_failure(world, tmp_pa
     saved = json.loads(out.read_text())["models"][0]
     assert [v["check"] for v in saved["verdicts"]] == ["open-loop falls", "latent distance"]
     assert saved["latent"]["steps"] == [1, 5] and set(saved["latent"]["policies"]) == {"walker", "random:1.0"}
+    # The penalty check: the walker in the recipe's imagination, at the lambda given.
+    code = main(["--catalog", str(world["catalog"].root), "diagnose", "--world-model", str(world["ckpt"]),
+                 "--dataset", world["ref"], "--policy", str(bc), "--checks", "penalty", "--recipe", "authors",
+                 "--lambda", "0.5", "--episodes", "4", "--penalty-steps", "6", "--json", str(out)])
+    text = capsys.readouterr().out
+    assert "penalty: in the authors recipe's imagination" in text and " 0.5 x " in text
+    report = json.loads(out.read_text())["models"][0]["penalty"]
+    assert (report["lambda"], report["uncertainty"], report["steps"]) == (0.5, "bstd-sum", 6)
+    assert (code == 0) == (report["reward_per_step"] > 0.5 * report["penalty_per_step"])

@@ -684,6 +684,24 @@ def test_imagined_scores_see_failures_and_use_the_policy_evaluation_normaliser(w
     (s,) = evaluate_in_imagination([expert], config, episodes=8, steps=50, env=still)
     assert s.failure_rate == 0.0 and s.mean_length_s == pytest.approx(1.0) and s.epistemic == pytest.approx(0.0)
     assert -1.0 < s.normalized_return < 1.0
+    # Every episode runs all 50 steps: the task reward per step is the normalised return times r_max (0.03); the
+    # heads agree, so there is no penalty to break even with.
+    assert s.reward_per_step == pytest.approx(s.normalized_return * 1.5 * 0.02, rel=1e-5)
+    assert s.penalty_per_step == pytest.approx(0.0, abs=1e-12) and s.break_even_lambda > 1e6
+
+
+def test_the_break_even_lambda_is_where_a_step_nets_nothing():
+    from rwmu_rl.imagination.evaluate import ImaginedScore, to_dict
+
+    def score(reward, penalty):
+        return ImaginedScore(policy="p", normalized_return=0.4, normalized_return_std=0.1, failure_rate=0.0,
+                             epistemic=penalty / 0.02, mean_length_s=5.0, episodes=8, steps=256,
+                             reward_per_step=reward, penalty_per_step=penalty)
+
+    # 0.0129 of reward against 0.0369 of penalty at lambda 1 (the expert in experiment 009): 0.0129 / 0.0369.
+    assert score(0.0129, 0.0369).break_even_lambda == pytest.approx(0.34959, abs=1e-5)
+    assert score(-0.003, 0.04).break_even_lambda == 0.0  # a step that loses before any penalty: never worth living
+    assert to_dict([score(0.01, 0.0)])["policies"][0]["break_even_lambda"] is None  # JSON has no infinity
 
 
 def test_eval_imagination_cli_writes_the_policies_json(world, tmp_path, capsys):
