@@ -15,6 +15,7 @@ from pathlib import Path
 from types import SimpleNamespace
 
 from rwmu_rl.policy_config import DEFAULTS, DOTTED, PolicyTrainConfig, default_lambda
+from rwmu_rl.policy_config import option as settings_option
 
 # The choices' constants (rwmu_rl.imagination.config, which imports torch; rwmu_data.catalog, pyarrow) are imported
 # where they are used, so that `rwmu-viz`, which takes only --lambda from here, starts without them.
@@ -58,7 +59,7 @@ def add_recipe_arg(parser: argparse.ArgumentParser, note: str = "") -> None:
                              "string), e.g. --set imagination.exits.rule=head_and_rules --set push_interval=[48,96]; "
                              "repeatable; wins over --config (default: none)")
     parser.add_argument("--settings", action=_ListSettings,
-                        help="list every setting: its dotted name, run.json key, option and default, then exit")
+                        help="list every setting: its dotted name, key (a flat run.json's), option and default, then exit")
 
 
 NONE_MEANS = {"dataset": "required", "catalog": "$RWMU_CATALOG, else ~/.cache/rwmu/catalog",
@@ -72,10 +73,9 @@ def settings_table() -> str:
     """Every setting of ``rwmu-train policy``: dotted name, run.json key, option and default, one line each."""
     rows = [(name, key) for name, key in DOTTED.items() if key not in PER_RUN]
     width = max(len(k) for k, _ in rows)
-    lines = [f"{'name':<{width}}  {'run.json key':<22}  {'option':<26}  default"]
+    lines = [f"{'name':<{width}}  {'key':<22}  {'option':<26}  default"]
     for key, name in rows:
-        option = {"penalty_lambda": "--lambda", "obs_normalization": "--no-obs-normalization"}.get(
-            name, "--" + name.replace("_", "-"))
+        option = settings_option(name)
         default = DEFAULTS[name]
         shown = default if default is not None else NONE_MEANS.get(name, "none")
         lines.append(f"{key:<{width}}  {name:<22}  {option:<26}  {shown}")

@@ -45,14 +45,17 @@ def default_lambda(algo: str) -> float:
     return 1.0 if algo.startswith("mopo") else 0.0
 
 
-def setting(default: Any = None, *, key: str | None = None, low: int | None = None, finite: bool = False,
-            positive: bool = False, choices: str | tuple[str, ...] | None = None, path: bool = False) -> Any:
-    """A leaf setting: its default, its key where it is not the attribute's name, and the checks its group runs.
+def setting(default: Any = None, *, key: str | None = None, flag: str | None = None, low: int | None = None,
+            finite: bool = False, positive: bool = False, choices: str | tuple[str, ...] | None = None,
+            path: bool = False) -> Any:
+    """A leaf setting: its default, its key where it is not the attribute's name (and its option where that is not
+    ``--KEY``), and the checks its group runs.
 
     ``low``: a whole number >= low (None passes: the preset's or the task's). ``finite`` / ``positive``: a finite
     number (> 0). ``choices``: the allowed values, or the name of their tuple in :mod:`rwmu_rl.imagination.config`
     (read when checked, which imports torch). ``path``: a file path (a string given becomes a ``Path``)."""
-    meta = {"key": key, "low": low, "finite": finite, "positive": positive, "choices": choices, "path": path}
+    meta = {"key": key, "flag": flag, "low": low, "finite": finite, "positive": positive, "choices": choices,
+            "path": path}
     if isinstance(default, tuple):
         return field(default_factory=lambda: default, metadata=meta)
     return field(default=default, metadata=meta)
@@ -63,7 +66,7 @@ def group(cls: type) -> Any:
     return field(default_factory=cls, metadata={"group": cls})
 
 
-_NO_CHECKS = {"key": None, "low": None, "finite": False, "positive": False, "choices": None, "path": False}
+_NO_CHECKS = {"key": None, "flag": None, "low": None, "finite": False, "positive": False, "choices": None, "path": False}
 
 
 class _Group:
@@ -81,7 +84,7 @@ class _Group:
             setattr(self, f.name, value)
             if value is None:
                 continue
-            flag = "--" + _key(f).replace("_", "-")
+            flag = option(_key(f))
             name = f"`{_key(f)}` (" + (f"{self.PATH}.{_leaf(f)}, {flag})" if self.PATH else f"{flag})")
             if meta["low"] is not None and (not isinstance(value, int) or isinstance(value, bool) or value < meta["low"]):
                 raise ImaginationError(f"{name} must be a whole number >= {meta['low']}, got {value!r}")
@@ -97,6 +100,11 @@ class _Group:
                 choices = getattr(imagination, choices)
             if choices is not None and value not in choices:
                 raise ImaginationError(f"{name} must be one of {', '.join(choices)}, got {value!r}")
+
+
+def option(key: str) -> str:
+    """A setting's command-line option: ``--KEY`` with dashes unless the setting names another."""
+    return LEAVES[key].metadata.get("flag") or "--" + key.replace("_", "-")
 
 
 def _key(f: dataclasses.Field) -> str:
@@ -208,7 +216,7 @@ class PenaltySettings(_Group):
     """The uncertainty penalty: r - lambda * u."""
 
     PATH: ClassVar[str] = "penalty"
-    lambda_: float | None = setting(key="penalty_lambda", finite=True)
+    lambda_: float | None = setting(key="penalty_lambda", flag="--lambda", finite=True)
     """lambda; None: 1 for mopo-ppo / mopo, 0 for the others (:func:`default_lambda`)."""
     uncertainty: str = setting(PENALTY_UNCERTAINTY)
     """u's definition ``STAT-REDUCE[-SPACE]`` (``UncertaintyConfig.parse``)."""
@@ -227,7 +235,7 @@ class PPOSettings(_Group):
     PATH: ClassVar[str] = "ppo"
     init_std: float = setting(0.5, positive=True)
     """The actor's initial action std (Isaac Lab and the authors: 1.0)."""
-    obs_normalization: bool = True
+    obs_normalization: bool = setting(True, flag="--no-obs-normalization")
     """rsl_rl's running observation normaliser (the authors' offline recipe: off)."""
     save_interval: int = setting(50, low=1)
     """A policy checkpoint (and ``runner_last.pt``, what ``--resume`` continues from) every this many iterations."""
@@ -507,4 +515,4 @@ DEFAULTS: dict[str, Any] = {
 __all__ = ["DEFAULTS", "DOTTED", "GROUP_NAMES", "SETTING_KEYS", "SETTING_PATHS", "BehaviourSettings",
            "BudgetSettings", "ExitSettings", "HeadSettings", "ImaginationSettings", "NoiseSettings", "OfflineSettings",
            "PPOSettings", "PenaltySettings", "PolicyTrainConfig", "PushSettings", "SACSettings", "StartSettings",
-           "default_lambda", "setting"]
+           "default_lambda", "option", "setting"]
