@@ -278,6 +278,10 @@ def add_penalty_args(parser: argparse.ArgumentParser, *, lambda_option: bool = T
                         "charges lambda * r_max * u / u_ref, the paper's penalty in the task's units (lambda 1 at "
                         "the reference's u costs what perfect tracking earns), so one lambda fits every task "
                         "(default: %(default)s)")
+    g.add_argument("--only-positive-rewards", action="store_true",
+                   help=f"{DEPARTURE} clip each imagined step's total reward (task minus penalty) at 0, as "
+                        "legged_gym: ending an episode never pays, where lambda makes every step of a walk net "
+                        "negative (experiment 009; `rwmu-eval diagnose --checks penalty`) (default: off)")
     g.add_argument("--penalty-model", type=Path, metavar="CKPT",
                    help=f"{DEPARTURE} price the uncertainty with this world model's heads (e.g. one trained on the "
                         "real data alone) along the imagined trajectory, instead of the dynamics model's "

@@ -226,6 +226,8 @@ class PenaltySettings(_Group):
     """How u is priced against ``reference`` (``ImaginationConfig.penalty_form``)."""
     model: Path | None = setting(key="penalty_model", path=True)
     """A second world model whose heads price u (a departure, ``ImaginationConfig.penalty_model``)."""
+    only_positive: bool = setting(False, key="only_positive_rewards")
+    """Clip each step's total reward at 0, as legged_gym (a departure, ``ImaginationConfig.only_positive_rewards``)."""
 
 
 @dataclass(kw_only=True)

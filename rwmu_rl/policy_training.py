@@ -69,6 +69,7 @@ def imagination_config(config: PolicyTrainConfig, dataset: str, catalog: str) ->
         domain=im.domain, gravity=im.gravity, warmup=im.starts.warmup, exits=im.exits.rule,
         push_interval=im.pushes.interval, push_speed=im.pushes.speed, obs_noise_form=im.noise.form,
         penalty_reference=pen.reference if lam > 0 else "none", penalty_form=pen.form, history_pool=im.starts.pool,
+        only_positive_rewards=pen.only_positive,
         head_mode=im.heads.mode, fall_rule=im.heads.fall_rule, feedback=im.heads.feedback,
         penalty_model=str(pen.model) if pen.model and lam > 0 else None,
         ensemble_with=tuple(str(p) for p in im.heads.ensemble_with),

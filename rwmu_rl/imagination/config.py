@@ -171,6 +171,11 @@ class ImaginationConfig:
     U(-push_speed, push_speed) kick, as the authors' imagination does (48-96 steps, 0.5 m/s). (0, 0): none."""
     push_speed: float = 0.5
     """Largest push per axis, m/s."""
+    only_positive_rewards: bool = False
+    """Clip each step's total reward (the task's, the behaviour term, minus the penalty) at 0, as legged_gym's
+    ``only_positive_rewards``: with no step worth less than nothing, ending an episode never pays. A departure from
+    the paper and the authors' code (which clip nothing), for the case their lambda makes every imagined step of a
+    walk net negative and PPO learns to fall (experiment 009)."""
     obs_noise_form: ObsNoiseForm = "gaussian"
     """``gaussian``: ``obs_noise`` times the ``real`` robot's sensor noise stds. ``uniform``: the authors' policy
     observation noise U(-n, n), n = ``obs_noise`` times (lin vel 0.1, ang vel 0.2, gravity 0.05, joint pos 0.01,

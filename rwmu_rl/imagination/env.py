@@ -234,6 +234,8 @@ class ImaginationEnv:
             value = term(self, ctx)
             terms, task_reward = terms | {term.name: value}, task_reward + value
         reward = torch.where(finite, task_reward - penalty, 0.0)  # r~ = sum_i w_i f_i(s') - lambda * u
+        for term in t.floors:
+            reward = term(self, reward)
         exits: dict[str | None, torch.Tensor] = {}
         for term in t.exits:  # terms sharing a log key (the termination head, any head's fall) log as one
             fired = term(self, ctx)

@@ -8,7 +8,8 @@ here, so that a departure from the paper is one more entry in a list instead of 
 - exit terms: what ends an episode as a failure (termination head, non-finite state, any head's fall, task rules);
 - time-out terms: what truncates it (the horizon, Algorithm 1's restarts);
 - observation-noise terms: what the policy sees on top of the clean observation;
-- event terms: what happens to the imagined state after a step is scored (pushes).
+- event terms: what happens to the imagined state after a step is scored (pushes);
+- floor terms: what bounds the step's total reward (legged_gym's clipping at 0).
 
 A term reads the env it belongs to (its settings live in ``env.cfg``) and the :class:`StepContext`.
 """
@@ -81,6 +82,13 @@ class BehaviourReward:
         deviation = (env.action - self.policy(ctx.obs)).square().mean(dim=1)
         c = env.cfg
         return behaviour_term(deviation, c.behaviour_weight, env.r_max, c.behaviour_form)
+
+
+class PositiveRewards:
+    """The step's total reward clipped at 0 (``only_positive_rewards``, legged_gym's): ending never pays."""
+
+    def __call__(self, env: ImaginationEnv, reward: torch.Tensor) -> torch.Tensor:
+        return reward.clamp(min=0.0)
 
 
 # ------------------------------------------------------------------------------------------- exits
@@ -209,6 +217,8 @@ class Terms:
     events: list = field(default_factory=list)
     pricing: list = field(default_factory=list)
     """Models that price u instead of the dynamics model's heads (``penalty_model``)."""
+    floors: list = field(default_factory=list)
+    """What bounds the total reward, in order (``only_positive_rewards``)."""
 
 
 def make_terms(c: ImaginationConfig, scorer: ImaginedTask, *, behaviour: torch.nn.Module | None,
@@ -239,6 +249,8 @@ def make_terms(c: ImaginationConfig, scorer: ImaginedTask, *, behaviour: torch.n
         terms.events.append(Push(scorer.lin_vel_cols[:2], device))
     if penalty_model:
         terms.pricing.append(PenaltyModelPrice())
+    if c.only_positive_rewards:
+        terms.floors.append(PositiveRewards())
     return terms
 
 

@@ -1185,3 +1185,14 @@ def test_uniform_observation_noise_has_the_authors_widths(world):
         torch.testing.assert_close(diff[:, cols].std(dim=0), torch.full((cols.stop - cols.start,), a / math.sqrt(3)),
                                    rtol=0.05, atol=0)
     assert diff[:, 9:12].eq(0).all() and diff[:, 36:48].eq(0).all()  # command and last action exact
+
+
+def test_only_positive_rewards_clips_each_steps_total_at_zero(world):
+    """legged_gym's clipping, a departure: the same imagined steps, each step's total reward floored at 0."""
+    plain, clipped = (make_env(world, penalty_lambda=50.0, only_positive_rewards=flag) for flag in (False, True))
+    actions = torch.randn(5, 16, 12, generator=torch.Generator().manual_seed(0))
+    for a in actions:
+        _, r, _, _ = plain.step(a)
+        _, rc, _, _ = clipped.step(a)
+        assert (r < 0).any()  # lambda 50 makes steps net negative
+        torch.testing.assert_close(rc, r.clamp(min=0.0))
