@@ -113,6 +113,8 @@ def _train_in_imagination(config: PolicyTrainConfig, catalog: Catalog, ref: Data
         say(f"  deep ensemble (departure): heads of {', '.join(imagination.ensemble_with)} join the dynamics model's")
     if imagination.penalty_model:
         say(f"  uncertainty priced by {imagination.penalty_model}'s heads (departure)")
+    if imagination.only_positive_rewards:
+        say("  each step's total reward clipped at 0, as legged_gym's only_positive_rewards (departure)")
     if imagination.behaviour_policy:
         from rwmu_rl.imagination.config import BEHAVIOUR_KERNEL_WIDTH_SQ
 
