@@ -136,8 +136,11 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--transitions", required=True, help="control steps to record, e.g. 200k")
     c.add_argument("--out", required=True, type=Path, help="folder for the MCAP logs")
     c.add_argument("--policy", action="append", default=[], type=Path, metavar="CKPT",
-                   help="policy checkpoint(s), repeatable: one is drawn per episode (default: the task's shipped "
-                        "checkpoints of --tier)")
+                   help="policy checkpoint(s), repeatable: one is drawn per episode (default: the checkpoints of "
+                        "--tier in --tiers-from)")
+    c.add_argument("--tiers-from", type=Path, metavar="DIR",
+                   help="a tiers folder (tiers.json and its checkpoints, as `rwmu-train tiers` or `walker-tiers` "
+                        "write one) (default: the task's shipped tiers)")
     c.add_argument("--num-envs", type=int, default=16, help="robots in parallel = log files (default: %(default)s)")
     c.add_argument("--randomize", nargs="?", const="full", default="none", choices=RANDOMIZE_MODES,
                    help="sim only: draw the dynamics per episode from ranges that cover the real gap; `full` (the "
@@ -315,7 +318,7 @@ def cmd_collect(args) -> None:
     from rwmu_rl.behaviour.tiers import tier_policies
     from rwmu_rl.collect.collect import CollectConfig, collect
 
-    policies = [str(p) for p in args.policy] or tier_policies(args.tier, task=args.task)
+    policies = [str(p) for p in args.policy] or tier_policies(args.tier, args.tiers_from, task=args.task)
     config = CollectConfig(task=args.task, tier=args.tier, domain=args.domain,
                            transitions=parse_budget(args.transitions), policies=policies, num_envs=args.num_envs,
                            deterministic=args.deterministic, randomize=args.randomize, seed=args.seed,

@@ -188,8 +188,10 @@ def build_parser() -> argparse.ArgumentParser:
                                        "spread over the run), copy them and write tiers.json with their sim and real "
                                        "scores.")
     tiers.add_argument("--run", type=Path, required=True, help="a `rwmu-train behaviour` run folder")
-    tiers.add_argument("--out", type=Path, default=Path("rwmu_rl/behaviour/checkpoints"),
-                       help="folder for the tiers' checkpoints and tiers.json (default: %(default)s)")
+    tiers.add_argument("--out", type=Path,
+                       help="folder for the tiers' checkpoints and tiers.json, for `rwmu-data collect --tiers-from "
+                            "OUT`; --out rwmu_rl/behaviour/checkpoints[/TASK] replaces the shipped tiers "
+                            "(default: runs/tiers/RUN_NAME)")
     tiers.add_argument("--episodes", type=count, default=32, help="scoring episodes per checkpoint (default: %(default)s)")
     tiers.add_argument("--eval-steps", "--steps", dest="eval_steps", type=count, default=500,
                        help="steps per scoring episode, as `sweep --eval-steps` (default: %(default)s)")
@@ -198,8 +200,10 @@ def build_parser() -> argparse.ArgumentParser:
                             description="Save the humanoid walking controller (expert) and its degradations (medium: "
                                         "slower and noisier; random: noisy standing) as policy checkpoints, score "
                                         "each on sim and real and write tiers.json (rwmu_rl.behaviour.walker_tiers).")
-    walker.add_argument("--out", type=Path, default=Path("rwmu_rl/behaviour/checkpoints/g1-velocity"),
-                        help="folder for the tiers' checkpoints and tiers.json (default: %(default)s)")
+    walker.add_argument("--out", type=Path, default=Path("runs/tiers/g1-walker"),
+                        help="folder for the tiers' checkpoints and tiers.json, for `rwmu-data collect --task "
+                             "g1-velocity --tiers-from OUT`; --out rwmu_rl/behaviour/checkpoints/g1-velocity replaces "
+                             "the shipped tiers (default: %(default)s)")
     walker.add_argument("--episodes", type=count, default=32, help="scoring episodes per tier and domain "
                                                                     "(default: %(default)s)")
     walker.add_argument("--eval-steps", dest="eval_steps", type=count, default=1000,
@@ -255,6 +259,7 @@ def cmd_behaviour(args) -> int:
 def cmd_tiers(args) -> int:
     from rwmu_rl.behaviour.tiers import select_tiers
 
+    args.out = args.out or Path("runs") / "tiers" / Path(args.run).resolve().name
     command = (f"rwmu-train tiers --run {args.run} --out {args.out} --episodes {args.episodes} "
                f"--eval-steps {args.eval_steps}")
     index = select_tiers(args.run, args.out, episodes=args.episodes, steps=args.eval_steps, command=command)
@@ -262,7 +267,7 @@ def cmd_tiers(args) -> int:
         shown = ", ".join(f"{n} (sim {index['sim_score'][n]:.3f})" for n in names)
         print(f"  {tier:7s} {shown}")
     print("  real: " + ", ".join(f"{n} {v:.3f}" for n, v in index["real_score"].items()))
-    print(f"wrote {args.out / 'tiers.json'}")
+    print(f"wrote {args.out / 'tiers.json'}; collect from them with `rwmu-data collect --tiers-from {args.out}`")
     return 0
 
 

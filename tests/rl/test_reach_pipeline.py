@@ -222,7 +222,7 @@ def test_cli_train_eval_collect_ingest(tmp_path, monkeypatch, capsys):
     assert torch.allclose(torch.jit.load(str(tmp_path / "p.ts"))(obs), load_policy(ckpt)(obs), atol=1e-6)
 
 
-def test_tiers_of_an_arm_run_never_replace_the_quadrupeds(run, tmp_path, capsys):
+def test_tiers_of_an_arm_run_never_replace_the_quadrupeds(run, tmp_path, capsys, monkeypatch):
     import shutil
 
     from rwmu_rl.behaviour.tiers import shipped_dir
@@ -237,6 +237,17 @@ def test_tiers_of_an_arm_run_never_replace_the_quadrupeds(run, tmp_path, capsys)
     assert train_cli.main(["tiers", "--run", str(run), "--out", str(ours), "--episodes", "2", "--eval-steps", "5"]) == 0
     index = json.loads((ours / "tiers.json").read_text())
     assert index["task"] == "reach-franka" and index["tiers"]["random"] == ["policy_00000.pt"]
+    # By default the tiers go under runs/tiers/RUN_NAME, never into the package; collect takes them from there.
+    monkeypatch.chdir(tmp_path)
+    assert train_cli.main(["tiers", "--run", str(run), "--episodes", "2", "--eval-steps", "5"]) == 0
+    folder = tmp_path / "runs" / "tiers" / run.name
+    assert f"--tiers-from runs/tiers/{run.name}" in capsys.readouterr().out
+    assert json.loads((folder / "tiers.json").read_text()) == {**index, "command": index["command"].replace(
+        f"--out {ours}", f"--out runs/tiers/{run.name}")}
+    assert data_cli.main(["collect", "--task", "reach-franka", "--tier", "random", "--domain", "sim",
+                          "--transitions", "10", "--min-frames", "5", "--num-envs", "1", "--tiers-from",
+                          str(folder), "--out", str(tmp_path / "logs")]) == 0
+    assert "recorded 10 transitions" in capsys.readouterr().out
 
 
 def test_bad_configs_give_clear_errors(policy, anymal_policy, tmp_path, capsys):
