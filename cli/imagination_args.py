@@ -4,8 +4,8 @@
 Each ``add_*_args`` function adds one section of ``--help`` (an argparse argument group). Its options take their
 defaults from :data:`~rwmu_rl.policy_config.DEFAULTS`, their choices from the library's constants, and the settings'
 keys (:class:`~rwmu_rl.policy_config.PolicyTrainConfig`) as their ``dest``, so that :func:`recipe_config` builds the
-nested config from the parsed arguments. A research departure (in neither rwm-u.tex nor the authors' code) is tagged :data:`DEPARTURE` in its
-help: a whole option at the start of its help, a departing value right after the value.
+nested config from the parsed arguments. A research departure (in neither rwm-u.tex nor the authors' code) is tagged
+:data:`DEPARTURE` in its help: a whole option at the start of its help, a departing value right after the value.
 """
 
 from __future__ import annotations
@@ -70,7 +70,7 @@ NONE_MEANS = {"dataset": "required", "catalog": "$RWMU_CATALOG, else ~/.cache/rw
 
 
 def settings_table() -> str:
-    """Every setting of ``rwmu-train policy``: dotted name, run.json key, option and default, one line each."""
+    """Every setting of ``rwmu-train policy``: dotted name, key, option and default, one line each."""
     rows = [(name, key) for name, key in DOTTED.items() if key not in PER_RUN]
     width = max(len(k) for k, _ in rows)
     lines = [f"{'name':<{width}}  {'key':<22}  {'option':<26}  default"]
