@@ -8,6 +8,7 @@ MOPO-PPO row of the paper's recipe.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -61,8 +62,10 @@ RECIPES: dict[str, Recipe] = {r.name: r for r in (
 """Recipes by name."""
 
 
-def recipe_settings(name: str, given: dict[str, Any]) -> dict[str, Any]:
-    """The settings (by key) recipe ``name`` sets, under the ``given`` ones (by key), with its placeholders filled in.
+def recipe_settings(name: str, given: dict[str, Any], keys: Callable[[dict, str], dict]) -> dict[str, Any]:
+    """The settings (by key) recipe ``name`` sets, under the ``given`` ones (by key), with its placeholders filled in;
+    ``keys`` turns the recipe's dotted names into keys (``PolicyTrainConfig.field_values``, passed in so that the
+    registry does not import the config that reads it).
 
     Raises:
         ImaginationError: an unknown recipe, or one whose needed fields are not given.
@@ -74,9 +77,7 @@ def recipe_settings(name: str, given: dict[str, Any]) -> dict[str, Any]:
     if missing:
         flags = ", ".join("--" + f.replace("_", "-") for f in missing)
         raise ImaginationError(f"--recipe {name} needs {flags} (e.g. --algo bc's policy.pt)")
-    from rwmu_rl.policy_config import PolicyTrainConfig
-
-    out = {**PolicyTrainConfig.field_values(recipe.settings, f"recipe {name}"), **given}
+    out = {**keys(recipe.settings, f"recipe {name}"), **given}
     return {k: str(given["behaviour_policy"]) if v == BEHAVIOUR else v for k, v in out.items()}
 
 
