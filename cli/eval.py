@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from cli.common import add_catalog_arg, finite_numbers, run_main, seed
-from cli.imagination_args import RecipeDefault, add_imagination_args, add_lambda_arg
+from cli.imagination_args import RecipeDefault, add_help_args, add_imagination_args, add_lambda_arg
 from rwmu_data.catalog import DOMAINS
 from rwmu_rl.imagination.config import START_PLACES
 from rwmu_rl.recipes import RECIPES
@@ -96,7 +96,9 @@ def build_parser() -> argparse.ArgumentParser:
                                     "lambda: the penalty weight above which the policy's imagined steps cost more "
                                     "than they earn, so that PPO at that lambda learns to end episodes. With --compare, "
                                     "also the true score on MuJoCo, side by side, and their Spearman rank correlation: "
-                                    "imagination is fit to train in when it ranks policies as the true robot does.")
+                                    "imagination is fit to train in when it ranks policies as the true robot does.",
+                        add_help=False)
+    add_help_args(im)
     _add_scoring_args(im, candidates="policy checkpoints, or random:STD for Gaussian actions of that std (the "
                                      "gate's random policy)")
     im.add_argument("--compare", choices=DOMAINS, help="also score each policy on this MuJoCo world")
@@ -114,7 +116,8 @@ def build_parser() -> argparse.ArgumentParser:
                                      "a sweep's lambdas: regret 0.007 and 0); across learners imagination underrates "
                                      "policies trained on the true robot (regret 0.053). With --true-from, also how "
                                      "good the pick was: its true score against the best candidate's (the regret) "
-                                     "and the rank correlation.")
+                                     "and the rank correlation.", add_help=False)
+    add_help_args(sel)
     _add_scoring_args(sel, candidates="candidate policy checkpoints",
                       world_model="needed by --estimator imagination")
     sel.add_argument("--estimator", choices=["imagination", "fqe"], default="imagination",

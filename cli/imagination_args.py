@@ -44,6 +44,34 @@ class RecipeDefault:
         return str(self.value)
 
 
+class _PaperHelp(argparse.Action):
+    """``-h``: ``--help`` with every :data:`DEPARTURE` option left out, so that the paper's settings read first."""
+
+    def __init__(self, option_strings, dest=argparse.SUPPRESS, default=argparse.SUPPRESS, help=None):
+        super().__init__(option_strings, dest=dest, default=default, nargs=0, help=help)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        hidden = [a for a in parser._actions if a.help and a.help.startswith(DEPARTURE)]
+        helps = [a.help for a in hidden]
+        for a in hidden:
+            a.help = argparse.SUPPRESS
+        try:
+            parser.print_help()
+        finally:
+            for a, text in zip(hidden, helps):
+                a.help = text
+        print(f"\n{len(hidden)} {DEPARTURE} options (research settings in neither rwm-u.tex nor the authors' code) "
+              "are left out here: --help-all shows them, --settings lists every setting.")
+        parser.exit()
+
+
+def add_help_args(parser: argparse.ArgumentParser) -> None:
+    """``-h/--help`` without the departures and ``--help-all`` with them, on a parser made with
+    ``add_help=False``: the training commands have too many research options for one screen."""
+    parser.add_argument("-h", "--help", action=_PaperHelp, help="show the paper's and the authors' options and exit")
+    parser.add_argument("--help-all", action="help", help="show every option, the departures too, and exit")
+
+
 def add_recipe_arg(parser: argparse.ArgumentParser, note: str = "") -> None:
     """``--recipe``, ``--config`` and ``--set``; call :func:`mark_recipe_defaults` once every option is declared."""
     parser.add_argument("--recipe", choices=list(RECIPES), default=C.recipe,
@@ -344,6 +372,6 @@ def add_departure_args(parser: argparse.ArgumentParser) -> None:
                         "(default: %(default)s)")
 
 
-__all__ = ["DEPARTURE", "LAMBDA_RULE", "RecipeDefault", "add_budget_args", "add_departure_args",
+__all__ = ["DEPARTURE", "LAMBDA_RULE", "RecipeDefault", "add_budget_args", "add_departure_args", "add_help_args",
            "add_imagination_args", "add_lambda_arg", "add_penalty_args", "add_ppo_args", "add_recipe_arg",
            "mark_recipe_defaults", "recipe_config"]

@@ -10,6 +10,7 @@ from cli.common import add_catalog_arg, count, finite_float, seed
 from cli.imagination_args import (
     add_budget_args,
     add_departure_args,
+    add_help_args,
     add_imagination_args,
     add_penalty_args,
     add_ppo_args,
@@ -68,7 +69,8 @@ def add_sweep_parser(sub) -> None:
                                     "dataset, record imagined task reward and epistemic uncertainty per iteration, "
                                     "score each final policy on the true dynamics (--domain), and write sweep.json "
                                     "and sweep.png to --out. Rerunning the same command resumes unfinished runs. "
-                                    "Every other option is `rwmu-train policy`'s, for every point.")
+                                    "Every other option is `rwmu-train policy`'s, for every point.", add_help=False)
+    add_help_args(sw)
     sw.add_argument("--lambda", dest="lambdas", metavar="L1,L2,...", type=lambdas,
                     help="penalty weights, e.g. 0,0.2,0.5,1,2,5 (the same as --sweep penalty_lambda=...)")
     sw.add_argument("--sweep", dest="grid", action="append", default=[], type=sweep_values, metavar="KEY=V1,V2",

@@ -10,6 +10,7 @@ from cli.common import add_catalog_arg, count, finite_numbers, run_main, seed
 from cli.imagination_args import (
     add_budget_args,
     add_departure_args,
+    add_help_args,
     add_imagination_args,
     add_penalty_args,
     add_ppo_args,
@@ -108,7 +109,8 @@ def build_parser() -> argparse.ArgumentParser:
                                      "* epistemic uncertainty (times dt, as the rewards). The SAC learners branch "
                                      "--rollout-length steps from dataset histories. Writes policy.pt (score it with "
                                      "`rwmu-eval policy`), curve.jsonl, config.json and tb/ to --out.",
-                         formatter_class=argparse.RawDescriptionHelpFormatter)
+                         formatter_class=argparse.RawDescriptionHelpFormatter, add_help=False)
+    add_help_args(pol)
     add_recipe_arg(pol)
     pol.add_argument("--algo", choices=list(ALGORITHMS), default=DEFAULTS["algo"],
                      help="learner (default: %(default)s)")
