@@ -302,7 +302,7 @@ def _latent(args, path, model, ref, catalog) -> dict:
 
 def _penalty(args, path, model, ref, catalog) -> dict:
     """WALKER's task reward and raw penalty per imagined step in --recipe's imagination."""
-    from dataclasses import asdict, replace
+    from dataclasses import replace
 
     from rwmu_rl.imagination import ImaginationEnv
     from rwmu_rl.imagination.evaluate import evaluate_in_imagination
@@ -318,8 +318,7 @@ def _penalty(args, path, model, ref, catalog) -> dict:
     score = evaluate_in_imagination([str(args.policy)], cfg, episodes=args.episodes, steps=args.penalty_steps,
                                     env=env)[0]
     return {"recipe": args.recipe, "lambda": config.resolved_lambda(), "uncertainty": env.uncertainty,
-            "break_even_lambda": score.break_even_lambda if score.break_even_lambda != float("inf") else None,
-            **asdict(score)}
+            **score.as_dict()}
 
 
 IMAGINED = {"history": "history", "warmup": "warmup", "head_mode": "head_mode", "fall_rule": "fall_rule",

@@ -360,7 +360,7 @@ class PolicyTrainConfig(_Group):
         from rwmu_rl.recipes import recipe_settings
 
         given = cls.field_values(given, "settings")
-        return cls.from_settings(**recipe_settings(recipe, given, cls.field_values), recipe=recipe)
+        return _build(cls, {**recipe_settings(recipe, given, cls.field_values), "recipe": recipe})
 
     def with_settings(self, **settings) -> PolicyTrainConfig:
         """This config with ``settings`` (keys or dotted names) replaced, checked again."""

@@ -45,6 +45,11 @@ class ImaginedScore:
             return float("inf")
         return max(self.reward_per_step, 0.0) / self.penalty_per_step
 
+    def as_dict(self) -> dict:
+        """The fields and the break-even lambda, JSON-ready: an infinite lambda (no penalty) is None."""
+        even = self.break_even_lambda
+        return asdict(self) | {"break_even_lambda": even if even != float("inf") else None}
+
 
 @torch.no_grad()
 def evaluate_in_imagination(policies: list[str | Path], config: ImaginationConfig, *, episodes: int = 256,
@@ -107,11 +112,7 @@ def evaluate_in_imagination(policies: list[str | Path], config: ImaginationConfi
 
 
 def to_dict(scores: list[ImaginedScore]) -> dict:
-    def row(s: ImaginedScore) -> dict:
-        even = s.break_even_lambda
-        return asdict(s) | {"break_even_lambda": even if even != float("inf") else None}
-
-    return {"policies": [row(s) for s in scores]}
+    return {"policies": [s.as_dict() for s in scores]}
 
 
 __all__ = ["ImaginedScore", "evaluate_in_imagination", "to_dict"]
