@@ -2,7 +2,9 @@
 
 Each type's field list is compiled once from the same ``ros2msg`` text the MCAP schema records carry, so the
 bytes follow the schema a reader decodes with. Numeric sequences are packed as one numpy block, not per element:
-logging a robot's topics at 400 Hz must not cost several times the physics (issue 34). Byte for byte the output is
+logging a robot's topics at 400 Hz must not cost several times the physics (issue 34). A :class:`Layout` goes
+further for a topic whose strings and sequence lengths never change (a joint state's names, an IMU's frame id): its
+bytes are compiled once, and a message is its few numbers packed into that template. Byte for byte the output is
 mcap-ros2-support's encoder's (``tests/test_cdr.py``).
 """
 
@@ -109,4 +111,97 @@ def encode(datatype: str, msg: dict) -> bytes:
     return bytes(buf.data)
 
 
-__all__ = ["ENCAPSULATION", "encode"]
+class Var:
+    """A field that changes from message to message in a :class:`Layout`'s shape: a scalar, or ``n`` values."""
+
+    __slots__ = ("n",)
+
+    def __init__(self, n: int | None = None):
+        self.n = n
+
+    def __len__(self) -> int:  # a sequence's length is part of the layout
+        if self.n is None:
+            raise TypeError("a scalar Var has no length")
+        return self.n
+
+
+class _LayoutBuffer(_Buffer):
+    """Builds a :class:`Layout`: constant bytes as :func:`encode` writes them, a zero placeholder per :class:`Var`."""
+
+    __slots__ = ("slots",)
+
+    def __init__(self):
+        super().__init__()
+        self.slots: list[tuple[int, str, int | None]] = []  # (offset, primitive type, n or None)
+
+    def scalar(self, typ: str, value) -> None:
+        if not isinstance(value, Var):
+            return super().scalar(typ, value)
+        size = _SIZES[typ]
+        if size > 1:
+            self.align(size)
+        self.slots.append((len(self.data), typ, None))
+        self.data += b"\0" * size
+
+    def block(self, typ: str, values) -> None:
+        if not isinstance(values, Var):
+            return super().block(typ, values)
+        size = np.dtype(_NUMPY[typ]).itemsize
+        if values.n:
+            self.align(size)
+        self.slots.append((len(self.data), typ, values.n))
+        self.data += b"\0" * (size * values.n)
+
+
+class Layout:
+    """The CDR bytes of one message type with everything but its :class:`Var` fields fixed, compiled once.
+
+    ``Layout("sensor_msgs/JointState", {"header": {"stamp": {"sec": Var(), "nanosec": Var()}, "frame_id": ""},
+    "name": names, "position": Var(12), "velocity": Var(12), "effort": Var(12)}).pack(sec, nsec, q, qd, tau)``
+    gives :func:`encode`'s bytes for that message. ``pack`` takes one value per :class:`Var`, in the shape's field
+    order: a number for a scalar, ``n`` numbers for ``Var(n)``. Runs of scalars pack with one ``struct`` call and
+    arrays as one numpy block, so a message costs a few calls however many fields it has.
+
+    Raises:
+        KeyError: an unknown type or a missing field; ValueError: a fixed array of the wrong length.
+    """
+
+    def __init__(self, datatype: str, shape: dict):
+        buf = _LayoutBuffer()
+        _encode(buf, datatype.replace("/msg/", "/"), shape)
+        template, self.arity = bytes(buf.data), len(buf.slots)
+        self._pieces: list[tuple[bytes, object, int]] = []  # (constant bytes before, packer, values it takes)
+        end, run = 0, []  # a run: consecutive scalar slots with no constant bytes between them
+        for offset, typ, n in [*buf.slots, (len(template), "", -1)]:
+            if run and (n is not None or offset != run[-1][0] + _SIZES[run[-1][1]]):
+                fmt = "<" + "".join(_PRIMITIVES[t] for _, t in run)
+                self._pieces.append((template[end:run[0][0]], struct.Struct(fmt).pack, len(run)))
+                end, run = run[-1][0] + _SIZES[run[-1][1]], []
+            if n is None:
+                run.append((offset, typ))
+            elif n >= 0:
+                self._pieces.append((template[end:offset], np.dtype(_NUMPY[typ]), -n))
+                end = offset + n * np.dtype(_NUMPY[typ]).itemsize
+        self._tail = template[end:]
+
+    def pack(self, *values) -> bytes:
+        """The message's bytes with ``values`` in its :class:`Var` fields (see the class)."""
+        if len(values) != self.arity:
+            raise ValueError(f"this layout takes {self.arity} values, got {len(values)}")
+        parts, i = [], 0
+        for const, packer, k in self._pieces:
+            parts.append(const)
+            if k > 0:
+                parts.append(packer(*values[i:i + k]))
+                i += k
+            else:
+                array = np.asarray(values[i], dtype=packer).reshape(-1)
+                if array.size != -k:
+                    raise ValueError(f"a field of {-k} values got {array.size}")
+                parts.append(array.tobytes())
+                i += 1
+        parts.append(self._tail)
+        return b"".join(parts)
+
+
+__all__ = ["ENCAPSULATION", "Layout", "Var", "encode"]

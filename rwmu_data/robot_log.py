@@ -7,13 +7,15 @@ dataset, simulated or "real", takes the one ingest path.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from functools import cache
 from pathlib import Path
 from typing import Self
 
+import numpy as np
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
 
-from rwmu_data.cdr import encode
+from rwmu_data.cdr import Layout, Var, encode
 from rwmu_data.ros_msgs import full_name, msgdef
 
 LIBRARY = f"{LIBRARY_IDENTIFIER} rwmu-robot-log"
@@ -23,6 +25,47 @@ LIBRARY = f"{LIBRARY_IDENTIFIER} rwmu-robot-log"
 def stamp(t_ns: int) -> dict:
     """A ``builtin_interfaces/Time`` from integer nanoseconds."""
     return {"sec": int(t_ns // 1_000_000_000), "nanosec": int(t_ns % 1_000_000_000)}
+
+
+_STAMPED = {"stamp": {"sec": Var(), "nanosec": Var()}}
+
+
+@cache
+def _layout(kind: str, *fixed) -> Layout:
+    """The compiled layout of a high-rate message kind with its constant fields ``fixed`` (names, frame ids)."""
+    xyz, xyzw = {"x": Var(), "y": Var(), "z": Var()}, {"x": Var(), "y": Var(), "z": Var(), "w": Var()}
+    if kind == "joint_state":
+        frame_id, names = fixed
+        n = Var(len(names))
+        return Layout("sensor_msgs/JointState", {"header": {**_STAMPED, "frame_id": frame_id}, "name": list(names),
+                                                 "position": n, "velocity": n, "effort": n})
+    if kind == "imu":
+        zeros = [0.0] * 9
+        return Layout("sensor_msgs/Imu", {"header": {**_STAMPED, "frame_id": fixed[0]}, "orientation": xyzw,
+                                          "orientation_covariance": zeros, "angular_velocity": xyz,
+                                          "angular_velocity_covariance": zeros, "linear_acceleration": xyz,
+                                          "linear_acceleration_covariance": zeros})
+    if kind == "odometry":
+        frame_id, child = fixed
+        return Layout("nav_msgs/Odometry", {"header": {**_STAMPED, "frame_id": frame_id}, "child_frame_id": child,
+                                            "pose": {"pose": {"position": xyz, "orientation": xyzw},
+                                                     "covariance": [0.0] * 36},
+                                            "twist": {"twist": {"linear": xyz, "angular": xyz},
+                                                      "covariance": [0.0] * 36}})
+    if kind == "contacts":
+        names = fixed[0]
+        return Layout("rwmu_msgs/ContactState", {"header": {**_STAMPED, "frame_id": ""}, "name": list(names),
+                                                 "in_contact": Var(len(names)), "normal_force": Var(len(names))})
+    if kind == "twist":
+        return Layout("geometry_msgs/TwistStamped", {"header": {**_STAMPED, "frame_id": "base"},
+                                                     "twist": {"linear": xyz, "angular": xyz}})
+    if kind == "array":
+        return Layout("std_msgs/Float64MultiArray", {"layout": {"dim": [], "data_offset": 0}, "data": Var(fixed[0])})
+    raise ValueError(f"no layout for {kind!r}")
+
+
+def _sec_nsec(t_ns: int) -> tuple[int, int]:
+    return int(t_ns // 1_000_000_000), int(t_ns % 1_000_000_000)
 
 
 def _vec(v: Sequence[float]) -> dict:
@@ -73,41 +116,46 @@ class RobotLogWriter:
         self._writer.add_message(channel, log_time=int(log_ns), data=encode(datatype, msg), publish_time=int(log_ns))
         self.count += 1
 
+    def _write_bytes(self, topic: str, datatype: str, data: bytes, log_ns: int) -> None:
+        channel = self._channel(topic, datatype)
+        self._writer.add_message(channel, log_time=int(log_ns), data=data, publish_time=int(log_ns))
+        self.count += 1
+
+    # The high-rate kinds below pack into a compiled layout (:class:`~rwmu_data.cdr.Layout`): the same bytes as
+    # :meth:`write` would give, at a tenth of the cost.
     def joint_state(self, topic: str, stamp_ns: int, log_ns: int, names: Sequence[str], position, velocity,
                     effort, frame_id: str = "") -> None:
-        self.write(topic, "sensor_msgs/JointState", {
-            "header": {"stamp": stamp(stamp_ns), "frame_id": frame_id}, "name": list(names),
-            "position": position, "velocity": velocity, "effort": effort}, log_ns)
+        if not len(position) == len(velocity) == len(effort) == len(names):  # off the layout: the general encoder
+            self.write(topic, "sensor_msgs/JointState", {
+                "header": {"stamp": stamp(stamp_ns), "frame_id": frame_id}, "name": list(names),
+                "position": position, "velocity": velocity, "effort": effort}, log_ns)
+            return
+        data = _layout("joint_state", frame_id, tuple(names)).pack(*_sec_nsec(stamp_ns), position, velocity, effort)
+        self._write_bytes(topic, "sensor_msgs/JointState", data, log_ns)
 
     def imu(self, topic: str, stamp_ns: int, log_ns: int, orientation_xyzw, angular_velocity_b,
             linear_acceleration_b, frame_id: str = "base") -> None:
-        self.write(topic, "sensor_msgs/Imu", {
-            "header": {"stamp": stamp(stamp_ns), "frame_id": frame_id}, "orientation": _quat(orientation_xyzw),
-            "orientation_covariance": [0.0] * 9, "angular_velocity": _vec(angular_velocity_b),
-            "angular_velocity_covariance": [0.0] * 9, "linear_acceleration": _vec(linear_acceleration_b),
-            "linear_acceleration_covariance": [0.0] * 9}, log_ns)
+        data = _layout("imu", frame_id).pack(*_sec_nsec(stamp_ns), *orientation_xyzw[:4], *angular_velocity_b[:3],
+                                             *linear_acceleration_b[:3])
+        self._write_bytes(topic, "sensor_msgs/Imu", data, log_ns)
 
     def odometry(self, topic: str, stamp_ns: int, log_ns: int, position_w, orientation_xyzw, linear_velocity_b,
                  angular_velocity_b, frame_id: str = "odom", child_frame_id: str = "base") -> None:
         """Odometry with the twist in the child (body) frame, as ROS defines it."""
-        self.write(topic, "nav_msgs/Odometry", {
-            "header": {"stamp": stamp(stamp_ns), "frame_id": frame_id}, "child_frame_id": child_frame_id,
-            "pose": {"pose": {"position": _vec(position_w), "orientation": _quat(orientation_xyzw)},
-                     "covariance": [0.0] * 36},
-            "twist": {"twist": {"linear": _vec(linear_velocity_b), "angular": _vec(angular_velocity_b)},
-                      "covariance": [0.0] * 36}}, log_ns)
+        data = _layout("odometry", frame_id, child_frame_id).pack(
+            *_sec_nsec(stamp_ns), *position_w[:3], *orientation_xyzw[:4], *linear_velocity_b[:3],
+            *angular_velocity_b[:3])
+        self._write_bytes(topic, "nav_msgs/Odometry", data, log_ns)
 
     def contacts(self, topic: str, stamp_ns: int, log_ns: int, names: Sequence[str], in_contact,
                  normal_force=None) -> None:
-        force = normal_force if normal_force is not None else [0.0] * len(names)
-        self.write(topic, "rwmu_msgs/ContactState", {
-            "header": {"stamp": stamp(stamp_ns), "frame_id": ""}, "name": list(names),
-            "in_contact": [bool(c) for c in in_contact], "normal_force": force}, log_ns)
+        force = normal_force if normal_force is not None else (0.0,) * len(names)
+        data = _layout("contacts", tuple(names)).pack(*_sec_nsec(stamp_ns), in_contact, force)
+        self._write_bytes(topic, "rwmu_msgs/ContactState", data, log_ns)
 
     def twist(self, topic: str, stamp_ns: int, log_ns: int, linear, angular) -> None:
-        self.write(topic, "geometry_msgs/TwistStamped", {
-            "header": {"stamp": stamp(stamp_ns), "frame_id": "base"},
-            "twist": {"linear": _vec(linear), "angular": _vec(angular)}}, log_ns)
+        data = _layout("twist").pack(*_sec_nsec(stamp_ns), *linear[:3], *angular[:3])
+        self._write_bytes(topic, "geometry_msgs/TwistStamped", data, log_ns)
 
     def pose(self, topic: str, stamp_ns: int, log_ns: int, position, orientation_xyzw, frame_id: str = "world"):
         self.write(topic, "geometry_msgs/PoseStamped", {
@@ -115,8 +163,8 @@ class RobotLogWriter:
             "pose": {"position": _vec(position), "orientation": _quat(orientation_xyzw)}}, log_ns)
 
     def array(self, topic: str, log_ns: int, data) -> None:
-        self.write(topic, "std_msgs/Float64MultiArray",
-                   {"layout": {"dim": [], "data_offset": 0}, "data": data}, log_ns)
+        values = np.asarray(data, dtype=np.float64).reshape(-1)
+        self._write_bytes(topic, "std_msgs/Float64MultiArray", _layout("array", values.size).pack(values), log_ns)
 
     def marker(self, log_ns: int, text: str, topic: str = "/episode") -> None:
         """An episode marker: ``start``, ``end`` (time-out) or ``failure`` (ends with a termination)."""

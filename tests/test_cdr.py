@@ -9,7 +9,7 @@ from mcap_ros2.decoder import DecoderFactory
 from mcap_ros2.writer import Writer as Ros2Writer
 
 from rwmu_data import ros_msgs
-from rwmu_data.cdr import encode
+from rwmu_data.cdr import Layout, Var, encode
 from rwmu_data.robot_log import RobotLogWriter
 
 
@@ -104,3 +104,79 @@ def test_a_fixed_array_of_the_wrong_length_is_refused():
     msg = _messages(np.random.default_rng(0), 1)["sensor_msgs/Imu"] | {"orientation_covariance": [0.0] * 8}
     with pytest.raises(ValueError, match="orientation_covariance: 9 values expected, got 8"):
         encode("sensor_msgs/Imu", msg)
+
+
+@pytest.mark.parametrize("n", [0, 1, 3, 12])
+def test_a_layout_packs_the_reference_bytes(n):
+    """Every type with its numbers as Vars (strings and sequence lengths fixed) packs mcap-ros2-support's bytes."""
+    rng = np.random.default_rng(10 + n)
+    for datatype, msg in _messages(rng, n).items():
+        values = []
+
+        def shape(node):
+            if isinstance(node, dict):
+                return {k: shape(v) for k, v in node.items()}
+            if isinstance(node, list) and node and not isinstance(node[0], str | dict):
+                values.append(node)
+                return Var(len(node))
+            if isinstance(node, float | bool) or (isinstance(node, int) and not isinstance(node, bool)):
+                values.append(node)
+                return Var()
+            return [shape(v) for v in node] if isinstance(node, list) else node
+
+        layout = Layout(datatype, shape(msg))
+        assert layout.arity == len(values)
+        assert layout.pack(*values) == _reference(datatype, msg), (datatype, n)
+
+
+def test_a_layout_refuses_values_off_its_shape():
+    layout = Layout("std_msgs/Float64MultiArray", {"layout": {"dim": [], "data_offset": 0}, "data": Var(3)})
+    with pytest.raises(ValueError, match="takes 1 values, got 2"):
+        layout.pack([1.0, 2.0, 3.0], 4.0)
+    with pytest.raises(ValueError, match="a field of 3 values got 2"):
+        layout.pack([1.0, 2.0])
+
+
+def test_the_writers_compiled_kinds_write_the_general_encoders_file(tmp_path):
+    """RobotLogWriter's packed methods and its general ``write`` give the same file, byte for byte."""
+    rng = np.random.default_rng(3)
+    names, feet = [f"j{i}" for i in range(12)], ["LF", "RF", "LH", "RH"]
+    q, qd, tau = rng.normal(size=(3, 12))
+    quat, ang, lin, pos, acc = rng.normal(size=4), rng.normal(size=3), rng.normal(size=3), rng.normal(size=3), \
+        (0.0, 0.0, 9.81)
+    touch, action = rng.random(4) < 0.5, rng.normal(size=12)
+    t = 1_234_567_890_123
+
+    def header(frame):
+        return {"stamp": {"sec": t // 10**9, "nanosec": t % 10**9}, "frame_id": frame}
+
+    def v3(v):
+        return dict(zip("xyz", map(float, v), strict=True))
+
+    with RobotLogWriter(tmp_path / "packed.mcap") as w:
+        w.joint_state("/js", t, t + 1, names, q, qd, tau)
+        w.imu("/imu", t, t + 2, quat, ang, acc)
+        w.odometry("/odom", t, t + 3, pos, quat, lin, ang)
+        w.contacts("/contacts", t, t + 4, feet, touch)
+        w.twist("/cmd", t, t + 5, (0.5, 0.1, 0.0), (0.0, 0.0, 0.3))
+        w.array("/action", t + 6, action)
+    q4 = dict(zip("xyzw", map(float, quat), strict=True))
+    with RobotLogWriter(tmp_path / "general.mcap") as w:
+        w.write("/js", "sensor_msgs/JointState", {"header": header(""), "name": names, "position": q,
+                                                  "velocity": qd, "effort": tau}, t + 1)
+        w.write("/imu", "sensor_msgs/Imu", {"header": header("base"), "orientation": q4, "orientation_covariance":
+                                            [0.0] * 9, "angular_velocity": v3(ang), "angular_velocity_covariance":
+                                            [0.0] * 9, "linear_acceleration": v3(acc),
+                                            "linear_acceleration_covariance": [0.0] * 9}, t + 2)
+        w.write("/odom", "nav_msgs/Odometry", {"header": header("odom"), "child_frame_id": "base",
+                                               "pose": {"pose": {"position": v3(pos), "orientation": q4},
+                                                        "covariance": [0.0] * 36},
+                                               "twist": {"twist": {"linear": v3(lin), "angular": v3(ang)},
+                                                         "covariance": [0.0] * 36}}, t + 3)
+        w.write("/contacts", "rwmu_msgs/ContactState", {"header": header(""), "name": feet,
+                                                        "in_contact": touch.tolist(), "normal_force": [0.0] * 4}, t + 4)
+        w.write("/cmd", "geometry_msgs/TwistStamped", {"header": header("base"), "twist": {
+            "linear": v3((0.5, 0.1, 0.0)), "angular": v3((0.0, 0.0, 0.3))}}, t + 5)
+        w.write("/action", "std_msgs/Float64MultiArray", {"layout": {"dim": [], "data_offset": 0}, "data": action},
+                t + 6)
+    assert (tmp_path / "packed.mcap").read_bytes() == (tmp_path / "general.mcap").read_bytes()
