@@ -27,8 +27,11 @@ FAILURE_RULES = ("paper", "thigh")
 """The failure rule a score was measured under (``rwmu-eval policy --failure-rule``); the arm has no falls."""
 ENTRY_KEYS = ("id", "role", "title", "file", "sha256", "algo", "recipe", "departure", "headline", "world_model",
               "dataset", "config_hash", "command", "train_wall_s", "scores", "docs", "notes")
-SCORE_KEYS = ("domain", "episodes", "eval_seed", "failure_rule", "normalized_return_mean", "normalized_return_std",
-              "failure_rate", "tracking_error_mps", "final_position_error_m", "final_orientation_error_rad")
+SCORE_KEYS = ("domain", "episodes", "eval_seed", "eval_seeds", "failure_rule", "normalized_return_mean",
+              "normalized_return_std", "normalized_return_sem", "seed_means", "failure_rate", "tracking_error_mps",
+              "final_position_error_m", "final_orientation_error_rad")
+"""A score's keys. Over several evaluation seeds (``eval_seeds``) the means are over the seeds' means, ``seed_means``
+lists them and ``normalized_return_sem`` is their standard error; ``eval_seed`` is the first seed."""
 
 
 class ResultsError(RwmuError):
@@ -153,6 +156,8 @@ def _score_cell(s: dict) -> str:
     if not s:
         return ""
     cell = f"{s['normalized_return_mean']:.3f}"
+    if s.get("normalized_return_sem") is not None:
+        cell += f" +- {s['normalized_return_sem']:.3f} ({len(s['eval_seeds'])} seeds)"
     if s.get("failure_rule"):
         cell += f", {100 * s['failure_rate']:.1f}% falls ({s['failure_rule']} rule)"
     return cell

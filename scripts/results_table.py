@@ -6,8 +6,9 @@ Usage (after the runs of docs/results/quadruped.md):
         --title "MOPO-PPO, --recipe paper" --recipe paper --world-model runs/wm/mix-cpu/best.pt \
         --wm-id world-model-mix --dataset anymal-mix@v1 --train-wall-s 1830 --command "rwmu-train policy ..."
 
-The policy is scored with ``rwmu-eval policy``'s function on "real", 64 episodes of the task's length, seed 1, under
-the task's failure rule (the paper's for the legged robots). An entry with the same id is replaced; the manifest and
+The policy is scored with ``rwmu-eval policy``'s function on "real", 64 episodes of the task's length, at each of
+``--seeds`` (default: 1), under the task's failure rule (the paper's for the legged robots); over several seeds the
+scores are means over the seeds, with the standard error of the normalized return. An entry with the same id is replaced; the manifest and
 results/README.md are rewritten through a temporary file.
 """
 
@@ -58,7 +59,7 @@ def main() -> None:
     p.add_argument("--notes")
     p.add_argument("--catalog", type=Path)
     p.add_argument("--episodes", type=int, default=64)
-    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--seeds", type=int, nargs="+", default=[1], help="evaluation seeds (default: 1)")
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--out", type=Path, default=Path("results/anymal-velocity"), help="results folder of the task")
     args = p.parse_args()
@@ -88,19 +89,29 @@ def main() -> None:
     blob["meta"] = blob["meta"].replace(root, "")  # the weights and their sha256 unchanged
     dst = out / f"{args.id}.pt"
     torch.save(blob, dst)
-    score = evaluate_policy(dst, "real", args.episodes, args.seed)
-    print(f"{args.id}: {score.describe()}")
+    runs = [evaluate_policy(dst, "real", args.episodes, seed) for seed in args.seeds]
+    for seed, score in zip(args.seeds, runs):
+        print(f"{args.id}, seed {seed}: {score.describe()}")
+
+    def mean(field: str) -> float:
+        return round(sum(getattr(s, field, 0.0) for s in runs) / len(runs), 4)
+
+    score = runs[0]
     legged = hasattr(score, "lin_vel_error_mps")
-    scores = {"domain": "real", "episodes": score.episodes, "eval_seed": args.seed,
+    scores = {"domain": "real", "episodes": score.episodes, "eval_seed": args.seeds[0],
               "failure_rule": "paper" if legged else None,
-              "normalized_return_mean": round(score.normalized_return_mean, 4),
-              "normalized_return_std": round(score.normalized_return_std, 4),
-              "failure_rate": round(getattr(score, "failure_rate", 0.0), 4)}
+              "normalized_return_mean": mean("normalized_return_mean"),
+              "normalized_return_std": mean("normalized_return_std"), "failure_rate": mean("failure_rate")}
+    if len(runs) > 1:
+        means = [s.normalized_return_mean for s in runs]
+        spread = (sum((m - sum(means) / len(means)) ** 2 for m in means) / (len(means) - 1)) ** 0.5
+        scores |= {"eval_seeds": list(args.seeds), "seed_means": [round(m, 4) for m in means],
+                   "normalized_return_sem": round(spread / len(means) ** 0.5, 4)}
     if legged:
-        scores["tracking_error_mps"] = round(score.lin_vel_error_mps, 4)
+        scores["tracking_error_mps"] = mean("lin_vel_error_mps")
     else:
-        scores |= {"final_position_error_m": round(score.final_position_error_m, 4),
-                   "final_orientation_error_rad": round(score.final_orientation_error_rad, 4)}
+        scores |= {"final_position_error_m": mean("final_position_error_m"),
+                   "final_orientation_error_rad": mean("final_orientation_error_rad")}
     entries.append({"id": args.id, "role": "policy", "title": args.title, "file": dst.name, "sha256": sha256_file(dst),
                     "algo": args.algo, "recipe": args.recipe, "departure": args.departure, "headline": args.headline,
                     "world_model": wm_id, "dataset": {"ref": str(ref), "content_hash": catalog.lineage(ref)["content_hash"]},
