@@ -77,8 +77,13 @@ def test_cli_finds_the_mopo_ppo_row_by_keys(capsys):
     assert eval_main(["results", "--task", "anymal-velocity", "--algo", "mopo-ppo", "--headline", "--paper-only",
                       "--json"]) == 0
     rows = json.loads(capsys.readouterr().out)
-    assert [r["id"] for r in rows] == ["mopo-ppo-paper-defaults-50"]
-    assert rows[0]["scores"]["normalized_return_mean"] < 0.1
+    assert sorted(r["id"] for r in rows) == ["mopo-ppo-authors", "mopo-ppo-paper-defaults-50"]  # one per recipe
+    assert all(r["scores"]["normalized_return_mean"] < 0.1 for r in rows)
+    assert eval_main(["results", "--task", "anymal-velocity", "--algo", "mopo-ppo", "--recipe", "authors",
+                      "--headline", "--json"]) == 0
+    row, = json.loads(capsys.readouterr().out)
+    assert row["id"] == "mopo-ppo-authors" and row["world_model"] == "world-model-history-authors"
+    assert row["scores"]["eval_seeds"] == [1, 2, 3] and row["scores"]["failure_rate"] == 1.0
 
 
 def test_add_file_lists_a_report_and_keeps_the_layout(tmp_path):
