@@ -13,6 +13,7 @@ from cli import repro as repro_cli
 from rwmu_data.catalog import LINEAGE_FILE
 from rwmu_rl.errors import ReproError
 from rwmu_rl.repro import BUDGETS, NO_EXPERT, Step, StepRunner, Table1Config, budget, mean_sem, run_table1
+from rwmu_rl.repro.plan import policy_step, world_model_step
 
 
 def _write(path, text="x") -> tuple[str, ...]:
@@ -63,6 +64,33 @@ def test_runner_records_each_step_and_resume_skips_what_is_done(tmp_path):
     third = StepRunner(out=out, experiment="unit")
     assert [third.run(s).status for s in (changed, steps[1])] == ["done", "done"]
     assert a.read_text() == "y" and b.exists()
+
+
+def test_a_step_stopped_part_way_continues_from_its_checkpoint_with_resume(tmp_path):
+    """A training killed mid-way (here: it writes its checkpoint, then fails) runs again with --resume."""
+    out, ckpt, done = tmp_path / "exp", tmp_path / "last.pt", tmp_path / "best.pt"
+    script = ("import sys, pathlib; c, d = pathlib.Path(sys.argv[1]), pathlib.Path(sys.argv[2]); "
+              "assert ('--resume' in sys.argv) == c.exists(), sys.argv; "
+              "c.write_text('half'); sys.exit(0 if '--resume' in sys.argv and d.write_text('x') else 3)")
+    step = Step(name="world-model-x", argv=(sys.executable, "-c", script, str(ckpt), str(done)),
+                outputs=(str(done),), resume_from=str(ckpt))
+    with pytest.raises(ReproError, match="exited with code 3"):
+        StepRunner(out=out, experiment="unit").run(step)
+    assert ckpt.exists() and not done.exists()
+    assert StepRunner(out=out, experiment="unit").run(step).status == "done"
+    log = (out / "logs" / "01-world-model-x.log").read_text()
+    assert [line.endswith("--resume") for line in log.splitlines() if line.startswith("$ ")] == [False, True]
+    record, = json.loads((out / "commands.json").read_text())["steps"]
+    assert record["status"] == "done" and not record["command"].endswith("--resume")  # the step's identity
+    assert StepRunner(out=out, experiment="unit").run(step).status == "skipped"  # done: never resumed again
+
+
+def test_the_plan_resumes_trainings_that_can(tmp_path):
+    c = Table1Config(task="reach-franka", budget="smoke", out=tmp_path)
+    wm = world_model_step(c, "d@v1", "expert")
+    assert wm.resume_from == str(tmp_path / "world-models" / "expert" / "last.pt")
+    assert policy_step(c, "mopo-ppo", "d@v1", "wm.pt", "p").resume_from.endswith("runner_last.pt")
+    assert policy_step(c, "iql", "d@v1", None, "p").resume_from is None  # restarts: no --resume of its own
 
 
 def test_a_failing_step_stops_with_one_line_naming_it_and_its_log(tmp_path):

@@ -21,6 +21,8 @@ NO_EXPERT = "no expert yet"
 
 IMAGINATION_LEARNERS = ("mopo-ppo", "mbpo-ppo", "mopo", "mbpo")
 """Learners that train in a world model (the others learn from the dataset alone)."""
+PPO_LEARNERS = ("mopo-ppo", "mbpo-ppo")
+"""Learners whose runs resume part-way (``rwmu-train policy --resume`` from ``runner_last.pt``)."""
 
 
 @dataclass(kw_only=True)
@@ -97,7 +99,8 @@ def world_model_step(c: ReproConfig, dataset: str, folder: str) -> Step:
         if value is not None:
             argv += [option, str(value)]
     argv += ["--no-progress", "--out", str(out)]
-    return Step(name=f"world-model-{folder}", argv=tuple(argv), outputs=(str(out / "best.pt"),))
+    return Step(name=f"world-model-{folder}", argv=tuple(argv), outputs=(str(out / "best.pt"),),
+                resume_from=str(out / "last.pt"))
 
 
 def policy_step(c: ReproConfig, algo: str, dataset: str, world_model: str | None, folder: str) -> Step:
@@ -115,7 +118,8 @@ def policy_step(c: ReproConfig, algo: str, dataset: str, world_model: str | None
     elif b.gradient_steps is not None:
         argv += ["--gradient-steps", str(b.gradient_steps)]
     argv += ["--out", str(out)]
-    return Step(name=f"policy-{folder}", argv=tuple(argv), outputs=(str(out / "policy.pt"),))
+    resume = str(out / "runner_last.pt") if algo in PPO_LEARNERS else None  # PPO's --resume; the others restart
+    return Step(name=f"policy-{folder}", argv=tuple(argv), outputs=(str(out / "policy.pt"),), resume_from=resume)
 
 
 def eval_steps(c: ReproConfig, policy: str, folder: str, domain: str = "real") -> list[Step]:

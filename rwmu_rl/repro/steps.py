@@ -12,7 +12,9 @@ the experiment's folder::
 
 A rerun skips every step recorded as done whose outputs (files, or a dataset in the catalog) still exist, and a
 step that creates a dataset the catalog already holds reuses that dataset (a dataset version is never written
-twice). A failed step stops the experiment with one line naming the step and its log.
+twice). A step stopped part-way (a killed session, a failure) that left its checkpoint (``Step.resume_from``) runs
+again with ``--resume``, so a training of hours survives the session that started it. A failed step stops the
+experiment with one line naming the step and its log.
 """
 
 from __future__ import annotations
@@ -54,6 +56,9 @@ class Step:
     """Files the step writes: all must exist after it for it to count as done."""
     dataset: str | None = None
     """The dataset name the step creates in the catalog (a new version of it), if any."""
+    resume_from: str | None = None
+    """The checkpoint the command leaves as it goes (a training's ``last.pt``); where it exists when the step runs,
+    the command continues from it with ``--resume``."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -135,10 +140,13 @@ class StepRunner:
             self._record(index, step, command, log_path, status="reused", exit_code=None, wall_s=0.0, dataset=ref)
             return self._keep(StepResult(step=step, index=index, status="reused", wall_s=0.0, log=log_path,
                                          dataset=ref))
-        log.info("%02d %s: %s", index, step.name, command)
+        resumed = step.resume_from is not None and Path(step.resume_from).is_file()
+        if resumed:  # the step's identity stays its command without the flag (the record's ``command``)
+            argv = (*argv, "--resume")
+        log.info("%02d %s: %s", index, step.name, shlex.join(argv))
         log_path.parent.mkdir(parents=True, exist_ok=True)
-        with open(log_path, "w") as f:
-            f.write(f"$ {command}\n")
+        with open(log_path, "a" if resumed and log_path.is_file() else "w") as f:
+            f.write(f"$ {shlex.join(argv)}\n")
             f.flush()
             t0 = time.perf_counter()
             code = subprocess.run(_executable(argv), check=False, stdout=f, stderr=subprocess.STDOUT,
