@@ -106,25 +106,26 @@ def test_a_fixed_array_of_the_wrong_length_is_refused():
         encode("sensor_msgs/Imu", msg)
 
 
+def _shape(node, values: list):
+    """``node`` with every number and numeric sequence replaced by a :class:`Var`, their values appended in order."""
+    if isinstance(node, dict):
+        return {k: _shape(v, values) for k, v in node.items()}
+    if isinstance(node, list) and node and not isinstance(node[0], str | dict):
+        values.append(node)
+        return Var(len(node))
+    if isinstance(node, float | int):  # bool is an int
+        values.append(node)
+        return Var()
+    return [_shape(v, values) for v in node] if isinstance(node, list) else node
+
+
 @pytest.mark.parametrize("n", [0, 1, 3, 12])
 def test_a_layout_packs_the_reference_bytes(n):
     """Every type with its numbers as Vars (strings and sequence lengths fixed) packs mcap-ros2-support's bytes."""
     rng = np.random.default_rng(10 + n)
     for datatype, msg in _messages(rng, n).items():
-        values = []
-
-        def shape(node):
-            if isinstance(node, dict):
-                return {k: shape(v) for k, v in node.items()}
-            if isinstance(node, list) and node and not isinstance(node[0], str | dict):
-                values.append(node)
-                return Var(len(node))
-            if isinstance(node, float | bool) or (isinstance(node, int) and not isinstance(node, bool)):
-                values.append(node)
-                return Var()
-            return [shape(v) for v in node] if isinstance(node, list) else node
-
-        layout = Layout(datatype, shape(msg))
+        values: list = []
+        layout = Layout(datatype, _shape(msg, values))
         assert layout.arity == len(values)
         assert layout.pack(*values) == _reference(datatype, msg), (datatype, n)
 

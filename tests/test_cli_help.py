@@ -46,7 +46,7 @@ def test_help_leaves_the_departures_to_help_all(path, parser, capsys):
             parser.parse_args([flag])
         assert stop.value.code == 0
         text = capsys.readouterr().out
-        shown = [d for d in departures if re.search(rf"^  {d}\b", text, re.M)]  # an option's own entry
+        shown = [d for d in departures if re.search(rf"^  {d}\b", text, re.MULTILINE)]  # an option's own entry
         if flag == "--help":
             assert not shown, f"{path} --help shows {shown}"
             assert f"{len(departures)} [departure] options" in text and "--help-all" in text
