@@ -22,9 +22,14 @@ LIBRARY = f"{LIBRARY_IDENTIFIER} rwmu-robot-log"
 """The MCAP header's library field of the logs rwmu writes: the mcap writer's, then ours (the CDR encoder)."""
 
 
+def _sec_nsec(t_ns: int) -> tuple[int, int]:
+    return int(t_ns // 1_000_000_000), int(t_ns % 1_000_000_000)
+
+
 def stamp(t_ns: int) -> dict:
     """A ``builtin_interfaces/Time`` from integer nanoseconds."""
-    return {"sec": int(t_ns // 1_000_000_000), "nanosec": int(t_ns % 1_000_000_000)}
+    sec, nanosec = _sec_nsec(t_ns)
+    return {"sec": sec, "nanosec": nanosec}
 
 
 _STAMPED = {"stamp": {"sec": Var(), "nanosec": Var()}}
@@ -62,10 +67,6 @@ def _layout(kind: str, *fixed) -> Layout:
     if kind == "array":
         return Layout("std_msgs/Float64MultiArray", {"layout": {"dim": [], "data_offset": 0}, "data": Var(fixed[0])})
     raise ValueError(f"no layout for {kind!r}")
-
-
-def _sec_nsec(t_ns: int) -> tuple[int, int]:
-    return int(t_ns // 1_000_000_000), int(t_ns % 1_000_000_000)
 
 
 def _vec(v: Sequence[float]) -> dict:

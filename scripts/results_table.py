@@ -8,8 +8,8 @@ Usage (after the runs of docs/results/quadruped.md):
 
 The policy is scored with ``rwmu-eval policy``'s function on "real", 64 episodes of the task's length, at each of
 ``--seeds`` (default: 1), under the task's failure rule (the paper's for the legged robots); over several seeds the
-scores are means over the seeds, with the standard error of the normalized return. An entry with the same id is replaced; the manifest and
-results/README.md are rewritten through a temporary file.
+scores are means over the seeds, with the standard error of the normalized return. An entry with the same id is
+replaced; the manifest and results/README.md are rewritten through a temporary file.
 """
 
 from __future__ import annotations
@@ -23,6 +23,7 @@ import torch
 from rwmu_data.catalog import Catalog
 from rwmu_models.checkpoint import load_checkpoint, save_checkpoint
 from rwmu_rl.behaviour.evaluate import evaluate_policy
+from rwmu_rl.repro.plan import mean_sem
 from rwmu_rl.results import ALGOS, SCHEMA, config_hash, load_manifest, render_readme, sha256_file, write_manifest
 
 
@@ -104,9 +105,8 @@ def main() -> None:
               "normalized_return_std": mean("normalized_return_std"), "failure_rate": mean("failure_rate")}
     if len(runs) > 1:
         means = [s.normalized_return_mean for s in runs]
-        spread = (sum((m - sum(means) / len(means)) ** 2 for m in means) / (len(means) - 1)) ** 0.5
         scores |= {"eval_seeds": list(args.seeds), "seed_means": [round(m, 4) for m in means],
-                   "normalized_return_sem": round(spread / len(means) ** 0.5, 4)}
+                   "normalized_return_sem": round(mean_sem(means)[1], 4)}
     if legged:
         scores["tracking_error_mps"] = mean("lin_vel_error_mps")
     else:
